@@ -1,0 +1,1 @@
+"""The procedural demo creature, its dance and its example drawings."""

@@ -1,0 +1,1 @@
+"""Rig data model: skeleton, clip, character, forward kinematics and skinning."""

@@ -1,0 +1,83 @@
+"""Linear blend skinning with morph targets, vectorised over frames and vertices."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from drawover.rig.character import SkinnedMesh
+
+
+def skinning_matrices(mesh: SkinnedMesh, T_world_node: np.ndarray) -> np.ndarray:
+    """Per-bone skinning matrices ``M_b = G[bone_node[b]] @ inverse_bind[b]``.
+
+    ``T_world_node (T, J, 4, 4) -> (T, B, 4, 4)`` float64.
+    """
+    return T_world_node[:, mesh.bone_node] @ mesh.inverse_bind
+
+
+def blended_matrices(mesh: SkinnedMesh, M_bone: np.ndarray) -> np.ndarray:
+    """Per-vertex blend ``S_j = sum_k w_jk M_{b_jk}`` (top 3 rows). ``(T, B, 4, 4) -> (T, V, 3, 4)``."""
+    S = np.zeros((M_bone.shape[0], mesh.n_vertices, 3, 4))
+    for k in range(mesh.bone_index.shape[1]):  # K <= 4 influences (more for odd files)
+        S += mesh.bone_weight[None, :, k, None, None] * M_bone[:, mesh.bone_index[:, k], :3, :]
+    return S
+
+
+def morphed_positions(mesh: SkinnedMesh, morph_weights: np.ndarray | None) -> np.ndarray:
+    """Bind positions with morph targets applied. ``(T, M) -> (T, V, 3)`` (``(1, V, 3)`` if None)."""
+    base = mesh.positions[None]
+    if morph_weights is None or mesh.n_morph == 0:
+        return base
+    w = np.asarray(morph_weights, dtype=np.float64)
+    return base + np.einsum("tm,mvc->tvc", w, mesh.morph_positions)
+
+
+def skin_vertices(
+    mesh: SkinnedMesh,
+    T_world_node: np.ndarray,
+    morph_weights: np.ndarray | None = None,
+) -> np.ndarray:
+    """World positions of the skinned, morphed mesh.
+
+    Parameters
+    ----------
+    mesh : SkinnedMesh
+    T_world_node : (T, J, 4, 4) float
+        Node world transforms from forward kinematics.
+    morph_weights : (T, M) float, optional
+
+    Returns
+    -------
+    (T, V, 3) float64, world space.
+    """
+    S = blended_matrices(mesh, skinning_matrices(mesh, T_world_node))
+    p = morphed_positions(mesh, morph_weights)
+    return np.einsum("tvij,tvj->tvi", S[..., :3], np.broadcast_to(p, S.shape[:2] + (3,))) + S[..., 3]
+
+
+def skin_normals(mesh: SkinnedMesh, T_world_node: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """World unit normals: the inverse transpose of each vertex's blended matrix. ``(V, 3) -> (T, V, 3)``."""
+    S = blended_matrices(mesh, skinning_matrices(mesh, T_world_node))[..., :3]
+    n = np.einsum("tvji,tvj->tvi", np.linalg.inv(S), np.asarray(normals, dtype=np.float64))
+    return n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
+
+
+def pose_clip(character, clip, frames: np.ndarray | slice | None = None) -> np.ndarray:
+    """World vertex positions of ``character`` posed by ``clip``.
+
+    Parameters
+    ----------
+    character : drawover.rig.character.Character
+    clip : drawover.rig.clip.Clip
+    frames : slice or (T',) int, optional
+        Frames of the clip to pose (default all).
+
+    Returns
+    -------
+    (T', V, 3) float64
+    """
+    from drawover.rig.fk import forward_kinematics
+
+    sub = clip if frames is None else clip.frames(frames)
+    G = forward_kinematics(character.skeleton, sub)
+    return skin_vertices(character.mesh, G, sub.morph_weights)

@@ -1,0 +1,1 @@
+"""Camera, rasteriser, toon shading and line drawing."""
