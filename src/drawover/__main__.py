@@ -1,0 +1,5 @@
+import sys
+
+from drawover.cli import main
+
+sys.exit(main())

@@ -1,0 +1,152 @@
+"""The ``drawover`` command line. Thin: it parses options and calls library functions.
+
+Every :class:`~drawover.errors.DrawoverError` is printed as one line on stderr, exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from drawover.errors import BadShotError, DrawoverError
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--size {text!r} must look like 640x480") from None
+    if not (16 <= w <= 8192 and 16 <= h <= 8192):
+        raise argparse.ArgumentTypeError(f"--size {text!r} must be between 16x16 and 8192x8192")
+    return w, h
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be positive")
+    return v
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2, like every other bad input
+        self.exit(2, f"drawover: error: {message} (see drawover {self.prog.split()[-1]} --help)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="drawover", description="Turn 2D draw-overs into 3D animation.")
+    p.add_argument("--version", action="version", version=_version())
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    info = sub.add_parser("info", help="print joints, clips and vertex counts of a character file")
+    info.add_argument("input", type=Path, help=".glb, .gltf or .bvh file")
+
+    r = sub.add_parser("render", help="render a clip to PNG frames and an MP4")
+    r.add_argument("input", type=Path, help=".glb, .gltf or .bvh file")
+    r.add_argument("--clip", default=None, help="clip name or index (default: the first)")
+    r.add_argument("--frames", default=None, help="inclusive frame range A:B at --fps (default: all)")
+    r.add_argument("--fps", type=_positive, default=24.0, help="frames per second to sample the clip at (24)")
+    r.add_argument("--camera", default="auto", help="'auto' (three-quarter front view) or a glTF camera name/index")
+    r.add_argument("--size", type=_size, default=(640, 480), help="image size WxH (640x480)")
+    r.add_argument("--lines-only", action="store_true", help="black lines on white, for drawing over")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--out", type=Path, required=True, help="output folder")
+
+    d = sub.add_parser("demo", help="build the demo creature, its dance, and render it (no input needed)")
+    d.add_argument("--out", type=Path, required=True, help="output folder")
+    d.add_argument("--size", type=_size, default=(640, 480), help="image size WxH (640x480)")
+    d.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def _version() -> str:
+    from drawover import __version__
+
+    return f"drawover {__version__}"
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    from drawover.io.load import load_character
+
+    c = load_character(args.input)
+    m, s = c.mesh, c.skeleton
+    print(f"{c.source_label}")
+    kind = "generated body" if c.generated_body else f"{len(m.parts)} part(s)"
+    print(f"  mesh: {m.n_vertices} vertices, {m.n_faces} triangles, {kind}, {m.n_morph} morph target(s)")
+    joints = s.joint_indices
+    print(f"  skeleton: {len(joints)} joints ({s.n_nodes} nodes)")
+    for j in joints:
+        depth = 0
+        p = s.parents[j]
+        while p >= 0:
+            depth += 1
+            p = s.parents[p]
+        print(f"    {'  ' * min(depth, 12)}{s.names[j]}")
+    print(f"  clips: {len(c.animations)}")
+    for i, a in enumerate(c.animations):
+        print(f"    [{i}] {a.name}: {a.duration:.3f} s ({a.start:.3f} .. {a.end:.3f}), {len(a.channels)} channels")
+    if c.cameras:
+        print(f"  cameras: {', '.join(cam.name for cam in c.cameras)}")
+    return 0
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from drawover.io.load import load_character
+    from drawover.rig.clip import rest_clip
+    from drawover.view.render import RenderStyle
+    from drawover.view.sequence import clip_camera, parse_frame_range, render_sequence
+
+    c = load_character(args.input)
+    if args.clip == "rest" or (args.clip is None and not c.animations):
+        clip = rest_clip(c.skeleton, c.mesh.n_morph, args.fps)
+    else:
+        clip = c.clip(args.clip, args.fps)
+    frames = parse_frame_range(args.frames, clip.n_frames)
+    w, h = args.size
+    cam = clip_camera(c, clip, args.camera, w, h, frames)
+    style = RenderStyle(lines_only=args.lines_only)
+    res = render_sequence(c, clip, cam, args.out, frames, style, video_name=f"{args.input.stem}.mp4",
+                          progress=not args.no_progress)  # fmt: skip
+    print(f"wrote {len(res.frames)} frame(s) to {args.out / 'frames'} and {res.video}")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from drawover.demo.run import run_demo
+
+    res = run_demo(args.out, size=args.size, progress=not args.no_progress)
+    for line in res:
+        print(line)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``drawover`` console script. Returns the exit status."""
+    args = build_parser().parse_args(argv)
+    handler = {"info": cmd_info, "render": cmd_render, "demo": cmd_demo}[args.command]
+    try:
+        return handler(args)
+    except DrawoverError as e:
+        print(f"drawover: error: {_one_line(str(e))}", file=sys.stderr)
+        return 2
+    except OSError as e:  # e.g. an output folder that cannot be written
+        where = e.filename or "output"
+        print(f"drawover: error: {where}: {e.strerror or e}; check the path and its permissions", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("drawover: interrupted", file=sys.stderr)
+        return 130
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+__all__ = ["main", "build_parser", "BadShotError"]
+
+if __name__ == "__main__":
+    sys.exit(main())
