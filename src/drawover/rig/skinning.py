@@ -58,7 +58,7 @@ def skin_vertices(
 def skin_normals(mesh: SkinnedMesh, T_world_node: np.ndarray, normals: np.ndarray) -> np.ndarray:
     """World unit normals: the inverse transpose of each vertex's blended matrix. ``(V, 3) -> (T, V, 3)``."""
     S = blended_matrices(mesh, skinning_matrices(mesh, T_world_node))[..., :3]
-    n = np.einsum("tvji,tvj->tvi", np.linalg.inv(S), np.asarray(normals, dtype=np.float64))
+    n = np.einsum("tvji,vj->tvi", np.linalg.inv(S), np.asarray(normals, dtype=np.float64))
     return n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
 
 

@@ -1,0 +1,73 @@
+"""FK and skinning on an analytic two-bone chain."""
+
+import numpy as np
+
+from drawover.geometry.transforms import rotvec_to_quat
+from drawover.rig.character import Part, SkinnedMesh
+from drawover.rig.clip import Clip
+from drawover.rig.fk import forward_kinematics
+from drawover.rig.skeleton import Skeleton
+from drawover.rig.skinning import skin_normals, skin_vertices
+
+
+def _chain():
+    sk = Skeleton(
+        names=("root", "elbow"),
+        parents=np.array([-1, 0]),
+        rest_translation=np.array([[0.0, 0, 0], [1.0, 0, 0]]),
+        rest_rotation=np.tile([0, 0, 0, 1.0], (2, 1)),
+        rest_scale=np.ones((2, 3)),
+        is_joint=np.ones(2, bool),
+        source_index=np.arange(2),
+    )
+    # bind pose = rest pose; inverse bind = inverse of rest world transforms
+    ibm = np.tile(np.eye(4), (2, 1, 1))
+    ibm[1, 0, 3] = -1.0
+    pos = np.array([[0.5, 0.0, 0.0], [2.0, 0.0, 0.0], [1.0, 0.1, 0.0]])
+    mesh = SkinnedMesh(
+        positions=pos,
+        normals=np.array([[0, 1.0, 0]] * 3),
+        faces=np.array([[0, 1, 2]]),
+        uv=None,
+        colors=np.ones((3, 4)),
+        bone_index=np.array([[0, 1], [1, 0], [0, 1]]),
+        bone_weight=np.array([[1.0, 0.0], [1.0, 0.0], [0.5, 0.5]]),
+        bone_node=np.array([0, 1]),
+        inverse_bind=ibm,
+        morph_positions=np.zeros((1, 3, 3)),
+        morph_names=("m",),
+        morph_default=np.zeros(1),
+        morph_node=np.array([0]),
+        parts=(Part("p", 0, 0, 0, 0, 3, 0, 1, "", True),),
+    )
+    return sk, mesh
+
+
+def test_elbow_bend_moves_forearm_vertices_analytically():
+    sk, mesh = _chain()
+    q = np.stack([[0, 0, 0, 1.0], rotvec_to_quat([0, 0, np.pi / 2])])
+    clip = Clip("bend", 24, 0, q[None], sk.rest_translation[None], np.ones((1, 2, 3)), np.zeros((1, 1)))
+    G = forward_kinematics(sk, clip)
+    np.testing.assert_allclose(G[0, 1, :3, 3], [1, 0, 0])
+    V = skin_vertices(mesh, G)[0]
+    np.testing.assert_allclose(V[0], [0.5, 0, 0], atol=1e-12)  # on the upper bone only
+    np.testing.assert_allclose(V[1], [1.0, 1.0, 0], atol=1e-12)  # forearm tip rotated 90 deg about z at x=1
+    # half/half: the average of both bones' transforms of the bind position
+    np.testing.assert_allclose(V[2], 0.5 * np.array([1.0, 0.1, 0]) + 0.5 * np.array([0.9, 0.0, 0]), atol=1e-12)
+    n = skin_normals(mesh, G, mesh.normals)[0]
+    np.testing.assert_allclose(n[1], [-1, 0, 0], atol=1e-12)
+
+
+def test_rest_pose_returns_bind_mesh_and_morphs_apply_before_skinning():
+    sk, mesh = _chain()
+    clip = Clip("rest", 24, 0, sk.rest_rotation[None], sk.rest_translation[None], np.ones((1, 2, 3)), np.zeros((1, 1)))
+    G = forward_kinematics(sk, clip)
+    np.testing.assert_allclose(skin_vertices(mesh, G)[0], mesh.positions, atol=1e-12)
+    mp = mesh.morph_positions.copy()
+    mp[0, 1] = [0.0, 0.5, 0.0]
+    m2 = SkinnedMesh(**{**mesh.__dict__, "morph_positions": mp})
+    q = np.stack([[0, 0, 0, 1.0], rotvec_to_quat([0, 0, np.pi / 2])])
+    bent = Clip("bend", 24, 0, q[None], sk.rest_translation[None], np.ones((1, 2, 3)), np.ones((1, 1)))
+    V = skin_vertices(m2, forward_kinematics(sk, bent), bent.morph_weights)[0]
+    # the delta (0, 0.5, 0) in bind space is rotated by the elbow: it becomes (-0.5, 0, 0)
+    np.testing.assert_allclose(V[1], [1.0 - 0.5, 1.0, 0], atol=1e-12)
