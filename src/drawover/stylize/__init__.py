@@ -1,0 +1,1 @@
+"""The stylization stages: motion edit, correspondence, multi-layer warp, interpretation, propagation, assembly."""
