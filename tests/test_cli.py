@@ -23,7 +23,7 @@ def test_info_lists_joints_clips_and_counts(assets, capsys):
     [
         (["--clip", "Dance"], "clip 'Dance' does not exist"),
         (["--clip", "7"], "clip 7 does not exist"),
-        (["--frames", "5:400"], "outside the clip's frames 0..16"),
+        (["--frames", "5:400"], "outside the clip's frames 0..17"),
         (["--frames", "a-b"], "is not a frame range"),
         (["--camera", "front"], "neither 'auto' nor a camera"),
     ],
