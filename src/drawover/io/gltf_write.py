@@ -28,6 +28,7 @@ import numpy as np
 import pygltflib as g
 
 from drawover.io.files import atomic_path
+from drawover.io.gltf_read import srgb_to_linear
 from drawover.rig.animation import Animation
 from drawover.rig.character import Character
 
@@ -35,12 +36,6 @@ _ARRAY_BUFFER = 34962
 _ELEMENT_ARRAY_BUFFER = 34963
 _TYPES = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4", 16: "MAT4"}
 _COMPONENT = {np.dtype(np.float32): g.FLOAT, np.dtype(np.uint16): g.UNSIGNED_SHORT, np.dtype(np.uint32): g.UNSIGNED_INT}
-
-
-def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
-    """sRGB-encoded values in [0, 1] to linear light (``COLOR_0`` is linear in glTF)."""
-    c = np.clip(np.asarray(c, dtype=np.float64), 0.0, 1.0)
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 
 class _Builder:
@@ -185,7 +180,8 @@ def glb_bytes(
         attrs.NORMAL = b.accessor(n.astype(np.float32), target=_ARRAY_BUFFER)
     if mesh.uv is not None:
         attrs.TEXCOORD_0 = b.accessor(mesh.uv.astype(np.float32), target=_ARRAY_BUFFER)
-    color = np.concatenate([_srgb_to_linear(mesh.colors[:, :3]), np.clip(mesh.colors[:, 3:4], 0, 1)], axis=1)
+    rgb_linear = srgb_to_linear(np.clip(mesh.colors[:, :3], 0, 1))  # COLOR_0 is linear light
+    color = np.concatenate([rgb_linear, np.clip(mesh.colors[:, 3:4], 0, 1)], axis=1)
     attrs.COLOR_0 = b.accessor(color.astype(np.float32), target=_ARRAY_BUFFER)
     idx, w = _packed_skin(mesh.bone_index, mesh.bone_weight)
     for k in range(idx.shape[1] // 4):  # JOINTS_0/WEIGHTS_0 (and _1 ... for more than 4 influences)
