@@ -65,11 +65,14 @@ class LayeredWarp:
         ``mode="layered"``: one entry per bone, None for a bone no correspondence reaches (the identity).
         ``mode="single"``: one warp shared by every bone.
     mode : {"layered", "single"}
+    base : LayeredWarp or None
+        A coarse single warp applied before the layers (``fit_layers(base_spacing=...)``).
     """
 
     layers: tuple[FFDWarp | None, ...]
     mode: Literal["layered", "single"]
     _packed: PackedLevels = field(repr=False)  # the same levels, packed over bones, for fast evaluation
+    base: LayeredWarp | None = None  # a coarse single warp applied before the layers (see fit_layers)
 
     @property
     def n_bones(self) -> int | None:
@@ -96,6 +99,9 @@ class LayeredWarp:
         p = np.asarray(points, dtype=np.float64)
         if p.ndim != 2 or p.shape[1] != 2:
             raise ValueError(f"points must have shape (V, 2), got {p.shape}")
+        if self.base is not None:
+            q = self.base.apply(p)
+            return (q - p) + LayeredWarp(self.layers, self.mode, self._packed).disparity(q, weights)
         if self.mode == "single":
             return self._packed.apply(p, np.zeros(len(p), np.int64)) - p
         if weights is None:
@@ -184,6 +190,7 @@ def fit_layers(
     max_repeats: int = 4,
     finest_repeats: int = 6,
     tolerance: float = 0.01,
+    base_spacing: float | None = None,
 ) -> LayeredWarp:
     """Fit the multi-layer warp of one example from its correspondences.
 
@@ -210,6 +217,13 @@ def fit_layers(
     finest_spacing, coarsest_spacing, max_repeats, finest_repeats, tolerance
         Passed on to the per-layer fit, see :func:`drawover.stylize.mba.fit_injective_ffd`. With
         ``coarsest_spacing=None`` each layer starts from its own default.
+    base_spacing : float or None
+        Layered mode only: first fit one coarse single warp ``B`` (finest spacing ``base_spacing``) to all
+        the data, then fit each layer to what ``B`` leaves, so ``W_i' = W_i o B``. A layer's own data often
+        lie on one side of its bone (the other side hidden); without a base its warp fades back to the
+        identity across the bone's interior and over hidden parts, where the base carries the smooth part
+        of the drawing's change. Each ``W_i'`` is still one-to-one (a composition of one-to-one maps), and
+        the layers still meet their own correspondences. None: no base (the paper's layers).
 
     Returns
     -------
@@ -241,6 +255,15 @@ def fit_layers(
     _inside_image(s, (width, height), "support point")
     if mode not in ("layered", "single"):
         raise ValueError(f"mode must be 'layered' or 'single', got {mode!r}")
+    base = None
+    if base_spacing is not None and mode == "layered" and len(r):
+        base = fit_layers(r, x, w, size, s if len(s) else None, sw if len(s) else None, mode="single",
+                          finest_spacing=max(float(base_spacing), float(finest_spacing)),
+                          coarsest_spacing=coarsest_spacing, max_repeats=max_repeats, finest_repeats=finest_repeats,
+                          tolerance=tolerance)  # fmt: skip
+        box = np.array([width, height], dtype=np.float64)
+        r = np.clip(base.apply(r), 0.0, box)
+        s = np.clip(base.apply(s), 0.0, box) if len(s) else s
     if not (np.isfinite(finest_spacing) and finest_spacing > 0):
         raise ValueError(f"finest_spacing must be a positive number of pixels, got {finest_spacing}")
 
@@ -273,4 +296,4 @@ def fit_layers(
         max(1, int(max_repeats)), max(1, int(finest_repeats)), float(tolerance),
     )  # fmt: skip
     layers = tuple(_stacks_to_warp(stacks, g) if has_data[g] else None for g in range(n_groups))
-    return LayeredWarp(layers, mode, PackedLevels.from_stacks(stacks, n_groups))
+    return LayeredWarp(layers, mode, PackedLevels.from_stacks(stacks, n_groups), base)

@@ -1,0 +1,226 @@
+"""Ground-truth stylization cases: a known pose offset plus a known image-plane displacement.
+
+A case says exactly what the animator "drew": at the example frame the character takes a known pose
+offset, and every vertex then moves by a known smooth image-space field ``f(p)`` (pixels, evaluated at
+the vertex's projection) lifted onto the image plane. Because the truth is itself one bind-space offset
+carried by the skin, the truth at every frame is LBS of ``v_hat + alpha(t) d_true`` with the edited clip,
+which is what a perfect pipeline reproduces. Correspondences are points of the visible lines of the
+edited pose paired with their true image positions.
+
+Tests, the demo and the quality table all build their cases here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from drawover.geometry.mesh import weld_by_position
+from drawover.io.shot import Anchor, CameraSpec, Example, JointOffset, PoseEdit, Shot
+from drawover.rig.character import Character
+from drawover.rig.clip import Clip
+from drawover.rig.fk import forward_kinematics
+from drawover.rig.skinning import morphed_positions
+from drawover.stylize.assemble import example_weights
+from drawover.stylize.interpret import disparity_to_world
+from drawover.stylize.pipeline import edited_clip, shown_vertices, stylized_vertices
+from drawover.stylize.propagate import bind_space_offsets
+from drawover.view.camera import Camera
+from drawover.view.render import RenderStyle, render_buffers
+
+
+@dataclass(frozen=True, eq=False)
+class GroundTruthCase:
+    """A stylization problem with a known answer.
+
+    Attributes
+    ----------
+    shot : Shot
+        One example with the true pose edit and true correspondences as ``pairs``.
+    camera : Camera
+    edited : Clip
+        The clip with the true pose edit.
+    offsets_true : (1, V, 3) float64
+        The true bind-space offset.
+    alpha : (T, 1) float64
+    pairs_xy_true : (N, 2) float64
+        True drawing positions of the correspondences (same as in the shot).
+    target_xy : (V, 2) float64
+        True image position of every vertex at the example frame.
+    height : float
+        Character height (world units) at the example frame, for relative errors.
+    """
+
+    shot: Shot
+    camera: Camera
+    edited: Clip
+    offsets_true: np.ndarray
+    alpha: np.ndarray
+    pairs_xy_true: np.ndarray
+    target_xy: np.ndarray
+    height: float
+
+
+def bulge_field(centre_xy: np.ndarray, radius_px: float, amplitude_px: float, shear_px: float = 0.0):
+    """A smooth image-space displacement: a radial bulge plus a gentle horizontal shear.
+
+    Returns ``f(p) -> (N, 2)`` pixels for ``p (N, 2)``.
+    """
+    c = np.asarray(centre_xy, dtype=np.float64)
+
+    def f(p: np.ndarray) -> np.ndarray:
+        d = p - c
+        g = np.exp(-np.sum(d * d, axis=1) / (2.0 * radius_px**2))
+        out = amplitude_px * g[:, None] * d / radius_px
+        out[:, 0] += shear_px * g * (d[:, 1] / radius_px)
+        return out
+
+    return f
+
+
+def make_case(
+    character: Character,
+    clip: Clip,
+    camera: Camera,
+    frame: int,
+    before: int,
+    after: int,
+    joints: Mapping[str, tuple[float, float, float]],
+    field=None,
+    pair_spacing_px: float = 6.0,
+    layers: str = "layered",
+    pairs_on: str = "lines",
+    n_anchors: int = 16,
+    shot_path: Path = Path("ground_truth.shot.json"),
+) -> GroundTruthCase:
+    """Build a ground-truth case.
+
+    Parameters
+    ----------
+    character, clip, camera
+    frame, before, after : int
+        Example frame and range (clip frames).
+    joints : mapping of joint name to rotation vector (radians, local frame)
+        The true pose offset.
+    field : callable ``(N, 2) -> (N, 2)`` or None
+        True image-space displacement (pixels) as a function of the image position at the example
+        frame; None gives a 12 px bulge (plus a 6 px shear) over the upper part of the character.
+    pair_spacing_px : float
+        Correspondences are taken along every visible line of the edited pose about this far apart.
+    n_anchors : int
+        Besides the dense pairs, this many line vertices spread over the image become anchors.
+    pairs_on : {"lines", "vertices"}
+        ``"lines"``: points anywhere on the lines (on a coarse mesh their truth, interpolated along a long
+        edge, is not a smooth image field); ``"vertices"``: snapped to the nearer end vertex of each edge.
+    """
+    mesh = character.mesh
+    pose = PoseEdit(joints={n: JointOffset(rotvec=tuple(float(x) for x in v)) for n, v in joints.items()})
+    n_frames = clip.n_frames
+    example = Example(frame=frame, drawing=shot_path.parent / "truth.png", before=before, after=after, pose=pose)
+    shot = Shot(
+        path=shot_path,
+        format="drawover.shot/1",
+        character_path=character.source or Path("character.glb"),
+        clip=clip.name,
+        fps=clip.fps,
+        frames=(0, n_frames - 1),
+        camera=CameraSpec(kind="auto", width=camera.width, height=camera.height),
+        examples=(example,),
+        layers=layers,  # type: ignore[arg-type]
+    )
+    edited = edited_clip(shot, character, clip)
+    G = forward_kinematics(character.skeleton, edited.frames(frame))[0]
+    bind = morphed_positions(mesh, edited.morph_weights[frame : frame + 1])[0]
+    V_te = shown_vertices(character, G, bind)
+    p, _ = camera.project(V_te)
+    if field is None:
+        lo, hi = p.min(0), p.max(0)
+        # like a redrawn head or chest: a bulge in the upper part of the character, fading out before the feet
+        centre = np.array([0.5 * (lo[0] + hi[0]), lo[1] + 0.3 * (hi[1] - lo[1])])
+        field = bulge_field(centre, 0.2 * float(np.max(hi - lo)), 12.0, 6.0)
+    disp = field(p)
+    M = disparity_to_world(camera, V_te, disp)
+    d_true = bind_space_offsets(mesh, G, M)
+    # correspondences: points along every visible line of the edited pose, paired with their truth
+    fr = render_buffers(camera, V_te, mesh.faces, mesh.colors, RenderStyle(lines_only=True),
+                        weld=weld_by_position(mesh.positions))  # fmt: skip
+    seg, t, edge = fr.lines.segments, fr.lines.t, fr.lines.edge
+    length = np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1)
+    n = np.maximum(1, np.round(length / pair_spacing_px)).astype(np.int64)
+    sid = np.repeat(np.arange(len(seg)), n)
+    u = (np.arange(n.sum()) - (np.cumsum(n) - n)[sid] + 0.5) / n[sid]
+    tt = t[sid, 0] + u * (t[sid, 1] - t[sid, 0])
+    a, b = edge[sid, 0], edge[sid, 1]
+    if pairs_on == "vertices":  # only line points that are mesh vertices: their truth is exact
+        tt = np.where(tt < 0.5, 0.0, 1.0)
+    P = (1 - tt)[:, None] * V_te[a] + tt[:, None] * V_te[b]
+    Pm = (1 - tt)[:, None] * (V_te + M)[a] + tt[:, None] * (V_te + M)[b]
+    xy_true = camera.project(Pm)[0]
+    ok = np.all((xy_true >= 1) & (xy_true <= [camera.width - 1, camera.height - 1]), axis=1)
+    ok &= np.all((camera.project(P)[0] >= 1) & (camera.project(P)[0] <= [camera.width - 1, camera.height - 1]), axis=1)
+    if pairs_on == "vertices":
+        vid = np.where(tt == 0.0, a, b)
+        _, first = np.unique(vid, return_index=True)
+        keep = first[ok[first]]
+        pairs = tuple(Anchor(vertex=int(vid[i]), edge=None, t=0.0, xy=(float(xy_true[i, 0]), float(xy_true[i, 1])))
+                      for i in keep)  # fmt: skip
+    else:
+        pairs = tuple(
+            Anchor(
+                vertex=None,
+                edge=(int(a[i]), int(b[i])),
+                t=float(tt[i]),
+                xy=(float(xy_true[i, 0]), float(xy_true[i, 1])),
+            )
+            for i in np.flatnonzero(ok & (a != b))
+        )
+    anchors = _spread_vertex_anchors(camera, fr.lines, V_te, V_te + M, n_anchors)
+    example = Example(frame=frame, drawing=example.drawing, before=before, after=after, pose=pose,
+                      anchors=anchors, pairs=pairs)  # fmt: skip
+    shot = Shot(**{**shot.__dict__, "examples": (example,)})
+    alpha = example_weights(n_frames, [(frame, before, after)])
+    height = float(np.ptp(V_te[:, 1]))
+    return GroundTruthCase(
+        shot=shot,
+        camera=camera,
+        edited=edited,
+        offsets_true=d_true[None],
+        alpha=alpha,
+        pairs_xy_true=np.array([q.xy for q in pairs]).reshape(-1, 2),
+        target_xy=camera.project(V_te + M)[0],
+        height=height,
+    )
+
+
+def _spread_vertex_anchors(camera: Camera, lines, V_te, V_true, n: int) -> tuple[Anchor, ...]:
+    """``n`` visible line vertices far apart in the image (farthest-point order), anchored at their truth."""
+    ends = np.concatenate([lines.t[:, 0], lines.t[:, 1]])
+    edge = np.concatenate([lines.edge, lines.edge])
+    at = (ends < 1e-9) | (ends > 1 - 1e-9)
+    vid = np.unique(np.where(ends < 0.5, edge[:, 0], edge[:, 1])[at])
+    if len(vid) == 0 or n <= 0:
+        return ()
+    xy_now = camera.project(V_te[vid])[0]
+    xy_true = camera.project(V_true[vid])[0]
+    inside = np.all((xy_true >= 1) & (xy_true <= [camera.width - 1, camera.height - 1]), axis=1)
+    vid, xy_now, xy_true = vid[inside], xy_now[inside], xy_true[inside]
+    chosen = [0]
+    d = np.linalg.norm(xy_now - xy_now[0], axis=1)
+    while len(chosen) < min(n, len(vid)):
+        k = int(np.argmax(d))
+        chosen.append(k)
+        d = np.minimum(d, np.linalg.norm(xy_now - xy_now[k], axis=1))
+    return tuple(Anchor(vertex=int(vid[k]), edge=None, t=0.0, xy=(float(xy_true[k, 0]), float(xy_true[k, 1])))
+                 for k in chosen)  # fmt: skip
+
+
+def truth_vertices(character: Character, case: GroundTruthCase, frames: np.ndarray) -> np.ndarray:
+    """The true stylized vertices at clip ``frames``. ``(T',) -> (T', V, 3)``."""
+    from drawover.stylize.pipeline import StylizeResult
+
+    fake = StylizeResult(case.edited, case.edited, case.camera, case.offsets_true, case.alpha,
+                         np.arange(case.edited.n_frames), ())  # fmt: skip
+    return stylized_vertices(character, fake, frames)

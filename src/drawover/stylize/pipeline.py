@@ -1,0 +1,349 @@
+"""The stylization pipeline: wires stages 1 and 3–6 (DESIGN §1) for one shot.
+
+Every stage is a pure function in its own module; this module only gathers their inputs, runs them in
+order and keeps timings. Correspondences are the shot's anchors and pairs (a mesh vertex or a point on a
+mesh edge, paired with a drawing position).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drawover.errors import BadShotError
+from drawover.geometry.mesh import weld_by_position
+from drawover.io.shot import Anchor, Example, Shot
+from drawover.rig.character import Character
+from drawover.rig.clip import Clip
+from drawover.rig.fk import forward_kinematics
+from drawover.rig.skinning import blended_matrices, morphed_positions, skinning_matrices
+from drawover.stylize.assemble import example_weights, stylized_bind_positions
+from drawover.stylize.interpret import disparity_to_world
+from drawover.stylize.layered_warp import fit_layers
+from drawover.stylize.motion_edit import MotionEdit, apply_motion_edits, pose_offset
+from drawover.stylize.propagate import bind_space_offsets
+from drawover.view.camera import Camera
+from drawover.view.lines import line_topology
+from drawover.view.render import RenderStyle, render_buffers
+
+
+@dataclass(frozen=True)
+class StylizeOptions:
+    """Knobs of the pipeline that a shot file does not carry.
+
+    Attributes
+    ----------
+    support_radius_px : float or None
+        A visible line point farther than this from every correspondence becomes a zero-disparity
+        support point of its bones' layers. None: 6 % of the image diagonal (48 px at 640x480).
+    support_spacing_px : float
+        Support points are thinned to about one per this many pixels of line.
+    overlap_iterations : int
+        Passes over the examples when their ranges overlap (each example is refitted against what the
+        others show at its frame).
+    finest_spacing_px : float
+        Finest lattice spacing of the warp layers.
+    coarsest_spacing_px : float or None
+        First (coarsest) lattice spacing of every layer. None: 10 % of the image diagonal (64 px at
+        640x480). A layer's own data often cover only one side of its bone (the other side hidden), so it
+        starts coarse enough for its smooth part to reach across the bone's interior.
+    base_spacing_px : float or None
+        Finest spacing of the coarse single warp fitted before the layers
+        (:func:`~drawover.stylize.layered_warp.fit_layers`, ``base_spacing``). None: 5 % of the image
+        diagonal (32 px at 640x480); 0: no base, the paper's plain layers.
+    """
+
+    support_radius_px: float | None = None
+    support_spacing_px: float = 6.0
+    overlap_iterations: int = 3
+    finest_spacing_px: float = 4.0
+    coarsest_spacing_px: float | None = None
+    base_spacing_px: float | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class ExampleReport:
+    """Diagnostics of one example at its own frame."""
+
+    frame: int
+    anchors: int
+    pairs: int
+    support_points: int
+    residual_px_mean: float
+    residual_px_max: float
+    foldovers: int
+    residual_before_px_mean: float
+
+    def as_dict(self) -> dict:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+@dataclass(frozen=True, eq=False)
+class StylizeResult:
+    """Everything the pipeline produced.
+
+    Attributes
+    ----------
+    clip : Clip
+        The edited clip (all frames of the source clip at the shot's fps).
+    original : Clip
+        The unedited clip.
+    camera : Camera
+    offsets : (K, V, 3) float64
+        Bind-space offset of each example: one morph target each.
+    alpha : (T, K) float64
+        Weight of each example at every clip frame.
+    frames : (T',) int64
+        The shot's frames.
+    reports : tuple of ExampleReport
+    timings : dict of str to float
+        Seconds per stage.
+    """
+
+    clip: Clip
+    original: Clip
+    camera: Camera
+    offsets: np.ndarray
+    alpha: np.ndarray
+    frames: np.ndarray
+    reports: tuple[ExampleReport, ...]
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+def edited_clip(shot: Shot, character: Character, clip: Clip) -> Clip:
+    """Stage 1 for a shot: the clip with every example's pose edit eased in and out."""
+    edits = []
+    for k, ex in enumerate(shot.examples):
+        if ex.pose == "auto":
+            raise BadShotError(f"{shot.path}: examples[{k}].pose = 'auto': automatic pose fitting is not available yet")
+        off = pose_offset(
+            character.skeleton, clip, ex.frame, ex.pose.joints, ex.pose.root_offset, f"examples[{k}].pose"
+        )
+        if not off.is_zero():
+            edits.append(MotionEdit(ex.frame, ex.before, ex.after, off))
+    return apply_motion_edits(clip, edits)
+
+
+def shown_vertices(character: Character, T_world_node: np.ndarray, bind: np.ndarray) -> np.ndarray:
+    """LBS of explicit bind positions at one pose. ``(J, 4, 4), (V, 3) -> (V, 3)``."""
+    S = blended_matrices(character.mesh, skinning_matrices(character.mesh, T_world_node[None]))[0]
+    return np.einsum("vij,vj->vi", S[..., :3], bind) + S[..., 3]
+
+
+def mesh_points(points: Sequence[Anchor], values: np.ndarray) -> np.ndarray:
+    """Interpolate per-vertex ``values (V, C)`` at anchors (a vertex, or ``t`` along an edge). ``-> (N, C)``."""
+    if not points:
+        return np.zeros((0,) + values.shape[1:])
+    a = np.array([p.vertex if p.vertex is not None else p.edge[0] for p in points], dtype=np.int64)
+    b = np.array([p.vertex if p.vertex is not None else p.edge[1] for p in points], dtype=np.int64)
+    t = np.array([0.0 if p.vertex is not None else p.t for p in points])
+    return (1.0 - t)[:, None] * values[a] + t[:, None] * values[b]
+
+
+def support_points(
+    camera: Camera,
+    character: Character,
+    V_te: np.ndarray,
+    weights: np.ndarray,
+    covered_xy: np.ndarray,
+    radius_px: float,
+    spacing_px: float,
+    weld: np.ndarray,
+    topology,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-disparity support: visible line points at te that no correspondence covers.
+
+    Returns their image positions ``(S, 2)`` and dense skin weights ``(S, B)``.
+    """
+    fr = render_buffers(camera, V_te, character.mesh.faces, character.mesh.colors, RenderStyle(lines_only=True),
+                        weld=weld, topology=topology)  # fmt: skip
+    lines = fr.lines
+    if len(lines) == 0:
+        return np.zeros((0, 2)), np.zeros((0, weights.shape[1]))
+    seg = lines.segments
+    length = np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1)
+    # sample every segment every ~spacing px (at least its midpoint), as fractions u along the segment
+    n = np.maximum(1, np.ceil(length / spacing_px)).astype(np.int64)
+    sid = np.repeat(np.arange(len(seg)), n)
+    first = np.cumsum(n) - n
+    u = (np.arange(n.sum()) - first[sid] + 0.5) / n[sid]
+    xy = seg[sid, 0] + u[:, None] * (seg[sid, 1] - seg[sid, 0])
+    tt = lines.t[sid, 0] + u * (lines.t[sid, 1] - lines.t[sid, 0])  # linear along the projected edge
+    a, b = lines.edge[sid, 0], lines.edge[sid, 1]
+    w = (1.0 - tt)[:, None] * weights[a] + tt[:, None] * weights[b]
+    H, W = camera.height, camera.width
+    keep = (xy[:, 0] >= 0) & (xy[:, 0] <= W) & (xy[:, 1] >= 0) & (xy[:, 1] <= H)
+    if len(covered_xy):
+        from scipy.spatial import cKDTree
+
+        dist, _ = cKDTree(covered_xy).query(xy)
+        keep &= dist > radius_px
+    xy, w = xy[keep], w[keep]
+    # thin to one point per spacing-sized cell so long lines do not outvote the drawing
+    cell = np.floor(xy / spacing_px).astype(np.int64)
+    _, first_in_cell = np.unique(cell[:, 0] * 1_000_003 + cell[:, 1], return_index=True)
+    return xy[first_in_cell], w[first_in_cell]
+
+
+def count_foldovers(xy_before: np.ndarray, xy_after: np.ndarray, faces: np.ndarray) -> int:
+    """Front-facing triangles whose 2D orientation flips. ``(V, 2), (V, 2), (F, 3) -> int``.
+
+    In y-down image coordinates a counter-clockwise (front) triangle has negative signed area.
+    """
+
+    def area(xy: np.ndarray) -> np.ndarray:
+        p0, p1, p2 = xy[faces[:, 0]], xy[faces[:, 1]], xy[faces[:, 2]]
+        e1, e2 = p1 - p0, p2 - p0
+        return e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+
+    a0, a1 = area(xy_before), area(xy_after)
+    front = a0 < -1e-6
+    return int(np.count_nonzero(front & (a1 > 0)))
+
+
+def stylize(
+    shot: Shot,
+    character: Character,
+    clip: Clip,
+    camera: Camera,
+    options: StylizeOptions = StylizeOptions(),  # noqa: B008 - frozen
+    progress: Callable[[str], None] | None = None,
+) -> StylizeResult:
+    """Run stages 1 and 3–6 on a validated shot.
+
+    Parameters
+    ----------
+    shot, character, clip : from :func:`drawover.io.shot.open_shot` (``clip`` at the shot's fps).
+    camera : Camera
+        From :func:`drawover.io.shot.resolve_camera`.
+    options : StylizeOptions
+    progress : callable, optional
+        Called with a short label as each step starts.
+
+    Returns
+    -------
+    StylizeResult
+    """
+    say = progress or (lambda _label: None)
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    say("motion edit")
+    edited = edited_clip(shot, character, clip)
+    timings["motion_edit"] = time.perf_counter() - t0
+
+    mesh = character.mesh
+    examples: tuple[Example, ...] = shot.examples
+    K = len(examples)
+    alpha = example_weights(edited.n_frames, [(e.frame, e.before, e.after) for e in examples])
+    offsets = np.zeros((K, mesh.n_vertices, 3))
+    weights = mesh.dense_weights()
+    size = (camera.width, camera.height)
+    diag = float(np.hypot(*size))
+    radius = options.support_radius_px if options.support_radius_px is not None else 0.06 * diag
+    coarsest = options.coarsest_spacing_px if options.coarsest_spacing_px is not None else 0.1 * diag
+    base = options.base_spacing_px if options.base_spacing_px is not None else 0.05 * diag
+    weld = weld_by_position(mesh.positions)
+    topology = None
+    te_frames = np.array([e.frame for e in examples], dtype=np.int64)
+    G_te = forward_kinematics(character.skeleton, edited.frames(te_frames)) if K else np.zeros((0,))
+    base_bind = morphed_positions(mesh, edited.morph_weights[te_frames]) if K else np.zeros((0,))
+    # examples whose range covers another's frame must be solved against each other
+    overlapping = K > 1 and np.any((alpha[te_frames] > 0).sum(axis=1) > 1)
+    passes = options.overlap_iterations if overlapping else 1
+    timings.update(correspond=0.0, warp=0.0, interpret_propagate=0.0)
+    reports: list[ExampleReport] = [None] * K  # type: ignore[list-item]
+    for it in range(passes):
+        for k, ex in enumerate(examples):
+            say(f"example {k + 1}/{K} (frame {ex.frame})" + (f", pass {it + 1}/{passes}" if passes > 1 else ""))
+            t1 = time.perf_counter()
+            others = alpha[ex.frame].copy()
+            others[k] = 0.0
+            bind = base_bind[k] + np.einsum("k,kvc->vc", others, offsets)
+            V_te = shown_vertices(character, G_te[k], bind)
+            p, depth = camera.project(V_te)
+            anchors = list(ex.anchors) if ex.anchors != "auto" else []
+            corr = anchors + list(ex.pairs)
+            if ex.anchors == "auto":
+                raise BadShotError(
+                    f"{shot.path}: examples[{k}].anchors = 'auto': automatic correspondence is not available yet"
+                )
+            r = camera.project(mesh_points(corr, V_te))[0]
+            x = np.array([c.xy for c in corr], dtype=np.float64).reshape(-1, 2)
+            cw = mesh_points(corr, weights)
+            if topology is None:
+                topology = line_topology(V_te, mesh.faces, weld)
+            s_xy, s_w = support_points(camera, character, V_te, weights, np.concatenate([r, x]), radius,
+                                       options.support_spacing_px, weld, topology)  # fmt: skip
+            t2 = time.perf_counter()
+            timings["correspond"] += t2 - t1
+            if len(corr):
+                warp = fit_layers(r, x, cw, size, s_xy, s_w, mode=shot.layers,
+                                  finest_spacing=options.finest_spacing_px,
+                                  coarsest_spacing=coarsest, base_spacing=base or None)  # fmt: skip
+                disp = warp.disparity(p, weights)
+                disp[depth <= 0] = 0.0
+            else:
+                disp = np.zeros_like(p)
+            t3 = time.perf_counter()
+            timings["warp"] += t3 - t2
+            M = disparity_to_world(camera, V_te, disp)
+            offsets[k] = bind_space_offsets(mesh, G_te[k], M)
+            timings["interpret_propagate"] += time.perf_counter() - t3
+            xy_after = camera.project(V_te + M)[0]
+            r_after = camera.project(mesh_points(corr, V_te + M))[0]
+            res = np.linalg.norm(r_after - x, axis=1) if len(corr) else np.zeros(0)
+            res0 = np.linalg.norm(r - x, axis=1) if len(corr) else np.zeros(0)
+            reports[k] = ExampleReport(
+                frame=int(ex.frame),
+                anchors=len(anchors),
+                pairs=len(ex.pairs),
+                support_points=int(len(s_xy)),
+                residual_px_mean=float(res.mean()) if len(res) else 0.0,
+                residual_px_max=float(res.max()) if len(res) else 0.0,
+                foldovers=count_foldovers(p, xy_after, mesh.faces),
+                residual_before_px_mean=float(res0.mean()) if len(res0) else 0.0,
+            )
+    if overlapping:  # report what each example frame finally shows, with every example applied
+        reports = [_final_report(character, camera, G_te[k], base_bind[k], offsets, alpha[ex.frame], ex, rep)
+                   for k, (ex, rep) in enumerate(zip(examples, reports, strict=True))]  # fmt: skip
+    timings["total"] = time.perf_counter() - t0
+    return StylizeResult(
+        clip=edited,
+        original=clip,
+        camera=camera,
+        offsets=offsets,
+        alpha=alpha,
+        frames=shot.frame_indices,
+        reports=tuple(reports),
+        timings=timings,
+    )
+
+
+def _final_report(character, camera, G, base, offsets, alpha_te, ex: Example, rep: ExampleReport) -> ExampleReport:
+    corr = (list(ex.anchors) if ex.anchors != "auto" else []) + list(ex.pairs)
+    if not corr:
+        return rep
+    V = shown_vertices(character, G, base + np.einsum("k,kvc->vc", alpha_te, offsets))
+    x = np.array([c.xy for c in corr], dtype=np.float64)
+    res = np.linalg.norm(camera.project(mesh_points(corr, V))[0] - x, axis=1)
+    return ExampleReport(rep.frame, rep.anchors, rep.pairs, rep.support_points, float(res.mean()), float(res.max()),
+                         rep.foldovers, rep.residual_before_px_mean)  # fmt: skip
+
+
+def stylized_vertices(character: Character, result: StylizeResult, frames: np.ndarray) -> np.ndarray:
+    """World vertices of the stylized animation at clip ``frames``. ``(T',) -> (T', V, 3)``.
+
+    Linear blend skinning of ``v_hat + morphs + sum_k alpha_k(t) d_k`` with the edited clip — exactly
+    what the exported glTF shows.
+    """
+    frames = np.asarray(frames, dtype=np.int64)
+    sub = result.clip.frames(frames)
+    G = forward_kinematics(character.skeleton, sub)
+    mesh = character.mesh
+    bind = stylized_bind_positions(np.zeros_like(mesh.positions), result.offsets, result.alpha[frames])
+    bind = bind + morphed_positions(mesh, sub.morph_weights)
+    S = blended_matrices(mesh, skinning_matrices(mesh, G))
+    return np.einsum("tvij,tvj->tvi", S[..., :3], bind) + S[..., 3]
