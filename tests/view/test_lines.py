@@ -18,22 +18,6 @@ from drawover.view.lines import (
 from drawover.view.raster import rasterize
 
 
-def uv_sphere(n_lat: int = 48, n_lon: int = 96, radius: float = 1.0, center=(0.0, 0.0, 0.0)):
-    th, ph = np.meshgrid(
-        np.linspace(0, np.pi, n_lat + 1), np.linspace(0, 2 * np.pi, n_lon, endpoint=False), indexing="ij"
-    )
-    v = np.stack([np.sin(th) * np.cos(ph), np.cos(th), -np.sin(th) * np.sin(ph)], -1).reshape(-1, 3)
-    i, j = np.meshgrid(np.arange(n_lat), np.arange(n_lon), indexing="ij")
-    a, b = i * n_lon + j, i * n_lon + (j + 1) % n_lon
-    c, d = (i + 1) * n_lon + (j + 1) % n_lon, (i + 1) * n_lon + j
-    f = np.concatenate([np.stack([a, d, c], -1).reshape(-1, 3), np.stack([a, c, b], -1).reshape(-1, 3)])
-    return radius * v + np.asarray(center), f
-
-
-def unweld(v, f):
-    return v[f.reshape(-1)], np.arange(f.size).reshape(-1, 3)
-
-
 def camera_on_z(W=320, H=240, dist=5.0, yfov=40.0):
     T = np.eye(4)
     T[2, 3] = dist
@@ -56,9 +40,9 @@ def sample_segments(segments, step=0.5):
     return segments[seg, 0] + u[:, None] * (segments[seg, 1] - segments[seg, 0])
 
 
-def test_sphere_silhouette_is_the_analytic_circle():
+def test_sphere_silhouette_is_the_analytic_circle(uv_sphere):
     cam = camera_on_z()
-    v, f = uv_sphere()
+    v, f = uv_sphere(48, 96)
     rb = rasterize(cam, v, f)
     lines = extract_lines(cam, v, f, rb)
     assert len(lines) > 50
@@ -79,11 +63,11 @@ def test_sphere_silhouette_is_the_analytic_circle():
     assert np.abs(rr - rho).max() < 2.0  # half width 1 px + under a pixel of error
 
 
-def test_occluded_silhouette_is_not_drawn():
+def test_occluded_silhouette_is_not_drawn(uv_sphere):
     cam = camera_on_z(dist=6.0)
     front_c, back_c = np.array([0.45, 0.1, 1.0]), np.array([-0.5, 0.0, -1.5])
-    va, fa = uv_sphere(radius=0.8, center=front_c)
-    vb, fb = uv_sphere(radius=1.4, center=back_c)
+    va, fa = uv_sphere(48, 96, radius=0.8, center=front_c)
+    vb, fb = uv_sphere(48, 96, radius=1.4, center=back_c)
     v, f = np.concatenate([va, vb]), np.concatenate([fa, fb + len(va)])
     rb = rasterize(cam, v, f)
     lines = extract_lines(cam, v, f, rb)
@@ -125,7 +109,7 @@ def test_occluded_silhouette_is_not_drawn():
     assert (cov[np.floor(xy[:, 1]).astype(int), np.floor(xy[:, 0]).astype(int)] > 0.5).mean() > 0.98
 
 
-def test_unwelded_mesh_has_no_boundaries_and_same_outline():
+def test_unwelded_mesh_has_no_boundaries_and_same_outline(uv_sphere, unweld):
     cam = camera_on_z()
     v, f = uv_sphere(24, 48)
     vu, fu = unweld(v, f)
@@ -162,7 +146,7 @@ def test_cube_creases_and_open_boundary():
     assert np.sum(l2.kind == BOUNDARY) >= 4
 
 
-def test_topology_is_reusable_and_width_scales():
+def test_topology_is_reusable_and_width_scales(uv_sphere):
     v, f = uv_sphere(8, 16)
     topo = line_topology(v, f)
     assert topo.edges.shape == (len(topo.faces_of_edge), 2) and np.all(topo.faces_of_edge >= 0)
@@ -177,13 +161,48 @@ def test_strokes_have_round_caps_and_constant_width():
     np.testing.assert_allclose(cov[:, 20], cov[:, 40])
 
 
-def test_fast_edge_faces_matches_geometry_mesh():
-    from drawover.geometry.mesh import edge_faces
-    from drawover.view.lines import _edge_faces
+def bumpy_sphere(amp: float, k: int, n_lon: int):
+    """A unit sphere with its poles on the z axis and bumps ``amp sin(k theta) sin(k phi)`` in a band of
+    latitudes around the outline seen from +z at distance 5 (rings are dense there, coarse elsewhere)."""
+    theta = np.unique(
+        np.concatenate([np.linspace(0, 1.0, 24), np.linspace(1.0, 1.75, 160), np.linspace(1.75, np.pi, 30)])
+    )
+    phi = np.linspace(0, 2 * np.pi, n_lon, endpoint=False)
+    th, ph = np.meshgrid(theta, phi, indexing="ij")
+    window = np.exp(-(((th - 1.37) / 0.2) ** 2))
+    r = 1.0 + amp * window * np.sin(k * th) * np.sin(k * ph)
+    v = (r[..., None] * np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1)).reshape(-1, 3)
+    n_lat = len(theta) - 1
+    i, j = np.meshgrid(np.arange(n_lat), np.arange(n_lon), indexing="ij")
+    a, b = i * n_lon + j, i * n_lon + (j + 1) % n_lon
+    c, d = (i + 1) * n_lon + (j + 1) % n_lon, (i + 1) * n_lon + j
+    f = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
+    return v, f
 
-    v, f = uv_sphere(6, 10)
-    f = np.concatenate([f[:-3], f[:2]])  # holes (boundaries) and duplicated faces (non-manifold edges)
-    e0, fe0 = edge_faces(f)
-    e1, fe1 = _edge_faces(f, len(v))
-    np.testing.assert_array_equal(e0, e1)
-    np.testing.assert_array_equal(fe0, fe1)
+
+def test_short_inner_silhouette_loops_are_dropped_outline_kept():
+    cam = camera_on_z(640, 480)
+    amp = 0.004  # the outline moves by at most amp * fx / sqrt(D^2 - 1): about half a pixel
+    v, f = bumpy_sphere(amp, 160, 1280)
+    rb = rasterize(cam, v, f)
+    rho = cam.fx * 1.0 / np.sqrt(5.0**2 - 1.0)  # the analytic outline of the unit sphere
+    all_lines = extract_lines(cam, v, f, rb)
+    p_all = sample_segments(all_lines.segments[all_lines.kind == SILHOUETTE])
+    depth_in = rho - np.linalg.norm(p_all - [cam.cx, cam.cy], axis=1)
+    assert (depth_in > 2.2).sum() > 20  # the bumps make little silhouette loops inside the disc
+    lines = extract_lines(cam, v, f, rb, min_silhouette_px=20.0)
+    assert np.all(lines.kind == SILHOUETTE) and len(all_lines) - len(lines) > 1000
+    p = sample_segments(lines.segments)
+    r = np.linalg.norm(p - [cam.cx, cam.cy], axis=1)
+    assert np.all(r > rho - 2.0) and np.all(r < rho + 1.0)  # no loop deeper inside is left
+    # the outline is complete: every point of the analytic circle has a kept line within 1 px
+    ang = np.linspace(0, 2 * np.pi, 3000, endpoint=False)
+    q = np.stack([cam.cx + rho * np.cos(ang), cam.cy + rho * np.sin(ang)], 1)
+    from scipy.spatial import cKDTree
+
+    dist, _ = cKDTree(p).query(q)
+    assert dist.max() < 1.0, dist.max()
+    # a long inner contour is not short: without bumps nothing is dropped
+    vs, fs = bumpy_sphere(0.0, 120, 240)
+    rs = rasterize(cam, vs, fs)
+    assert len(extract_lines(cam, vs, fs, rs, min_silhouette_px=20.0)) == len(extract_lines(cam, vs, fs, rs))

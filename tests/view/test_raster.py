@@ -48,60 +48,6 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
     return float((a & b).sum() / max((a | b).sum(), 1))
 
 
-def uv_sphere(n_lat: int = 32, n_lon: int = 64, radius: float = 1.0, center=(0.0, 0.0, 0.0)):
-    th, ph = np.meshgrid(
-        np.linspace(0, np.pi, n_lat + 1), np.linspace(0, 2 * np.pi, n_lon, endpoint=False), indexing="ij"
-    )
-    v = np.stack([np.sin(th) * np.cos(ph), np.cos(th), -np.sin(th) * np.sin(ph)], -1).reshape(-1, 3)
-    i, j = np.meshgrid(np.arange(n_lat), np.arange(n_lon), indexing="ij")
-    a, b = i * n_lon + j, i * n_lon + (j + 1) % n_lon
-    c, d = (i + 1) * n_lon + (j + 1) % n_lon, (i + 1) * n_lon + j
-    f = np.concatenate([np.stack([a, d, c], -1).reshape(-1, 3), np.stack([a, c, b], -1).reshape(-1, 3)])
-    return radius * v + np.asarray(center), f
-
-
-def torus(R: float = 1.0, r: float = 0.4, nu: int = 72, nv: int = 36):
-    u, w = np.meshgrid(
-        np.linspace(0, 2 * np.pi, nu, endpoint=False), np.linspace(0, 2 * np.pi, nv, endpoint=False), indexing="ij"
-    )
-    v = np.stack([(R + r * np.cos(w)) * np.cos(u), r * np.sin(w), (R + r * np.cos(w)) * np.sin(u)], -1).reshape(-1, 3)
-    i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
-    a, b = i * nv + j, ((i + 1) % nu) * nv + j
-    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
-    f = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
-    return v, f
-
-
-def load_glb_positions(path) -> tuple[np.ndarray, np.ndarray]:
-    """Bind positions and triangles of every primitive, read with pygltflib and numpy only."""
-    pygltflib = pytest.importorskip("pygltflib")
-    g = pygltflib.GLTF2().load(str(path))
-    blob = g.binary_blob()
-    dtypes = {5126: np.float32, 5125: np.uint32, 5123: np.uint16, 5121: np.uint8}
-    sizes = {"SCALAR": 1, "VEC3": 3}
-
-    def read(i):
-        a = g.accessors[i]
-        bv = g.bufferViews[a.bufferView]
-        dt = np.dtype(dtypes[a.componentType])
-        n = sizes[a.type]
-        stride = bv.byteStride or dt.itemsize * n
-        start = (bv.byteOffset or 0) + (a.byteOffset or 0)
-        raw = np.frombuffer(blob, np.uint8, count=stride * (a.count - 1) + dt.itemsize * n, offset=start)
-        rows = np.lib.stride_tricks.as_strided(raw, shape=(a.count, dt.itemsize * n), strides=(stride, 1))
-        return np.ascontiguousarray(rows).view(dt).reshape(a.count, n)
-
-    verts, tris, off = [], [], 0
-    for m in g.meshes:
-        for p in m.primitives:
-            pos = read(p.attributes.POSITION).astype(np.float64)
-            idx = read(p.indices).reshape(-1, 3).astype(np.int64)
-            verts.append(pos)
-            tris.append(idx + off)
-            off += len(pos)
-    return np.concatenate(verts), np.concatenate(tris)
-
-
 # ---------------------------------------------------------------- (1) coverage vs independent mask
 def _check_mask(cam: Camera, v: np.ndarray, f: np.ndarray, min_iou: float = 0.995) -> None:
     rb = rasterize(cam, v, f)
@@ -115,9 +61,8 @@ def _check_mask(cam: Camera, v: np.ndarray, f: np.ndarray, min_iou: float = 0.99
     assert (rb.coverage ^ ref).sum() <= 0.002 * ref.sum() + 5
 
 
-def test_cesium_man_mask_matches_point_in_triangle(assets):
-    v, f = load_glb_positions(assets / "CesiumMan" / "CesiumMan.glb")
-    v = v @ np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]]).T  # Z-up in the file -> Y-up
+def test_cesium_man_mask_matches_point_in_triangle(cesium_man):
+    v, f = cesium_man
     c = 0.5 * (v.min(0) + v.max(0))
     _check_mask(look_at_camera(c + [2.4, 0.3, 1.0], c, width=320, height=240), v, f)
     cam = orthographic(look_at(c + [0.0, 0.2, 3.0], c, [0, 1, 0]), 200, 240, ymag=0.85)
@@ -125,7 +70,7 @@ def test_cesium_man_mask_matches_point_in_triangle(assets):
 
 
 @pytest.mark.parametrize("shape", ["sphere", "torus"])
-def test_procedural_mask_matches_point_in_triangle(shape):
+def test_procedural_mask_matches_point_in_triangle(shape, uv_sphere, torus):
     v, f = uv_sphere() if shape == "sphere" else torus()
     _check_mask(look_at_camera([0.7, 1.2, 3.5], [0, 0, 0], width=320, height=240), v, f)
 

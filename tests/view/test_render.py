@@ -4,7 +4,6 @@ background; unwelded meshes shade like welded ones."""
 from __future__ import annotations
 
 import numpy as np
-import pytest
 from PIL import Image
 
 from drawover.geometry.mesh import weld_by_position
@@ -12,23 +11,11 @@ from drawover.view.camera import look_at_camera
 from drawover.view.lines import line_topology
 from drawover.view.render import RenderStyle, render_buffers, render_frame
 
-
-def uv_sphere(n_lat: int = 32, n_lon: int = 64):
-    th, ph = np.meshgrid(
-        np.linspace(0, np.pi, n_lat + 1), np.linspace(0, 2 * np.pi, n_lon, endpoint=False), indexing="ij"
-    )
-    v = np.stack([np.sin(th) * np.cos(ph), np.cos(th), -np.sin(th) * np.sin(ph)], -1).reshape(-1, 3)
-    i, j = np.meshgrid(np.arange(n_lat), np.arange(n_lon), indexing="ij")
-    a, b = i * n_lon + j, i * n_lon + (j + 1) % n_lon
-    c, d = (i + 1) * n_lon + (j + 1) % n_lon, (i + 1) * n_lon + j
-    return v, np.concatenate([np.stack([a, d, c], -1).reshape(-1, 3), np.stack([a, c, b], -1).reshape(-1, 3)])
-
-
 CAM = look_at_camera([0.5, 0.6, 3.5], [0, 0, 0], width=200, height=150)
 ORANGE = (0.9, 0.6, 0.4, 1.0)
 
 
-def test_lines_only_is_opaque_white_with_black_strokes():
+def test_lines_only_is_opaque_white_with_black_strokes(uv_sphere):
     v, f = uv_sphere()
     r = render_buffers(CAM, v, f, ORANGE, RenderStyle(lines_only=True, line_width_px=2.0))
     img = r.image
@@ -39,7 +26,7 @@ def test_lines_only_is_opaque_white_with_black_strokes():
     assert img[..., 0].min() == 0 and (img[..., 0] == 0).sum() > 100  # solid black stroke cores
 
 
-def test_full_render_has_transparent_background_and_opaque_body():
+def test_full_render_has_transparent_background_and_opaque_body(uv_sphere):
     v, f = uv_sphere()
     r = render_buffers(CAM, v, f, ORANGE)
     img = r.image
@@ -56,9 +43,9 @@ def test_full_render_has_transparent_background_and_opaque_body():
     np.testing.assert_array_equal(with_bg[bg][:, :3], np.tile(np.round(np.array([0.2, 0.4, 0.6]) * 255), (bg.sum(), 1)))
 
 
-def test_unwelded_mesh_shades_and_lines_like_welded():
+def test_unwelded_mesh_shades_and_lines_like_welded(uv_sphere, unweld):
     v, f = uv_sphere()
-    vu, fu = v[f.reshape(-1)], np.arange(f.size).reshape(-1, 3)
+    vu, fu = unweld(v, f)
     a = render_frame(CAM, v, f, ORANGE).astype(int)
     b = render_frame(CAM, vu, fu, ORANGE).astype(int)
     assert np.mean(np.abs(a - b)) < 0.5
@@ -68,24 +55,8 @@ def test_unwelded_mesh_shades_and_lines_like_welded():
     np.testing.assert_array_equal(b, c)
 
 
-def test_cesium_man_renders(assets, out_dir):
-    pygltflib = pytest.importorskip("pygltflib")
-    g = pygltflib.GLTF2().load(str(assets / "CesiumMan" / "CesiumMan.glb"))
-    blob = g.binary_blob()
-    prim = g.meshes[0].primitives[0]
-
-    def read(i, n, dt):
-        a = g.accessors[i]
-        bv = g.bufferViews[a.bufferView]
-        start = (bv.byteOffset or 0) + (a.byteOffset or 0)
-        return np.frombuffer(blob, dt, count=a.count * n, offset=start).reshape(a.count, n)
-
-    v = (
-        read(prim.attributes.POSITION, 3, np.float32).astype(np.float64)
-        @ np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]]).T
-    )
-    f = read(prim.indices, 1, np.uint16 if g.accessors[prim.indices].componentType == 5123 else np.uint32)
-    f = f.reshape(-1, 3).astype(np.int64)
+def test_cesium_man_renders(cesium_man, out_dir):
+    v, f = cesium_man
     c = 0.5 * (v.min(0) + v.max(0))
     cam = look_at_camera(c + [2.6, 0.2, 0.9], c, width=320, height=240)
     r = render_buffers(cam, v, f, ORANGE)

@@ -73,42 +73,57 @@ def weld_by_position(vertices: np.ndarray, tolerance: float = 1e-6) -> np.ndarra
     return rank[inverse]
 
 
-def unique_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _side_keys(faces: np.ndarray, n_vertices: int | None) -> tuple[np.ndarray, np.ndarray, int]:
+    """Face sides ``(3F, 2)`` sorted within each row and a 1-D integer key per side; ``n`` is the key base."""
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    sides = np.stack([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]], axis=1).reshape(-1, 2)
+    sides = np.sort(sides, axis=1)
+    n = int(f.max(initial=-1)) + 1 if n_vertices is None else max(int(n_vertices), int(f.max(initial=-1)) + 1)
+    return sides, sides[:, 0] * np.int64(max(n, 1)) + sides[:, 1], max(n, 1)
+
+
+def unique_edges(faces: np.ndarray, n_vertices: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Undirected edges of a triangle mesh and the edge of each face side.
+
+    ``n_vertices`` (default: the largest index + 1) is only the base of the 1-D edge keys, sorted with
+    one ``argsort`` (an order of magnitude faster than ``np.unique(axis=0)`` on pairs).
 
     Returns
     -------
     edges : (E, 2) int64
-        Sorted vertex pairs ``(a < b)``.
+        Sorted vertex pairs ``(a < b)``, in lexicographic order.
     face_edge : (F, 3) int64
         Edge index of each face's sides ``(v0 v1), (v1 v2), (v2 v0)``.
     """
-    f = np.asarray(faces, dtype=np.int64)
-    sides = np.stack([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]], axis=1).reshape(-1, 2)
-    sides = np.sort(sides, axis=1)
-    edges, inverse = np.unique(sides, axis=0, return_inverse=True)
-    return edges, inverse.reshape(-1, 3)
+    sides, key, n = _side_keys(faces, n_vertices)
+    if n >= 2**31:  # keys would overflow int64: pairs the slow way
+        edges, inverse = np.unique(sides, axis=0, return_inverse=True)
+        return edges, inverse.reshape(-1, 3)
+    uniq, inverse = np.unique(key, return_inverse=True)
+    return np.stack([uniq // n, uniq % n], axis=1), inverse.reshape(-1, 3)
 
 
-def edge_faces(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def edge_faces(faces: np.ndarray, n_vertices: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Edges with the (up to two) faces on each side.
+
+    ``n_vertices`` as for :func:`unique_edges`.
 
     Returns
     -------
     edges : (E, 2) int64
+        As :func:`unique_edges`.
     faces_of_edge : (E, 2) int64
         The first two faces using each edge; ``-1`` where an edge has only one (a boundary).
         Non-manifold edges (three or more faces) keep their first two.
     """
-    edges, face_edge = unique_edges(faces)
+    edges, face_edge = unique_edges(faces, n_vertices)
     flat = face_edge.ravel()
-    face_ids = np.repeat(np.arange(len(faces)), 3)
     order = np.argsort(flat, kind="stable")
-    e_sorted, f_sorted = flat[order], face_ids[order]
-    start = np.searchsorted(e_sorted, np.arange(len(edges)))
+    start = np.searchsorted(flat[order], np.arange(len(edges)))
     count = np.bincount(flat, minlength=len(edges))
+    face_of_side = order // 3
     out = np.full((len(edges), 2), -1, dtype=np.int64)
-    out[:, 0] = f_sorted[start]
+    out[:, 0] = face_of_side[start]
     has2 = count >= 2
-    out[has2, 1] = f_sorted[start[has2] + 1]
+    out[has2, 1] = face_of_side[start[has2] + 1]
     return edges, out

@@ -78,6 +78,7 @@ class _Primitives:
     ra: np.ndarray  # (S,) radius at a
     rb: np.ndarray  # (S,) radius at b
     seg_owner: np.ndarray  # (S,) node index
+    seg_end: np.ndarray  # (S,) node at b (the owner for stubs and mittens)
     blob_center: np.ndarray  # (Bl, 3)
     blob_radii: np.ndarray  # (Bl, 3)
     blob_owner: np.ndarray  # (Bl,)
@@ -154,21 +155,9 @@ def _auto_radius(skeleton: Skeleton, P: np.ndarray, seg: np.ndarray, height: flo
         seg_len = np.linalg.norm(P[seg[:, 1]] - P[seg[:, 0]], axis=1)
         np.maximum.at(length, seg[:, 0], seg_len)
     r = np.clip(0.2 * length, 0.02 * height, 0.05 * height)
-    children = np.bincount(skeleton.parents[skeleton.parents >= 0], minlength=n)
-    leaves = np.flatnonzero(children == 0)
-    if len(leaves) == 0:
+    path = _trunk_path(skeleton, P)
+    if not path:
         return r
-    heads = [i for i, name in enumerate(skeleton.names) if "head" in name.lower()]
-    if heads:  # follow the shallowest node named like a head to a leaf below it
-        top = min(heads, key=lambda i: (len(_ancestors(skeleton, i)), i))
-        while children[top]:
-            top = int(np.flatnonzero(skeleton.parents == top)[0])
-    else:  # the highest leaf of the rest pose
-        top = int(leaves[np.argmax(P[leaves, 1])])
-    path = [top]
-    while skeleton.parents[path[-1]] >= 0:
-        path.append(int(skeleton.parents[path[-1]]))
-    path = path[::-1]  # root ... top leaf
     on_path = np.zeros(n, dtype=bool)
     on_path[path] = True
     off_children = np.bincount(skeleton.parents[(skeleton.parents >= 0) & ~on_path], minlength=n)
@@ -182,6 +171,26 @@ def _auto_radius(skeleton: Skeleton, P: np.ndarray, seg: np.ndarray, height: flo
         else:
             r[j] = min(max(r[j], 0.03 * height), 0.035 * height)
     return r
+
+
+def _trunk_path(skeleton: Skeleton, P: np.ndarray) -> list[int]:
+    """Nodes from the root to the head's leaf (the shallowest node named like a head, or the highest leaf)."""
+    n = skeleton.n_nodes
+    children = np.bincount(skeleton.parents[skeleton.parents >= 0], minlength=n)
+    leaves = np.flatnonzero(children == 0)
+    if len(leaves) == 0:
+        return []
+    heads = [i for i, name in enumerate(skeleton.names) if "head" in name.lower()]
+    if heads:  # follow the shallowest node named like a head to a leaf below it
+        top = min(heads, key=lambda i: (len(_ancestors(skeleton, i)), i))
+        while children[top]:
+            top = int(np.flatnonzero(skeleton.parents == top)[0])
+    else:  # the highest leaf of the rest pose
+        top = int(leaves[np.argmax(P[leaves, 1])])
+    path = [top]
+    while skeleton.parents[path[-1]] >= 0:
+        path.append(int(skeleton.parents[path[-1]]))
+    return path[::-1]  # root ... top leaf
 
 
 def _ancestors(skeleton: Skeleton, i: int) -> list[int]:
@@ -202,6 +211,49 @@ def _segments(skeleton: Skeleton, P: np.ndarray, height: float) -> np.ndarray:
     return pairs[length > 1e-4 * height]
 
 
+def _descendants(skeleton: Skeleton, j: int) -> np.ndarray:
+    """``j`` and every node below it. ``(k,) int64``."""
+    inside = np.zeros(skeleton.n_nodes, dtype=bool)
+    inside[j] = True
+    for i in range(j + 1, skeleton.n_nodes):  # parents[i] < i: one pass in order
+        if skeleton.parents[i] >= 0 and inside[skeleton.parents[i]]:
+            inside[i] = True
+    return np.flatnonzero(inside)
+
+
+def _mittens(skeleton: Skeleton, P: np.ndarray, height: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Hands with tiny finger and thumb bones, as one capsule each: ``(start (M, 3), end (M, 3), owner (M,))``.
+
+    A *hand* is the shallowest joint off the trunk whose subtree ends in two or more leaves, all within
+    12 % of the skeleton's height of it (CMU's wrist with its lhand, fingers and thumb, a full set of
+    finger chains). Its capsule runs from the joint to the mean of those leaves and moves with the joint
+    alone: finger bones a centimetre long rotate with the mocap's noise and would tear a marching-cubes
+    surface (a few cells across) into slivers.
+    """
+    n = skeleton.n_nodes
+    parents = skeleton.parents
+    children = np.bincount(parents[parents >= 0], minlength=n)
+    on_trunk = np.zeros(n, dtype=bool)
+    on_trunk[_trunk_path(skeleton, P)] = True
+    done = np.zeros(n, dtype=bool)
+    a, b, owner = [], [], []
+    for j in range(n):  # nodes (tens), in parent-first order
+        if done[j] or on_trunk[j] or not skeleton.is_joint[j] or parents[j] < 0 or children[j] == 0:
+            continue
+        sub = _descendants(skeleton, j)
+        leaves = sub[children[sub] == 0]
+        if len(leaves) < 2 or np.max(np.linalg.norm(P[sub] - P[j], axis=1)) > 0.12 * height:
+            continue
+        end = P[leaves].mean(axis=0)
+        if np.linalg.norm(end - P[j]) <= 1e-4 * height:
+            continue
+        done[sub] = True
+        a.append(P[j])
+        b.append(end)
+        owner.append(j)
+    return np.array(a).reshape(-1, 3), np.array(b).reshape(-1, 3), np.array(owner, dtype=np.int64)
+
+
 def _gather(
     skeleton: Skeleton,
     P: np.ndarray,
@@ -220,6 +272,16 @@ def _gather(
         d = P[leaf] - P[skeleton.parents[leaf]]
         keep = np.linalg.norm(d, axis=1) > 1e-4 * height
         stub_a, stub_end, stub_owner = P[leaf[keep]], P[leaf[keep]] + 0.4 * d[keep], leaf[keep]
+        mitten_a, mitten_b, mitten_owner = _mittens(skeleton, P, height)
+        if len(mitten_owner):  # the hand's own bones, the fingers' and their stubs become one mitten
+            merged = np.zeros(n, dtype=bool)
+            for j in mitten_owner:
+                merged[_descendants(skeleton, int(j))] = True
+            seg = seg[~merged[seg[:, 0]]]
+            keep_stub = ~merged[stub_owner]
+            stub_a = np.concatenate([stub_a[keep_stub], mitten_a])
+            stub_end = np.concatenate([stub_end[keep_stub], mitten_b])
+            stub_owner = np.concatenate([stub_owner[keep_stub], mitten_owner])
     else:
         seg = np.asarray(segments, dtype=np.int64).reshape(-1, 2)
         stub_a = stub_end = np.zeros((0, 3))
@@ -228,6 +290,9 @@ def _gather(
         raise ValueError("build_body: every segment must start at a joint node (is_joint)")
     if radius is None:
         r = _auto_radius(skeleton, P, seg, height)
+        if segments is None and len(mitten_owner):  # a third of its length thick, within the limb range
+            m_len = np.linalg.norm(mitten_b - mitten_a, axis=1)
+            r[mitten_owner] = np.clip(0.3 * m_len, 0.02 * height, 0.035 * height)
         r2 = np.stack([r, r], axis=1)
     else:
         r2 = np.asarray(radius, dtype=np.float64)
@@ -235,11 +300,14 @@ def _gather(
             r2 = np.stack([r2, r2], axis=1)
         if r2.shape != (n, 2) or np.any(r2 <= 0):
             raise ValueError(f"build_body: radius must be positive, shape ({n},) or ({n}, 2), got {r2.shape}")
+    is_mitten = np.zeros(len(stub_owner), dtype=bool)
+    if segments is None:
+        is_mitten[len(stub_owner) - len(mitten_owner) :] = True
     a = np.concatenate([P[seg[:, 0]], stub_a])
     b = np.concatenate([P[seg[:, 1]], stub_end])
     owner = np.concatenate([seg[:, 0], stub_owner]).astype(np.int64)
     ra = np.concatenate([r2[seg[:, 0], 0], r2[stub_owner, 1]])
-    rb = np.concatenate([r2[seg[:, 0], 1], 0.8 * r2[stub_owner, 1]])
+    rb = np.concatenate([r2[seg[:, 0], 1], np.where(is_mitten, 0.9, 0.8) * r2[stub_owner, 1]])
     bl_owner = np.array([bl.node for bl in blobs], dtype=np.int64)
     if len(bl_owner) and (np.any(bl_owner < 0) or np.any(bl_owner >= n) or np.any(~skeleton.is_joint[bl_owner])):
         raise ValueError("build_body: every blob must be attached to a joint node")
@@ -249,6 +317,7 @@ def _gather(
         ra=ra,
         rb=rb,
         seg_owner=owner,
+        seg_end=np.concatenate([seg[:, 1], stub_owner]).astype(np.int64),
         blob_center=np.array([bl.center for bl in blobs], dtype=np.float64).reshape(-1, 3),
         blob_radii=np.array([bl.radii for bl in blobs], dtype=np.float64).reshape(-1, 3),
         blob_owner=bl_owner,
@@ -274,6 +343,83 @@ def _primitive_distances(prims: _Primitives, points: np.ndarray) -> np.ndarray:
     k1 = np.linalg.norm(q / prims.blob_radii[None], axis=-1)
     d_blob = k0 * (k0 - 1.0) / np.maximum(k1, 1e-12)
     return np.concatenate([d_seg, d_blob], axis=1)
+
+
+def _connected(skeleton: Skeleton, P: np.ndarray, prims: _Primitives) -> np.ndarray:
+    """Which primitives may melt into each other: ``(S + Bl, S + Bl) bool``.
+
+    Two primitives are connected when the path along the skeleton between their joints is no longer than
+    their two radii together: bones meeting at a joint, a thigh and the pelvis it hangs from, but not a
+    hand and the thigh it rests against in an arms-down rest pose, nor an upper arm and the chest beside
+    it. Unconnected primitives are kept apart by :func:`_carve` and never share skin weights.
+    """
+    n = skeleton.n_nodes
+    parents = skeleton.parents
+    bone = np.where(parents >= 0, np.linalg.norm(P - P[np.maximum(parents, 0)], axis=1), 0.0)
+    # tree distances between all nodes: from the root, then through the lowest common ancestor
+    depth = np.zeros(n)
+    anc = np.eye(n, dtype=bool)  # anc[i, k]: k is i or an ancestor of i
+    for i in range(n):  # parents[i] < i
+        if parents[i] >= 0:
+            depth[i] = depth[parents[i]] + bone[i]
+            anc[i] |= anc[parents[i]]
+    lca_depth = np.max(np.where(anc[:, None, :] & anc[None, :, :], depth[None, None, :], -np.inf), axis=2)
+    tree = depth[:, None] + depth[None, :] - 2.0 * lca_depth
+    ends = np.stack(
+        [np.concatenate([prims.seg_owner, prims.blob_owner]), np.concatenate([prims.seg_end, prims.blob_owner])], 1
+    )
+    path = np.min(tree[ends[:, :, None, None], ends[None, None, :, :]].transpose(0, 2, 1, 3).reshape(
+        len(ends), len(ends), 4), axis=2)  # fmt: skip
+    size = prims.size
+    return path <= size[:, None] + size[None, :] + 1e-12
+
+
+def _carve(field: np.ndarray, D: np.ndarray, connected: np.ndarray, gap: float) -> np.ndarray:
+    """Keep unconnected primitives ``gap`` apart: a slab of positive field on the bisector between them.
+
+    At each point, ``i`` is the nearest primitive and ``j`` the nearest one not connected to it; within
+    ``gap / 2`` of their bisector the field is raised to ``gap / 2 - (d_j - d_i) / 2`` (outside), except
+    inside a primitive connected to both (a bridge such as the pelvis between two thighs).
+    ``field (N,), D (N, P) -> (N,)``.
+    """
+    i = np.argmin(D, axis=1)
+    far = np.where(connected[i], np.inf, D)
+    j = np.argmin(far, axis=1)
+    d_i = np.take_along_axis(D, i[:, None], axis=1)[:, 0]
+    d_j = np.take_along_axis(far, j[:, None], axis=1)[:, 0]
+    slab = 0.5 * gap - 0.5 * (d_j - d_i)
+    bridge = np.min(np.where(connected[i] & connected[j], D, np.inf), axis=1)
+    return np.where(slab > 0, np.maximum(field, np.minimum(slab, bridge)), field)
+
+
+def _field_at(
+    prims: _Primitives, points: np.ndarray, blend: float, connected: np.ndarray | None, gap: float
+) -> np.ndarray:
+    """The body's field at any points: the smooth unions of :func:`_field_on_grid`, then :func:`_carve`.
+
+    ``(N, 3) -> (N,)``; ``connected`` None carves nothing.
+    """
+    D = _primitive_distances(prims, points)
+    f = np.full(len(points), 1e9)
+    for s in range(prims.n_seg):  # the same order as on the grid
+        f = smooth_min(f, D[:, s], blend)
+    for i in range(len(prims.blob_owner)):
+        k = blend if np.isnan(prims.blob_blend[i]) else float(prims.blob_blend[i])
+        f = smooth_min(f, D[:, prims.n_seg + i], k)
+    return f if connected is None else _carve(f, D, connected, gap)
+
+
+def _field_normals(
+    prims: _Primitives, points: np.ndarray, blend: float, connected: np.ndarray | None, gap: float, h: float
+) -> np.ndarray:
+    """Unit outward normals from the field's gradient (central differences of step ``h``). ``(N, 3)``."""
+    g = np.zeros((len(points), 3))
+    for c in range(3):  # three axes
+        e = np.zeros(3)
+        e[c] = h
+        g[:, c] = _field_at(prims, points + e, blend, connected, gap)
+        g[:, c] -= _field_at(prims, points - e, blend, connected, gap)
+    return g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-300)
 
 
 def _field_on_grid(
@@ -314,16 +460,24 @@ def _field_on_grid(
 
 
 def _skin_weights(
-    prims: _Primitives, D: np.ndarray, joints: np.ndarray, n_nodes: int, max_influences: int
+    prims: _Primitives,
+    D: np.ndarray,
+    joints: np.ndarray,
+    n_nodes: int,
+    max_influences: int,
+    connected: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Top-K smooth skin weights from primitive distances ``D (V, P)``.
 
     Each joint's distance is the smallest over its primitives; the nearest joint gets weight 1 and
     the others fade with ``(1 - (d - d_min) / band)^2`` where ``band`` is 60 % of the nearest
-    primitive's radius, so the blend zone scales with the limb. Returns packed bone indices
+    primitive's radius, so the blend zone scales with the limb; with ``connected`` only primitives
+    connected to the nearest one count. Returns packed bone indices
     ``(V, K) int64`` (into ``joints``) and weights ``(V, K) float64`` summing to 1.
     """
     owners = prims.owners
+    if connected is not None:
+        D = np.where(connected[np.argmin(D, axis=1)], D, np.inf)
     order = np.argsort(owners, kind="stable")
     uniq, starts = np.unique(owners[order], return_index=True)
     Dj = np.minimum.reduceat(D[:, order], starts, axis=1)  # (V, U) one column per owning joint
@@ -374,6 +528,7 @@ def build_body(
     max_triangles: int = 30_000,
     max_influences: int = 4,
     color: tuple[float, float, float, float] = DEFAULT_COLOR,
+    separate: bool | None = None,
 ) -> SkinnedMesh:
     """Generate a closed, smooth, skinned body around a skeleton in its rest pose.
 
@@ -404,12 +559,19 @@ def build_body(
         Skin influences per vertex (K).
     color : (4,) float
         Body RGBA in [0, 1].
+    separate : bool or None
+        Keep primitives that are far apart along the skeleton at least two grid cells apart and out of
+        each other's skin weights (see :func:`_connected`), so that a hand resting on a thigh in the rest
+        pose does not melt into it and tear when the limbs move. None: only for automatic segments (BVH
+        skeletons, whose rest poses often hang the arms along the body); explicit designs are kept as
+        drawn.
 
     Returns
     -------
     SkinnedMesh
         One part ``"body"`` (``node = -1``: generated, not held by a skeleton node). Positions in the
-        world rest frame, faces counter-clockwise seen from outside, unit normals, colours, ``K``
+        world rest frame, faces counter-clockwise seen from outside, unit normals (the gradient of the
+        distance field, smooth across the marching-cubes facets), colours, ``K``
         influences per vertex on the joint nodes (bones ordered as ``skeleton.joint_indices``),
         inverse bind = inverse rest world transform, no morph targets.
     """
@@ -420,6 +582,7 @@ def build_body(
     P = T[:, :3, 3]
     prims, height = _gather(skeleton, P, radius, segments, blobs)
     k = 0.03 * height if blend is None else float(blend)
+    connected = _connected(skeleton, P, prims) if (segments is None if separate is None else separate) else None
     lo = np.concatenate([np.minimum(prims.a, prims.b) - np.maximum(prims.ra, prims.rb)[:, None],
                          prims.blob_center - prims.blob_radii]).min(axis=0) - k  # fmt: skip
     hi = np.concatenate([np.maximum(prims.a, prims.b) + np.maximum(prims.ra, prims.rb)[:, None],
@@ -430,6 +593,13 @@ def build_body(
         counts = np.ceil((hi - lo) / step).astype(int) + 6
         axes = tuple(origin[i] + step * np.arange(counts[i]) for i in range(3))
         field = _field_on_grid(prims, axes, k, step)
+        gap = 2.0 * step
+        if connected is not None:  # the carve only raises the field, and by at most gap / 2
+            near = np.flatnonzero(field.ravel() < 0.5 * gap)
+            for c0 in range(0, len(near), 65536):  # chunks bound the (points, primitives) distances
+                idx = np.unravel_index(near[c0 : c0 + 65536], field.shape)
+                pts = np.stack([axes[0][idx[0]], axes[1][idx[1]], axes[2][idx[2]]], axis=1)
+                field[idx] = _carve(field[idx], _primitive_distances(prims, pts), connected, gap)
         verts, faces, _, _ = marching_cubes(field, level=0.0, spacing=(step,) * 3, allow_degenerate=False)
         if len(faces) <= max_triangles:
             break
@@ -440,10 +610,13 @@ def build_body(
     a, b, c = verts[faces[:, 0]], verts[faces[:, 1]], verts[faces[:, 2]]
     if np.einsum("ij,ij->i", a, np.cross(b, c)).sum() < 0:
         faces = faces[:, [0, 2, 1]]
-    normals = vertex_normals(verts, faces)
+    normals = _field_normals(prims, verts, k, connected, gap, 0.25 * step)
+    facet = vertex_normals(verts, faces)
+    bad = ~(np.einsum("ij,ij->i", normals, facet) > 0.2)  # a kink of the field (a carve's edge): use the mesh's
+    normals[bad] = facet[bad]
     D = _primitive_distances(prims, verts)
     joints = skeleton.joint_indices
-    bone_index, bone_weight = _skin_weights(prims, D, joints, n, max_influences)
+    bone_index, bone_weight = _skin_weights(prims, D, joints, n, max_influences, connected)
     colors = _colors(prims, D, verts, np.asarray(color, dtype=np.float64), paints)
     part = Part("body", 0, 0, -1, 0, len(verts), 0, len(faces), "body", True)
     return SkinnedMesh(

@@ -115,29 +115,9 @@ def line_topology(vertices: np.ndarray, faces: np.ndarray, weld: np.ndarray | No
     keep = np.flatnonzero(ok)
     if len(keep) == 0:
         return LineTopology(np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64))
-    edges, fe = _edge_faces(wf[keep], len(w))
+    edges, fe = edge_faces(wf[keep], len(w))
     fe = np.where(fe >= 0, keep[np.maximum(fe, 0)], -1)
     return LineTopology(edges, fe)
-
-
-def _edge_faces(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`~drawover.geometry.mesh.edge_faces` with 1-D integer edge keys (an order of magnitude faster
-    than ``np.unique(axis=0)``); the same result: sorted edges, first two faces of each, ``-1`` if none."""
-    if n_vertices >= 2**31:
-        return edge_faces(faces)
-    sides = np.stack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]], axis=1).reshape(-1, 2)
-    key = np.min(sides, axis=1) * np.int64(n_vertices) + np.max(sides, axis=1)
-    order = np.argsort(key, kind="stable")
-    ks = key[order]
-    start = np.flatnonzero(np.concatenate([[True], ks[1:] != ks[:-1]]))
-    count = np.diff(np.concatenate([start, [len(ks)]]))
-    face_of_side = order // 3
-    out = np.full((len(start), 2), -1, np.int64)
-    out[:, 0] = face_of_side[start]
-    has2 = count >= 2
-    out[has2, 1] = face_of_side[start[has2] + 1]
-    u = ks[start]
-    return np.stack([u // n_vertices, u % n_vertices], axis=1), out
 
 
 def auto_line_width(width: int, height: int) -> float:
@@ -153,6 +133,7 @@ def extract_lines(
     topology: LineTopology | None = None,
     crease_deg: float = 60.0,
     kinds: tuple[int, ...] = (SILHOUETTE, CREASE, BOUNDARY),
+    min_silhouette_px: float = 0.0,
 ) -> LineSet:
     """Visible silhouette, crease and boundary segments of a posed mesh.
 
@@ -171,6 +152,11 @@ def extract_lines(
         Dihedral angle (degrees between the two face normals) above which an edge is a crease.
     kinds : tuple of int
         Which kinds to return.
+    min_silhouette_px : float
+        Visible silhouette pieces are chained through the mesh vertices they share; a chain shorter
+        than this (total length in pixels) that nowhere comes within a pixel of the background is
+        dropped. These are the little loops that small bumps of a marching-cubes or coarse mesh show
+        inside the body ("dashes"); the outline and long inner contours stay. 0 keeps everything.
 
     Returns
     -------
@@ -274,12 +260,57 @@ def extract_lines(
         ua = sa / z[r, 1] / ((1.0 - sa) / z[r, 0] + sa / z[r, 1])
         ub = sb / z[r, 1] / ((1.0 - sb) / z[r, 0] + sb / z[r, 1])
     t = np.stack([ta[r] + ua * (tb[r] - ta[r]), ta[r] + ub * (tb[r] - ta[r])], axis=1)
-    return LineSet(
+    out = LineSet(
         segments=np.stack([p0, p1], axis=1),
         kind=kind[ids[r]].astype(np.int8),
         edge=e[r].astype(np.int64),
         t=t,
     )
+    if min_silhouette_px > 0:
+        out = _drop_short_silhouettes(out, buffers.face_id < 0, float(min_silhouette_px))
+    return out
+
+
+def _drop_short_silhouettes(lines: LineSet, background: np.ndarray, min_px: float) -> LineSet:
+    """Remove chains of silhouette segments shorter than ``min_px`` that do not reach the background.
+
+    Segments chain where one ends on a mesh vertex (``t`` at 0 or 1) that another also ends on; a piece
+    cut by a visibility change ends there. A chain reaches the background if a pixel within one pixel
+    of one of its segments' ends or middles is background.
+    """
+    sil = np.flatnonzero(lines.kind == SILHOUETTE)
+    if len(sil) == 0:
+        return lines
+    from scipy.ndimage import binary_dilation
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    t = lines.t[sil]
+    e = lines.edge[sil]
+    # (segment, vertex) incidences where a segment reaches an end of its edge
+    ends = np.concatenate([np.where(np.minimum(t[:, 0], t[:, 1]) <= 1e-6, e[:, 0], -1),
+                           np.where(np.maximum(t[:, 0], t[:, 1]) >= 1.0 - 1e-6, e[:, 1], -1)])  # fmt: skip
+    seg_id = np.concatenate([np.arange(len(sil)), np.arange(len(sil))])
+    ok = ends >= 0
+    vert, vinv = np.unique(ends[ok], return_inverse=True)
+    n = len(sil) + len(vert)
+    g = coo_matrix((np.ones(ok.sum()), (seg_id[ok], len(sil) + vinv)), shape=(n, n))
+    _, label = connected_components(g, directed=False)
+    chain = label[: len(sil)]
+    seg = lines.segments[sil]
+    length = np.bincount(chain, np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1), minlength=label.max() + 1)
+    near_bg = binary_dilation(background, np.ones((3, 3), bool))
+    H, W = background.shape
+    probe = np.concatenate([seg, 0.5 * (seg[:, :1] + seg[:, 1:])], axis=1)  # (S, 3, 2): ends and middle
+    px = np.clip(np.floor(probe[..., 0]).astype(np.int64), 0, W - 1)
+    py = np.clip(np.floor(probe[..., 1]).astype(np.int64), 0, H - 1)
+    inside = (probe[..., 0] >= 0) & (probe[..., 0] < W) & (probe[..., 1] >= 0) & (probe[..., 1] < H)
+    touch = np.any(near_bg[py, px] | ~inside, axis=1)  # the image border counts as background
+    chain_touch = np.bincount(chain, touch, minlength=len(length)) > 0
+    drop = np.zeros(len(lines), dtype=bool)
+    drop[sil] = (length[chain] < min_px) & ~chain_touch[chain]
+    keep = ~drop
+    return LineSet(lines.segments[keep], lines.kind[keep], lines.edge[keep], lines.t[keep])
 
 
 def draw_lines(

@@ -33,6 +33,9 @@ class RenderStyle:
     background : (4,) float in [0, 1] or None
         Straight RGBA composited under the frame; None leaves it transparent (ignored in lines-only mode).
     line_color : (3,) float in [0, 1]
+    min_silhouette_widths : float
+        Inner silhouette chains shorter than this many stroke widths are not drawn (see
+        :func:`~drawover.view.lines.extract_lines`); 0 draws them all.
     """
 
     bands: int = 3
@@ -41,6 +44,7 @@ class RenderStyle:
     lines_only: bool = False
     background: tuple[float, float, float, float] | None = None
     line_color: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    min_silhouette_widths: float = 2.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,6 +76,7 @@ def render_buffers(
     style: RenderStyle = RenderStyle(),  # noqa: B008 - frozen, immutable default
     weld: np.ndarray | None = None,
     topology: LineTopology | None = None,
+    normals_world: np.ndarray | None = None,
 ) -> FrameRender:
     """Render one frame and keep the raster buffers and lines.
 
@@ -91,6 +96,10 @@ def render_buffers(
         seams.
     topology : LineTopology, optional
         :func:`~drawover.view.lines.line_topology` of the mesh, to skip rebuilding it every frame.
+    normals_world : (V, 3) float, optional
+        Shading normals of the posed vertices, e.g. the mesh's bind normals skinned with
+        :func:`~drawover.rig.skinning.skin_normals` (smoother than facet normals of a coarse or
+        marching-cubes mesh); default: area-weighted normals of the posed, welded positions.
 
     Returns
     -------
@@ -105,8 +114,10 @@ def render_buffers(
     buffers = rasterize(camera, v, f)
     H, W = buffers.shape
     topo = line_topology(v, f, weld) if topology is None else topology
-    lines = extract_lines(camera, v, f, buffers, topo, crease_deg=style.crease_deg)
     width = auto_line_width(W, H) if style.line_width_px is None else style.line_width_px
+    lines = extract_lines(
+        camera, v, f, buffers, topo, crease_deg=style.crease_deg, min_silhouette_px=style.min_silhouette_widths * width
+    )
     cov = draw_lines(lines, (H, W), width)
     c = cov[..., None]
     ink = np.asarray(style.line_color, np.float32).reshape(3)
@@ -114,7 +125,12 @@ def render_buffers(
         rgba = np.ones((H, W, 4), np.float32)
         rgba[..., :3] = 1.0 - c * (1.0 - ink)
     else:
-        normals = vertex_normals(v, f, weld=weld)
+        if normals_world is None:
+            normals = vertex_normals(v, f, weld=weld)
+        else:
+            normals = np.asarray(normals_world, dtype=np.float64)
+            if normals.shape != v.shape:
+                raise DrawoverError(f"render: normals_world must have shape {v.shape}, got {normals.shape}")
         base = shade(buffers, camera, v, f, colors, normals, bands=style.bands)
         a_s = base[..., 3:4]
         alpha = c + (1.0 - c) * a_s
@@ -137,6 +153,7 @@ def render_frame(
     style: RenderStyle = RenderStyle(),  # noqa: B008 - frozen, immutable default
     weld: np.ndarray | None = None,
     topology: LineTopology | None = None,
+    normals_world: np.ndarray | None = None,
 ) -> np.ndarray:
     """Render one toon frame. See :func:`render_buffers` for the parameters.
 
@@ -146,4 +163,4 @@ def render_frame(
         Straight-alpha RGBA: cel-shaded mesh with black lines on a transparent background (or on
         ``style.background``); in ``style.lines_only`` mode black lines on opaque white.
     """
-    return render_buffers(camera, vertices_world, faces, colors, style, weld, topology).image
+    return render_buffers(camera, vertices_world, faces, colors, style, weld, topology, normals_world).image

@@ -13,7 +13,8 @@ from drawover.io.images import write_png
 from drawover.io.video import VideoWriter
 from drawover.rig.character import Character
 from drawover.rig.clip import Clip
-from drawover.rig.skinning import pose_clip
+from drawover.rig.fk import forward_kinematics
+from drawover.rig.skinning import pose_clip, skin_normals, skin_vertices
 from drawover.view.camera import Camera, auto_camera, from_gltf_camera
 from drawover.view.render import RenderStyle, render_frame
 
@@ -69,8 +70,6 @@ def clip_camera(
     if chosen is None:
         names = [c.name for c in cams] or ["(the file has none)"]
         raise BadShotError(f"--camera {spec!r} is neither 'auto' nor a camera of the file; cameras: {names}")
-    from drawover.rig.fk import forward_kinematics
-
     G = forward_kinematics(character.skeleton, clip.frames(0))
     return from_gltf_camera(chosen, G[0, chosen.node], width, height)
 
@@ -88,14 +87,17 @@ def render_sequence(
     """Render ``frames`` of ``clip`` to ``out_dir/frames/NNNN.png`` and ``out_dir/<video_name>``.
 
     Frames are posed in chunks (vectorised skinning) and written one by one, so memory stays flat
-    for long clips. ``NNNN`` is the clip frame number.
+    for long clips. ``NNNN`` is the clip frame number. A mesh with bind normals (and no morph targets,
+    whose deltas would bend them) is shaded with those normals skinned to each pose.
     """
     from tqdm import tqdm
 
     out = Path(out_dir)
     style = style or RenderStyle()
     idx = np.arange(clip.n_frames) if frames is None else np.asarray(frames, dtype=np.int64)
-    weld = weld_by_position(character.mesh.positions)
+    mesh = character.mesh
+    weld = weld_by_position(mesh.positions)
+    bind_normals = mesh.normals if mesh.normals is not None and mesh.n_morph == 0 else None
     frame_dir = out / "frames"
     written: list[Path] = []
     video = None
@@ -106,9 +108,13 @@ def render_sequence(
             video = VideoWriter(video_path, clip.fps).__enter__()
         for start in range(0, len(idx), 16):
             chunk = idx[start : start + 16]
-            V = pose_clip(character, clip, chunk)
+            sub = clip.frames(chunk)
+            G = forward_kinematics(character.skeleton, sub)
+            V = skin_vertices(mesh, G, sub.morph_weights)
+            N = None if bind_normals is None else skin_normals(mesh, G, bind_normals)
             for k, f in enumerate(chunk):
-                img = render_frame(camera, V[k], character.mesh.faces, character.mesh.colors, style, weld=weld)
+                n_k = None if N is None else N[k]
+                img = render_frame(camera, V[k], mesh.faces, mesh.colors, style, weld=weld, normals_world=n_k)
                 p = frame_dir / f"{int(f):04d}.png"
                 write_png(p, img)
                 written.append(p)
