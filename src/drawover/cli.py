@@ -45,8 +45,9 @@ def build_parser() -> argparse.ArgumentParser:
     info = sub.add_parser("info", help="print joints, clips and vertex counts of a character file")
     info.add_argument("input", type=Path, help=".glb, .gltf or .bvh file")
 
-    r = sub.add_parser("render", help="render a clip to PNG frames and an MP4")
-    r.add_argument("input", type=Path, help=".glb, .gltf or .bvh file")
+    r = sub.add_parser("render", help="render a clip to PNG frames and an MP4, or one frame of a shot to draw over")
+    r.add_argument("input", type=Path, help=".glb, .gltf or .bvh file, or a shot .json")
+    r.add_argument("--frame", type=int, default=None, help="shot input: the frame to render (with its pose edits)")
     r.add_argument("--clip", default=None, help="clip name or index (default: the first)")
     r.add_argument("--frames", default=None, help="inclusive frame range A:B at --fps (default: all)")
     r.add_argument("--fps", type=_positive, default=24.0, help="frames per second to sample the clip at (24)")
@@ -54,7 +55,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--size", type=_size, default=(640, 480), help="image size WxH (640x480)")
     r.add_argument("--lines-only", action="store_true", help="black lines on white, for drawing over")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
-    r.add_argument("--out", type=Path, required=True, help="output folder")
+    r.add_argument("--out", type=Path, required=True, help="output folder (shot input: the PNG file)")
+
+    st = sub.add_parser("stylize", help="stylize a shot: stylized.glb, frames, preview.mp4, report.json")
+    st.add_argument("shot", type=Path, help="shot file (drawover.shot/1 JSON)")
+    st.add_argument("--out", type=Path, required=True, help="output folder")
+    st.add_argument("--no-render", action="store_true", help="skip frames and preview.mp4")
+    st.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     d = sub.add_parser("demo", help="build the demo creature, its dance, and render it (no input needed)")
     d.add_argument("--out", type=Path, required=True, help="output folder")
@@ -95,6 +102,8 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 def cmd_render(args: argparse.Namespace) -> int:
+    if args.input.suffix.lower() == ".json":
+        return _render_shot_frame(args)
     from drawover.io.load import load_character
     from drawover.rig.clip import rest_clip
     from drawover.view.render import RenderStyle
@@ -115,6 +124,45 @@ def cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _render_shot_frame(args: argparse.Namespace) -> int:
+    """R(t): one frame of a shot with its pose edits, for an animator to draw over."""
+    from drawover.io.images import write_png
+    from drawover.io.shot import open_shot, resolve_camera
+    from drawover.rig.skinning import pose_clip
+    from drawover.stylize.pipeline import edited_clip
+    from drawover.view.render import RenderStyle, render_frame
+
+    if args.frame is None:
+        raise BadShotError(f"{args.input}: a shot renders one frame; give --frame N")
+    shot, character, clip = open_shot(args.input, check_drawings=False)
+    if not 0 <= args.frame < clip.n_frames:
+        raise BadShotError(f"--frame {args.frame} is outside the clip's frames 0..{clip.n_frames - 1}")
+    camera = resolve_camera(shot, character, clip)
+    V = pose_clip(character, edited_clip(shot, character, clip), [args.frame])[0]
+    m = character.mesh
+    img = render_frame(camera, V, m.faces, m.colors, RenderStyle(lines_only=args.lines_only))
+    out = args.out if args.out.suffix.lower() == ".png" else args.out / f"frame_{args.frame:04d}.png"
+    write_png(out, img)
+    print(f"wrote {out} ({camera.width}x{camera.height}, frame {args.frame})")
+    return 0
+
+
+def cmd_stylize(args: argparse.Namespace) -> int:
+    from drawover.stylize.run import run_shot
+
+    res = run_shot(args.shot, args.out, render=not args.no_render, progress=not args.no_progress)
+    print(f"wrote {res.glb}")
+    if res.preview is not None:
+        print(f"wrote {len(res.frames)} frames to {args.out / 'frames'} and {res.preview}")
+    for rep in res.result.reports:
+        print(
+            f"  example at frame {rep.frame}: {rep.anchors} anchors, {rep.pairs} pairs, residual "
+            f"{rep.residual_px_mean:.2f} px mean / {rep.residual_px_max:.2f} px max, {rep.foldovers} fold-overs"
+        )
+    print(f"wrote {res.report}")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from drawover.demo.run import run_demo
 
@@ -127,7 +175,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``drawover`` console script. Returns the exit status."""
     args = build_parser().parse_args(argv)
-    handler = {"info": cmd_info, "render": cmd_render, "demo": cmd_demo}[args.command]
+    handler = {"info": cmd_info, "render": cmd_render, "stylize": cmd_stylize, "demo": cmd_demo}[args.command]
     try:
         return handler(args)
     except DrawoverError as e:

@@ -249,7 +249,7 @@ def stylize(
     topology = None
     te_frames = np.array([e.frame for e in examples], dtype=np.int64)
     G_te = forward_kinematics(character.skeleton, edited.frames(te_frames)) if K else np.zeros((0,))
-    base_bind = morphed_positions(mesh, edited.morph_weights[te_frames]) if K else np.zeros((0,))
+    base_bind = np.broadcast_to(morphed_positions(mesh, edited.morph_weights[te_frames]), (K, mesh.n_vertices, 3))
     # examples whose range covers another's frame must be solved against each other
     overlapping = K > 1 and np.any((alpha[te_frames] > 0).sum(axis=1) > 1)
     passes = options.overlap_iterations if overlapping else 1

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from drawover.rig.clip import Clip
 from drawover.rig.fk import forward_kinematics
 from drawover.rig.skinning import pose_clip, skin_normals, skin_vertices
 from drawover.view.camera import Camera, auto_camera, from_gltf_camera
+from drawover.view.lines import line_topology
 from drawover.view.render import RenderStyle, render_frame
 
 
@@ -74,6 +76,28 @@ def clip_camera(
     return from_gltf_camera(chosen, G[0, chosen.node], width, height)
 
 
+Poser = Callable[[np.ndarray], tuple[np.ndarray, "np.ndarray | None"]]
+"""Frames ``(T',)`` -> world vertices ``(T', V, 3)`` and optional world normals ``(T', V, 3)``."""
+
+
+def clip_poser(character: Character, clip: Clip) -> Poser:
+    """A :data:`Poser` that skins ``character`` with ``clip``.
+
+    A mesh with bind normals (and no morph targets, whose deltas would bend them) is shaded with those
+    normals skinned to each pose; otherwise normals come from the posed geometry.
+    """
+    mesh = character.mesh
+    bind_normals = mesh.normals if mesh.normals is not None and mesh.n_morph == 0 else None
+
+    def pose(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        sub = clip.frames(frames)
+        G = forward_kinematics(character.skeleton, sub)
+        V = skin_vertices(mesh, G, sub.morph_weights)
+        return V, (None if bind_normals is None else skin_normals(mesh, G, bind_normals))
+
+    return pose
+
+
 def render_sequence(
     character: Character,
     clip: Clip,
@@ -83,12 +107,23 @@ def render_sequence(
     style: RenderStyle | None = None,
     video_name: str | None = "clip.mp4",
     progress: bool = True,
+    *,
+    poser: Poser | None = None,
+    compare: Poser | None = None,
+    frames_dir: str = "frames",
 ) -> SequenceResult:
-    """Render ``frames`` of ``clip`` to ``out_dir/frames/NNNN.png`` and ``out_dir/<video_name>``.
+    """Render ``frames`` to ``out_dir/<frames_dir>/NNNN.png`` and ``out_dir/<video_name>``.
 
     Frames are posed in chunks (vectorised skinning) and written one by one, so memory stays flat
-    for long clips. ``NNNN`` is the clip frame number. A mesh with bind normals (and no morph targets,
-    whose deltas would bend them) is shaded with those normals skinned to each pose.
+    for long clips. ``NNNN`` is the clip frame number.
+
+    Parameters
+    ----------
+    poser : Poser, optional
+        What to show; default :func:`clip_poser` of ``clip``.
+    compare : Poser, optional
+        Shown on the left of each video frame, ``poser`` on the right (e.g. original | stylized). The
+        PNG frames hold ``poser`` alone.
     """
     from tqdm import tqdm
 
@@ -97,28 +132,32 @@ def render_sequence(
     idx = np.arange(clip.n_frames) if frames is None else np.asarray(frames, dtype=np.int64)
     mesh = character.mesh
     weld = weld_by_position(mesh.positions)
-    bind_normals = mesh.normals if mesh.normals is not None and mesh.n_morph == 0 else None
-    frame_dir = out / "frames"
+    topology = line_topology(mesh.positions, mesh.faces, weld)
+    poser = poser or clip_poser(character, clip)
+    frame_dir = out / frames_dir
     written: list[Path] = []
     video = None
     video_path = out / video_name if video_name else None
     bar = tqdm(total=len(idx), desc="render", unit="frame", disable=not progress, leave=False)
+
+    def draw(V: np.ndarray, N: np.ndarray | None) -> np.ndarray:
+        return render_frame(camera, V, mesh.faces, mesh.colors, style, weld=weld, topology=topology, normals_world=N)
+
     try:
         if video_path is not None:
             video = VideoWriter(video_path, clip.fps).__enter__()
         for start in range(0, len(idx), 16):
             chunk = idx[start : start + 16]
-            sub = clip.frames(chunk)
-            G = forward_kinematics(character.skeleton, sub)
-            V = skin_vertices(mesh, G, sub.morph_weights)
-            N = None if bind_normals is None else skin_normals(mesh, G, bind_normals)
+            V, N = poser(chunk)
+            V0, N0 = compare(chunk) if compare is not None else (None, None)
             for k, f in enumerate(chunk):
-                n_k = None if N is None else N[k]
-                img = render_frame(camera, V[k], mesh.faces, mesh.colors, style, weld=weld, normals_world=n_k)
+                img = draw(V[k], None if N is None else N[k])
                 p = frame_dir / f"{int(f):04d}.png"
                 write_png(p, img)
                 written.append(p)
                 if video is not None:
+                    if V0 is not None:
+                        img = np.concatenate([draw(V0[k], None if N0 is None else N0[k]), img], axis=1)
                     video.append(img)
                 bar.update(1)
     except BaseException as e:

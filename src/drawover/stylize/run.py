@@ -1,0 +1,135 @@
+"""``drawover stylize``: run a shot file end to end and write its outputs.
+
+Outputs in ``DIR`` (DESIGN §6): ``stylized.glb`` (the character, its skin, the stylized clip and one morph
+target per example), ``frames/NNNN.png`` (toon renders of the stylized shot, numbered by clip frame),
+``preview.mp4`` (original | stylized side by side) and ``report.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from drawover.io.files import atomic_write_text
+from drawover.io.gltf_export import export_stylized
+from drawover.io.shot import open_shot, resolve_camera
+from drawover.rig.character import Character
+from drawover.stylize.pipeline import StylizeOptions, StylizeResult, stylize, stylized_vertices
+from drawover.view.render import RenderStyle
+from drawover.view.sequence import clip_poser, render_sequence
+
+
+@dataclass(frozen=True)
+class RunOutputs:
+    """Paths written by :func:`run_shot`, and the pipeline's result."""
+
+    glb: Path
+    frames: tuple[Path, ...]
+    preview: Path | None
+    report: Path
+    result: StylizeResult
+
+
+def example_names(result: StylizeResult) -> list[str]:
+    """Morph-target names of the examples: ``drawover_f0020`` (``_2``, ... if a frame repeats)."""
+    names: list[str] = []
+    for rep in result.reports:
+        base = f"drawover_f{rep.frame:04d}"
+        name, n = base, 1
+        while name in names:
+            n += 1
+            name = f"{base}_{n}"
+        names.append(name)
+    return names
+
+
+def stylized_poser(character: Character, result: StylizeResult):
+    """A :data:`~drawover.view.sequence.Poser` of the stylized animation (normals from the geometry)."""
+
+    def pose(frames: np.ndarray):
+        return stylized_vertices(character, result, frames), None
+
+    return pose
+
+
+def run_shot(
+    shot_path: str | Path,
+    out_dir: str | Path,
+    *,
+    options: StylizeOptions = StylizeOptions(),  # noqa: B008 - frozen
+    render: bool = True,
+    progress: bool = True,
+) -> RunOutputs:
+    """Stylize ``shot_path`` and write every output into ``out_dir``.
+
+    Raises
+    ------
+    DrawoverError
+        For a bad shot, character or drawing (nothing is written then).
+    """
+    from tqdm import tqdm
+
+    out = Path(out_dir)
+    t0 = time.perf_counter()
+    shot, character, clip = open_shot(shot_path)
+    camera = resolve_camera(shot, character, clip)
+    t_load = time.perf_counter() - t0
+    bar = tqdm(total=len(shot.examples) + 3, desc="stylize", unit="step", disable=not progress, leave=False)
+
+    def step(label: str) -> None:
+        bar.set_postfix_str(label)
+        bar.update(1)
+
+    result = stylize(shot, character, clip, camera, options, progress=lambda label: step(label))
+    frames = result.frames
+    t1 = time.perf_counter()
+    step("export")
+    glb = out / "stylized.glb"
+    export_stylized(
+        character,
+        glb,
+        clip=result.clip.frames(frames),
+        offsets=result.offsets,
+        alpha=result.alpha[frames],
+        example_names=example_names(result),
+    )
+    t2 = time.perf_counter()
+    written: tuple[Path, ...] = ()
+    preview = None
+    if render:
+        step("render")
+        style = RenderStyle(lines_only=shot.render.lines_only)
+        seq = render_sequence(character, result.clip, camera, out, frames, style, video_name="preview.mp4",
+                              progress=progress, poser=stylized_poser(character, result),
+                              compare=clip_poser(character, result.original))  # fmt: skip
+        written, preview = seq.frames, seq.video
+    t3 = time.perf_counter()
+    bar.close()
+    timings = {"load": t_load, **result.timings, "export": t2 - t1, "render": t3 - t2, "total": t3 - t0}
+    report = {
+        "format": "drawover.report/1",
+        "shot": str(Path(shot_path)),
+        "character": str(shot.character_path),
+        "frames": [int(frames[0]), int(frames[-1])] if len(frames) else [],
+        "fps": shot.fps,
+        "layers": shot.layers,
+        "camera": {
+            "width": camera.width,
+            "height": camera.height,
+            "fx": camera.fx,
+            "orthographic": camera.orthographic,
+        },
+        "examples": [
+            {"name": n, **rep.as_dict(), "before": ex.before, "after": ex.after}
+            for n, rep, ex in zip(example_names(result), result.reports, shot.examples, strict=True)
+        ],
+        "timings_s": {k: round(float(v), 4) for k, v in timings.items()},
+        "outputs": {"glb": glb.name, "preview": preview.name if preview else None, "frames": len(written)},
+    }
+    report_path = out / "report.json"
+    atomic_write_text(report_path, json.dumps(report, indent=2) + "\n")
+    return RunOutputs(glb, written, preview, report_path, result)
