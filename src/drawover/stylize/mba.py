@@ -427,7 +427,15 @@ def _stacks_to_warp(stacks: list[_LevelStack], g: int) -> FFDWarp:
     return FFDWarp(tuple(s.level(g) for s in stacks if s.used[g]))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
+def _bspline(s: float) -> tuple[float, float, float, float]:  # pragma: no cover - compiled
+    t = 1.0 - s
+    s2 = s * s
+    s3 = s2 * s
+    return t * t * t / 6.0, (3.0 * s3 - 6.0 * s2 + 4.0) / 6.0, (-3.0 * s3 + 3.0 * s2 + 3.0 * s + 1.0) / 6.0, s3 / 6.0
+
+
+@numba.njit(cache=True, parallel=True)
 def _compose_kernel(
     points: np.ndarray,
     group: np.ndarray,
@@ -440,13 +448,11 @@ def _compose_kernel(
     """Move each point through its group's levels in order (the composition is a loop per point).
 
     ``spacing`` (L,), ``origin`` (L, G, 2), ``cells`` (L, G, 2) (0 cells: level unused by the group),
-    ``base`` (L, G) offsets into the flat ``control`` (T, 2) of all levels.
+    ``base`` (L, G) offsets into the flat ``control`` (T, 2) of all levels. Points run in parallel.
     """
     out = points.copy()
     n_levels = spacing.shape[0]
-    bx = np.empty(4)
-    by = np.empty(4)
-    for m in range(points.shape[0]):
+    for m in numba.prange(points.shape[0]):
         g = group[m]
         x = out[m, 0]
         y = out[m, 1]
@@ -462,14 +468,8 @@ def _compose_kernel(
             fy = np.floor(uy)
             if fx < 0 or fx >= nx or fy < 0 or fy >= ny:
                 continue
-            for c in range(2):
-                s = ux - fx if c == 0 else uy - fy
-                t = 1.0 - s
-                b = bx if c == 0 else by
-                b[0] = t * t * t / 6.0
-                b[1] = (3.0 * s * s * s - 6.0 * s * s + 4.0) / 6.0
-                b[2] = (-3.0 * s * s * s + 3.0 * s * s + 3.0 * s + 1.0) / 6.0
-                b[3] = s * s * s / 6.0
+            bx = _bspline(ux - fx)
+            by = _bspline(uy - fy)
             row0 = base[lv, g] + int(fy) * (nx + 3) + int(fx)
             dx = 0.0
             dy = 0.0
