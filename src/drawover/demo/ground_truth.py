@@ -224,3 +224,159 @@ def truth_vertices(character: Character, case: GroundTruthCase, frames: np.ndarr
     fake = StylizeResult(case.edited, case.edited, case.camera, case.offsets_true, case.alpha,
                          np.arange(case.edited.n_frames), ())  # fmt: skip
     return stylized_vertices(character, fake, frames)
+
+
+# --------------------------------------------------------------------------------------------------
+# Cases as an animator would hand them over: a drawing file and a few anchors
+# --------------------------------------------------------------------------------------------------
+
+
+def case_frames(character: Character, case: GroundTruthCase) -> tuple[np.ndarray, np.ndarray]:
+    """The example frame as the pose edit shows it and as the truth has it. ``-> (V, 3), (V, 3)``.
+
+    The first is what the pipeline warps (the edited pose at te); the second is the true stylized frame
+    (the first plus the true image-plane displacement), from which a drawing is made.
+    """
+    te = case.shot.examples[0].frame
+    G = forward_kinematics(character.skeleton, case.edited.frames(te))[0]
+    bind = morphed_positions(character.mesh, case.edited.morph_weights[te : te + 1])[0]
+    return shown_vertices(character, G, bind), truth_vertices(character, case, np.array([te]))[0]
+
+
+def case_drawing(character: Character, case: GroundTruthCase, seed: int = 0, style=None):
+    """A :class:`~drawover.demo.drawing.SyntheticDrawing` of the case's true stylized frame."""
+    from drawover.demo.drawing import DrawingStyle, synthetic_drawing
+
+    _, V_true = case_frames(character, case)
+    mesh = character.mesh
+    return synthetic_drawing(case.camera, V_true, mesh.faces, mesh.colors, weld=weld_by_position(mesh.positions),
+                             style=style or DrawingStyle(), seed=seed)  # fmt: skip
+
+
+def true_drawing_xy(character: Character, case: GroundTruthCase, drawing, points) -> np.ndarray:
+    """Where the drawing truly has mesh points (anchors or pairs) of the example frame. ``-> (N, 2)``.
+
+    The point's position on the true stylized frame, projected, then moved by the drawing's wobble: the
+    exact place the synthetic drawing put it.
+    """
+    from drawover.stylize.pipeline import mesh_points
+
+    _, V_true = case_frames(character, case)
+    return drawing.drawn_xy(case.camera.project(mesh_points(list(points), V_true))[0])
+
+
+def drawing_anchors(
+    character: Character, case: GroundTruthCase, drawing, n: int, on_line_px: float = 0.5, on_ink_px: float = 0.75
+) -> tuple[Anchor, ...]:
+    """``n`` anchors an animator would click: vertices on the visible lines at te, at their true ink.
+
+    Candidates are mesh vertices (of the lines' supporting triangles) whose projection at te lies within
+    ``on_line_px`` of a visible line of the edited pose (the renderer's lines, as the correspondence stage
+    sees them) and whose true drawing position lies within ``on_ink_px`` of an inked centreline sample
+    drawn from the same place of the true frame (its true mesh point projects within ``on_ink_px`` of
+    the vertex's and lies at the same depth, to 1 % of the character's height): the click is on ink, on
+    the right line. They are taken in farthest-point order over the image, so the first ``k`` anchors for
+    ``n > k`` are the ``k`` anchors: sets for different ``n`` nest.
+
+    Returns
+    -------
+    tuple of Anchor
+        Vertex anchors with their true drawing positions.
+    """
+    from scipy.spatial import cKDTree
+
+    from drawover.stylize.chamfer import segment_points
+
+    V_te, V_true = case_frames(character, case)
+    cam, mesh = case.camera, character.mesh
+    fr = render_buffers(cam, V_te, mesh.faces, mesh.colors, RenderStyle(lines_only=True),
+                        weld=weld_by_position(mesh.positions))  # fmt: skip
+    chains = getattr(fr, "chains", None)
+    if chains is not None:
+        vid = np.unique(chains.vertex[chains.bary > 1e-9])
+        seg = chains.segments()
+    else:
+        vid = np.unique(fr.lines.edge)
+        seg = fr.lines.segments
+    inked = np.flatnonzero(drawing.inked)
+    if len(vid) == 0 or n <= 0 or len(seg) == 0 or len(inked) == 0:
+        return ()
+    xy_now, z_now = cam.project(V_te[vid])
+    d_line, _ = cKDTree(segment_points(seg, 0.1)).query(xy_now)
+    ok = (d_line <= on_line_px) & (z_now > 0)
+    vid, xy_now = vid[ok], xy_now[ok]
+    xy_true, z_true = cam.project(V_true[vid])
+    xy_draw = drawing.drawn_xy(xy_true)
+    dist, k = cKDTree(drawing.xy[inked]).query(xy_draw)
+    near = inked[k]
+    s_xy, s_z = cam.project(drawing.mesh_points(V_true)[near])
+    same = (np.linalg.norm(s_xy - xy_true, axis=1) <= on_ink_px) & (np.abs(s_z - z_true) <= 0.01 * case.height)
+    ok = (dist <= on_ink_px) & same
+    vid, xy_draw, xy_now = vid[ok], xy_draw[ok], xy_now[ok]
+    if len(vid) == 0:
+        return ()
+    chosen = [0]
+    d = np.linalg.norm(xy_now - xy_now[0], axis=1)
+    while len(chosen) < min(n, len(vid)):
+        k = int(np.argmax(d))
+        chosen.append(k)
+        d = np.minimum(d, np.linalg.norm(xy_now - xy_now[k], axis=1))
+    return tuple(Anchor(vertex=int(vid[k]), edge=None, t=0.0, xy=(float(xy_draw[k, 0]), float(xy_draw[k, 1])))
+                 for k in chosen)  # fmt: skip
+
+
+def anchored_shot(case: GroundTruthCase, drawing_path: Path, anchors) -> Shot:
+    """The case's shot with only ``anchors`` (no dense pairs) and ``drawing_path`` as its drawing."""
+    ex = case.shot.examples[0]
+    example = Example(frame=ex.frame, drawing=Path(drawing_path), before=ex.before, after=ex.after, pose=ex.pose,
+                      anchors=tuple(anchors), pairs=())  # fmt: skip
+    return Shot(**{**case.shot.__dict__, "examples": (example,)})
+
+
+def write_case(
+    character: Character,
+    case: GroundTruthCase,
+    drawing,
+    folder: Path,
+    anchors,
+    variant: str = "png",
+) -> Path:
+    """Write a case as an animator hands it over: drawing files, the character and a shot file.
+
+    Parameters
+    ----------
+    character : Character
+        When it has no source file (a procedural character) it is written to ``folder/character.glb``.
+    case : GroundTruthCase
+    drawing : SyntheticDrawing
+        All four variants are written into ``folder/drawings`` (see
+        :meth:`~drawover.demo.drawing.SyntheticDrawing.write`).
+    folder : pathlib.Path
+    anchors : sequence of Anchor
+        The example's anchors; it gets no dense pairs, so the pipeline has to trace them from the ink.
+    variant : {"png", "rgba", "scan", "svg"}
+        Which drawing file the shot names.
+
+    Returns
+    -------
+    pathlib.Path
+        ``folder/shot.json``.
+    """
+    from drawover.io.shot import save_shot
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    files = drawing.write(folder / "drawings", f"f{case.shot.examples[0].frame:04d}")
+    if variant not in files:
+        raise ValueError(f"write_case: variant must be one of {sorted(files)}, got {variant!r}")
+    char_path = character.source
+    if char_path is None:
+        from drawover.io.gltf_write import write_glb
+
+        char_path = folder / "character.glb"
+        write_glb(character, char_path)
+    shot = anchored_shot(case, files[variant], anchors)
+    shot_path = folder / "shot.json"
+    shot = Shot(**{**shot.__dict__, "path": shot_path.resolve(), "character_path": Path(char_path).resolve()})
+    save_shot(shot, shot_path)
+    return shot_path

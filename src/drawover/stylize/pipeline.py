@@ -1,33 +1,47 @@
-"""The stylization pipeline: wires stages 1 and 3–6 (DESIGN §1) for one shot.
+"""The stylization pipeline: wires stages 1–6 (DESIGN §1) for one shot.
 
 Every stage is a pure function in its own module; this module only gathers their inputs, runs them in
-order and keeps timings. Correspondences are the shot's anchors and pairs (a mesh vertex or a point on a
-mesh edge, paired with a drawing position).
+order and keeps timings. Correspondences (stage 2, :mod:`drawover.stylize.correspond`) are the shot's
+anchors snapped to the visible lines and the drawing's ink, the dense pairs traced along the lines between
+consecutive anchors, and the shot's ``pairs`` as given. Where an example's drawing is missing or has no
+ink, its anchors are used as placed (and the report says so).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
-from drawover.errors import BadShotError
+from drawover.errors import BadFileError, BadShotError
 from drawover.geometry.mesh import weld_by_position
+from drawover.io.drawing import Drawing, EmptyDrawingError, load_drawing
 from drawover.io.shot import Anchor, Example, Shot
 from drawover.rig.character import Character
 from drawover.rig.clip import Clip
 from drawover.rig.fk import forward_kinematics
 from drawover.rig.skinning import blended_matrices, morphed_positions, skinning_matrices
 from drawover.stylize.assemble import example_weights, stylized_bind_positions
+from drawover.stylize.correspond import (
+    Correspondences,
+    CorrespondOptions,
+    SnapWarning,
+    anchor_mesh_points,
+    chains_from_lines,
+    correspond,
+    interpolate_mesh_points,
+)
 from drawover.stylize.interpret import disparity_to_world
 from drawover.stylize.layered_warp import fit_layers
 from drawover.stylize.motion_edit import MotionEdit, apply_motion_edits, pose_offset
 from drawover.stylize.propagate import bind_space_offsets
 from drawover.view.camera import Camera
-from drawover.view.lines import line_topology
-from drawover.view.render import RenderStyle, render_buffers
+from drawover.view.lines import LineSet, line_topology
+from drawover.view.render import FrameRender, RenderStyle, render_buffers
 
 
 @dataclass(frozen=True)
@@ -62,11 +76,17 @@ class StylizeOptions:
     finest_spacing_px: float = 4.0
     coarsest_spacing_px: float | None = None
     base_spacing_px: float | None = None
+    correspond: CorrespondOptions = field(default_factory=CorrespondOptions)
 
 
 @dataclass(frozen=True, eq=False)
 class ExampleReport:
-    """Diagnostics of one example at its own frame."""
+    """Diagnostics of one example at its own frame.
+
+    ``anchors`` and ``pairs`` count the shot's anchors and given pairs; ``traced_pairs`` the dense pairs
+    traced between anchors; ``curves`` has one entry per traced curve (pairs, fit to the ink);
+    ``anchor_snaps`` where each anchor snapped to; ``warnings`` what the user should look at.
+    """
 
     frame: int
     anchors: int
@@ -76,9 +96,36 @@ class ExampleReport:
     residual_px_max: float
     foldovers: int
     residual_before_px_mean: float
+    traced_pairs: int = 0
+    curves: tuple = ()
+    anchor_snaps: tuple = ()
+    warnings: tuple = ()
 
     def as_dict(self) -> dict:
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        for k in ("curves", "anchor_snaps", "warnings"):
+            d[k] = list(d[k])
+        return d
+
+
+@dataclass(frozen=True, eq=False)
+class ExampleCorrespondence:
+    """What stage 2 saw and found for one example, for the correspondence picture.
+
+    Attributes
+    ----------
+    frame : int
+    rendering : (H, W, 4) uint8
+        The shown frame at te (toon render).
+    drawing : Drawing or None
+        None where the drawing is missing or empty (anchors used as placed).
+    correspondences : Correspondences
+    """
+
+    frame: int
+    rendering: np.ndarray
+    drawing: Drawing | None
+    correspondences: Correspondences
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,6 +148,8 @@ class StylizeResult:
     reports : tuple of ExampleReport
     timings : dict of str to float
         Seconds per stage.
+    correspondences : tuple of ExampleCorrespondence
+        Stage 2's result per example (from the last pass).
     """
 
     clip: Clip
@@ -111,6 +160,7 @@ class StylizeResult:
     frames: np.ndarray
     reports: tuple[ExampleReport, ...]
     timings: dict[str, float] = field(default_factory=dict)
+    correspondences: tuple[ExampleCorrespondence, ...] = ()
 
 
 def edited_clip(shot: Shot, character: Character, clip: Clip) -> Clip:
@@ -133,14 +183,21 @@ def shown_vertices(character: Character, T_world_node: np.ndarray, bind: np.ndar
     return np.einsum("vij,vj->vi", S[..., :3], bind) + S[..., 3]
 
 
-def mesh_points(points: Sequence[Anchor], values: np.ndarray) -> np.ndarray:
-    """Interpolate per-vertex ``values (V, C)`` at anchors (a vertex, or ``t`` along an edge). ``-> (N, C)``."""
-    if not points:
-        return np.zeros((0,) + values.shape[1:])
-    a = np.array([p.vertex if p.vertex is not None else p.edge[0] for p in points], dtype=np.int64)
-    b = np.array([p.vertex if p.vertex is not None else p.edge[1] for p in points], dtype=np.int64)
-    t = np.array([0.0 if p.vertex is not None else p.t for p in points])
-    return (1.0 - t)[:, None] * values[a] + t[:, None] * values[b]
+MeshPoints = tuple[np.ndarray, np.ndarray]
+"""Barycentric mesh points: ``vertex (N, 3) int64`` and ``bary (N, 3) float64``."""
+
+
+def mesh_points(points: Sequence[Anchor] | MeshPoints, values: np.ndarray) -> np.ndarray:
+    """Interpolate per-vertex ``values (V, C)`` at mesh points. ``-> (N, C)``.
+
+    ``points`` are anchors (a vertex, or ``t`` along an edge) or barycentric points ``(vertex, bary)``
+    (each ``(N, 3)``: the point is ``sum(bary * V[vertex])``).
+    """
+    if isinstance(points, tuple) and len(points) == 2 and isinstance(points[0], np.ndarray):
+        vertex, bary = points
+    else:
+        vertex, bary = anchor_mesh_points(list(points))
+    return interpolate_mesh_points(vertex, bary, values)
 
 
 def support_points(
@@ -153,14 +210,17 @@ def support_points(
     spacing_px: float,
     weld: np.ndarray,
     topology,
+    lines: LineSet | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Zero-disparity support: visible line points at te that no correspondence covers.
 
+    ``lines``: the visible lines at te when already rendered (else rendered here).
     Returns their image positions ``(S, 2)`` and dense skin weights ``(S, B)``.
     """
-    fr = render_buffers(camera, V_te, character.mesh.faces, character.mesh.colors, RenderStyle(lines_only=True),
-                        weld=weld, topology=topology)  # fmt: skip
-    lines = fr.lines
+    if lines is None:
+        fr = render_buffers(camera, V_te, character.mesh.faces, character.mesh.colors, RenderStyle(lines_only=True),
+                            weld=weld, topology=topology)  # fmt: skip
+        lines = fr.lines
     if len(lines) == 0:
         return np.zeros((0, 2)), np.zeros((0, weights.shape[1]))
     seg = lines.segments
@@ -255,6 +315,10 @@ def stylize(
     passes = options.overlap_iterations if overlapping else 1
     timings.update(correspond=0.0, warp=0.0, interpret_propagate=0.0)
     reports: list[ExampleReport] = [None] * K  # type: ignore[list-item]
+    seen: list[ExampleCorrespondence] = [None] * K  # type: ignore[list-item]
+    t_draw = time.perf_counter()
+    drawings = [_example_drawing(shot, k, ex, size) for k, ex in enumerate(examples)]
+    timings["drawings"] = time.perf_counter() - t_draw
     for it in range(passes):
         for k, ex in enumerate(examples):
             say(f"example {k + 1}/{K} (frame {ex.frame})" + (f", pass {it + 1}/{passes}" if passes > 1 else ""))
@@ -264,22 +328,29 @@ def stylize(
             bind = base_bind[k] + np.einsum("k,kvc->vc", others, offsets)
             V_te = shown_vertices(character, G_te[k], bind)
             p, depth = camera.project(V_te)
-            anchors = list(ex.anchors) if ex.anchors != "auto" else []
-            corr = anchors + list(ex.pairs)
             if ex.anchors == "auto":
                 raise BadShotError(
                     f"{shot.path}: examples[{k}].anchors = 'auto': automatic correspondence is not available yet"
                 )
-            r = camera.project(mesh_points(corr, V_te))[0]
-            x = np.array([c.xy for c in corr], dtype=np.float64).reshape(-1, 2)
-            cw = mesh_points(corr, weights)
+            anchors = list(ex.anchors)
             if topology is None:
-                topology = line_topology(V_te, mesh.faces, weld)
+                topology = line_topology(mesh.positions, mesh.faces, weld)
+            drawing, draw_warnings = drawings[k]
+            fr = render_buffers(camera, V_te, mesh.faces, mesh.colors, RenderStyle(), weld=weld, topology=topology)
+            found = _correspond_example(shot, k, anchors, drawing, camera, V_te, mesh.faces, fr, topology, weld,
+                                        options.correspond)  # fmt: skip
+            found = dataclasses.replace(found, warnings=tuple(draw_warnings) + found.warnings)
+            seen[k] = ExampleCorrespondence(int(ex.frame), fr.image, drawing, found)
+            pv, pb = anchor_mesh_points(list(ex.pairs))
+            points = (np.concatenate([found.vertex, pv]), np.concatenate([found.bary, pb]))
+            r = camera.project(mesh_points(points, V_te))[0]
+            x = np.concatenate([found.xy, np.array([c.xy for c in ex.pairs], dtype=np.float64).reshape(-1, 2)])
+            cw = mesh_points(points, weights)
             s_xy, s_w = support_points(camera, character, V_te, weights, np.concatenate([r, x]), radius,
-                                       options.support_spacing_px, weld, topology)  # fmt: skip
+                                       options.support_spacing_px, weld, topology, lines=fr.lines)  # fmt: skip
             t2 = time.perf_counter()
             timings["correspond"] += t2 - t1
-            if len(corr):
+            if len(x):
                 warp = fit_layers(r, x, cw, size, s_xy, s_w, mode=shot.layers,
                                   finest_spacing=options.finest_spacing_px,
                                   coarsest_spacing=coarsest, base_spacing=base or None)  # fmt: skip
@@ -293,9 +364,10 @@ def stylize(
             offsets[k] = bind_space_offsets(mesh, G_te[k], M)
             timings["interpret_propagate"] += time.perf_counter() - t3
             xy_after = camera.project(V_te + M)[0]
-            r_after = camera.project(mesh_points(corr, V_te + M))[0]
-            res = np.linalg.norm(r_after - x, axis=1) if len(corr) else np.zeros(0)
-            res0 = np.linalg.norm(r - x, axis=1) if len(corr) else np.zeros(0)
+            r_after = camera.project(mesh_points(points, V_te + M))[0]
+            res = np.linalg.norm(r_after - x, axis=1) if len(x) else np.zeros(0)
+            res0 = np.linalg.norm(r - x, axis=1) if len(x) else np.zeros(0)
+            summary = found.report()
             reports[k] = ExampleReport(
                 frame=int(ex.frame),
                 anchors=len(anchors),
@@ -305,9 +377,14 @@ def stylize(
                 residual_px_max=float(res.max()) if len(res) else 0.0,
                 foldovers=count_foldovers(p, xy_after, mesh.faces),
                 residual_before_px_mean=float(res0.mean()) if len(res0) else 0.0,
+                traced_pairs=int(summary["traced_pairs"]),
+                curves=tuple(summary["curves"]),
+                anchor_snaps=tuple(summary["anchor_snaps"]),
+                warnings=tuple(summary["warnings"]),
             )
     if overlapping:  # report what each example frame finally shows, with every example applied
-        reports = [_final_report(character, camera, G_te[k], base_bind[k], offsets, alpha[ex.frame], ex, rep)
+        reports = [_final_report(character, camera, G_te[k], base_bind[k], offsets, alpha[ex.frame], ex, rep,
+                                 seen[k].correspondences)
                    for k, (ex, rep) in enumerate(zip(examples, reports, strict=True))]  # fmt: skip
     timings["total"] = time.perf_counter() - t0
     return StylizeResult(
@@ -319,18 +396,68 @@ def stylize(
         frames=shot.frame_indices,
         reports=tuple(reports),
         timings=timings,
+        correspondences=tuple(seen),
     )
 
 
-def _final_report(character, camera, G, base, offsets, alpha_te, ex: Example, rep: ExampleReport) -> ExampleReport:
-    corr = (list(ex.anchors) if ex.anchors != "auto" else []) + list(ex.pairs)
-    if not corr:
+def _final_report(character, camera, G, base, offsets, alpha_te, ex: Example, rep: ExampleReport,
+                  found: Correspondences) -> ExampleReport:  # fmt: skip
+    pv, pb = anchor_mesh_points(list(ex.pairs))
+    points = (np.concatenate([found.vertex, pv]), np.concatenate([found.bary, pb]))
+    x = np.concatenate([found.xy, np.array([c.xy for c in ex.pairs], dtype=np.float64).reshape(-1, 2)])
+    if not len(x):
         return rep
     V = shown_vertices(character, G, base + np.einsum("k,kvc->vc", alpha_te, offsets))
-    x = np.array([c.xy for c in corr], dtype=np.float64)
-    res = np.linalg.norm(camera.project(mesh_points(corr, V))[0] - x, axis=1)
-    return ExampleReport(rep.frame, rep.anchors, rep.pairs, rep.support_points, float(res.mean()), float(res.max()),
-                         rep.foldovers, rep.residual_before_px_mean)  # fmt: skip
+    res = np.linalg.norm(camera.project(mesh_points(points, V))[0] - x, axis=1)
+    return dataclasses.replace(rep, residual_px_mean=float(res.mean()), residual_px_max=float(res.max()))
+
+
+def _example_drawing(shot: Shot, k: int, ex: Example, size: tuple[int, int]) -> tuple[Drawing | None, list]:
+    """The example's drawing with its ink, or None (and a warning) where it is missing or has no ink."""
+    where = f"examples[{k}].drawing"
+    has_anchors = ex.anchors != "auto" and len(ex.anchors) > 0
+    path = Path(ex.drawing)
+    if not path.is_file():
+        if not has_anchors:
+            return None, []
+        return None, [SnapWarning("drawing_missing", (), f"{shot.path}: {where}: {path} not found; the anchors are "
+                                  "used as placed, no lines traced")]  # fmt: skip
+    try:
+        drawing = load_drawing(path, size)
+    except EmptyDrawingError:
+        if not has_anchors:
+            return None, []
+        return None, [SnapWarning("drawing_empty", (), f"{shot.path}: {where}: no ink found in {path.name}; the "
+                                  "anchors are used as placed, no lines traced")]  # fmt: skip
+    except BadShotError as e:
+        raise BadShotError(f"{shot.path}: {where}: {e}") from None
+    except BadFileError as e:
+        raise BadShotError(f"{shot.path}: {where}: {e}") from None
+    return drawing, []
+
+
+def _line_chains(camera: Camera, V_te: np.ndarray, faces: np.ndarray, fr: FrameRender, topology, weld):
+    """Visible line chains at te: ``drawover.view.silhouettes`` where available, else the face-pair lines."""
+    try:
+        from drawover.view.silhouettes import extract_chains
+    except ImportError:
+        return chains_from_lines(fr.lines, camera, V_te)
+    return extract_chains(camera, V_te, faces, fr.buffers, topology=topology)
+
+
+def _correspond_example(shot: Shot, k: int, anchors: list[Anchor], drawing: Drawing | None, camera: Camera,
+                        V_te: np.ndarray, faces: np.ndarray, fr: FrameRender, topology, weld,
+                        options: CorrespondOptions) -> Correspondences:  # fmt: skip
+    """Stage 2 for one example: snapped anchors and traced pairs, or the anchors as placed without ink."""
+    if drawing is None or not anchors:
+        vertex, bary = anchor_mesh_points(anchors)
+        xy = np.array([a.xy for a in anchors], dtype=np.float64).reshape(-1, 2)
+        n = len(anchors)
+        return Correspondences(vertex, bary, xy, camera.project(interpolate_mesh_points(vertex, bary, V_te))[0],
+                               np.full(n, -1, np.int64), np.arange(n, dtype=np.int64))  # fmt: skip
+    chains = _line_chains(camera, V_te, faces, fr, topology, weld)
+    return correspond(anchors, chains, drawing, camera, V_te, fr.buffers, topology=topology, weld=weld,
+                      options=options, where=f"{shot.path}: examples[{k}].anchors")  # fmt: skip
 
 
 def stylized_vertices(character: Character, result: StylizeResult, frames: np.ndarray) -> np.ndarray:

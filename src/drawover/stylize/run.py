@@ -2,7 +2,9 @@
 
 Outputs in ``DIR`` (DESIGN §6): ``stylized.glb`` (the character, its skin, the stylized clip and one morph
 target per example), ``frames/NNNN.png`` (toon renders of the stylized shot, numbered by clip frame),
-``preview.mp4`` (original | stylized side by side) and ``report.json``.
+``preview.mp4`` (original | stylized side by side), ``report.json`` (per example: residuals, the traced
+curves with their pairs and fit to the ink, where each anchor snapped, warnings) and
+``correspondence_fNNNN.png`` per example (rendering, drawing, anchors and matched curves over each other).
 """
 
 from __future__ import annotations
@@ -16,8 +18,10 @@ import numpy as np
 
 from drawover.io.files import atomic_write_text
 from drawover.io.gltf_export import export_stylized
+from drawover.io.images import write_png
 from drawover.io.shot import open_shot, resolve_camera
 from drawover.rig.character import Character
+from drawover.stylize.correspond import correspondence_image
 from drawover.stylize.pipeline import StylizeOptions, StylizeResult, stylize, stylized_vertices
 from drawover.view.render import RenderStyle
 from drawover.view.sequence import clip_poser, render_sequence
@@ -32,6 +36,7 @@ class RunOutputs:
     preview: Path | None
     report: Path
     result: StylizeResult
+    correspondence_images: tuple[Path, ...] = ()
 
 
 def example_names(result: StylizeResult) -> list[str]:
@@ -97,6 +102,7 @@ def run_shot(
         alpha=result.alpha[frames],
         example_names=example_names(result),
     )
+    pictures = write_correspondence_images(result, out)
     t2 = time.perf_counter()
     written: tuple[Path, ...] = ()
     preview = None
@@ -128,8 +134,26 @@ def run_shot(
             for n, rep, ex in zip(example_names(result), result.reports, shot.examples, strict=True)
         ],
         "timings_s": {k: round(float(v), 4) for k, v in timings.items()},
-        "outputs": {"glb": glb.name, "preview": preview.name if preview else None, "frames": len(written)},
+        "outputs": {
+            "glb": glb.name,
+            "preview": preview.name if preview else None,
+            "frames": len(written),
+            "correspondence_images": [p.name for p in pictures],
+        },
     }
     report_path = out / "report.json"
     atomic_write_text(report_path, json.dumps(report, indent=2) + "\n")
-    return RunOutputs(glb, written, preview, report_path, result)
+    return RunOutputs(glb, written, preview, report_path, result, pictures)
+
+
+def write_correspondence_images(result: StylizeResult, out_dir: str | Path) -> tuple[Path, ...]:
+    """Write ``correspondence_fNNNN.png`` for every example that had a drawing with ink. Returns the paths."""
+    out = Path(out_dir)
+    paths = []
+    for ec in result.correspondences:
+        if ec is None or ec.drawing is None:
+            continue
+        path = out / f"correspondence_f{ec.frame:04d}.png"
+        write_png(path, correspondence_image(ec.rendering, ec.drawing, ec.correspondences, f"frame {ec.frame}"))
+        paths.append(path)
+    return tuple(paths)

@@ -24,7 +24,7 @@ import numba
 import numpy as np
 
 from drawover.errors import DrawoverError
-from drawover.geometry.mesh import edge_faces, face_normals, weld_by_position
+from drawover.geometry.mesh import face_normals, unique_edges, weld_by_position
 from drawover.view.camera import Camera
 from drawover.view.raster import RasterBuffers
 
@@ -58,10 +58,17 @@ class LineTopology:
     faces_of_edge : (E, 2) int64
         Indices into the original ``faces`` of the (first) two faces on each edge; ``-1`` in column 1 on a
         boundary.
+    face_vertex : (F, 3) int64 or None
+        Welded representative vertex of each corner of every face (what ``edges`` are made of).
+    face_edge : (F, 3) int64 or None
+        Edge index of each face's sides ``(v0 v1), (v1 v2), (v2 v0)``; ``-1`` for faces that welding makes
+        degenerate (two corners at one position).
     """
 
     edges: np.ndarray
     faces_of_edge: np.ndarray
+    face_vertex: np.ndarray | None = None
+    face_edge: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -113,11 +120,22 @@ def line_topology(vertices: np.ndarray, faces: np.ndarray, weld: np.ndarray | No
     wf = rep[w[f]] if len(f) else f
     ok = (wf[:, 0] != wf[:, 1]) & (wf[:, 1] != wf[:, 2]) & (wf[:, 2] != wf[:, 0])
     keep = np.flatnonzero(ok)
+    face_edge = np.full((len(f), 3), -1, np.int64)
     if len(keep) == 0:
-        return LineTopology(np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64))
-    edges, fe = edge_faces(wf[keep], len(w))
-    fe = np.where(fe >= 0, keep[np.maximum(fe, 0)], -1)
-    return LineTopology(edges, fe)
+        return LineTopology(np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64), wf, face_edge)
+    edges, fe_keep = unique_edges(wf[keep], len(w))
+    # the first two faces on each edge (as edge_faces does, without sorting the sides twice)
+    flat = fe_keep.ravel()
+    order = np.argsort(flat, kind="stable")
+    first = np.searchsorted(flat[order], np.arange(len(edges)))
+    count = np.bincount(flat, minlength=len(edges))
+    face_of_side = keep[order // 3]
+    fe = np.full((len(edges), 2), -1, dtype=np.int64)
+    fe[:, 0] = face_of_side[first]
+    has2 = count >= 2
+    fe[has2, 1] = face_of_side[first[has2] + 1]
+    face_edge[keep] = fe_keep
+    return LineTopology(edges, fe, np.ascontiguousarray(wf), face_edge)
 
 
 def auto_line_width(width: int, height: int) -> float:

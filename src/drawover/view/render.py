@@ -2,15 +2,25 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from drawover.errors import DrawoverError
 from drawover.geometry.mesh import vertex_normals, weld_by_position
 from drawover.view.camera import Camera
-from drawover.view.lines import LineSet, LineTopology, auto_line_width, draw_lines, extract_lines, line_topology
+from drawover.view.lines import (
+    SILHOUETTE,
+    LineSet,
+    LineTopology,
+    auto_line_width,
+    draw_lines,
+    extract_lines,
+    line_topology,
+)
 from drawover.view.raster import RasterBuffers, rasterize
+from drawover.view.silhouettes import ChainSet, extract_chains
 from drawover.view.toon import shade
 
 __all__ = ["FrameRender", "RenderStyle", "render_buffers", "render_frame"]
@@ -35,7 +45,15 @@ class RenderStyle:
     line_color : (3,) float in [0, 1]
     min_silhouette_widths : float
         Inner silhouette chains shorter than this many stroke widths are not drawn (see
-        :func:`~drawover.view.lines.extract_lines`); 0 draws them all.
+        :func:`~drawover.view.silhouettes.extract_chains`); 0 draws them all.
+    line_method : {"chains", "face-pair"}
+        ``"chains"``: smooth silhouettes, creases and boundaries as visible chains of mesh points
+        (:func:`~drawover.view.silhouettes.extract_chains`), the lines the correspondence stage uses.
+        ``"face-pair"``: the simple fallback, edges between front and back faces
+        (:func:`~drawover.view.lines.extract_lines`).
+    refine : int or None
+        Sub-division level for smooth silhouettes of coarse meshes (``"chains"`` only); None picks it from
+        the projected edge length, 1 is off.
     """
 
     bands: int = 3
@@ -45,6 +63,11 @@ class RenderStyle:
     background: tuple[float, float, float, float] | None = None
     line_color: tuple[float, float, float] = (0.0, 0.0, 0.0)
     min_silhouette_widths: float = 2.0
+    line_method: str = "chains"
+    refine: int | None = None
+
+
+_LINE_METHODS = ("chains", "face-pair")
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,16 +79,30 @@ class FrameRender:
     image : (H, W, 4) uint8
         Straight-alpha RGBA.
     buffers : RasterBuffers
-    lines : LineSet
-        Visible line segments drawn into the image.
     line_coverage : (H, W) float32
-        Stroke coverage in [0, 1].
+        Stroke coverage in [0, 1]. With ``"chains"`` it also inks the few pieces of the polygonal outline that
+        the smooth silhouettes of a coarse mesh pass inside of by more than a pixel.
+    chains : ChainSet or None
+        The visible line chains drawn into the image (``line_method="chains"``, the default).
+    lines : LineSet
+        Visible face-pair line segments on mesh edges (:func:`~drawover.view.lines.extract_lines`): drawn
+        with ``line_method="face-pair"``; with ``"chains"`` computed on first access, for callers that
+        want points on mesh edges.
     """
 
     image: np.ndarray
     buffers: RasterBuffers
-    lines: LineSet
     line_coverage: np.ndarray
+    chains: ChainSet | None = None
+    _lines: LineSet | None = field(default=None, repr=False)
+    _lines_fn: Callable[[], LineSet] | None = field(default=None, repr=False)
+
+    @property
+    def lines(self) -> LineSet:
+        """Face-pair segments (see the class notes); computed once on first access."""
+        if self._lines is None and self._lines_fn is not None:
+            object.__setattr__(self, "_lines", self._lines_fn())
+        return self._lines
 
 
 def render_buffers(
@@ -109,28 +146,43 @@ def render_buffers(
     f = np.asarray(faces, dtype=np.int64)
     if v.ndim != 2 or v.shape[1] != 3:
         raise DrawoverError(f"render: vertices must have shape (V, 3), got {v.shape}")
+    if style.line_method not in _LINE_METHODS:
+        raise DrawoverError(f"render: line_method {style.line_method!r} is not one of {_LINE_METHODS}")
+    if normals_world is not None:
+        normals_world = np.asarray(normals_world, dtype=np.float64)
+        if normals_world.shape != v.shape:
+            raise DrawoverError(f"render: normals_world must have shape {v.shape}, got {normals_world.shape}")
     if weld is None and (topology is None or not style.lines_only):
         weld = weld_by_position(v)
     buffers = rasterize(camera, v, f)
     H, W = buffers.shape
     topo = line_topology(v, f, weld) if topology is None else topology
     width = auto_line_width(W, H) if style.line_width_px is None else style.line_width_px
-    lines = extract_lines(
-        camera, v, f, buffers, topo, crease_deg=style.crease_deg, min_silhouette_px=style.min_silhouette_widths * width
-    )
-    cov = draw_lines(lines, (H, W), width)
+    min_px = style.min_silhouette_widths * width
+
+    def face_pair() -> LineSet:
+        return extract_lines(camera, v, f, buffers, topo, crease_deg=style.crease_deg, min_silhouette_px=min_px)
+
+    chains = None
+    lines = None
+    if style.line_method == "chains":
+        chains = extract_chains(camera, v, f, buffers, topology=topo,
+                                crease_deg=style.crease_deg, refine=style.refine, spacing_px=1.0,
+                                min_inner_silhouette_px=min_px)  # fmt: skip
+        cov = draw_lines(chains.segments(), (H, W), width)
+        gaps = _outline_gaps(camera, v, f, buffers, topo, cov)
+        if len(gaps):
+            cov = np.maximum(cov, draw_lines(gaps, (H, W), width))
+    else:
+        lines = face_pair()
+        cov = draw_lines(lines, (H, W), width)
     c = cov[..., None]
     ink = np.asarray(style.line_color, np.float32).reshape(3)
     if style.lines_only:
         rgba = np.ones((H, W, 4), np.float32)
         rgba[..., :3] = 1.0 - c * (1.0 - ink)
     else:
-        if normals_world is None:
-            normals = vertex_normals(v, f, weld=weld)
-        else:
-            normals = np.asarray(normals_world, dtype=np.float64)
-            if normals.shape != v.shape:
-                raise DrawoverError(f"render: normals_world must have shape {v.shape}, got {normals.shape}")
+        normals = vertex_normals(v, f, weld=weld) if normals_world is None else normals_world
         base = shade(buffers, camera, v, f, colors, normals, bands=style.bands)
         a_s = base[..., 3:4]
         alpha = c + (1.0 - c) * a_s
@@ -142,7 +194,31 @@ def render_buffers(
         rgb = np.divide(premul, alpha, out=np.zeros_like(premul), where=alpha > 0)
         rgba = np.concatenate([rgb, alpha], axis=-1)
     image = np.round(np.clip(rgba, 0.0, 1.0) * 255.0).astype(np.uint8)
-    return FrameRender(image=image, buffers=buffers, lines=lines, line_coverage=cov)
+    return FrameRender(
+        image=image, buffers=buffers, line_coverage=cov, chains=chains, _lines=lines, _lines_fn=face_pair
+    )
+
+
+def _outline_gaps(camera, v, f, buffers, topo, cov) -> np.ndarray:
+    """Face-pair outline segments that the drawn chains miss, ``(S, 2, 2)``.
+
+    On a coarse mesh the smooth silhouette runs up to a couple of pixels inside the polygonal outline that
+    is rasterised; where the stroke does not reach a piece of that outline (its middle has no ink and
+    touches the background), the piece itself is drawn, so the body's edge is always inked.
+    """
+    fp = extract_lines(camera, v, f, buffers, topo, kinds=(SILHOUETTE,))
+    if len(fp) == 0:
+        return np.zeros((0, 2, 2))
+    H, W = buffers.shape
+    mid = 0.5 * (fp.segments[:, 0] + fp.segments[:, 1])
+    px = np.clip(np.floor(mid[:, 0]).astype(np.int64), 0, W - 1)
+    py = np.clip(np.floor(mid[:, 1]).astype(np.int64), 0, H - 1)
+    bg = ~buffers.coverage
+    near_bg = np.zeros(len(mid), bool)
+    for dy in (-1, 0, 1):  # 3x3 neighbourhood
+        for dx in (-1, 0, 1):
+            near_bg |= bg[np.clip(py + dy, 0, H - 1), np.clip(px + dx, 0, W - 1)]
+    return fp.segments[near_bg & (cov[py, px] < 0.5)]
 
 
 def render_frame(

@@ -1,0 +1,1239 @@
+"""Semi-automatic correspondence (paper §3.2, DESIGN §4 (2)): a few anchors become dense matched curves.
+
+The user places a few **anchors**, each a mesh point paired with a drawing position. Here:
+
+1. **Snap.** Each anchor's mesh point, projected at the example frame, must be visible (a depth test
+   against the renderer's buffers). It snaps to the nearest point of a visible line chain within
+   ``snap_mesh_px`` (preferring chain points on the anchor's own triangles); one that finds no line is
+   kept as it is and reported (:class:`SnapWarning`), not moved. On the drawing side it snaps to the
+   nearest skeleton pixel of the ink within ``snap_ink_px`` (refined to the ink's centre line); no ink
+   there is an error, as are two anchors at the same place.
+2. **Order.** The chain points form a graph: consecutive points of each chain are joined, and where a
+   chain *breaks* (an open end within ``bridge_px`` of another chain: a junction, a visibility split) a
+   bridge joins it to the other chain. Two anchors are **consecutive** when the shortest path between
+   them over this graph passes no other anchor; anchors on the same chain are thus ordered by their
+   position along it, and anchors whose lines do not meet start new curves.
+3. **Mesh-side curve**: the path's chain points. Across a bridge the path follows the shortest path over
+   the mesh's own edges (lengths measured in the image, ``scipy.sparse.csgraph``) between the two mesh
+   points.
+4. **Drawing-side curve**: a minimal-cost path (``skimage.graph.MCP_Geometric``) between the two snapped
+   drawing positions, on a cost image that is small on the ink's skeleton and grows with the distance
+   from it, plus a term pulling toward the mesh curve mapped onto the two anchors by a similarity
+   transform; pixels farther than a band around that mapped curve are impassable.
+5. **Pairs**: both curves are parametrised by arc length and paired every ``spacing_px`` of the mesh
+   curve. A mesh-side sample between two chain points is a barycentric point of the triangle they share
+   (exact), else the nearer chain point. Each curve gets fit statistics (mean distance of the traced
+   path from the ink, length ratio against the mapped mesh curve); a curve that does not follow the ink
+   is reported and its pairs left out.
+
+All positions are image pixels (x right, y down, origin at the top-left corner); scikit-image's
+(row, col) indices are converted at the calls (``row = y - 0.5``, ``col = x - 0.5`` for pixel centres).
+
+The line chains come from :func:`drawover.view.silhouettes.extract_chains` (a ``ChainSet``), or, where
+that is not available, from the renderer's face-pair lines through :func:`chains_from_lines`; anything
+with the same attributes works (:class:`ChainLike`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numba
+import numpy as np
+
+from drawover.errors import BadShotError
+from drawover.io.drawing import Drawing
+from drawover.io.shot import Anchor
+from drawover.view.camera import Camera
+from drawover.view.lines import LineSet, LineTopology, _visible
+from drawover.view.raster import RasterBuffers
+
+__all__ = [
+    "AnchorSnap",
+    "ChainLike",
+    "CorrespondOptions",
+    "Correspondences",
+    "CurveFit",
+    "LineChains",
+    "SnapWarning",
+    "anchor_mesh_points",
+    "chains_from_lines",
+    "correspond",
+    "correspondence_image",
+    "interpolate_mesh_points",
+]
+
+
+# --------------------------------------------------------------------------------------------------
+# Chains
+# --------------------------------------------------------------------------------------------------
+
+
+class ChainLike(Protocol):
+    """What :func:`correspond` reads from a chain set (``drawover.view.silhouettes.ChainSet``)."""
+
+    xy: np.ndarray  # (P, 2) pixels
+    depth: np.ndarray  # (P,)
+    vertex: np.ndarray  # (P, 3) int64
+    bary: np.ndarray  # (P, 3) float64
+    start: np.ndarray  # (C + 1,) CSR offsets
+    closed: np.ndarray  # (C,) bool
+
+
+@dataclass(frozen=True, eq=False)
+class LineChains:
+    """Visible line chains built from the renderer's face-pair :class:`~drawover.view.lines.LineSet`.
+
+    The same attributes as ``drawover.view.silhouettes.ChainSet``; used where that module is not
+    available. Chains break at junctions (points where other than two segments meet).
+
+    Attributes
+    ----------
+    xy : (P, 2) float64
+        Pixels.
+    depth : (P,) float64
+        Camera depth.
+    vertex : (P, 3) int64
+        Mesh vertex ids; a point is ``sum(bary * V[vertex])``.
+    bary : (P, 3) float64
+    start : (C + 1,) int64
+        Chain ``c`` is points ``start[c]:start[c + 1]``, in order.
+    closed : (C,) bool
+        The chain's last point joins its first.
+    kind : (C,) int8
+        :data:`~drawover.view.lines.SILHOUETTE`, ``CREASE`` or ``BOUNDARY`` of the chain's first segment.
+    """
+
+    xy: np.ndarray
+    depth: np.ndarray
+    vertex: np.ndarray
+    bary: np.ndarray
+    start: np.ndarray
+    closed: np.ndarray
+    kind: np.ndarray
+
+    @property
+    def n_chains(self) -> int:
+        """Number of chains ``C``."""
+        return len(self.start) - 1
+
+    def chain(self, c: int) -> slice:
+        """Point slice of chain ``c``."""
+        return slice(int(self.start[c]), int(self.start[c + 1]))
+
+    def world(self, vertices: np.ndarray) -> np.ndarray:
+        """World positions of the points for vertices ``(V, 3)``. ``-> (P, 3)``."""
+        return interpolate_mesh_points(self.vertex, self.bary, vertices)
+
+    def weights(self, per_vertex: np.ndarray) -> np.ndarray:
+        """Per-vertex values ``(V, C)`` interpolated at the points. ``-> (P, C)``."""
+        return interpolate_mesh_points(self.vertex, self.bary, per_vertex)
+
+
+def chains_from_lines(lines: LineSet, camera: Camera, vertices_world: np.ndarray) -> LineChains:
+    """Chain the segments of a :class:`~drawover.view.lines.LineSet` into ordered point chains.
+
+    Segment ends at the same image position (to 1/1000 px) are one point; points where other than two
+    segments meet end their chains.
+
+    Parameters
+    ----------
+    lines : LineSet
+        Visible segments of a posed mesh (``render_buffers(...).lines``).
+    camera : Camera
+    vertices_world : (V, 3) float
+        The posed vertices the lines were found on.
+
+    Returns
+    -------
+    LineChains
+    """
+    S = len(lines)
+    if S == 0:
+        z = np.zeros
+        return LineChains(z((0, 2)), z(0), z((0, 3), np.int64), z((0, 3)), np.zeros(1, np.int64),
+                          z(0, bool), z(0, np.int8))  # fmt: skip
+    ends = lines.segments.reshape(-1, 2)
+    key = np.round(ends * 1000.0).astype(np.int64)
+    _, first, node = np.unique(key[:, 0] * 4_000_000_007 + key[:, 1], return_index=True, return_inverse=True)
+    node = node.reshape(-1)
+    ea, eb = node[0::2], node[1::2]
+    keep = ea != eb
+    order, starts, closed, seg_of = _walk_chains(len(first), ea[keep].astype(np.int64), eb[keep].astype(np.int64))
+    edge = np.repeat(lines.edge, 2, axis=0)[first]  # (n_nodes, 2)
+    t = lines.t.reshape(-1)[first]
+    vertex = np.stack([edge[:, 0], edge[:, 1], edge[:, 0]], axis=1)[order]
+    bary = np.stack([1.0 - t, t, np.zeros_like(t)], axis=1)[order]
+    xy = ends[first][order]
+    world = interpolate_mesh_points(vertex, bary, np.asarray(vertices_world, dtype=np.float64))
+    depth = camera.project(world)[1] if len(world) else np.zeros(0)
+    kinds = lines.kind[np.flatnonzero(keep)[seg_of]] if len(seg_of) else np.zeros(0, np.int8)
+    return LineChains(xy.astype(np.float64), np.asarray(depth, np.float64), vertex.astype(np.int64), bary,
+                      starts, closed, kinds.astype(np.int8))  # fmt: skip
+
+
+@numba.njit(cache=True)
+def _walk_chains(n_nodes, ea, eb):
+    """Maximal paths (between nodes of degree != 2) and cycles of an undirected graph.
+
+    Returns the node order, CSR chain starts, closed flags and one edge index per chain.
+    """
+    E = ea.shape[0]
+    deg = np.zeros(n_nodes, np.int64)
+    for e in range(E):
+        deg[ea[e]] += 1
+        deg[eb[e]] += 1
+    off = np.zeros(n_nodes + 1, np.int64)
+    for v in range(n_nodes):
+        off[v + 1] = off[v] + deg[v]
+    fill = off[:-1].copy()
+    adj = np.empty(2 * E, np.int64)
+    for e in range(E):
+        adj[fill[ea[e]]] = e
+        fill[ea[e]] += 1
+        adj[fill[eb[e]]] = e
+        fill[eb[e]] += 1
+    used = np.zeros(E, np.bool_)
+    order = np.empty(2 * E + n_nodes, np.int64)
+    starts = np.empty(E + 1, np.int64)
+    closed = np.empty(E, np.bool_)
+    seg = np.empty(E, np.int64)
+    n, c = 0, 0
+    starts[0] = 0
+    for v in range(n_nodes):
+        if deg[v] == 2 or deg[v] == 0:
+            continue
+        for k in range(off[v], off[v + 1]):
+            e = adj[k]
+            if used[e]:
+                continue
+            seg[c] = e
+            order[n] = v
+            n += 1
+            cur = v
+            while True:
+                used[e] = True
+                nxt = eb[e] if ea[e] == cur else ea[e]
+                order[n] = nxt
+                n += 1
+                cur = nxt
+                if deg[cur] != 2:
+                    break
+                e = -1
+                for kk in range(off[cur], off[cur + 1]):
+                    if not used[adj[kk]]:
+                        e = adj[kk]
+                        break
+                if e < 0:
+                    break
+            closed[c] = False
+            c += 1
+            starts[c] = n
+    for e0 in range(E):
+        if used[e0]:
+            continue
+        seg[c] = e0
+        v = ea[e0]
+        order[n] = v
+        n += 1
+        cur = v
+        e = e0
+        while True:
+            used[e] = True
+            nxt = eb[e] if ea[e] == cur else ea[e]
+            if nxt == v:
+                break
+            order[n] = nxt
+            n += 1
+            cur = nxt
+            e = -1
+            for kk in range(off[cur], off[cur + 1]):
+                if not used[adj[kk]]:
+                    e = adj[kk]
+                    break
+            if e < 0:
+                break
+        closed[c] = True
+        c += 1
+        starts[c] = n
+    return order[:n].copy(), starts[: c + 1].copy(), closed[:c].copy(), seg[:c].copy()
+
+
+# --------------------------------------------------------------------------------------------------
+# Mesh points
+# --------------------------------------------------------------------------------------------------
+
+
+def anchor_mesh_points(points: Sequence[Anchor]) -> tuple[np.ndarray, np.ndarray]:
+    """Anchors (a vertex, or ``t`` along an edge) as barycentric mesh points.
+
+    Returns
+    -------
+    vertex : (N, 3) int64
+    bary : (N, 3) float64
+        The point is ``sum(bary[i] * V[vertex[i]])``; a vertex anchor is ``(v, v, v), (1, 0, 0)``.
+    """
+    n = len(points)
+    vertex = np.zeros((n, 3), np.int64)
+    bary = np.zeros((n, 3))
+    if n == 0:
+        return vertex, bary
+    a = np.array([p.vertex if p.vertex is not None else p.edge[0] for p in points], dtype=np.int64)
+    b = np.array([p.vertex if p.vertex is not None else p.edge[1] for p in points], dtype=np.int64)
+    t = np.array([0.0 if p.vertex is not None else p.t for p in points], dtype=np.float64)
+    vertex[:] = np.stack([a, b, a], axis=1)
+    bary[:, 0], bary[:, 1] = 1.0 - t, t
+    return vertex, bary
+
+
+def interpolate_mesh_points(vertex: np.ndarray, bary: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Per-vertex ``values (V, ...)`` at barycentric mesh points ``(N, 3), (N, 3)``. ``-> (N, ...)``."""
+    v = np.asarray(values)
+    if len(vertex) == 0:
+        return np.zeros((0,) + v.shape[1:])
+    b = np.asarray(bary, dtype=np.float64)
+    out = b[:, 0].reshape((-1,) + (1,) * (v.ndim - 1)) * v[vertex[:, 0]]
+    for k in (1, 2):
+        out = out + b[:, k].reshape((-1,) + (1,) * (v.ndim - 1)) * v[vertex[:, k]]
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# Results
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CorrespondOptions:
+    """Knobs of :func:`correspond`.
+
+    Attributes
+    ----------
+    snap_mesh_px : float
+        An anchor snaps to the nearest visible line point within this distance of its projection.
+    snap_ink_px : float
+        ... and to the nearest ink (skeleton pixel) within this distance of its drawing position.
+    same_place_px : float
+        Two anchors closer than this (mesh side or drawing side, after snapping) are an error.
+    bridge_px : float
+        A chain's open end this close to another chain continues into it (a chain break).
+    spacing_px : float
+        Pair spacing along the mesh-side curve (2–4 px).
+    band_px : (2,) tuple of float
+        The drawing-side path stays within ``clip(band_fraction * chord, *band_px)`` of the mapped mesh curve.
+    band_fraction : float
+    ink_sigma_px : float
+        Cost of a pixel at distance ``d`` from the skeleton: ``eps + (d / ink_sigma_px)^2`` (capped).
+    pull : float
+        Weight of the pull toward the mapped mesh curve, ``pull * (distance / band)^2``.
+    max_ink_distance_px : float
+        A traced curve whose mean distance from the ink exceeds this is not used.
+    max_off_ink : float
+        ... nor one with more than this fraction of its length off the ink (gaps are allowed for).
+    length_ratio : (2,) tuple of float
+        ... nor one whose length differs from the mapped mesh curve's by more than this ratio.
+    max_winding : float
+        ... nor one whose mesh-side curve is longer than this many times the distance between its ends:
+        two anchors cannot say how such a winding line was redrawn (add one between them).
+    max_scale : float
+        ... nor one whose anchors are this many times farther apart (or closer) in the drawing than on the
+        rendering: the line was redrawn as something else.
+    max_deviation_px : (2,) tuple of float
+        ... nor one whose traced ink differs in shape from the mesh curve mapped onto the anchors (mean
+        distance between them) by more than ``max(a, b * length)``.
+    smooth_px : float
+        Both curves are parametrised by the arc length of their versions smoothed over this scale, so the
+        zigzag of a coarse silhouette and the staircase of a pixel path do not skew the pairing.
+    closest_px : float
+        Where the mesh curve mapped onto the anchors passes within about this distance of the traced ink,
+        a pair takes the ink point nearest to it rather than the arc-length one (see :func:`_pair_positions`);
+        0 pairs by arc length only.
+    """
+
+    snap_mesh_px: float = 8.0
+    snap_ink_px: float = 10.0
+    same_place_px: float = 1.0
+    bridge_px: float = 3.0
+    spacing_px: float = 3.0
+    band_px: tuple[float, float] = (10.0, 40.0)
+    band_fraction: float = 0.3
+    ink_sigma_px: float = 1.5
+    pull: float = 9.0
+    max_ink_distance_px: float = 1.5
+    max_off_ink: float = 0.35
+    length_ratio: tuple[float, float] = (0.85, 1.18)
+    max_winding: float = 2.2
+    max_scale: float = 1.6
+    max_deviation_px: tuple[float, float] = (4.0, 0.03)
+    smooth_px: float = 3.0
+    closest_px: float = 6.0
+
+
+@dataclass(frozen=True)
+class SnapWarning:
+    """Something about an anchor or a curve that the user should look at; the run goes on.
+
+    Attributes
+    ----------
+    kind : str
+        ``"no_line_near"`` (the anchor's mesh point is not near a visible line: used as placed, no
+        curves), ``"curve_rejected"`` (a traced curve does not follow the ink: its pairs are left out),
+        ``"curve_failed"`` (no path along the ink between two anchors).
+    anchors : tuple of int
+        The anchor indices concerned.
+    message : str
+    distance_px : float
+        The distance that was too large (nan where none applies).
+    """
+
+    kind: str
+    anchors: tuple[int, ...]
+    message: str
+    distance_px: float = float("nan")
+
+    def as_dict(self) -> dict:
+        d = {"kind": self.kind, "anchors": list(self.anchors), "message": self.message}
+        if np.isfinite(self.distance_px):
+            d["distance_px"] = round(float(self.distance_px), 3)
+        return d
+
+
+@dataclass(frozen=True, eq=False)
+class AnchorSnap:
+    """Where one anchor went.
+
+    Attributes
+    ----------
+    index : int
+        Position in the example's anchor list.
+    mesh_xy_given, mesh_xy : (2,) float
+        Projection of the anchor's mesh point, and of the line point it snapped to.
+    xy_given, xy : (2,) float
+        The drawing position given and the snapped one (on the ink's centre line).
+    on_line : bool
+        Whether it snapped to a line (False: used as placed; see the warnings).
+    mesh_snap_px, ink_snap_px : float
+        How far each side moved.
+    """
+
+    index: int
+    mesh_xy_given: np.ndarray
+    mesh_xy: np.ndarray
+    xy_given: np.ndarray
+    xy: np.ndarray
+    on_line: bool
+    mesh_snap_px: float
+    ink_snap_px: float
+
+    def as_dict(self) -> dict:
+        return {"index": self.index, "on_line": self.on_line, "mesh_snap_px": round(self.mesh_snap_px, 3),
+                "ink_snap_px": round(self.ink_snap_px, 3), "xy": [round(float(v), 2) for v in self.xy]}  # fmt: skip
+
+
+@dataclass(frozen=True, eq=False)
+class CurveFit:
+    """One pair of matched curves between two consecutive anchors.
+
+    Attributes
+    ----------
+    id : int
+    anchors : (2,) tuple of int
+        The anchors it runs between.
+    pairs : int
+        Dense pairs it contributes (0 if not used).
+    used : bool
+        Whether it passed the fit checks.
+    mesh_length_px, drawing_length_px : float
+        Arc lengths of the mesh-side curve (projected) and the traced drawing-side curve.
+    length_ratio : float
+        Drawing length over the length of the mesh curve mapped onto the anchors (1 = same length).
+    ink_distance_px_mean, ink_distance_px_max : float
+        Distance of the traced path from the ink (0 on a stroke; large across a gap).
+    off_ink : float
+        Fraction of the traced path farther than a pixel from any ink.
+    bridges : int
+        Chain breaks the mesh-side curve crosses (on mesh edges).
+    mesh_curve, drawing_curve : (M, 2), (D, 2) float64
+        The two polylines, pixels.
+    shape_deviation_px : float
+        Mean symmetric distance between the traced path and the mesh curve mapped onto the two anchors by
+        a similarity: how much the drawn line's shape differs from the character's.
+    """
+
+    id: int
+    anchors: tuple[int, int]
+    pairs: int
+    used: bool
+    mesh_length_px: float
+    drawing_length_px: float
+    length_ratio: float
+    ink_distance_px_mean: float
+    ink_distance_px_max: float
+    off_ink: float
+    bridges: int
+    mesh_curve: np.ndarray = field(repr=False)
+    drawing_curve: np.ndarray = field(repr=False)
+    shape_deviation_px: float = float("nan")
+
+    def as_dict(self) -> dict:
+        r = lambda x: round(float(x), 3)  # noqa: E731
+        return {"id": self.id, "anchors": list(self.anchors), "pairs": self.pairs, "used": self.used,
+                "mesh_length_px": r(self.mesh_length_px), "drawing_length_px": r(self.drawing_length_px),
+                "length_ratio": r(self.length_ratio), "ink_distance_px_mean": r(self.ink_distance_px_mean),
+                "ink_distance_px_max": r(self.ink_distance_px_max), "off_ink": r(self.off_ink),
+                "bridges": self.bridges, "shape_deviation_px": r(self.shape_deviation_px)}  # fmt: skip
+
+
+@dataclass(frozen=True, eq=False)
+class Correspondences:
+    """Mesh points paired with drawing positions: the snapped anchors first, then every curve's pairs.
+
+    Attributes
+    ----------
+    vertex : (N, 3) int64
+    bary : (N, 3) float64
+        Mesh points ``sum(bary * V[vertex])``.
+    xy : (N, 2) float64
+        Drawing positions, pixels.
+    mesh_xy : (N, 2) float64
+        The mesh points' projections at the example frame.
+    curve : (N,) int64
+        Curve id of each pair (:attr:`curves`), ``-1`` for the anchors themselves.
+    anchor : (N,) int64
+        Anchor index of the anchor rows, ``-1`` for curve pairs.
+    curves : tuple of CurveFit
+    anchors : tuple of AnchorSnap
+    warnings : tuple of SnapWarning
+    """
+
+    vertex: np.ndarray
+    bary: np.ndarray
+    xy: np.ndarray
+    mesh_xy: np.ndarray
+    curve: np.ndarray
+    anchor: np.ndarray
+    curves: tuple[CurveFit, ...] = ()
+    anchors: tuple[AnchorSnap, ...] = ()
+    warnings: tuple[SnapWarning, ...] = ()
+
+    def __len__(self) -> int:
+        return len(self.xy)
+
+    @property
+    def n_pairs(self) -> int:
+        """Dense pairs from the curves (rows that are not anchors)."""
+        return int(np.count_nonzero(self.curve >= 0))
+
+    def report(self) -> dict:
+        """JSON-ready summary: pairs per curve and their fit, anchor snapping, warnings."""
+        return {
+            "traced_pairs": self.n_pairs,
+            "curves": [c.as_dict() for c in self.curves],
+            "anchor_snaps": [a.as_dict() for a in self.anchors],
+            "warnings": [w.as_dict() for w in self.warnings],
+        }
+
+
+def _empty_correspondences(warnings=()) -> Correspondences:
+    z = np.zeros
+    return Correspondences(z((0, 3), np.int64), z((0, 3)), z((0, 2)), z((0, 2)), z(0, np.int64), z(0, np.int64),
+                           warnings=tuple(warnings))  # fmt: skip
+
+
+# --------------------------------------------------------------------------------------------------
+# The stage
+# --------------------------------------------------------------------------------------------------
+
+
+def correspond(
+    anchors: Sequence[Anchor],
+    chains: ChainLike,
+    drawing: Drawing,
+    camera: Camera,
+    vertices_world: np.ndarray,
+    buffers: RasterBuffers,
+    *,
+    topology: LineTopology | None = None,
+    weld: np.ndarray | None = None,
+    options: CorrespondOptions = CorrespondOptions(),  # noqa: B008 - frozen
+    where: str = "anchors",
+) -> Correspondences:
+    """Snap anchors to lines and ink and trace matched curves between consecutive ones.
+
+    Parameters
+    ----------
+    anchors : sequence of Anchor
+        The example's anchors (mesh point + drawing position).
+    chains : ChainLike
+        Visible line chains of the shown mesh at the example frame (``ChainSet`` or :class:`LineChains`).
+    drawing : Drawing
+        From :func:`~drawover.io.drawing.load_drawing`, the camera's size.
+    camera : Camera
+    vertices_world : (V, 3) float
+        The shown mesh at the example frame.
+    buffers : RasterBuffers
+        Its raster buffers (depth, face id), for the anchors' visibility.
+    topology : LineTopology, optional
+        Welded mesh edges, for the mesh-edge fallback across chain breaks (none: no mesh-edge detour,
+        the bridge is a straight step).
+    weld : (V,) int, optional
+        :func:`~drawover.geometry.mesh.weld_by_position` of the mesh (with ``topology``).
+    options : CorrespondOptions
+    where : str
+        How messages name the anchor list, e.g. ``"shot.json: examples[0].anchors"``.
+
+    Returns
+    -------
+    Correspondences
+
+    Raises
+    ------
+    BadShotError
+        An anchor on a hidden mesh point or outside the image, no ink near an anchor, two anchors at the
+        same place; the message names the anchor (``where[i]``) and says what to do.
+    """
+    n = len(anchors)
+    if n == 0:
+        return _empty_correspondences()
+    V = np.asarray(vertices_world, dtype=np.float64)
+    H, W = buffers.shape
+    if drawing.shape != (H, W):
+        raise BadShotError(f"{drawing.path}: the drawing is {drawing.size[0]}x{drawing.size[1]} pixels but the "
+                           f"camera image is {W}x{H}; draw over a frame rendered at the camera's size")  # fmt: skip
+    vert, bary = anchor_mesh_points(anchors)
+    given_xy = np.array([a.xy for a in anchors], dtype=np.float64).reshape(-1, 2)
+    r, z = camera.project(interpolate_mesh_points(vert, bary, V))
+    _check_visible(camera, r, z, buffers, vert, where)
+
+    # ---- mesh side: snap to the nearest chain point
+    warnings: list[SnapWarning] = []
+    cxy = np.asarray(chains.xy, dtype=np.float64).reshape(-1, 2)
+    P = len(cxy)
+    node = np.full(n, -1, np.int64)
+    if P:
+        node = _snap_to_chains(chains, r, z, vert, camera, options.snap_mesh_px)
+    on_line = node >= 0
+    m_vert, m_bary, m_xy = vert.copy(), bary.copy(), r.copy()
+    m_vert[on_line] = chains.vertex[node[on_line]]
+    m_bary[on_line] = chains.bary[node[on_line]]
+    m_xy[on_line] = cxy[node[on_line]]
+    mesh_snap = np.linalg.norm(m_xy - r, axis=1)
+    for i in np.flatnonzero(~on_line):
+        d = float(np.min(np.linalg.norm(cxy - r[i], axis=1))) if P else float("inf")
+        warnings.append(SnapWarning(
+            "no_line_near", (int(i),),
+            f"{where}[{i}]: its mesh point is {d:.1f} px from the nearest visible line (more than "
+            f"{options.snap_mesh_px:g} px); used as placed, without curves. Move it onto a silhouette or crease "
+            "to have the lines beside it traced", d))  # fmt: skip
+
+    # ---- drawing side: snap to the nearest ink
+    x, ink_snap = _snap_to_ink(drawing, given_xy, options.snap_ink_px, where)
+    _check_same_place(m_xy, x, on_line, options.same_place_px, where)
+
+    # ---- curves between consecutive anchors
+    curves: list[CurveFit] = []
+    rows_v, rows_b, rows_x, rows_m, rows_c = [m_vert], [m_bary], [x], [m_xy], [np.full(n, -1, np.int64)]
+    idx = np.flatnonzero(on_line)
+    if len(idx) >= 2:
+        graph, is_bridge = _chain_graph(chains, options.bridge_px)
+        from scipy.sparse.csgraph import dijkstra
+
+        dist, pred = dijkstra(graph, directed=False, indices=node[idx], return_predecessors=True)
+        mesh_graph = _MeshEdges(camera, V, topology, weld) if topology is not None else None
+        for a, b in _consecutive(dist[:, node[idx]]):
+            i, j = int(idx[a]), int(idx[b])
+            path = _trace_path(pred[a], node[i], node[j])
+            mv, mb, mxy, n_br = _mesh_curve(path, chains, is_bridge, camera, V, mesh_graph)
+            fit, pv, pb, px, pm = _drawing_curve(len(curves), (i, j), mv, mb, mxy, x[i], x[j], drawing, options)
+            fit = dataclasses.replace(fit, bridges=n_br)
+            if fit.used:
+                rows_v.append(pv)
+                rows_b.append(pb)
+                rows_x.append(px)
+                rows_m.append(pm)
+                rows_c.append(np.full(len(px), fit.id, np.int64))
+            elif fit.drawing_length_px == 0.0:
+                warnings.append(SnapWarning("curve_failed", (i, j), f"{where}[{i}] -> [{j}]: no path along the ink "
+                                            "between these anchors; their line is not traced"))  # fmt: skip
+            else:
+                warnings.append(SnapWarning(
+                    "curve_rejected", (i, j),
+                    f"{where}[{i}] -> [{j}]: the traced ink does not match the line between these anchors (mean "
+                    f"{fit.ink_distance_px_mean:.1f} px from the ink, {100 * fit.off_ink:.0f}% off it, length ratio "
+                    f"{fit.length_ratio:.2f}, shapes {fit.shape_deviation_px:.1f} px apart, line "
+                    f"{fit.mesh_length_px:.0f} px long); not used. Add an anchor between them or check the drawing",
+                    fit.ink_distance_px_mean))  # fmt: skip
+            curves.append(fit)
+    snaps = tuple(
+        AnchorSnap(int(i), r[i], m_xy[i], given_xy[i], x[i], bool(on_line[i]), float(mesh_snap[i]), float(ink_snap[i]))
+        for i in range(n)
+    )
+    return Correspondences(
+        vertex=np.concatenate(rows_v).astype(np.int64),
+        bary=np.concatenate(rows_b),
+        xy=np.concatenate(rows_x),
+        mesh_xy=np.concatenate(rows_m),
+        curve=np.concatenate(rows_c),
+        anchor=np.concatenate([np.arange(n, dtype=np.int64)] + [np.full(len(c), -1, np.int64) for c in rows_c[1:]]),
+        curves=tuple(curves),
+        anchors=snaps,
+        warnings=tuple(warnings),
+    )
+
+
+def _check_visible(camera: Camera, r, z, buffers: RasterBuffers, vert, where: str) -> None:
+    """Raise for anchors whose mesh point is outside the image, behind the camera or hidden."""
+    H, W = buffers.shape
+    inside = (z > 0) & (r[:, 0] >= 0) & (r[:, 0] <= W) & (r[:, 1] >= 0) & (r[:, 1] <= H)
+    pz = np.where(z > 0, z, 1.0)
+    foot = np.full(len(z), 1.0 / camera.fx) if camera.orthographic else pz / camera.fx
+    tol = 3.0 * foot + 1e-6 * pz  # a little more than the lines' test: a vertex sits on its faces' corners
+    none = np.full(len(z), -2, np.int64)
+    rr = np.clip(r, 0.0, [W - 1e-6, H - 1e-6])
+    vis = _visible(np.ascontiguousarray(rr), pz, tol, none, none, np.ones(len(z), np.bool_),
+                   buffers.depth, buffers.face_id)  # fmt: skip
+    bad = np.flatnonzero(~(inside & vis))
+    if len(bad) == 0:
+        return
+    i = int(bad[0])
+    v = vert[i]
+    what = f"vertex {v[0]}" if v[0] == v[1] else f"the point on edge [{v[0]}, {v[1]}]"
+    more = f" ({len(bad) - 1} more anchors have the same problem)" if len(bad) > 1 else ""
+    if not inside[i]:
+        problem = (
+            f"its mesh point ({what}) is outside the image at this frame (projects to {np.round(r[i], 1).tolist()})"
+        )
+    else:
+        problem = (f"its mesh point ({what}) is hidden at this frame (behind another part of the character, "
+                   f"at {np.round(r[i], 1).tolist()} px)")  # fmt: skip
+    raise BadShotError(f"{where}[{i}]: {problem}{more}; anchor a point you can see in the rendered frame")
+
+
+def _snap_to_chains(chains: ChainLike, r, z, vert, camera: Camera, radius: float) -> np.ndarray:
+    """Chain point index per anchor (-1: none within ``radius``). Points on the anchor's own triangles win."""
+    from scipy.spatial import cKDTree
+
+    cxy = np.asarray(chains.xy, dtype=np.float64)
+    k = min(32, len(cxy))
+    dist, cand = cKDTree(cxy).query(r, k=k, distance_upper_bound=radius)
+    dist, cand = dist.reshape(len(r), k), cand.reshape(len(r), k)
+    ok = np.isfinite(dist)
+    c = np.where(ok, cand, 0)
+    # same surface: depth within a generous slab (a point on another limb in front or behind is not it)
+    foot = (1.0 / camera.fx) if camera.orthographic else z / camera.fx
+    slab = np.maximum(0.05 * np.abs(z), 4.0 * radius * np.broadcast_to(foot, z.shape))
+    ok &= np.abs(np.asarray(chains.depth)[c] - z[:, None]) <= slab[:, None]
+    cv = np.asarray(chains.vertex)[c]  # (n, k, 3)
+    own = np.any(cv[:, :, :, None] == vert[:, None, None, :], axis=(2, 3)) & ok
+    first_own = np.argmax(own, axis=1)
+    first_ok = np.argmax(ok, axis=1)
+    has_own, has_ok = own.any(axis=1), ok.any(axis=1)
+    pick = np.where(has_own, first_own, first_ok)
+    rows = np.arange(len(r))
+    # prefer the own-triangle point only if it is not much farther than the nearest one
+    far = dist[rows, first_own] > dist[rows, first_ok] + 1.5
+    pick = np.where(has_own & far, first_ok, pick)
+    out = np.where(has_ok, c[rows, pick], -1)
+    return out.astype(np.int64)
+
+
+def _snap_to_ink(drawing: Drawing, xy: np.ndarray, radius: float, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest skeleton pixel within ``radius``, refined to the ink's centre; raise where there is none."""
+    from scipy.spatial import cKDTree
+
+    sk = drawing.skeleton_xy
+    if len(sk) == 0:
+        raise BadShotError(f"{drawing.path}: no ink found in the drawing, so {where} cannot be snapped to it; "
+                           "check that the right drawing is given")  # fmt: skip
+    dist, k = cKDTree(sk).query(xy, k=1)
+    bad = np.flatnonzero(dist > radius)
+    if len(bad):
+        i = int(bad[0])
+        more = f" ({len(bad) - 1} more anchors have the same problem)" if len(bad) > 1 else ""
+        raise BadShotError(
+            f"{where}[{i}]: no ink within {radius:g} px of its drawing position {np.round(xy[i], 1).tolist()} in "
+            f"{drawing.path.name} (the nearest stroke is {dist[i]:.1f} px away){more}; place the anchor on a "
+            "stroke of the drawing"
+        )
+    p = sk[k]
+    # refine across the stroke: ink-weighted centroid of the 5x5 pixels around the skeleton pixel
+    H, W = drawing.shape
+    off = np.arange(-2, 3)
+    cols = np.clip(np.floor(p[:, 0]).astype(np.int64)[:, None, None] + off[None, None, :], 0, W - 1)
+    rows = np.clip(np.floor(p[:, 1]).astype(np.int64)[:, None, None] + off[None, :, None], 0, H - 1)
+    w = drawing.ink[rows, cols].astype(np.float64) ** 2
+    cx = (w * (cols + 0.5)).sum(axis=(1, 2)) / np.maximum(w.sum(axis=(1, 2)), 1e-12)
+    cy = (w * (rows + 0.5)).sum(axis=(1, 2)) / np.maximum(w.sum(axis=(1, 2)), 1e-12)
+    q = np.stack([cx, cy], axis=1)
+    q = np.where(np.linalg.norm(q - p, axis=1, keepdims=True) <= 1.0, q, p)
+    return q, np.linalg.norm(q - xy, axis=1)
+
+
+def _check_same_place(m_xy, x, on_line, tol: float, where: str) -> None:
+    n = len(x)
+    if n < 2:
+        return
+    iu, ju = np.triu_indices(n, 1)
+    dm = np.linalg.norm(m_xy[iu] - m_xy[ju], axis=1)
+    dx = np.linalg.norm(x[iu] - x[ju], axis=1)
+    bad = np.flatnonzero((dm < tol) | (dx < tol))
+    if len(bad) == 0:
+        return
+    i, j = int(iu[bad[0]]), int(ju[bad[0]])
+    side = "on the rendering" if dm[bad[0]] < tol else "in the drawing"
+    raise BadShotError(
+        f"{where}[{i}] and {where}[{j}]: both are at the same place {side} (after snapping, "
+        f"{min(dm[bad[0]], dx[bad[0]]):.2f} px apart); remove one of them or move it to another point"
+    )
+
+
+def _chain_graph(chains: ChainLike, bridge_px: float):
+    """Sparse graph over chain points: chain steps plus bridges at chain breaks. Returns (csr, is_bridge)."""
+    from scipy.sparse import coo_matrix
+    from scipy.spatial import cKDTree
+
+    xy = np.asarray(chains.xy, dtype=np.float64)
+    P = len(xy)
+    start = np.asarray(chains.start, dtype=np.int64)
+    C = len(start) - 1
+    closed = np.asarray(chains.closed, dtype=bool)
+    chain_of = np.repeat(np.arange(C), np.diff(start))
+    a = np.arange(P - 1)
+    step = a[chain_of[a] == chain_of[a + 1]]
+    ea, eb = [step], [step + 1]
+    length = np.diff(start)
+    cl = np.flatnonzero(closed & (length > 2))
+    ea.append(start[cl + 1] - 1)
+    eb.append(start[cl])
+    n_chain_edges = sum(len(e) for e in ea)
+    # bridges: each open end to the nearest point of another chain within bridge_px
+    op = np.flatnonzero(~closed & (length > 0))
+    ends = np.unique(np.concatenate([start[op], start[op + 1] - 1]))
+    if len(ends) and P > 1:
+        k = min(8, P)
+        d, q = cKDTree(xy).query(xy[ends], k=k, distance_upper_bound=bridge_px)
+        d, q = d.reshape(len(ends), k), q.reshape(len(ends), k)
+        ok = np.isfinite(d) & (np.where(np.isfinite(d), chain_of[np.minimum(q, P - 1)], -1) != chain_of[ends][:, None])
+        has = ok.any(axis=1)
+        pick = np.argmax(ok, axis=1)
+        ea.append(ends[has])
+        eb.append(q[np.arange(len(ends)), pick][has])
+    ea, eb = np.concatenate(ea), np.concatenate(eb)
+    w = np.maximum(np.linalg.norm(xy[ea] - xy[eb], axis=1), 1e-6)
+    g = coo_matrix((w, (ea, eb)), shape=(P, P)).tocsr()
+    is_bridge = np.zeros(len(ea), bool)
+    is_bridge[n_chain_edges:] = True
+    bridge_keys = set()
+    if is_bridge.any():
+        lo, hi = np.minimum(ea, eb)[is_bridge], np.maximum(ea, eb)[is_bridge]
+        bridge_keys = set((lo * P + hi).tolist())
+    return g, bridge_keys
+
+
+def _consecutive(D: np.ndarray) -> list[tuple[int, int]]:
+    """Anchor pairs ``(a, b)``, a < b, joined by a shortest path that passes no other anchor. ``D (K, K)``."""
+    K = len(D)
+    D = np.minimum(D, D.T)
+    tol = 0.5
+    via = D[:, None, :] + D[None, :, :]  # via[i, j, k] = D[i, k] + D[k, j] (D is symmetric)
+    eye = np.eye(K, dtype=bool)
+    via = np.where(eye[:, None, :] | eye[None, :, :], np.inf, via)
+    blocked = np.any(via <= D[:, :, None] + tol, axis=2)
+    ok = np.isfinite(D) & ~blocked & ~eye
+    a, b = np.nonzero(np.triu(ok, 1))
+    return list(zip(a.tolist(), b.tolist(), strict=True))
+
+
+@numba.njit(cache=True)
+def _trace_path(pred, src, dst):
+    """Node path ``src .. dst`` from a Dijkstra predecessor row."""
+    n = 0
+    v = dst
+    while v != src and v >= 0:
+        n += 1
+        v = pred[v]
+    out = np.empty(n + 1, np.int64)
+    v = dst
+    for k in range(n, -1, -1):
+        out[k] = v
+        if k:
+            v = pred[v]
+    return out
+
+
+def _mesh_curve(path, chains: ChainLike, bridges: set, camera: Camera, V, mesh_graph: _MeshEdges | None):
+    """Mesh points and pixels along a chain path; chain breaks are crossed along mesh edges."""
+    P = len(chains.xy)
+    mv = np.asarray(chains.vertex)[path]
+    mb = np.asarray(chains.bary)[path]
+    mxy = np.asarray(chains.xy, dtype=np.float64)[path]
+    lo, hi = np.minimum(path[:-1], path[1:]), np.maximum(path[:-1], path[1:])
+    steps = np.flatnonzero(np.isin(lo * P + hi, np.fromiter(bridges, np.int64, len(bridges))))
+    if len(steps) == 0 or mesh_graph is None:
+        return mv, mb, mxy, int(len(steps))
+    pieces_v, pieces_b, pieces_x = [], [], []
+    last = 0
+    for s in steps:  # loop over chain breaks on this curve (a few)
+        pieces_v.append(mv[last : s + 1])
+        pieces_b.append(mb[last : s + 1])
+        pieces_x.append(mxy[last : s + 1])
+        va = int(mv[s][np.argmax(mb[s])])
+        vb = int(mv[s + 1][np.argmax(mb[s + 1])])
+        gap = float(np.linalg.norm(mxy[s + 1] - mxy[s]))
+        inner = mesh_graph.path(va, vb) if gap >= 1.0 else np.zeros(0, np.int64)  # a junction: no gap to cross
+        if len(inner):
+            pieces_v.append(np.repeat(inner[:, None], 3, axis=1))
+            pieces_b.append(np.tile([1.0, 0.0, 0.0], (len(inner), 1)))
+            pieces_x.append(camera.project(V[inner])[0])
+        last = s + 1
+    pieces_v.append(mv[last:])
+    pieces_b.append(mb[last:])
+    pieces_x.append(mxy[last:])
+    return np.concatenate(pieces_v), np.concatenate(pieces_b), np.concatenate(pieces_x), int(len(steps))
+
+
+class _MeshEdges:
+    """The welded mesh edges as a graph weighted by image length, built on first use."""
+
+    def __init__(self, camera: Camera, V: np.ndarray, topology: LineTopology, weld: np.ndarray | None) -> None:
+        self.camera, self.V, self.topology = camera, V, topology
+        self.rep = np.arange(len(V)) if weld is None else _representatives(np.asarray(weld))
+        self.graph = None
+
+    def path(self, va: int, vb: int) -> np.ndarray:
+        """Interior vertices of the shortest path over mesh edges from ``va`` to ``vb``."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import dijkstra
+
+        a, b = int(self.rep[va]), int(self.rep[vb])
+        if a == b:
+            return np.zeros(0, np.int64)
+        if self.graph is None:
+            e = self.topology.edges
+            self.xy = self.camera.project(self.V)[0]
+            w = np.maximum(np.linalg.norm(self.xy[e[:, 0]] - self.xy[e[:, 1]], axis=1), 1e-6)
+            n = len(self.V)
+            self.graph = coo_matrix((w, (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
+        direct = float(np.linalg.norm(self.xy[a] - self.xy[b]))
+        dist, pred = dijkstra(self.graph, directed=False, indices=a, return_predecessors=True,
+                              limit=4.0 * direct + 10.0)  # fmt: skip
+        if not np.isfinite(dist[b]):
+            return np.zeros(0, np.int64)
+        return _trace_path(pred, a, b)[1:-1].astype(np.int64)
+
+
+def _representatives(weld: np.ndarray) -> np.ndarray:
+    """Map each vertex to the first vertex of its welded group (the ids :class:`LineTopology` uses)."""
+    rep = np.zeros(int(weld.max(initial=-1)) + 1, np.int64)
+    rep[weld[::-1]] = np.arange(len(weld))[::-1]
+    return rep[weld]
+
+
+def _similarity(p0, p1, q0, q1):
+    """The similarity (rotation, uniform scale, translation) taking p0 -> q0 and p1 -> q1, as a function."""
+    zp0, zp1 = complex(*p0), complex(*p1)
+    zq0, zq1 = complex(*q0), complex(*q1)
+    a = (zq1 - zq0) / (zp1 - zp0) if abs(zp1 - zp0) > 1e-9 else 1.0 + 0j
+    b = zq0 - a * zp0
+
+    def f(pts: np.ndarray) -> np.ndarray:
+        z = pts[:, 0] + 1j * pts[:, 1]
+        w = a * z + b
+        return np.stack([w.real, w.imag], axis=1)
+
+    return f, abs(a)
+
+
+def _arclength(xy: np.ndarray) -> np.ndarray:
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))])
+
+
+def _smooth_arclength(xy: np.ndarray, sigma_px: float) -> np.ndarray:
+    """Arc length at each vertex of a polyline, measured along the polyline smoothed over ``sigma_px``.
+
+    A face-pair silhouette zigzags and a traced pixel path staircases; measured on the raw polylines
+    their lengths grow with that noise, unevenly. Measuring both on curves smoothed at the same scale
+    makes their arc-length parametrisations comparable.
+    """
+    from scipy.ndimage import gaussian_filter1d
+
+    s = _arclength(xy)
+    if s[-1] <= 0 or sigma_px <= 0 or len(xy) < 3:
+        return s
+    step = 0.5
+    n = int(np.ceil(s[-1] / step)) + 1
+    u = np.linspace(0.0, s[-1], n)
+    pts = np.stack([np.interp(u, s, xy[:, 0]), np.interp(u, s, xy[:, 1])], axis=1)
+    sm = gaussian_filter1d(pts, sigma_px / step, axis=0, mode="nearest")
+    ls = _arclength(sm)
+    return np.interp(s, u, ls)
+
+
+def _rasterise_polyline(xy: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Pixels (bool image) that a polyline in crop coordinates passes through."""
+    H, W = shape
+    s = _arclength(xy)
+    n = max(2, int(np.ceil(s[-1] / 0.5)) + 1)
+    u = np.linspace(0.0, s[-1], n)
+    px = np.interp(u, s, xy[:, 0]) if s[-1] > 0 else np.full(n, xy[0, 0])
+    py = np.interp(u, s, xy[:, 1]) if s[-1] > 0 else np.full(n, xy[0, 1])
+    img = np.zeros((H, W), bool)
+    c = np.clip(np.floor(px).astype(np.int64), 0, W - 1)
+    r = np.clip(np.floor(py).astype(np.int64), 0, H - 1)
+    img[r, c] = True
+    return img
+
+
+def _drawing_curve(cid, ij, mv, mb, mxy, x0, x1, drawing: Drawing, opt: CorrespondOptions):
+    """Trace the ink between two snapped drawing positions and pair it with the mesh curve."""
+    from scipy import ndimage
+    from skimage.graph import MCP_Geometric
+
+    z3 = np.zeros((0, 3))
+    empty = (z3.astype(np.int64), z3, np.zeros((0, 2)), np.zeros((0, 2)))
+    Lm = _smooth_arclength(mxy, opt.smooth_px)
+    f, scale = _similarity(mxy[0], mxy[-1], x0, x1)
+    guide = f(mxy)
+    chord = float(np.linalg.norm(x1 - x0))
+    band = float(np.clip(opt.band_fraction * max(chord, Lm[-1] * scale * 0.5), *opt.band_px))
+    H, W = drawing.shape
+    pts = np.concatenate([guide, [x0, x1]])
+    c0 = int(max(0, np.floor(pts[:, 0].min() - band - 2)))
+    r0 = int(max(0, np.floor(pts[:, 1].min() - band - 2)))
+    c1 = int(min(W, np.ceil(pts[:, 0].max() + band + 2)))
+    r1 = int(min(H, np.ceil(pts[:, 1].max() + band + 2)))
+    sk = drawing.skeleton[r0:r1, c0:c1]
+    mk = drawing.mask[r0:r1, c0:c1]
+    shape = sk.shape
+
+    def fail(length=0.0, ratio=float("nan"), dmean=float("nan"), dmax=float("nan"), off=float("nan"), curve=None):
+        fit = CurveFit(cid, ij, 0, False, float(Lm[-1]), length, ratio, dmean, dmax, off, 0, mxy,
+                       np.zeros((0, 2)) if curve is None else curve)  # fmt: skip
+        return (fit, *empty)
+
+    if not sk.any() or Lm[-1] <= 0:
+        return fail()
+    off = np.array([c0, r0], dtype=np.float64)
+    g_img = _rasterise_polyline(guide - off, shape)
+    d_guide = ndimage.distance_transform_edt(~g_img)
+    d_skel = ndimage.distance_transform_edt(~sk)
+    cost = 0.05 + np.minimum(d_skel / opt.ink_sigma_px, 6.0) ** 2 + opt.pull * (d_guide / band) ** 2
+    cost[d_guide > band] = np.inf
+    start = (int(np.clip(np.floor(x0[1] - r0), 0, shape[0] - 1)), int(np.clip(np.floor(x0[0] - c0), 0, shape[1] - 1)))
+    end = (int(np.clip(np.floor(x1[1] - r0), 0, shape[0] - 1)), int(np.clip(np.floor(x1[0] - c0), 0, shape[1] - 1)))
+    cost[start] = min(cost[start], 1.0) if np.isfinite(cost[start]) else 1.0
+    cost[end] = min(cost[end], 1.0) if np.isfinite(cost[end]) else 1.0
+    mcp = MCP_Geometric(cost, fully_connected=True)
+    cum, _ = mcp.find_costs([start], [end])
+    if not np.isfinite(cum[end]):
+        return fail()
+    rc = np.asarray(mcp.traceback(end), dtype=np.float64)  # (row, col) pixel indices in the crop
+    d_ink = ndimage.distance_transform_edt(~mk) if mk.any() else np.full(shape, np.inf)
+    di = d_ink[rc[:, 0].astype(np.int64), rc[:, 1].astype(np.int64)]
+    path = np.stack([rc[:, 1] + c0 + 0.5, rc[:, 0] + r0 + 0.5], axis=1)
+    path[0], path[-1] = x0, x1
+    if len(path) > 4:  # take the staircase off the pixel path, ends pinned
+        sm = ndimage.gaussian_filter1d(path, 1.0, axis=0, mode="nearest")
+        sm[0], sm[-1] = x0, x1
+        path = sm
+    Ld = _smooth_arclength(path, opt.smooth_px)
+    Lg = float(_smooth_arclength(guide, opt.smooth_px)[-1])
+    ratio = Ld[-1] / max(Lg, 1e-9)
+    dmean, dmax, off_ink = float(di.mean()), float(di.max()), float(np.mean(di > 1.0))
+    dev = _polyline_deviation(guide, path)
+    lo, hi = opt.length_ratio
+    winding = Lm[-1] / max(float(np.linalg.norm(mxy[-1] - mxy[0])), 1e-9)
+    ok = dmean <= opt.max_ink_distance_px and off_ink <= opt.max_off_ink and lo <= ratio <= hi
+    ok = ok and 1.0 / opt.max_scale <= scale <= opt.max_scale
+    ok = ok and winding <= opt.max_winding and dev <= max(opt.max_deviation_px[0], opt.max_deviation_px[1] * Lg)
+    if not ok:
+        fit, *rest = fail(float(Ld[-1]), float(ratio), dmean, dmax, off_ink, path)
+        return (dataclasses.replace(fit, shape_deviation_px=dev), *rest)
+    # pairs every spacing px of the mesh curve (the anchors themselves are already pairs)
+    n_int = int(np.floor(Lm[-1] / opt.spacing_px))
+    if n_int < 2:
+        fit = CurveFit(cid, ij, 0, True, float(Lm[-1]), float(Ld[-1]), float(ratio), dmean, dmax, off_ink, 0, mxy, path,
+                       dev)  # fmt: skip
+        return (fit, *empty)
+    target = Lm[-1] * np.arange(1, n_int) / n_int
+    pv, pb, pm, u = _sample_mesh_curve(mv, mb, mxy, Lm, target)
+    s = _pair_positions(u * Ld[-1], f(pm), path, Ld, opt.closest_px)
+    px = np.stack([np.interp(s, Ld, path[:, 0]), np.interp(s, Ld, path[:, 1])], axis=1)
+    fit = CurveFit(cid, ij, len(px), True, float(Lm[-1]), float(Ld[-1]), float(ratio), dmean, dmax, off_ink, 0,
+                   mxy, path, dev)  # fmt: skip
+    return fit, pv, pb, px, pm
+
+
+def _polyline_deviation(a: np.ndarray, b: np.ndarray) -> float:
+    """Mean symmetric distance between two polylines (each sampled every half pixel), pixels."""
+    from scipy.spatial import cKDTree
+
+    def dense(p):
+        s = _arclength(p)
+        u = np.linspace(0.0, s[-1], max(2, int(np.ceil(s[-1] / 0.5)) + 1))
+        return np.stack([np.interp(u, s, p[:, 0]), np.interp(u, s, p[:, 1])], axis=1) if s[-1] > 0 else p[:1]
+
+    da, db = dense(a), dense(b)
+    return 0.5 * float(cKDTree(db).query(da)[0].mean() + cKDTree(da).query(db)[0].mean())
+
+
+def _pair_positions(s_arc, guide, path, Ld, tau_px: float) -> np.ndarray:
+    """Drawing-path arc positions of the pairs: arc-length proportional, or the closest point to the guide.
+
+    ``s_arc`` pairs by arc length (right for a curve stretched evenly or bent a lot). Where the mesh
+    sample mapped by the anchors' similarity (``guide``) lies close to the traced path, the path's point
+    nearest to it is the better guess (right for a curve pushed out or in across its length, as a bulge
+    does); the two are blended with weight ``exp(-(d / tau_px)^2)`` on the closest point, ``d`` the
+    guide's distance from the path, and kept in order along the path.
+    """
+    from scipy.spatial import cKDTree
+
+    if tau_px <= 0 or len(s_arc) == 0:
+        return s_arc
+    step = 0.25
+    u = np.linspace(0.0, Ld[-1], max(2, int(np.ceil(Ld[-1] / step)) + 1))
+    dense = np.stack([np.interp(u, Ld, path[:, 0]), np.interp(u, Ld, path[:, 1])], axis=1)
+    d, k = cKDTree(dense).query(guide)
+    w = np.exp(-((d / tau_px) ** 2))
+    s = w * u[k] + (1.0 - w) * s_arc
+    s = np.maximum.accumulate(np.clip(s, 0.0, Ld[-1]))
+    return s
+
+
+def _sample_mesh_curve(mv, mb, mxy, L, target):
+    """Mesh points at arc lengths ``target`` along a chain path.
+
+    Between two path points the sample is their barycentric blend if together they use at most three
+    vertices (one triangle or edge), else the nearer path point. Returns vertex, bary, pixels and the
+    arc-length fraction actually taken.
+    """
+    n = len(target)
+    i = np.clip(np.searchsorted(L, target, side="right") - 1, 0, len(L) - 2)
+    seg = np.maximum(L[i + 1] - L[i], 1e-12)
+    w = np.clip((target - L[i]) / seg, 0.0, 1.0)
+    V6 = np.concatenate([mv[i], mv[i + 1]], axis=1)
+    W6 = np.concatenate([(1.0 - w)[:, None] * mb[i], w[:, None] * mb[i + 1]], axis=1)
+    rows = np.repeat(np.arange(n), 6)
+    big = int(V6.max()) + 1
+    key = rows * big + V6.reshape(-1)
+    uk, inv = np.unique(key, return_inverse=True)
+    ws = np.bincount(inv.reshape(-1), W6.reshape(-1), minlength=len(uk))
+    ur, uv = uk // big, uk % big
+    o = np.lexsort((-ws, ur))
+    ur, uv, ws = ur[o], uv[o], ws[o]
+    first = np.searchsorted(ur, np.arange(n))
+    rank = np.arange(len(ur)) - first[ur]
+    keep = rank < 3
+    leftover = np.bincount(ur[~keep], ws[~keep], minlength=n)
+    out_v = np.repeat(uv[first][:, None], 3, axis=1)
+    out_b = np.zeros((n, 3))
+    out_v[ur[keep], rank[keep]] = uv[keep]
+    out_b[ur[keep], rank[keep]] = ws[keep]
+    out_b /= np.maximum(out_b.sum(axis=1, keepdims=True), 1e-12)
+    xy = mxy[i] + w[:, None] * (mxy[i + 1] - mxy[i])
+    u = target / L[-1]
+    bad = leftover > 1e-9  # more than one triangle's vertices: take the nearer path point
+    if bad.any():
+        near = np.where(w[bad] < 0.5, i[bad], i[bad] + 1)
+        out_v[bad], out_b[bad], xy[bad] = mv[near], mb[near], mxy[near]
+        u = u.copy()
+        u[bad] = L[near] / L[-1]
+    return out_v, out_b, xy, u
+
+
+# --------------------------------------------------------------------------------------------------
+# Picture
+# --------------------------------------------------------------------------------------------------
+
+_MESH_RGB = (0.93, 0.45, 0.05)  # orange: the character's lines
+_TRACE_RGB = (0.05, 0.65, 0.25)  # green: the traced ink
+_INK_RGB = (0.10, 0.16, 0.55)  # dark blue: the drawing
+_BAD_RGB = (0.85, 0.05, 0.10)
+
+
+def correspondence_image(rendering: np.ndarray, drawing: Drawing, corr: Correspondences, title: str = "") -> np.ndarray:
+    """A picture of the correspondences for the animator. ``-> (H, W, 3) uint8``.
+
+    The rendering is shown light, the drawing's ink dark blue over it; every matched curve is drawn on
+    both sides (orange: the character's line, green: the ink it was matched to; red: a curve that was
+    traced but not used), with thin grey ticks joining some of the pairs; each anchor is a numbered dot
+    on both sides (orange on the rendering, green on the drawing) joined by a line, red if it has a
+    warning.
+
+    Parameters
+    ----------
+    rendering : (H, W, 4) or (H, W, 3) uint8
+        The shown frame (toon or lines-only render).
+    drawing : Drawing
+    corr : Correspondences
+    title : str
+        Written in the legend (e.g. ``"frame 30"``).
+    """
+    from PIL import Image, ImageDraw, ImageFont
+
+    H, W = drawing.shape
+    img = np.asarray(rendering)
+    if img.shape[2] == 4:
+        a = img[..., 3:4].astype(np.float64) / 255.0
+        base = img[..., :3].astype(np.float64) / 255.0 * a + (1.0 - a)
+    else:
+        base = img[..., :3].astype(np.float64) / 255.0
+    base = 0.62 + 0.38 * base  # light
+    ink = drawing.ink.astype(np.float64)[..., None] * 0.85
+    base = base * (1.0 - ink) + np.asarray(_INK_RGB) * ink
+    scale = 2 if max(H, W) <= 1000 else 1  # draw at 2x for legible marks and text
+    im = Image.fromarray(np.round(np.clip(base, 0, 1) * 255).astype(np.uint8)).resize(
+        (W * scale, H * scale), Image.Resampling.BICUBIC
+    )
+    d = ImageDraw.Draw(im, "RGBA")
+    rgb = lambda c, a=255: (int(c[0] * 255), int(c[1] * 255), int(c[2] * 255), a)  # noqa: E731
+    S = lambda p: [(float(x) * scale, float(y) * scale) for x, y in p]  # noqa: E731
+    for c in corr.curves:
+        if len(c.drawing_curve) and not c.used:
+            d.line(S(c.drawing_curve), fill=rgb(_BAD_RGB, 200), width=2 * scale)
+    rows = np.flatnonzero(corr.curve >= 0)
+    for k in rows[::3]:
+        d.line(S([corr.mesh_xy[k], corr.xy[k]]), fill=(90, 90, 90, 150), width=1)
+    for c in corr.curves:
+        d.line(S(c.mesh_curve), fill=rgb(_MESH_RGB, 230), width=int(1.5 * scale))
+        if c.used:
+            d.line(S(c.drawing_curve), fill=rgb(_TRACE_RGB, 230), width=int(1.5 * scale))
+    try:
+        font = ImageFont.load_default(size=11 * scale)
+        small = ImageFont.load_default(size=9 * scale)
+    except TypeError:  # Pillow without FreeType
+        font = small = ImageFont.load_default()
+    warned = {i for w in corr.warnings if w.kind == "no_line_near" for i in w.anchors}
+    rad = 3.5 * scale
+    for a in corr.anchors:
+        (mx, my), (xx, xy_) = a.mesh_xy * scale, a.xy * scale
+        d.line([(mx, my), (xx, xy_)], fill=(20, 20, 20, 220), width=max(1, scale))
+        col_m = _BAD_RGB if a.index in warned else _MESH_RGB
+        d.ellipse([mx - rad, my - rad, mx + rad, my + rad], fill=rgb(col_m), outline=(0, 0, 0, 255))
+        d.ellipse([xx - rad, xy_ - rad, xx + rad, xy_ + rad], fill=rgb(_TRACE_RGB), outline=(0, 0, 0, 255))
+        d.text((xx + rad + 1, xy_ - rad - 2 * scale), str(a.index), font=font, fill=(0, 0, 0, 255),
+               stroke_width=2, stroke_fill=(255, 255, 255, 255))  # fmt: skip
+    used = sum(c.used for c in corr.curves)
+    legend = [
+        (None, title or "correspondences"),
+        (_MESH_RGB, "character's lines (rendering)"),
+        (_INK_RGB, "drawing's ink"),
+        (_TRACE_RGB, f"traced ink: {used} curves, {corr.n_pairs} pairs"),
+    ]
+    if any(not c.used for c in corr.curves):
+        legend.append((_BAD_RGB, "traced but not used (see report)"))
+    if corr.warnings:
+        legend.append((None, f"{len(corr.warnings)} warning(s) in report.json"))
+    x0, y0, lh = 6 * scale, 6 * scale, 12 * scale
+    d.rectangle([x0 - 3 * scale, y0 - 3 * scale, x0 + 190 * scale, y0 + lh * len(legend) + 2 * scale],
+                fill=(255, 255, 255, 215), outline=(120, 120, 120, 255))  # fmt: skip
+    for k, (col, text) in enumerate(legend):
+        y = y0 + k * lh
+        if col is not None:
+            d.line([(x0, y + lh / 2), (x0 + 14 * scale, y + lh / 2)], fill=rgb(col), width=3 * scale)
+        d.text((x0 + (18 * scale if col is not None else 0), y), text, font=small if col else font,
+               fill=(0, 0, 0, 255))  # fmt: skip
+    return np.asarray(im.convert("RGB"))

@@ -1,0 +1,201 @@
+"""Anchors snapped to lines and ink, and dense pairs traced between them (stage 2).
+
+The rendering side uses a stand-in chain set built from the renderer's face-pair lines
+(:func:`~drawover.stylize.correspond.chains_from_lines`); the drawing is the rendering's own lines moved
+by a known smooth 2D warp, so the true partner of every mesh point is the warp of its projection.
+"""
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from skimage.morphology import skeletonize
+
+from drawover.demo.creature import build_creature
+from drawover.demo.dance import dance_animation
+from drawover.errors import BadShotError
+from drawover.geometry.mesh import weld_by_position
+from drawover.io.drawing import Drawing, ink_from_rgba
+from drawover.io.shot import Anchor
+from drawover.rig.skinning import pose_clip
+from drawover.stylize.correspond import (
+    CorrespondOptions,
+    chains_from_lines,
+    correspond,
+    correspondence_image,
+    interpolate_mesh_points,
+)
+from drawover.view.lines import draw_lines, line_topology
+from drawover.view.render import RenderStyle, render_buffers
+from drawover.view.sequence import clip_camera
+
+FRAME = 30
+
+
+def warp(p):
+    """A smooth warp: a 10 px bulge over the upper body plus a gentle wave."""
+    c = np.array([320.0, 200.0])
+    d = p - c
+    g = np.exp(-np.sum(d * d, axis=1) / (2 * 120.0**2))
+    return p + 10.0 * g[:, None] * d / 120.0 + np.stack([6 * np.sin(p[:, 1] / 90), 4 * np.cos(p[:, 0] / 110)], 1)
+
+
+def _drawing_of(segments, shape, width=3.0, path="synthetic.png"):
+    seg = np.asarray(segments)
+    n = np.maximum(1, np.ceil(np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1) / 2.0).astype(int))
+    sid = np.repeat(np.arange(len(seg)), n)
+    u0 = (np.arange(n.sum()) - (np.cumsum(n) - n)[sid]) / n[sid]
+    a = seg[sid, 0] + u0[:, None] * (seg[sid, 1] - seg[sid, 0])
+    b = seg[sid, 0] + (u0 + 1.0 / n[sid])[:, None] * (seg[sid, 1] - seg[sid, 0])
+    cov = draw_lines(np.stack([warp(a), warp(b)], axis=1), shape, width)
+    rgb = np.repeat(np.round((1.0 - 0.9 * cov[..., None]) * 255).astype(np.uint8), 3, axis=2)
+    ink, th = ink_from_rgba(rgb)
+    rgba = np.dstack([rgb, np.full(shape, 255, np.uint8)])
+    return Drawing(Path(path), rgba, ink, ink >= 0.5, skeletonize(ink >= 0.5), th, (shape[1], shape[0]))
+
+
+@pytest.fixture(scope="module")
+def scene():
+    c = build_creature()
+    c = dataclasses.replace(c, animations=(dance_animation(c.skeleton),))
+    clip = c.clip(0, 24)
+    cam = clip_camera(c, clip, "auto", 640, 480)
+    V = pose_clip(c, clip, [FRAME])[0]
+    weld = weld_by_position(c.mesh.positions)
+    topo = line_topology(c.mesh.positions, c.mesh.faces, weld)
+    fr = render_buffers(cam, V, c.mesh.faces, c.mesh.colors, RenderStyle(), weld=weld, topology=topo)
+    chains = chains_from_lines(fr.lines, cam, V)
+    drawing = _drawing_of(fr.lines.segments, (480, 640))
+    return dict(c=c, clip=clip, cam=cam, V=V, weld=weld, topo=topo, fr=fr, chains=chains, drawing=drawing)
+
+
+def _spread_anchors(s, n=10, seed_point=0):
+    """``n`` chain points that are mesh vertices, far apart, each anchored at the warp of its projection."""
+    ch = s["chains"]
+    cand = np.flatnonzero(ch.bary[:, 0] > 1 - 1e-9)
+    chosen = [cand[seed_point]]
+    d = np.linalg.norm(ch.xy[cand] - ch.xy[cand[seed_point]], axis=1)
+    while len(chosen) < n:
+        k = int(np.argmax(d))
+        chosen.append(cand[k])
+        d = np.minimum(d, np.linalg.norm(ch.xy[cand] - ch.xy[cand[k]], axis=1))
+    return [Anchor(int(ch.vertex[p, 0]), None, 0.0, tuple(map(float, warp(ch.xy[p : p + 1])[0]))) for p in chosen]
+
+
+def _run(s, anchors, **kw):
+    return correspond(anchors, s["chains"], s["drawing"], s["cam"], s["V"], s["fr"].buffers, topology=s["topo"],
+                      weld=s["weld"], where="shot.json: examples[0].anchors", **kw)  # fmt: skip
+
+
+def test_chains_from_lines_cover_the_lines(scene):
+    ch = scene["chains"]
+    assert ch.n_chains > 5 and ch.start[-1] == len(ch.xy) and len(ch.closed) == ch.n_chains
+    # every point is its mesh point's projection
+    xy = scene["cam"].project(ch.world(scene["V"]))[0]
+    assert np.max(np.linalg.norm(xy - ch.xy, axis=1)) < 0.05
+    # consecutive points of a chain are a segment of the lines
+    seg = scene["fr"].lines.segments
+    assert abs(sum(np.linalg.norm(np.diff(ch.xy[ch.chain(c)], axis=0), axis=1).sum() for c in range(ch.n_chains))
+               + sum(np.linalg.norm(ch.xy[ch.start[c + 1] - 1] - ch.xy[ch.start[c]]) for c in np.flatnonzero(ch.closed))
+               - np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1).sum()) < 1e-6 * len(seg) + 1e-3  # fmt: skip
+
+
+def test_anchor_snaps_to_its_chain_point_and_the_ink_centre(scene):
+    ch = scene["chains"]
+    anchors = _spread_anchors(scene, 4)
+    # move the drawing positions 3 px off the stroke, across it
+    shifted = [dataclasses.replace(a, xy=(a.xy[0] + 3.0, a.xy[1])) for a in anchors]
+    corr = _run(scene, shifted)
+    seg = scene["fr"].lines.segments
+    u = np.linspace(0.0, 1.0, 21)
+    line = warp((seg[:, None, 0] + u[None, :, None] * (seg[:, None, 1] - seg[:, None, 0])).reshape(-1, 2))
+    for a, snap in zip(anchors, corr.anchors, strict=True):
+        p = np.flatnonzero((ch.vertex[:, 0] == a.vertex) & (ch.bary[:, 0] > 1 - 1e-9))
+        assert snap.on_line and np.min(np.linalg.norm(ch.xy[p] - snap.mesh_xy, axis=1)) < 1e-9
+        # snapped back onto the stroke's centre line (the warped line)
+        assert np.min(np.linalg.norm(line - snap.xy, axis=1)) < 0.6
+        assert np.linalg.norm(snap.xy - np.asarray(a.xy)) < 3.5 and snap.ink_snap_px <= 3.5
+
+
+def test_dense_pairs_follow_the_known_warp(scene, out_dir):
+    anchors = _spread_anchors(scene, 10)
+    corr = _run(scene, anchors)
+    true = warp(corr.mesh_xy)
+    err = np.linalg.norm(corr.xy - true, axis=1)
+    dense = corr.curve >= 0
+    assert corr.n_pairs > 150 and sum(c.used for c in corr.curves) >= 4
+    assert err[dense].mean() <= 1.5, f"mean {err[dense].mean():.2f} px"
+    # pairs every 2-4 px along the mesh curve, and the mesh points are where their pixels say
+    assert np.allclose(scene["cam"].project(interpolate_mesh_points(corr.vertex, corr.bary, scene["V"]))[0],
+                       corr.mesh_xy, atol=0.5)  # fmt: skip
+    for c in corr.curves:
+        if c.used and c.pairs:
+            assert 2.0 <= c.mesh_length_px / (c.pairs + 1) <= 4.0
+            assert c.ink_distance_px_mean < 0.5 and 0.85 <= c.length_ratio <= 1.18
+    rep = corr.report()
+    assert rep["traced_pairs"] == corr.n_pairs and json.dumps(rep)
+    img = correspondence_image(scene["fr"].image, scene["drawing"], corr, "frame 30")
+    assert img.shape[2] == 3 and img.dtype == np.uint8
+    from drawover.io.images import write_png
+
+    write_png(out_dir / "correspondence.png", img)
+
+
+def test_anchor_on_a_hidden_point_is_an_error(scene):
+    cam, V = scene["cam"], scene["V"]
+    depth = cam.project(V)[1]
+    hidden = int(np.argmax(depth))  # the far side of the character
+    anchors = _spread_anchors(scene, 3) + [Anchor(hidden, None, 0.0, (300.0, 200.0))]
+    with pytest.raises(BadShotError, match=r"examples\[0\]\.anchors\[3\]: .*hidden"):
+        _run(scene, anchors)
+
+
+def test_two_anchors_at_the_same_place_is_an_error(scene):
+    a = _spread_anchors(scene, 3)
+    twin = dataclasses.replace(a[1], vertex=None, edge=(a[1].vertex, int(scene["c"].mesh.faces[0, 0])), t=0.0)
+    with pytest.raises(BadShotError, match=r"anchors\[1\] and .*anchors\[3\].*same place"):
+        _run(scene, a + [twin])
+
+
+def test_no_ink_near_an_anchor_is_an_error(scene):
+    a = _spread_anchors(scene, 3)
+    far = dataclasses.replace(a[2], xy=(5.0, 470.0))  # an empty corner of the drawing
+    with pytest.raises(BadShotError, match=r"anchors\[2\]: no ink within 10 px"):
+        _run(scene, [a[0], a[1], far])
+
+
+def test_anchor_away_from_every_line_is_reported_not_moved(scene):
+    ch, cam, V = scene["chains"], scene["cam"], scene["V"]
+    xy, depth = cam.project(V)
+    from scipy.spatial import cKDTree
+
+    from drawover.view.lines import _visible
+
+    d_line = cKDTree(ch.xy).query(xy)[0]
+    n = len(V)
+    vis = _visible(xy, depth, 3.0 * depth / cam.fx, np.full(n, -2), np.full(n, -2), np.ones(n, bool),
+                   scene["fr"].buffers.depth, scene["fr"].buffers.face_id)  # fmt: skip
+    inner = int(np.flatnonzero(vis & (d_line > 25.0))[0])  # a visible point in the middle of the body
+    ink_xy = scene["drawing"].skeleton_xy
+    target = ink_xy[np.argmin(np.linalg.norm(ink_xy - warp(xy[inner : inner + 1]), axis=1))]
+    anchors = _spread_anchors(scene, 3) + [Anchor(inner, None, 0.0, tuple(map(float, target)))]
+    corr = _run(scene, anchors)
+    assert [w.kind for w in corr.warnings] == ["no_line_near"] and corr.warnings[0].anchors == (3,)
+    assert "anchors[3]" in corr.warnings[0].message
+    snap = corr.anchors[3]
+    assert not snap.on_line and np.allclose(snap.mesh_xy, xy[inner])  # kept where it was placed
+    assert all(3 not in c.anchors for c in corr.curves)
+
+
+def test_no_anchors_gives_nothing(scene):
+    corr = _run(scene, [])
+    assert len(corr) == 0 and corr.n_pairs == 0 and corr.report()["curves"] == []
+
+
+def test_options_pair_spacing(scene):
+    anchors = _spread_anchors(scene, 6)
+    a = _run(scene, anchors, options=CorrespondOptions(spacing_px=2.0))
+    b = _run(scene, anchors, options=CorrespondOptions(spacing_px=4.0))
+    assert a.n_pairs > 1.6 * b.n_pairs
