@@ -1,0 +1,325 @@
+"""``python -m benchmarks [--quick] [--out DIR] [--only SECTION ...]``: every benchmark, side by side with its peers.
+
+Writes ``RESULTS.md`` and ``results.json`` into ``--out`` (default: this folder). ``--quick`` runs everything
+at tiny sizes (a smoke test: about a minute or two); the full run is what RESULTS.md is committed from.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+SECTIONS = ("raster", "warp", "propagate", "lines", "end_to_end", "quality", "scripts")
+SCRIPTS = ("bench_raster.py", "bench_warp.py", "bench_pipeline.py", "bench_lines.py", "bench_correspond.py")
+# every other benchmarks/bench_*.py that appears is run too, after these
+
+
+def _fmt(x, digits: int = 3) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "—"
+    if isinstance(x, int):
+        return f"{x:,}"
+    ax = abs(x)
+    if ax >= 1000:
+        return f"{x:,.0f}"
+    if ax >= 100:
+        return f"{x:.0f}"
+    if ax >= 10:
+        return f"{x:.1f}"
+    if ax >= 1:
+        return f"{x:.2f}"
+    return f"{x:.{digits}f}"
+
+
+def _ms(v, sp) -> str:
+    if v is None:
+        return "—"
+    s = f"{_fmt(v)} ms"
+    if sp is not None:
+        s += f" ({_fmt(sp[0])}–{_fmt(sp[1])})"
+    return s
+
+
+def _speed_table(rows: list[dict]) -> list[str]:
+    out = [
+        "| benchmark | ours, median (min–max) | peer | peer, median (min–max) | ours / peer, median (min–max) "
+        "| target | reached? | notes |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        ratio = (
+            "—"
+            if r["ratio"] is None
+            else f"{_fmt(r['ratio'])}× ({_fmt(r['ratio_spread'][0])}–{_fmt(r['ratio_spread'][1])})"
+        )
+        met = {True: "yes", False: "**NO — missed**", None: ""}[r["met"]]
+        if r["status"] != "ok":
+            met = f"**no number: {r['status']}**" if r["target"] else f"peer: {r['status']}"
+        notes = r["notes"].replace("|", "/")
+        out.append(
+            f"| {r['name']} | {_ms(r['value'], r['value_spread'])} | {r['peer_name'] or '—'} | "
+            f"{_ms(r['peer'], r['peer_spread'])} | {ratio} | {r['target'] or '—'} | {met} | {notes} |"
+        )
+    return out
+
+
+def _quality_md(q: dict) -> list[str]:
+    from benchmarks.quality import CONDITIONS
+
+    s = q["summary"]
+    lines = [
+        "| condition | vertex error at te (% height) | over the range | chamfer at te (px) | over the range "
+        "| silhouette IoU at te | over the range | fold-overs (total; cases) | cases |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for cond in CONDITIONS:
+        c = s["conditions"].get(cond)
+        if c is None:
+            continue
+        lines.append(
+            f"| {cond} | {100 * c['vertex_te']:.3f} | {100 * c['vertex_range']:.3f} | {c['chamfer_te']:.2f} | "
+            f"{c['chamfer_range']:.2f} | {c['iou_te']:.4f} | {c['iou_range']:.4f} | "
+            f"{c['foldovers_total']:,}; {c['cases_with_foldovers']} | {c['n']} |"
+        )
+    lines.append("")
+    lines.append("Medians over the cases (fold-overs: summed). Claims, checked on the same cases:")
+    lines.append("")
+    ml = s["conditions"].get("multi-layer")
+    ne = s["conditions"].get("no motion edit")
+    tr = s["conditions"].get("T^R = (T^-1)^T")
+    won = s["overlap_wins"] == s["overlap_cases"] and s["overlap_cases"] > 0
+    lines.append(
+        f"- **Multi-layer vs single-layer (Fig. 6)** — target: multi-layer beats single-layer on every overlap "
+        f"case (lower vertex error on the overlap vertices at te, and no more fold-overs). Result: "
+        f"{s['overlap_wins']} of {s['overlap_cases']} overlap cases (lower overlap error on "
+        f"{s.get('overlap_error_wins', '?')}, no more fold-overs on {s.get('overlap_foldover_no_worse', '?')}); "
+        "median overlap-vertex error "
+        f"{100 * s['overlap_ml_err']:.3f} % vs {100 * s['overlap_sl_err']:.3f} % of height. "
+        + ("Reached." if won else f"**Target missed** on: {', '.join(s['overlap_lost'])}.")
+    )
+    if ml and ne:
+        lines.append(
+            f"- **With vs without the motion edit (Fig. 3)** — vertex error over the range "
+            f"{100 * ml['vertex_range']:.3f} % with, {100 * ne['vertex_range']:.3f} % without "
+            f"(at te {100 * ml['vertex_te']:.3f} % vs {100 * ne['vertex_te']:.3f} %); chamfer over the range "
+            f"{ml['chamfer_range']:.2f} vs {ne['chamfer_range']:.2f} px."
+        )
+    if ml and tr:
+        lines.append(
+            f"- **T^R = T vs T^R = (T⁻¹)ᵀ** — the two propagations differ by {100 * s['tr_diff_median']:.4f} % "
+            f"of height on average over the range (median over cases; max {100 * s['tr_diff_max']:.4f} %); "
+            f"vertex error over the range {100 * ml['vertex_range']:.3f} % vs {100 * tr['vertex_range']:.3f} %. "
+            "The ground truth is itself carried with T, so this error favours T by construction; the "
+            "difference between the two is the figure to read (the paper saw little)."
+        )
+    a = [s["conditions"].get(f"{n} anchors") for n in (4, 8, 16)]
+    if all(a):
+        lines.append(
+            "- **4 / 8 / 16 anchors, no dense pairs** — vertex error at te "
+            + " / ".join(f"{100 * x['vertex_te']:.3f}" for x in a)
+            + " % of height, over the range "
+            + " / ".join(f"{100 * x['vertex_range']:.3f}" for x in a)
+            + " %; chamfer at te "
+            + " / ".join(f"{x['chamfer_te']:.2f}" for x in a)
+            + " px (dense pairs + 16 anchors: "
+            + (f"{100 * ml['vertex_te']:.3f} %, {ml['chamfer_te']:.2f} px)." if ml else "—).")
+        )
+    lines += [
+        "",
+        "<details><summary>Every case (multi-layer vs single-layer at te, overlap vertices)</summary>",
+        "",
+        "| character | camera | te (range) | pairs given | overlap vertices | overlap err ML / SL (% h) "
+        "| fold-overs ML / SL | vertex err range ML / SL / no edit (% h) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in q["cases"]:
+        c = r["conditions"]
+        m, si, n = c["multi-layer"], c["single-layer"], c["no motion edit"]
+        lines.append(
+            f"| {r['character']} | {r['camera']} | {r['te']} ({r['range'][0]}–{r['range'][1]}) | "
+            f"{r['pairs_given']} | {m['overlap_vertices']} | {100 * m['vertex_te_overlap']:.3f} / "
+            f"{100 * si['vertex_te_overlap']:.3f} | {m['foldovers']} / {si['foldovers']} | "
+            f"{100 * m['vertex_range']:.3f} / {100 * si['vertex_range']:.3f} / {100 * n['vertex_range']:.3f} |"
+        )
+    lines += ["", "</details>"]
+    if q.get("skipped"):
+        lines += ["", "Cases skipped:", ""] + [f"- {f['case']}: {f['why']}" for f in q["skipped"]]
+    if q["failures"]:
+        lines += ["", "Cases that failed:", ""] + [f"- {f['case']}: {f['error']}" for f in q["failures"]]
+    return lines
+
+
+def _scripts(quick: bool) -> list[dict]:
+    out = []
+    extra = sorted(p.name for p in HERE.glob("bench_*.py") if p.name not in SCRIPTS)
+    for name in (*SCRIPTS, *extra):
+        path = HERE / name
+        if not path.is_file():
+            out.append({"script": name, "status": "absent", "output": ""})
+            continue
+        if quick:
+            out.append({"script": name, "status": "skipped in --quick", "output": ""})
+            continue
+        t0 = time.perf_counter()
+        try:
+            p = subprocess.run(
+                [sys.executable, str(path)], capture_output=True, text=True, timeout=600, cwd=HERE.parent
+            )
+            status = "ok" if p.returncode == 0 else f"exit {p.returncode}: {p.stderr.strip()[-300:]}"
+            text = p.stdout
+        except subprocess.TimeoutExpired:
+            status, text = "timed out after 600 s", ""
+        out.append({"script": name, "status": status, "output": text, "seconds": time.perf_counter() - t0})
+    return out
+
+
+def write_markdown(res: dict, path: Path) -> None:
+    m = res["machine"]
+    v = m["versions"]
+    L = [
+        "# drawover benchmarks",
+        "",
+        f"Generated by `python -m benchmarks{' --quick' if res['quick'] else ''}` on {res['date']} in "
+        f"{res['seconds'] / 60:.1f} min. Regenerate with the same command (peers: `pip install -e '.[bench]'`; "
+        "EGL needs Mesa: `apt-get install libegl1 libgl1-mesa-dri libegl-mesa0`). Raw numbers: "
+        "[results.json](results.json). Method and cases: the docstrings of `benchmarks/*.py`.",
+        "",
+        "## Machine",
+        "",
+        f"- CPU: {m['cpu']}, {m['cores']} cores ({m['usable_cores']} usable, numba threads {m['numba_threads']}), "
+        f"{m['memory_gb']} GB memory; Python {m['python']} on {m['platform']}",
+        "- Libraries: " + ", ".join(f"{k} {val}" for k, val in v.items()),
+        f"- Load average (1, 5, 15 min) at start {m['loadavg_start']}, at end {res['loadavg_end']}: other jobs "
+        "shared the 2 cores, so every speed figure is a ratio measured side by side (ours and the peer "
+        "alternate within each repeat) and the min–max spread over the repeats is shown.",
+        "",
+        "## Speed, side by side",
+        "",
+    ]
+    L += _speed_table(res["rows"])
+    not_run = [r for r in res["rows"] if r["status"] != "ok"]
+    L += [
+        "",
+        "Peers that could not run: "
+        + ("none." if not not_run else "; ".join(f"{r['name']}: {r['status']}" for r in not_run)),
+    ]
+    if res.get("quality"):
+        L += ["", "## Quality: the paper's experiments on ground-truth cases", ""] + _quality_md(res["quality"])
+    if res.get("scripts"):
+        L += ["", "## Per-module scripts (`benchmarks/bench_*.py`, output as printed)", ""]
+        for s in res["scripts"]:
+            L.append(f"### {s['script']} — {s['status']}")
+            if s["output"].strip():
+                L += ["", "```", s["output"].rstrip(), "```"]
+            L.append("")
+    path.write_text("\n".join(L).rstrip() + "\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="tiny sizes, a smoke test (<= 2 min)")
+    ap.add_argument(
+        "--out", type=Path, default=HERE, help="folder for RESULTS.md and results.json (default: benchmarks/)"
+    )
+    ap.add_argument("--only", nargs="*", choices=SECTIONS, default=None, help="run only these sections")
+    ap.add_argument(
+        "--from-json",
+        type=Path,
+        default=None,
+        help="only rewrite RESULTS.md (into --out) from an existing results.json, quality summary recomputed",
+    )
+    args = ap.parse_args(argv)
+    if args.from_json is not None:
+        from benchmarks.quality import summarize
+
+        res = json.loads(args.from_json.read_text())
+        if res.get("quality"):
+            res["quality"]["summary"] = summarize(res["quality"]["cases"])
+        args.out.mkdir(parents=True, exist_ok=True)
+        if args.out.resolve() != args.from_json.resolve().parent:
+            (args.out / "results.json").write_text(json.dumps(res, indent=1, default=float) + "\n")
+        else:
+            args.from_json.write_text(json.dumps(res, indent=1, default=float) + "\n")
+        write_markdown(res, args.out / "RESULTS.md")
+        print(f"rewrote {args.out / 'RESULTS.md'} from {args.from_json}")
+        return 0
+    sections = args.only or list(SECTIONS)
+    args.out.mkdir(parents=True, exist_ok=True)
+
+    from benchmarks import _util
+
+    t0 = time.perf_counter()
+    res: dict = {
+        "quick": args.quick,
+        "date": _dt.datetime.now().strftime("%Y-%m-%d %H:%M"),
+        "machine": _util.machine(),
+        "rows": [],
+        "sections": sections,
+    }
+    runners = {}
+    if "raster" in sections:
+        from benchmarks import speed_raster
+
+        runners["raster"] = speed_raster.run
+    if "warp" in sections:
+        from benchmarks import speed_warp
+
+        runners["warp"] = speed_warp.run
+    if "propagate" in sections:
+        from benchmarks import speed_propagate
+
+        runners["propagate"] = speed_propagate.run
+    if "lines" in sections:
+        from benchmarks import speed_lines
+
+        runners["lines"] = speed_lines.run
+    if "end_to_end" in sections:
+        from benchmarks import end_to_end
+
+        runners["end_to_end"] = end_to_end.run
+    for name, fn in runners.items():
+        t1 = time.perf_counter()
+        print(f"[{time.perf_counter() - t0:6.0f} s] {name} ...", flush=True)
+        try:
+            rows = fn(args.quick)
+        except Exception as exc:  # noqa: BLE001 - a broken section is a row that says so
+            rows = [_util.Row(section=name, name=f"{name} (whole section)", status=f"failed: {_util.failure(exc)}")]
+        for r in rows:
+            print(
+                f"    {r.name}: {_fmt(r.value)} {r.unit}"
+                + (f" | peer {_fmt(r.peer)} | ratio {_fmt(r.ratio)}" if r.peer is not None else "")
+                + (f" [{r.status}]" if r.status != "ok" else ""),
+                flush=True,
+            )
+        res["rows"] += [r.as_dict() for r in rows]
+        res.setdefault("section_seconds", {})[name] = time.perf_counter() - t1
+    if "quality" in sections:
+        from benchmarks import quality
+
+        t1 = time.perf_counter()
+        print(f"[{time.perf_counter() - t0:6.0f} s] quality ...", flush=True)
+        res["quality"] = quality.run(args.quick)
+        res.setdefault("section_seconds", {})["quality"] = time.perf_counter() - t1
+    if "scripts" in sections:
+        t1 = time.perf_counter()
+        print(f"[{time.perf_counter() - t0:6.0f} s] scripts ...", flush=True)
+        res["scripts"] = _scripts(args.quick)
+        res.setdefault("section_seconds", {})["scripts"] = time.perf_counter() - t1
+    res["seconds"] = time.perf_counter() - t0
+    res["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]
+    (args.out / "results.json").write_text(json.dumps(res, indent=1, default=float) + "\n")
+    write_markdown(res, args.out / "RESULTS.md")
+    print(f"wrote {args.out / 'RESULTS.md'} and {args.out / 'results.json'} in {res['seconds']:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
