@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from drawover.rig.character import SkinnedMesh
@@ -50,9 +51,59 @@ def skin_vertices(
     -------
     (T, V, 3) float64, world space.
     """
-    S = blended_matrices(mesh, skinning_matrices(mesh, T_world_node))
-    p = morphed_positions(mesh, morph_weights)
-    return np.einsum("tvij,tvj->tvi", S[..., :3], np.broadcast_to(p, S.shape[:2] + (3,))) + S[..., 3]
+    return skin_positions(mesh, T_world_node, morphed_positions(mesh, morph_weights))
+
+
+def skin_positions(mesh: SkinnedMesh, T_world_node: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """Linear blend skinning of explicit bind-space positions.
+
+    Parameters
+    ----------
+    mesh : SkinnedMesh
+        Supplies the skin (bones, weights, inverse bind matrices).
+    T_world_node : (T, J, 4, 4) float
+    positions : (V, 3), (1, V, 3) or (T, V, 3) float
+        Bind-space positions to skin (e.g. with morph targets or stylization offsets applied).
+
+    Returns
+    -------
+    (T, V, 3) float64
+    """
+    M = np.ascontiguousarray(skinning_matrices(mesh, np.asarray(T_world_node, dtype=np.float64)))
+    p = np.asarray(positions, dtype=np.float64)
+    p = np.ascontiguousarray(p[None] if p.ndim == 2 else p)
+    if p.shape[0] not in (1, M.shape[0]) or p.shape[1:] != (mesh.n_vertices, 3):
+        raise ValueError(f"positions must be (V, 3), (1, V, 3) or (T, V, 3) with V={mesh.n_vertices}, got {p.shape}")
+    out = np.empty((M.shape[0], mesh.n_vertices, 3))
+    _lbs_kernel(M, np.ascontiguousarray(mesh.bone_index), np.ascontiguousarray(mesh.bone_weight, np.float64), p, out)
+    return out
+
+
+@numba.njit(cache=True, parallel=True)
+def _lbs_kernel(M, idx, w, P, out):  # pragma: no cover - compiled
+    """``out[t, v] = sum_k w[v, k] * M[t, idx[v, k]] @ (P[t or 0, v], 1)`` without storing blended matrices."""
+    T, V = out.shape[0], out.shape[1]
+    K = idx.shape[1]
+    one_pose = P.shape[0] == 1
+    for i in numba.prange(T * V):
+        t = i // V
+        v = i - t * V
+        q = P[0, v] if one_pose else P[t, v]
+        px, py, pz = q[0], q[1], q[2]
+        x = 0.0
+        y = 0.0
+        z = 0.0
+        for k in range(K):
+            wk = w[v, k]
+            if wk == 0.0:
+                continue
+            m = M[t, idx[v, k]]
+            x += wk * (m[0, 0] * px + m[0, 1] * py + m[0, 2] * pz + m[0, 3])
+            y += wk * (m[1, 0] * px + m[1, 1] * py + m[1, 2] * pz + m[1, 3])
+            z += wk * (m[2, 0] * px + m[2, 1] * py + m[2, 2] * pz + m[2, 3])
+        out[t, v, 0] = x
+        out[t, v, 1] = y
+        out[t, v, 2] = z
 
 
 def skin_normals(mesh: SkinnedMesh, T_world_node: np.ndarray, normals: np.ndarray) -> np.ndarray:
