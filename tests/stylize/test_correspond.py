@@ -25,6 +25,7 @@ from drawover.stylize.correspond import (
     chains_from_lines,
     correspond,
     correspondence_image,
+    ink_centres,
     interpolate_mesh_points,
 )
 from drawover.view.lines import draw_lines, line_topology
@@ -131,9 +132,14 @@ def test_dense_pairs_follow_the_known_warp(scene, out_dir):
     assert np.allclose(scene["cam"].project(interpolate_mesh_points(corr.vertex, corr.bary, scene["V"]))[0],
                        corr.mesh_xy, atol=0.5)  # fmt: skip
     for c in corr.curves:
-        if c.used and c.pairs:
-            assert 2.0 <= c.mesh_length_px / (c.pairs + 1) <= 4.0
-            assert c.ink_distance_px_mean < 0.5 and 0.85 <= c.length_ratio <= 1.18
+        if c.used and c.pairs >= 8:
+            # snapped pairs: one every 2-4 px of line (here a face-pair chain, whose points are a mesh edge
+            # apart, so the spacing is at least the edge's), none in gaps of the ink
+            gaps = np.linalg.norm(np.diff(corr.mesh_xy[corr.curve == c.id], axis=0), axis=1)
+            assert 2.0 <= np.median(gaps) <= 8.0, (c.id, np.median(gaps))
+            if c.anchors[0] >= 0:
+                assert c.ink_distance_px_mean < 0.5 and 0.85 <= c.length_ratio <= 1.18
+            assert c.snap_distance_px < 1.0 and c.snap_coverage > 0.5
     rep = corr.report()
     assert rep["traced_pairs"] == corr.n_pairs and json.dumps(rep)
     img = correspondence_image(scene["fr"].image, scene["drawing"], corr, "frame 30")
@@ -196,6 +202,88 @@ def test_no_anchors_gives_nothing(scene):
 
 def test_options_pair_spacing(scene):
     anchors = _spread_anchors(scene, 6)
+    a = _run(scene, anchors, options=CorrespondOptions(spacing_px=2.0, refine_radius_px=()))
+    b = _run(scene, anchors, options=CorrespondOptions(spacing_px=4.0, refine_radius_px=()))
+    assert a.n_pairs > 1.6 * b.n_pairs
+    # snapped pairs are line points, so on this stand-in chain set (a point per mesh edge crossed, often
+    # more than 2 px apart) a finer spacing gives more pairs, though not proportionally
     a = _run(scene, anchors, options=CorrespondOptions(spacing_px=2.0))
     b = _run(scene, anchors, options=CorrespondOptions(spacing_px=4.0))
-    assert a.n_pairs > 1.6 * b.n_pairs
+    assert a.n_pairs > 1.1 * b.n_pairs
+
+
+def test_refinement_removes_the_slide_of_arc_length_pairing(scene):
+    """Warp-and-snap refinement against the traced (arc-length) pairs alone, on the same anchors."""
+    anchors = _spread_anchors(scene, 10)
+    traced = _run(scene, anchors, options=CorrespondOptions(refine_radius_px=()))
+    refined = _run(scene, anchors)
+
+    def err(c):
+        return np.linalg.norm(c.xy - warp(c.mesh_xy), axis=1)[c.curve >= 0]
+
+    assert refined.n_pairs > traced.n_pairs  # lines beyond the anchors' curves are snapped too
+    assert err(refined).mean() <= 0.6 and err(refined).mean() < 0.7 * err(traced).mean()
+    assert np.percentile(err(refined), 95) <= 1.5
+    # the anchors are kept exactly and come first
+    n = len(anchors)
+    np.testing.assert_array_equal(refined.anchor[:n], np.arange(n))
+    np.testing.assert_allclose(refined.xy[:n], traced.xy[:n])
+    assert json.dumps(refined.report())
+
+
+def test_ink_centres_lie_in_the_middle_of_thick_strokes():
+    H, W = 120, 160
+    t = np.linspace(0.0, 1.0, 200)
+    line = np.stack([20 + 120 * t, 60 + 25 * np.sin(3.0 * t)], axis=1)  # a gentle curve
+    seg = np.stack([line[:-1], line[1:]], axis=1)
+    for width in (1.5, 3.0, 6.0):
+        cov = draw_lines(seg, (H, W), width)
+        rgb = np.repeat(np.round((1.0 - 0.9 * cov[..., None]) * 255).astype(np.uint8), 3, axis=2)
+        ink, th = ink_from_rgba(rgb)
+        d = Drawing(Path("c.png"), np.dstack([rgb, np.full((H, W), 255, np.uint8)]), ink, ink >= 0.5,
+                    skeletonize(ink >= 0.5), th, (W, H))  # fmt: skip
+        c = ink_centres(d)
+        from scipy.spatial import cKDTree
+
+        dense = np.stack([np.interp(np.linspace(0, 1, 4000), t, line[:, 0]),
+                          np.interp(np.linspace(0, 1, 4000), t, line[:, 1])], axis=1)  # fmt: skip
+        dist, k = cKDTree(dense).query(c.xy)
+        inner = (c.xy[:, 0] > 30) & (c.xy[:, 0] < 130)  # away from the round caps
+        assert dist[inner].mean() < 0.25, (width, dist[inner].mean())
+        tang = np.gradient(dense, axis=0)[k]
+        tang /= np.linalg.norm(tang, axis=1, keepdims=True)
+        assert np.median(np.abs(np.einsum("pc,pc->p", tang, c.tangent))[inner]) > 0.98
+        assert np.all(c.component == 0)  # one stroke, one blob
+
+
+def test_snapping_skips_gaps_and_interior_strokes(scene):
+    """Erase a piece of a stroke and draw a hatch inside the body: no pair lands in the gap or on the hatch."""
+    d0 = scene["drawing"]
+    anchors = _spread_anchors(scene, 10)
+    corr0 = _run(scene, anchors)
+    # a gap: erase the ink around one snapped pair in the middle of a long line
+    rgb = d0.rgba[..., :3].copy()
+    far = corr0.xy[corr0.curve >= 0]
+    g = far[len(far) // 2]
+    yy, xx = np.mgrid[0:480, 0:640]
+    rgb[(xx + 0.5 - g[0]) ** 2 + (yy + 0.5 - g[1]) ** 2 < 6.0**2] = 255
+    # an interior hatch: a short stroke inside the body, at least 12 px from every line
+    inside = scene["fr"].buffers.face_id >= 0
+    from scipy.ndimage import distance_transform_edt
+
+    line_px = np.zeros((480, 640), bool)
+    q = np.clip(np.floor(warp(scene["chains"].xy)).astype(int), 0, [639, 479])
+    line_px[q[:, 1], q[:, 0]] = True
+    ok = np.argwhere(inside & (distance_transform_edt(~line_px) > 16) & (distance_transform_edt(inside) > 16))
+    r0, c0 = ok[len(ok) // 2]
+    rgb[r0 - 1 : r0 + 2, c0 - 6 : c0 + 7] = 20
+    ink, th = ink_from_rgba(rgb)
+    d = Drawing(Path("gap.png"), np.dstack([rgb, np.full((480, 640), 255, np.uint8)]), ink, ink >= 0.5,
+                skeletonize(ink >= 0.5), th, (640, 480))  # fmt: skip
+    corr = correspond(anchors, scene["chains"], d, scene["cam"], scene["V"], scene["fr"].buffers,
+                      topology=scene["topo"], weld=scene["weld"])  # fmt: skip
+    xy = corr.xy[corr.curve >= 0]
+    assert np.min(np.linalg.norm(xy - g, axis=1)) > 4.0  # nothing in the erased gap
+    assert np.min(np.linalg.norm(xy - [c0 + 0.5, r0 + 0.5], axis=1)) > 8.0  # nothing on the hatch
+    err = np.linalg.norm(corr.xy - warp(corr.mesh_xy), axis=1)[corr.curve >= 0]
+    assert err.mean() <= 0.6

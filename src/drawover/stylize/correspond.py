@@ -62,8 +62,11 @@ __all__ = [
     "anchor_mesh_points",
     "chains_from_lines",
     "correspond",
+    "InkCentres",
     "correspondence_image",
+    "ink_centres",
     "interpolate_mesh_points",
+    "snap_lines_to_ink",
 ]
 
 
@@ -351,6 +354,28 @@ class CorrespondOptions:
         Where the mesh curve mapped onto the anchors passes within about this distance of the traced ink,
         a pair takes the ink point nearest to it rather than the arc-length one (see :func:`_pair_positions`);
         0 pairs by arc length only.
+    refine_radius_px : tuple of float
+        Refinement (:func:`snap_lines_to_ink`, run by the pipeline between warp fits): one snapping pass per
+        entry, each searching the ink this far around the warped lines (shrinking). Empty: no refinement,
+        the traced pairs are used as they are.
+    snap_angle_deg : float
+        A warped line point only snaps to ink whose stroke direction is within this angle of the line's.
+    snap_min_coherence : float
+        Ink points whose skeleton is less line-like than this (junctions, blobs) skip the direction test.
+    snap_beyond_px : float
+        A warped point more than this far past the end of the nearest centre-line point (along the stroke:
+        a gap, a stroke's end) does not snap.
+    snap_ambiguity : float
+        ... nor one whose ink has another warped line closer than this fraction of its own distance.
+    snap_blob_fraction : float
+        Ink blobs with less than this fraction of their centre line within the radius of some warped line
+        (interior strokes) are not snapped to.
+    refine_spacing_px : float
+        Lattice spacing of the smooth field the refinement fits (:func:`refine_correspondences`).
+    refine_bending : float
+        Weight of its bending energy, relative to the data.
+    refine_anchor_weight : float
+        Weight of each anchor in that fit, relative to one snapped line point (the anchors win).
     """
 
     snap_mesh_px: float = 8.0
@@ -370,6 +395,15 @@ class CorrespondOptions:
     max_deviation_px: tuple[float, float] = (4.0, 0.03)
     smooth_px: float = 3.0
     closest_px: float = 6.0
+    refine_radius_px: tuple[float, ...] = (6.0, 4.0, 3.0)
+    snap_angle_deg: float = 35.0
+    snap_min_coherence: float = 0.5
+    snap_beyond_px: float = 1.0
+    snap_ambiguity: float = 0.5
+    snap_blob_fraction: float = 0.3
+    refine_spacing_px: float = 16.0
+    refine_bending: float = 1.0
+    refine_anchor_weight: float = 20.0
 
 
 @dataclass(frozen=True)
@@ -461,6 +495,16 @@ class CurveFit:
     shape_deviation_px : float
         Mean symmetric distance between the traced path and the mesh curve mapped onto the two anchors by
         a similarity: how much the drawn line's shape differs from the character's.
+    snap_distance_px : float
+        After refinement (:func:`snap_lines_to_ink`): mean distance between the curve's line points pushed
+        through the last warp and the ink they snapped to (nan: not refined, or nothing snapped).
+    snap_coverage : float
+        ... and the fraction of its line points that found ink (the rest: gaps, rejected matches).
+
+    Notes
+    -----
+    ``anchors == (-1, -1)``: a line that no pair of anchors spans, whose pairs all come from refinement
+    (``mesh_curve`` is the whole chain, ``drawing_curve`` its snapped points).
     """
 
     id: int
@@ -477,6 +521,8 @@ class CurveFit:
     mesh_curve: np.ndarray = field(repr=False)
     drawing_curve: np.ndarray = field(repr=False)
     shape_deviation_px: float = float("nan")
+    snap_distance_px: float = float("nan")
+    snap_coverage: float = float("nan")
 
     def as_dict(self) -> dict:
         r = lambda x: round(float(x), 3)  # noqa: E731
@@ -484,7 +530,8 @@ class CurveFit:
                 "mesh_length_px": r(self.mesh_length_px), "drawing_length_px": r(self.drawing_length_px),
                 "length_ratio": r(self.length_ratio), "ink_distance_px_mean": r(self.ink_distance_px_mean),
                 "ink_distance_px_max": r(self.ink_distance_px_max), "off_ink": r(self.off_ink),
-                "bridges": self.bridges, "shape_deviation_px": r(self.shape_deviation_px)}  # fmt: skip
+                "bridges": self.bridges, "shape_deviation_px": r(self.shape_deviation_px),
+                "snap_distance_px": r(self.snap_distance_px), "snap_coverage": r(self.snap_coverage)}  # fmt: skip
 
 
 @dataclass(frozen=True, eq=False)
@@ -507,6 +554,8 @@ class Correspondences:
     curves : tuple of CurveFit
     anchors : tuple of AnchorSnap
     warnings : tuple of SnapWarning
+    chain_curve : (P,) int64 or None
+        Curve id of every point of the line chains they were found on (-1: on no curve).
     """
 
     vertex: np.ndarray
@@ -518,6 +567,7 @@ class Correspondences:
     curves: tuple[CurveFit, ...] = ()
     anchors: tuple[AnchorSnap, ...] = ()
     warnings: tuple[SnapWarning, ...] = ()
+    chain_curve: np.ndarray | None = field(default=None, repr=False)
 
     def __len__(self) -> int:
         return len(self.xy)
@@ -637,6 +687,7 @@ def correspond(
     curves: list[CurveFit] = []
     rows_v, rows_b, rows_x, rows_m, rows_c = [m_vert], [m_bary], [x], [m_xy], [np.full(n, -1, np.int64)]
     idx = np.flatnonzero(on_line)
+    chain_curve = np.full(P, -1, np.int64)
     if len(idx) >= 2:
         graph, is_bridge = _chain_graph(chains, options.bridge_px)
         from scipy.sparse.csgraph import dijkstra
@@ -646,6 +697,7 @@ def correspond(
         for a, b in _consecutive(dist[:, node[idx]]):
             i, j = int(idx[a]), int(idx[b])
             path = _trace_path(pred[a], node[i], node[j])
+            chain_curve[path[(chain_curve[path] < 0)]] = len(curves)
             mv, mb, mxy, n_br = _mesh_curve(path, chains, is_bridge, camera, V, mesh_graph)
             fit, pv, pb, px, pm = _drawing_curve(len(curves), (i, j), mv, mb, mxy, x[i], x[j], drawing, options)
             fit = dataclasses.replace(fit, bridges=n_br)
@@ -671,7 +723,7 @@ def correspond(
         AnchorSnap(int(i), r[i], m_xy[i], given_xy[i], x[i], bool(on_line[i]), float(mesh_snap[i]), float(ink_snap[i]))
         for i in range(n)
     )
-    return Correspondences(
+    traced = Correspondences(
         vertex=np.concatenate(rows_v).astype(np.int64),
         bary=np.concatenate(rows_b),
         xy=np.concatenate(rows_x),
@@ -681,7 +733,11 @@ def correspond(
         curves=tuple(curves),
         anchors=snaps,
         warnings=tuple(warnings),
+        chain_curve=chain_curve,
     )
+    if not options.refine_radius_px or not on_line.any():
+        return traced
+    return refine_correspondences(traced, chains, ink_centres(drawing), options)
 
 
 def _check_visible(camera: Camera, r, z, buffers: RasterBuffers, vert, where: str) -> None:
@@ -1142,6 +1198,547 @@ def _sample_mesh_curve(mv, mb, mxy, L, target):
         u = u.copy()
         u[bad] = L[near] / L[-1]
     return out_v, out_b, xy, u
+
+
+# --------------------------------------------------------------------------------------------------
+# Refinement: push the lines through the current warp, snap them to the ink's centre line, repeat
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class InkCentres:
+    """Points of the ink's centre line: skeleton pixels moved across their stroke to its sub-pixel middle.
+
+    Attributes
+    ----------
+    xy : (K, 2) float64
+        Pixels.
+    tangent : (K, 2) float64
+        Unit direction of the stroke there (sign arbitrary).
+    coherence : (K,) float64
+        How line-like the skeleton is around the point, in [0, 1] (1: a straight line; low at junctions and
+        blobs, where ``tangent`` means little).
+    component : (K,) int64
+        Connected ink blob (8-connected stroke mask) each point belongs to, ``0 .. n_components - 1``.
+    n_components : int
+    """
+
+    xy: np.ndarray
+    tangent: np.ndarray
+    coherence: np.ndarray
+    component: np.ndarray
+    n_components: int
+
+    def __len__(self) -> int:
+        return len(self.xy)
+
+    @property
+    def tree(self):
+        """A ``scipy.spatial.cKDTree`` of :attr:`xy` (built once)."""
+        t = self.__dict__.get("_tree")
+        if t is None:
+            from scipy.spatial import cKDTree
+
+            t = cKDTree(self.xy)
+            object.__setattr__(self, "_tree", t)
+        return t
+
+
+def ink_centres(drawing: Drawing, orient_px: int = 3, profile_px: float = 4.5) -> InkCentres:
+    """The ink's centre line as sub-pixel points with stroke directions.
+
+    Each skeleton pixel gets the stroke direction from the second moments of the skeleton pixels within
+    ``orient_px`` of it, and is moved along the normal to the ink-weighted centroid of the stroke's profile
+    across it (samples every half pixel out to ``profile_px``, only the run of ink that contains the pixel,
+    so a neighbouring stroke does not pull it), at most 1.5 px.
+
+    Parameters
+    ----------
+    drawing : Drawing
+    orient_px : int
+        Radius of the window for the stroke direction, pixels.
+    profile_px : float
+        Half-length of the profile across the stroke (a little more than half the widest stroke).
+
+    Returns
+    -------
+    InkCentres
+    """
+    from scipy import ndimage
+
+    sk = np.asarray(drawing.skeleton, dtype=bool)
+    rr, cc = np.nonzero(sk)
+    K = len(rr)
+    if K == 0:
+        z = np.zeros((0, 2))
+        return InkCentres(z, z.copy(), np.zeros(0), np.zeros(0, np.int64), 0)
+    R = int(orient_px)
+    dy, dx = np.mgrid[-R : R + 1, -R : R + 1]
+    disk = (dx * dx + dy * dy) <= R * R + 0.5
+    dx, dy = dx[disk].astype(np.float64), dy[disk].astype(np.float64)
+    pad = np.pad(sk, R)
+    nb = pad[rr[:, None] + R + dy.astype(np.int64)[None], cc[:, None] + R + dx.astype(np.int64)[None]].astype(
+        np.float64
+    )
+    m0 = np.maximum(nb.sum(axis=1), 1.0)
+    mx, my = nb @ dx / m0, nb @ dy / m0
+    cxx = nb @ (dx * dx) / m0 - mx * mx
+    cyy = nb @ (dy * dy) / m0 - my * my
+    cxy = nb @ (dx * dy) / m0 - mx * my
+    theta = 0.5 * np.arctan2(2.0 * cxy, cxx - cyy)
+    tangent = np.stack([np.cos(theta), np.sin(theta)], axis=1)
+    coherence = np.sqrt((cxx - cyy) ** 2 + 4.0 * cxy**2) / np.maximum(cxx + cyy, 1e-12)
+    normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
+    # across the stroke: ink-weighted centroid of the profile's run of ink through the skeleton pixel
+    s = np.arange(-profile_px, profile_px + 1e-9, 0.5)
+    c0 = int(np.argmin(np.abs(s)))
+    px = cc[:, None] + 0.5 + normal[:, 0:1] * s[None]
+    py = rr[:, None] + 0.5 + normal[:, 1:2] * s[None]
+    v = ndimage.map_coordinates(drawing.ink, [py.ravel() - 0.5, px.ravel() - 0.5], order=1, mode="constant", cval=0.0)
+    v = v.reshape(K, len(s)).astype(np.float64)
+    on = v >= 0.1
+    run = np.zeros_like(on)
+    run[:, c0:] = np.cumprod(on[:, c0:], axis=1).astype(bool)
+    run[:, : c0 + 1] |= np.cumprod(on[:, c0::-1], axis=1).astype(bool)[:, ::-1]
+    w = v * run
+    off = np.clip((w @ s) / np.maximum(w.sum(axis=1), 1e-12), -1.5, 1.5)
+    xy = np.stack([cc + 0.5, rr + 0.5], axis=1) + normal * off[:, None]
+    lab, n_lab = ndimage.label(np.asarray(drawing.mask, dtype=bool), structure=np.ones((3, 3), bool))
+    comp = lab[rr, cc].astype(np.int64) - 1
+    comp[comp < 0] = n_lab  # a skeleton pixel off the mask (should not happen): its own blob
+    return InkCentres(xy, tangent, np.clip(coherence, 0.0, 1.0), comp, int(n_lab) + 1)
+
+
+def _chain_tangents(xy: np.ndarray, start: np.ndarray, closed: np.ndarray) -> np.ndarray:
+    """Unit tangents of polylines (central differences; one-sided at open ends). ``-> (P, 2)``."""
+    P = len(xy)
+    idx = np.arange(P)
+    C = len(start) - 1
+    chain_of = np.repeat(np.arange(C), np.diff(start))
+    lo, hi = start[chain_of], start[chain_of + 1] - 1
+    cl = closed[chain_of]
+    prev = np.where(idx > lo, idx - 1, np.where(cl, hi, idx))
+    nxt = np.where(idx < hi, idx + 1, np.where(cl, lo, idx))
+    t = xy[nxt] - xy[prev]
+    return t / np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
+
+
+def snap_lines_to_ink(
+    corr: Correspondences,
+    chains: ChainLike,
+    warped_xy: np.ndarray,
+    centres: InkCentres,
+    radius_px: float,
+    options: CorrespondOptions = CorrespondOptions(),  # noqa: B008 - frozen
+) -> Correspondences:
+    """One refinement step: pair the visible lines, pushed through the current warp, with the ink they land on.
+
+    Every chain point ``c`` of the rendering has a warped position ``w`` (where the current warp puts it).
+    It is paired with the foot of the perpendicular from ``w`` on the ink's centre line nearest to it within
+    ``radius_px``, provided that
+
+    - the stroke runs along the warped line there (directions within ``options.snap_angle_deg``; ink points
+      at junctions, with no clear direction, take any),
+    - ``w`` is beside that piece of centre line, not beyond its end (a gap or a stroke's end: no pair),
+    - no other warped line (another chain, or a part of the same chain far along it) is much closer to that
+      ink (``options.snap_ambiguity`` times the distance),
+    - the ink blob belongs to some warped line at all: interior strokes whose points are mostly farther than
+      ``radius_px`` from every warped line are left out,
+    - the pairs keep their order along each chain (a line does not fold onto itself).
+
+    The pairs are thinned to one every ``options.spacing_px`` along each chain, and none is kept within
+    ``options.spacing_px`` of an anchor (anchors win). The anchors of ``corr`` are kept as they are; its
+    traced pairs are replaced.
+
+    Parameters
+    ----------
+    corr : Correspondences
+        The current correspondences (their anchors are kept).
+    chains : ChainLike
+        The visible lines at the example frame (the ones ``corr`` was found on).
+    warped_xy : (P, 2) float
+        Every chain point pushed through the current warp, pixels.
+    centres : InkCentres
+        :func:`ink_centres` of the drawing.
+    radius_px : float
+        Search radius around each warped point.
+    options : CorrespondOptions
+
+    Returns
+    -------
+    Correspondences
+        Anchors first, then the snapped pairs; ``curve`` names the traced curve each pair's line point lies
+        on, or a curve added for a line that no traced curve covers (anchors ``(-1, -1)``). Curves carry
+        ``pairs``, ``snap_distance_px`` and ``snap_coverage``.
+    """
+    anchors_rows = corr.anchor >= 0
+    w = np.asarray(warped_xy, dtype=np.float64).reshape(-1, 2)
+    cxy = np.asarray(chains.xy, dtype=np.float64).reshape(-1, 2)
+    P = len(cxy)
+    base_rows = _subset(corr, anchors_rows)
+    if P == 0 or len(centres) == 0 or len(w) != P:
+        return dataclasses.replace(base_rows, curves=tuple(dataclasses.replace(c, pairs=0) for c in corr.curves))
+    snap = _snap_points(chains, w, centres, radius_px, corr.mesh_xy[anchors_rows], options)
+    return _snapped_correspondences(corr, base_rows, chains, snap, options)
+
+
+@dataclass(frozen=True, eq=False)
+class _Snap:
+    """Per chain point: whether it snapped, where to, the stroke normal there, distances and arc lengths."""
+
+    has: np.ndarray
+    target: np.ndarray
+    normal: np.ndarray
+    d_self: np.ndarray
+    s: np.ndarray
+    chain_of: np.ndarray
+
+
+def _snap_points(chains: ChainLike, w: np.ndarray, centres: InkCentres, radius_px: float, anchor_xy: np.ndarray,
+                 options: CorrespondOptions) -> _Snap:  # fmt: skip
+    """The matching of :func:`snap_lines_to_ink`, for every chain point (no thinning)."""
+    from scipy.spatial import cKDTree
+
+    cxy = np.asarray(chains.xy, dtype=np.float64).reshape(-1, 2)
+    P = len(cxy)
+    start = np.asarray(chains.start, dtype=np.int64)
+    closed = np.asarray(chains.closed, dtype=bool)
+    C = len(start) - 1
+    chain_of = np.repeat(np.arange(C), np.diff(start))
+    tw = _chain_tangents(w, start, closed)
+    # arc length of the warped chains (for ordering, thinning and "far along the same chain")
+    step = np.zeros(P)
+    same = chain_of[1:] == chain_of[:-1]
+    step[1:] = np.where(same, np.linalg.norm(np.diff(w, axis=0), axis=1), 0.0)
+    s = np.cumsum(step)
+    s -= s[start[chain_of]]
+
+    # ink blobs that belong to no warped line (interior strokes): left out
+    wtree = cKDTree(w)
+    d_ink, _ = wtree.query(centres.xy, k=1, distance_upper_bound=radius_px)
+    near = np.isfinite(d_ink)
+    frac = np.bincount(centres.component, near.astype(np.float64), minlength=centres.n_components)
+    frac /= np.maximum(np.bincount(centres.component, minlength=centres.n_components), 1)
+    blob_ok = frac[centres.component] >= options.snap_blob_fraction
+
+    # candidates: nearest centre-line points within the radius
+    k = int(min(12, len(centres)))
+    dist, cand = centres.tree.query(w, k=k, distance_upper_bound=radius_px)
+    dist, cand = dist.reshape(P, k), cand.reshape(P, k)
+    valid = np.isfinite(dist)
+    ci = np.where(valid, cand, 0)
+    tq = centres.tangent[ci]  # (P, k, 2)
+    cos = np.abs(np.einsum("pkc,pc->pk", tq, tw))
+    loose = centres.coherence[ci] < options.snap_min_coherence
+    valid &= (cos >= np.cos(np.radians(options.snap_angle_deg))) | loose
+    valid &= blob_ok[ci]
+    has = valid.any(axis=1)
+    pick = np.argmax(valid, axis=1)  # candidates come sorted by distance
+    rows = np.arange(P)
+    q = ci[rows, pick]
+    cq, tqq = centres.xy[q], centres.tangent[q]
+    rel = w - cq
+    along = np.einsum("pc,pc->p", rel, tqq)
+    # beside the centre line, not beyond its end: the foot of the perpendicular stays within a pixel
+    has &= (np.abs(along) <= options.snap_beyond_px) | (centres.coherence[q] < options.snap_min_coherence)
+    target = cq + tqq * np.clip(along, -0.5, 0.5)[:, None]
+    d_self = np.linalg.norm(target - w, axis=1)
+    # another warped line much closer to this ink: not ours
+    kk = int(min(8, P))
+    d_o, j_o = wtree.query(target, k=kk)
+    d_o, j_o = d_o.reshape(P, kk), j_o.reshape(P, kk)
+    other = (chain_of[j_o] != chain_of[:, None]) | (
+        np.abs(s[j_o] - s[:, None]) > np.maximum(8.0, 4.0 * d_self)[:, None]
+    )
+    d_other = np.where(other, d_o, np.inf).min(axis=1)
+    has &= ~((d_other < options.snap_ambiguity * d_self) & (d_self > 0.75))
+
+    # keep the order along each chain: consecutive pairs must advance the way the warped line does
+    idx = np.flatnonzero(has)
+    if len(idx) > 1:
+        for _ in range(3):
+            a, b = idx[:-1], idx[1:]
+            link = (chain_of[a] == chain_of[b]) & (s[b] - s[a] <= 4.0 * options.spacing_px)
+            fwd = np.einsum("pc,pc->p", target[b] - target[a], w[b] - w[a])
+            bad = link & (fwd <= 0.0)
+            if not bad.any():
+                break
+            drop = np.where(d_self[a[bad]] > d_self[b[bad]], a[bad], b[bad])
+            has[drop] = False
+            idx = np.flatnonzero(has)
+
+    # anchors win: no pair near an anchor's line point
+    if len(anchor_xy):
+        da, _ = cKDTree(anchor_xy).query(cxy, k=1)
+        has &= da > options.spacing_px
+    coherent = centres.coherence[q] >= options.snap_min_coherence
+    nrm = np.where(coherent[:, None], tqq[:, ::-1] * [-1.0, 1.0], tw[:, ::-1] * [-1.0, 1.0])
+    return _Snap(has, target, nrm, d_self, s, chain_of)
+
+
+def _snapped_correspondences(corr: Correspondences, base_rows: Correspondences, chains: ChainLike, snap: _Snap,
+                             options: CorrespondOptions) -> Correspondences:  # fmt: skip
+    """Correspondences from snapped chain points: thinned, with curve ids and per-curve fit."""
+    has, target, d_self, s, chain_of = snap.has, snap.target, snap.d_self, snap.s, snap.chain_of
+    cxy = np.asarray(chains.xy, dtype=np.float64).reshape(-1, 2)
+    P = len(cxy)
+    start = np.asarray(chains.start, dtype=np.int64)
+    C = len(start) - 1
+    # thin to one pair every spacing px along each chain
+    idx = np.flatnonzero(has)
+    bins = chain_of[idx] * (int(s.max() / options.spacing_px) + 2) + np.floor(s[idx] / options.spacing_px).astype(
+        np.int64
+    )
+    _, first = np.unique(bins, return_index=True)
+    keep = idx[first]
+
+    # curve ids: the traced curve a line point lies on, else one new curve per chain
+    chain_curve = corr.chain_curve if corr.chain_curve is not None and len(corr.chain_curve) == P else None
+    cid = np.full(P, -1, np.int64) if chain_curve is None else np.asarray(chain_curve, np.int64).copy()
+    curves = list(corr.curves)
+    n_traced = sum(1 for c in curves if c.anchors[0] >= 0)
+    curves = curves[:n_traced]
+    free = cid < 0
+    if free.any():
+        uc = np.unique(chain_of[free])
+        new_id = np.full(C, -1, np.int64)
+        new_id[uc] = len(curves) + np.arange(len(uc))
+        cid[free] = new_id[chain_of[free]]
+        for c in uc.tolist():
+            sl = slice(int(start[c]), int(start[c + 1]))
+            L = float(s[int(start[c + 1]) - 1]) if start[c + 1] > start[c] else 0.0
+            curves.append(CurveFit(len(curves), (-1, -1), 0, False, L, float("nan"), float("nan"), float("nan"),
+                                   float("nan"), float("nan"), 0, cxy[sl], np.zeros((0, 2))))  # fmt: skip
+    n_cur = len(curves)
+    cnt = np.bincount(cid[keep], minlength=n_cur)
+    pts_of = np.bincount(cid, minlength=n_cur)
+    got = np.bincount(cid[has], minlength=n_cur)
+    dsum = np.bincount(cid[has], d_self[has], minlength=n_cur)
+    order = keep[np.lexsort((s[keep], chain_of[keep], cid[keep]))]
+    out_curves = []
+    for c in curves:
+        mine = order[cid[order] == c.id] if cnt[c.id] else order[:0]
+        cov = float(got[c.id] / pts_of[c.id]) if pts_of[c.id] else float("nan")
+        dm = float(dsum[c.id] / got[c.id]) if got[c.id] else float("nan")
+        fields = {"pairs": int(cnt[c.id]), "snap_distance_px": dm, "snap_coverage": cov}
+        if c.anchors[0] < 0:
+            fields.update(
+                used=bool(cnt[c.id]),
+                drawing_curve=target[mine],
+                drawing_length_px=float(np.linalg.norm(np.diff(target[mine], axis=0), axis=1).sum())
+                if len(mine) > 1
+                else 0.0,
+            )
+        out_curves.append(dataclasses.replace(c, **fields))
+    keep = order
+    v = np.asarray(chains.vertex, np.int64)[keep]
+    b = np.asarray(chains.bary, np.float64)[keep]
+    return Correspondences(
+        vertex=np.concatenate([base_rows.vertex, v]),
+        bary=np.concatenate([base_rows.bary, b]),
+        xy=np.concatenate([base_rows.xy, target[keep]]),
+        mesh_xy=np.concatenate([base_rows.mesh_xy, cxy[keep]]),
+        curve=np.concatenate([base_rows.curve, cid[keep]]),
+        anchor=np.concatenate([base_rows.anchor, np.full(len(keep), -1, np.int64)]),
+        curves=tuple(out_curves),
+        anchors=corr.anchors,
+        warnings=corr.warnings,
+        chain_curve=cid,
+    )
+
+
+class _SmoothField:
+    """A smooth image-plane displacement ``D(p)``: one cubic B-spline lattice fitted by regularised least squares.
+
+    Data are full constraints (``D(p) = d``: the anchors, weighted ``anchor_w``) and point-to-line
+    constraints (``n . D(p) = b``: a line point must land on the stroke's tangent line, its slide along the
+    stroke left free), with a thin-plate bending energy on the control lattice. Unlike the exact multilevel
+    fit, the slide along a line is then decided by the anchors and by nearby lines of other directions
+    through the field's smoothness, not copied from the previous guess.
+    """
+
+    def __init__(self, pts: np.ndarray, spacing_px: float, bending: float, margin: int = 2) -> None:
+        h = float(spacing_px)
+        lo = np.floor(pts.min(axis=0) / h) * h - margin * h
+        hi = np.ceil(pts.max(axis=0) / h) * h + margin * h
+        self.h, self.lo = h, lo
+        self.nx, self.ny = (np.round((hi - lo) / h).astype(np.int64) + 4).tolist()
+        self.n = self.nx * self.ny
+        self.bending = float(bending)
+        self.coef = np.zeros((2, self.n))
+        from scipy import sparse
+
+        def d2(m: int):
+            return sparse.diags([np.ones(m - 2), -2.0 * np.ones(m - 2), np.ones(m - 2)], [0, 1, 2], shape=(m - 2, m))
+
+        def d1(m: int):
+            return sparse.diags([-np.ones(m - 1), np.ones(m - 1)], [0, 1], shape=(m - 1, m))
+
+        ix, iy = sparse.identity(self.nx), sparse.identity(self.ny)
+        ops = [
+            sparse.kron(iy, d2(self.nx)),
+            sparse.kron(d2(self.ny), ix),
+            np.sqrt(2.0) * sparse.kron(d1(self.ny), d1(self.nx)),
+        ]
+        self.R = sum((o.T @ o for o in ops), sparse.csr_matrix((self.n, self.n))).tocsr()
+
+    def basis(self, p: np.ndarray):
+        """Lattice indices ``(N, 16)`` and weights ``(N, 16)`` of points ``(N, 2)``."""
+        u = (p - self.lo) / self.h
+        i0 = np.floor(u).astype(np.int64)
+        t = u - i0
+        b = np.stack([(1 - t) ** 3, 3 * t**3 - 6 * t**2 + 4, -3 * t**3 + 3 * t**2 + 3 * t + 1, t**3], axis=-1) / 6.0
+        ix = np.clip(i0[:, 0:1] + np.arange(4), 0, self.nx - 1)  # (N, 4)
+        iy = np.clip(i0[:, 1:2] + np.arange(4), 0, self.ny - 1)
+        idx = (iy[:, :, None] * self.nx + ix[:, None, :]).reshape(-1, 16)
+        wts = (b[:, 1, :, None] * b[:, 0, None, :]).reshape(-1, 16)
+        return idx, wts
+
+    def __call__(self, p: np.ndarray) -> np.ndarray:
+        idx, wts = self.basis(p)
+        return np.stack([(wts * self.coef[0][idx]).sum(axis=1), (wts * self.coef[1][idx]).sum(axis=1)], axis=1)
+
+    def fit(self, a_xy, a_d, a_w: float, l_xy, l_n, l_b, l_w=None) -> None:
+        """Fit to full constraints ``D(a_xy) = a_d`` (weight ``a_w``) and line constraints ``l_n . D(l_xy) = l_b``."""
+        from scipy import sparse
+
+        n = self.n
+        rows, cols, vals, rhs, wrow = [], [], [], [], []
+        m = 0
+        if len(a_xy):
+            idx, wts = self.basis(a_xy)
+            k = len(a_xy)
+            for c in range(2):  # x rows then y rows
+                rows.append(np.repeat(m + np.arange(k), 16))
+                cols.append((idx + c * n).reshape(-1))
+                vals.append(wts.reshape(-1))
+                rhs.append(a_d[:, c])
+                wrow.append(np.full(k, a_w))
+                m += k
+        if len(l_xy):
+            idx, wts = self.basis(l_xy)
+            k = len(l_xy)
+            for c in range(2):
+                rows.append(np.repeat(m + np.arange(k), 16))
+                cols.append((idx + c * n).reshape(-1))
+                vals.append((wts * l_n[:, c : c + 1]).reshape(-1))
+            rhs.append(l_b)
+            wrow.append(np.ones(k) if l_w is None else l_w)
+            m += k
+        if m == 0:
+            self.coef[:] = 0.0
+            return
+        A = sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(m, 2 * n))
+        wr = np.concatenate(wrow)
+        b = np.concatenate(rhs)
+        Aw = A.T.multiply(wr[None, :]).tocsr()
+        scale = max(float(wr.sum()) / max(n, 1), 1e-6)
+        reg = sparse.block_diag([self.R, self.R]) * (self.bending * scale) + sparse.identity(2 * n) * (1e-6 * scale)
+        self.coef = _solve_lattice((Aw @ A + reg).tocoo(), Aw @ b, self.nx, self.ny).reshape(2, n)
+
+
+def _solve_lattice(M, rhs: np.ndarray, nx: int, ny: int) -> np.ndarray:
+    """Solve the symmetric positive definite system ``M u = rhs`` of a 2-component field on an ``nx x ny`` lattice.
+
+    ``M`` (COO) couples lattice nodes at most 3 apart in each direction (cubic B-spline supports), so with
+    the unknowns ordered node by node (two components each) along the lattice's shorter side it is banded,
+    and a banded Cholesky solve (LAPACK ``pbsv``) is several times faster than a general sparse LU.
+    """
+    from scipy.linalg import solveh_banded
+
+    n = nx * ny
+
+    def order(k: np.ndarray) -> np.ndarray:
+        c, node = k // n, k % n
+        iy, ix = node // nx, node % nx
+        fast_node = ix * ny + iy if nx > ny else node
+        return 2 * fast_node + c
+
+    fast = min(nx, ny)
+    u = 2 * (3 * fast + 3) + 1
+    i, j = order(M.row), order(M.col)
+    up = i <= j
+    ab = np.zeros((u + 1, 2 * n))
+    ab[u + i[up] - j[up], j[up]] = M.data[up]  # M is summed (no duplicate entries)
+    perm_rhs = np.zeros(2 * n)
+    k = np.arange(2 * n)
+    perm_rhs[order(k)] = rhs
+    sol = solveh_banded(ab, perm_rhs, check_finite=False)
+    return sol[order(k)]
+
+
+def refine_correspondences(
+    corr: Correspondences,
+    chains: ChainLike,
+    centres: InkCentres,
+    options: CorrespondOptions = CorrespondOptions(),  # noqa: B008 - frozen
+) -> Correspondences:
+    """Refine traced pairs by warping and snapping: an ICP-like loop with a smooth image-plane field.
+
+    The field starts from the anchors (exact, heavily weighted) and the traced pairs, of which only the
+    position across the stroke is trusted (point-to-line: arc-length pairing slides along long curves).
+    Each pass pushes every visible line point through the field, snaps it to the ink's centre line
+    (:func:`snap_lines_to_ink`'s tests, within a radius that shrinks from pass to pass:
+    ``options.refine_radius_px``) and refits the field to the anchors and the snapped points, again
+    point-to-line. The result pairs every snapped line point (thinned to ``options.spacing_px``) with the
+    foot of its perpendicular on the ink's centre line.
+
+    Parameters
+    ----------
+    corr : Correspondences
+        From the tracing of :func:`correspond` (its anchors and traced pairs).
+    chains : ChainLike
+        The line chains ``corr`` was found on.
+    centres : InkCentres
+        :func:`ink_centres` of the drawing.
+    options : CorrespondOptions
+
+    Returns
+    -------
+    Correspondences
+        As :func:`snap_lines_to_ink` returns them; ``corr`` itself where there is nothing to refine.
+    """
+    arow = np.flatnonzero(corr.anchor >= 0)
+    if not options.refine_radius_px or len(chains.xy) == 0 or len(centres) == 0 or len(arow) == 0:
+        return corr
+    cxy = np.asarray(chains.xy, dtype=np.float64).reshape(-1, 2)
+    on = (
+        np.array([a.on_line for a in corr.anchors], bool)
+        if len(corr.anchors) == len(arow)
+        else np.ones(len(arow), bool)
+    )
+    a_xy, a_d = corr.mesh_xy[arow], corr.xy[arow] - corr.mesh_xy[arow]
+    field = _SmoothField(np.concatenate([cxy, a_xy]), options.refine_spacing_px, options.refine_bending)
+    dense = corr.curve >= 0
+    l_xy, x = corr.mesh_xy[dense], corr.xy[dense]
+    _, q = centres.tree.query(x, k=1)
+    t = centres.tangent[q]
+    l_n = np.stack([-t[:, 1], t[:, 0]], axis=1)
+    field.fit(a_xy, a_d, options.refine_anchor_weight, l_xy, l_n, np.einsum("pc,pc->p", l_n, x - l_xy))
+    anchor_xy = corr.mesh_xy[arow[on]]
+    snap = None
+    for it, radius in enumerate(options.refine_radius_px):
+        w = cxy + field(cxy)
+        snap = _snap_points(chains, w, centres, float(radius), anchor_xy, options)
+        if it == len(options.refine_radius_px) - 1:
+            break
+        m = np.flatnonzero(snap.has)
+        field.fit(a_xy, a_d, options.refine_anchor_weight, cxy[m], snap.normal[m],
+                  np.einsum("pc,pc->p", snap.normal[m], snap.target[m] - cxy[m]))  # fmt: skip
+    return _snapped_correspondences(corr, _subset(corr, corr.anchor >= 0), chains, snap, options)
+
+
+def _subset(corr: Correspondences, rows: np.ndarray) -> Correspondences:
+    """The rows ``rows`` (bool or indices) of ``corr``, with its curves, anchors and warnings."""
+    return dataclasses.replace(
+        corr,
+        vertex=corr.vertex[rows],
+        bary=corr.bary[rows],
+        xy=corr.xy[rows],
+        mesh_xy=corr.mesh_xy[rows],
+        curve=corr.curve[rows],
+        anchor=corr.anchor[rows],
+    )
 
 
 # --------------------------------------------------------------------------------------------------

@@ -337,8 +337,10 @@ def stylize(
                 topology = line_topology(mesh.positions, mesh.faces, weld)
             drawing, draw_warnings = drawings[k]
             fr = render_buffers(camera, V_te, mesh.faces, mesh.colors, RenderStyle(), weld=weld, topology=topology)
-            found = _correspond_example(shot, k, anchors, drawing, camera, V_te, mesh.faces, fr, topology, weld,
-                                        options.correspond)  # fmt: skip
+            # an example that brings its own dense pairs is not traced: they are the correspondence
+            traced_drawing = drawing if not ex.pairs else None
+            found = _correspond_example(shot, k, anchors, traced_drawing, camera, V_te, mesh.faces, fr, topology,
+                                        weld, options.correspond)  # fmt: skip
             found = dataclasses.replace(found, warnings=tuple(draw_warnings) + found.warnings)
             seen[k] = ExampleCorrespondence(int(ex.frame), fr.image, drawing, found)
             pv, pb = anchor_mesh_points(list(ex.pairs))
