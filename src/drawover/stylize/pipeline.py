@@ -24,7 +24,7 @@ from drawover.io.shot import Anchor, Example, Shot
 from drawover.rig.character import Character
 from drawover.rig.clip import Clip
 from drawover.rig.fk import forward_kinematics
-from drawover.rig.skinning import blended_matrices, morphed_positions, skinning_matrices
+from drawover.rig.skinning import morphed_positions, skin_positions
 from drawover.stylize.assemble import example_weights, stylized_bind_positions
 from drawover.stylize.correspond import (
     Correspondences,
@@ -179,8 +179,7 @@ def edited_clip(shot: Shot, character: Character, clip: Clip) -> Clip:
 
 def shown_vertices(character: Character, T_world_node: np.ndarray, bind: np.ndarray) -> np.ndarray:
     """LBS of explicit bind positions at one pose. ``(J, 4, 4), (V, 3) -> (V, 3)``."""
-    S = blended_matrices(character.mesh, skinning_matrices(character.mesh, T_world_node[None]))[0]
-    return np.einsum("vij,vj->vi", S[..., :3], bind) + S[..., 3]
+    return skin_positions(character.mesh, np.asarray(T_world_node)[None], bind)[0]
 
 
 MeshPoints = tuple[np.ndarray, np.ndarray]
@@ -474,5 +473,4 @@ def stylized_vertices(character: Character, result: StylizeResult, frames: np.nd
     mesh = character.mesh
     bind = stylized_bind_positions(np.zeros_like(mesh.positions), result.offsets, result.alpha[frames])
     bind = bind + morphed_positions(mesh, sub.morph_weights)
-    S = blended_matrices(mesh, skinning_matrices(mesh, G))
-    return np.einsum("tvij,tvj->tvi", S[..., :3], bind) + S[..., 3]
+    return skin_positions(mesh, G, bind)
