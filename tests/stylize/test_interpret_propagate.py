@@ -8,7 +8,7 @@ from drawover.rig.clip import Clip
 from drawover.rig.fk import forward_kinematics
 from drawover.rig.skeleton import Skeleton
 from drawover.rig.skinning import skin_vertices
-from drawover.stylize.assemble import example_weights, stylized_bind_positions
+from drawover.stylize.assemble import example_weights
 from drawover.stylize.interpret import disparity_to_world
 from drawover.stylize.propagate import bind_space_offsets
 from drawover.view.camera import look_at_camera, orthographic
@@ -56,7 +56,7 @@ def test_bind_space_offset_reproduces_world_offset_at_te_and_follows_the_skin():
     M = rng.normal(size=(mesh.n_vertices, 3)) * 0.05
     d = bind_space_offsets(mesh, G[te], M)
     alpha = example_weights(clip.n_frames, [(te, 6, 8)])
-    bind = stylized_bind_positions(mesh.positions, d[None], alpha)  # (T, V, 3)
+    bind = mesh.positions[None] + alpha[:, 0, None, None] * d[None]  # v_hat + alpha(t) d, (T, V, 3)
     base = skin_vertices(mesh, G)
     # skin each frame's stylized bind mesh with a plain per-vertex formula written here
     Mb = G @ mesh.inverse_bind

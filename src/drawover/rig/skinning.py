@@ -54,8 +54,17 @@ def skin_vertices(
     return skin_positions(mesh, T_world_node, morphed_positions(mesh, morph_weights))
 
 
-def skin_positions(mesh: SkinnedMesh, T_world_node: np.ndarray, positions: np.ndarray) -> np.ndarray:
-    """Linear blend skinning of explicit bind-space positions.
+def skin_positions(
+    mesh: SkinnedMesh,
+    T_world_node: np.ndarray,
+    positions: np.ndarray,
+    offsets: np.ndarray | None = None,
+    alpha: np.ndarray | None = None,
+) -> np.ndarray:
+    """Linear blend skinning of explicit bind-space positions, optionally plus weighted offsets.
+
+    Skins ``positions[t] + sum_k alpha[t, k] * offsets[k]`` for every frame without building that
+    ``(T, V, 3)`` array (the stylized animation: morph-target offsets weighted per frame).
 
     Parameters
     ----------
@@ -63,7 +72,11 @@ def skin_positions(mesh: SkinnedMesh, T_world_node: np.ndarray, positions: np.nd
         Supplies the skin (bones, weights, inverse bind matrices).
     T_world_node : (T, J, 4, 4) float
     positions : (V, 3), (1, V, 3) or (T, V, 3) float
-        Bind-space positions to skin (e.g. with morph targets or stylization offsets applied).
+        Bind-space positions to skin (e.g. with morph targets applied).
+    offsets : (K, V, 3) float, optional
+        Bind-space offsets.
+    alpha : (T, K) float, optional
+        Their weight at each frame (required with ``offsets``).
 
     Returns
     -------
@@ -74,22 +87,41 @@ def skin_positions(mesh: SkinnedMesh, T_world_node: np.ndarray, positions: np.nd
     p = np.ascontiguousarray(p[None] if p.ndim == 2 else p)
     if p.shape[0] not in (1, M.shape[0]) or p.shape[1:] != (mesh.n_vertices, 3):
         raise ValueError(f"positions must be (V, 3), (1, V, 3) or (T, V, 3) with V={mesh.n_vertices}, got {p.shape}")
+    if offsets is None:
+        d = np.zeros((0, mesh.n_vertices, 3))
+        a = np.zeros((M.shape[0], 0))
+    else:
+        d = np.ascontiguousarray(offsets, dtype=np.float64)
+        a = np.ascontiguousarray(alpha, dtype=np.float64)
+        if d.shape[1:] != (mesh.n_vertices, 3) or a.shape != (M.shape[0], d.shape[0]):
+            raise ValueError(f"offsets (K, V, 3) and alpha (T, K) do not match: {d.shape}, {a.shape}")
     out = np.empty((M.shape[0], mesh.n_vertices, 3))
-    _lbs_kernel(M, np.ascontiguousarray(mesh.bone_index), np.ascontiguousarray(mesh.bone_weight, np.float64), p, out)
+    _lbs_kernel(M, np.ascontiguousarray(mesh.bone_index), np.ascontiguousarray(mesh.bone_weight, np.float64), p, d, a,
+                out)  # fmt: skip
     return out
 
 
 @numba.njit(cache=True, parallel=True)
-def _lbs_kernel(M, idx, w, P, out):  # pragma: no cover - compiled
-    """``out[t, v] = sum_k w[v, k] * M[t, idx[v, k]] @ (P[t or 0, v], 1)`` without storing blended matrices."""
+def _lbs_kernel(M, idx, w, P, D, A, out):  # pragma: no cover - compiled
+    """``out[t, v] = sum_k w[v, k] M[t, idx[v, k]] @ (P[t or 0, v] + sum_e A[t, e] D[e, v], 1)``.
+
+    No blended matrix and no per-frame bind array is ever stored.
+    """
     T, V = out.shape[0], out.shape[1]
     K = idx.shape[1]
+    E = D.shape[0]
     one_pose = P.shape[0] == 1
     for i in numba.prange(T * V):
         t = i // V
         v = i - t * V
         q = P[0, v] if one_pose else P[t, v]
         px, py, pz = q[0], q[1], q[2]
+        for e in range(E):
+            a = A[t, e]
+            if a != 0.0:
+                px += a * D[e, v, 0]
+                py += a * D[e, v, 1]
+                pz += a * D[e, v, 2]
         x = 0.0
         y = 0.0
         z = 0.0

@@ -1,4 +1,8 @@
-"""Stage 6, assembly (paper §3.7): each example's morph target weighted by its ease curve."""
+"""Stage 6, assembly (paper §3.7): each example's morph target weighted by its ease curve.
+
+The stylized mesh is linear blend skinning of ``v_hat + sum_k alpha_k(t) d_k``;
+:func:`drawover.rig.skinning.skin_positions` skins it frame by frame without storing that sum.
+"""
 
 from __future__ import annotations
 
@@ -28,11 +32,3 @@ def example_weights(n_frames: int, examples: Sequence[tuple[float, float, float]
     if not examples:
         return np.zeros((n_frames, 0))
     return np.stack([ease_weight(t, te, b, a) for te, b, a in examples], axis=1)
-
-
-def stylized_bind_positions(positions: np.ndarray, offsets: np.ndarray, alpha: np.ndarray) -> np.ndarray:
-    """Bind positions with every example's offsets applied: ``v_hat + sum_k alpha_k d_k``.
-
-    ``(V, 3), (K, V, 3), (T, K) -> (T, V, 3)``.
-    """
-    return positions[None] + np.einsum("tk,kvc->tvc", alpha, offsets)

@@ -25,7 +25,7 @@ from drawover.rig.character import Character
 from drawover.rig.clip import Clip
 from drawover.rig.fk import forward_kinematics
 from drawover.rig.skinning import morphed_positions, skin_positions
-from drawover.stylize.assemble import example_weights, stylized_bind_positions
+from drawover.stylize.assemble import example_weights
 from drawover.stylize.correspond import (
     Correspondences,
     CorrespondOptions,
@@ -471,6 +471,4 @@ def stylized_vertices(character: Character, result: StylizeResult, frames: np.nd
     sub = result.clip.frames(frames)
     G = forward_kinematics(character.skeleton, sub)
     mesh = character.mesh
-    bind = stylized_bind_positions(np.zeros_like(mesh.positions), result.offsets, result.alpha[frames])
-    bind = bind + morphed_positions(mesh, sub.morph_weights)
-    return skin_positions(mesh, G, bind)
+    return skin_positions(mesh, G, morphed_positions(mesh, sub.morph_weights), result.offsets, result.alpha[frames])
