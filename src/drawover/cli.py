@@ -67,7 +67,24 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", type=Path, required=True, help="output folder")
     d.add_argument("--size", type=_size, default=(640, 480), help="image size WxH (640x480)")
     d.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_edit_parser(sub)
+    _add_fit_pose_parser(sub)
     return p
+
+
+def _add_fit_pose_parser(sub) -> None:
+    f = sub.add_parser("fit-pose", help="fit an example's pose to its drawing; print (or --write) the offsets")
+    f.add_argument("shot", type=Path, help="shot file (drawover.shot/1 JSON)")
+    f.add_argument("--example", type=int, required=True, help="index K of the example (0 = the first)")
+    f.add_argument("--joints", default=None, help="comma-separated joint names to fit (default: every skin joint)")
+    f.add_argument("--write", action="store_true", help="write the fitted offsets into the example's pose")
+
+
+def _add_edit_parser(sub) -> None:
+    e = sub.add_parser("edit", help="open the draw-over editor in your browser (a local web app)")
+    e.add_argument("input", type=Path, help="shot .json to edit, or a character .glb/.gltf/.bvh to start a new shot")
+    e.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this computer only)")
+    e.add_argument("--port", type=int, default=8765, help="port (default 8765; 0 picks a free one)")
 
 
 def _version() -> str:
@@ -163,6 +180,76 @@ def cmd_stylize(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_edit(args: argparse.Namespace) -> int:
+    from drawover.editor.server import serve
+    from drawover.editor.session import Session
+
+    path = args.input
+    if path.suffix.lower() == ".json":
+        session = Session(path)
+    else:
+        shot_path = path.with_name(f"{path.stem}_shot.json")
+        if shot_path.exists():
+            print(f"opening the existing shot {shot_path}")
+        session = Session(shot_path, character_path=path)
+        if session.is_new:
+            print(f"new shot {shot_path} (written when you save)")
+    serve(session, host=args.host, port=args.port)
+    return 0
+
+
+def cmd_fit_pose(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    import numpy as np
+
+    from drawover.io.drawing import load_drawing
+    from drawover.io.shot import JointOffset, PoseEdit, open_shot, resolve_camera, save_shot
+    from drawover.stylize.motion_edit import MotionEdit, apply_motion_edits, pose_offset
+    from drawover.stylize.pose_fit import fit_pose
+
+    shot, character, clip = open_shot(args.shot)
+    k = args.example
+    if not 0 <= k < len(shot.examples):
+        n_ex = len(shot.examples)
+        raise BadShotError(f"{args.shot}: --example {k}: the shot has {n_ex} example(s); give one of 0..{n_ex - 1}")
+    camera = resolve_camera(shot, character, clip)
+    edits = []  # the examples before K, as edited_clip applies them (auto ones left out)
+    for j, e in enumerate(shot.examples[:k]):
+        if e.pose != "auto":
+            where = f"examples[{j}].pose"
+            off = pose_offset(character.skeleton, clip, e.frame, e.pose.joints, e.pose.root_offset, where)
+            edits.append(MotionEdit(e.frame, e.before, e.after, off))
+    ex = shot.examples[k]
+    joints = [n.strip() for n in args.joints.split(",") if n.strip()] if args.joints else None
+    for n in joints or ():
+        if n not in character.skeleton.names:
+            raise BadShotError(f"--joints: {n!r} is not a joint of {character.source_label}; see drawover info")
+    drawing = load_drawing(ex.drawing, (camera.width, camera.height), allow_empty=True)
+    anchors = list(ex.anchors) if ex.anchors != "auto" else []
+    fit = fit_pose(character, apply_motion_edits(clip, edits), ex.frame, camera, drawing, anchors=anchors,
+                   joints=joints)  # fmt: skip
+    print(f"examples[{k}] (frame {ex.frame}): {fit.message} [{fit.seconds:.2f} s]")
+    if not fit.converged:
+        from drawover.errors import SolverError
+
+        raise SolverError(f"{args.shot}: examples[{k}]: {fit.message}")
+    for name, rv in fit.joints.items():
+        print(f"  {name}: rotvec [{rv[0]:.4f}, {rv[1]:.4f}, {rv[2]:.4f}] ({np.degrees(np.linalg.norm(rv)):.1f} deg)")
+    r = fit.root_offset
+    print(f"  root_offset [{r[0]:.5f}, {r[1]:.5f}, {r[2]:.5f}]")
+    if args.write:
+        pose = PoseEdit(
+            joints={n: JointOffset(rotvec=tuple(round(float(x), 6) for x in v)) for n, v in fit.joints.items()},
+            root_offset=tuple(round(float(x), 6) for x in r),
+        )
+        examples = list(shot.examples)
+        examples[k] = dataclasses.replace(ex, pose=pose)
+        save_shot(dataclasses.replace(shot, examples=tuple(examples)), args.shot)
+        print(f"wrote the pose of examples[{k}] into {args.shot}")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from drawover.demo.run import run_demo
 
@@ -175,7 +262,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``drawover`` console script. Returns the exit status."""
     args = build_parser().parse_args(argv)
-    handler = {"info": cmd_info, "render": cmd_render, "stylize": cmd_stylize, "demo": cmd_demo}[args.command]
+    handler = {
+        "info": cmd_info,
+        "render": cmd_render,
+        "stylize": cmd_stylize,
+        "demo": cmd_demo,
+        "edit": cmd_edit,
+        "fit-pose": cmd_fit_pose,
+    }[args.command]
     try:
         return handler(args)
     except DrawoverError as e:

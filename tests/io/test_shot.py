@@ -660,11 +660,11 @@ def test_gltf_camera_not_in_file(case, cesium):
     )
 
 
-def test_auto_pose_needs_correspondences(case, cesium):
-    def edit(d):
-        d["examples"][0].update(pose="auto", anchors=[])
-
-    _bad_semantic(case, cesium, edit, "examples[0].pose", '"auto"', "nothing to fit")
+def test_auto_pose_fits_the_drawing_alone(case, cesium):
+    """``pose: "auto"`` needs no anchors: the drawing's ink is what the pose is fitted to."""
+    d, path = case
+    d["examples"][0].update(pose="auto", anchors=[])
+    _validate(d, path, cesium)  # raises if refused
 
 
 def test_clip_at_another_fps(case, cesium):

@@ -143,7 +143,7 @@ class Example:
         ``0`` means no easing on that side: the change is at full strength at ``te`` and absent on
         every frame on that side (``before = after = 0`` changes one frame only, like a smear).
     pose : PoseEdit or "auto"
-        The pose change at ``te``, or ``"auto"`` to fit it to the anchors.
+        The pose change at ``te``, or ``"auto"`` to fit it to the drawing (and the anchors, if any).
     anchors : tuple of Anchor or "auto"
         Correspondences placed by the user (snapped to lines and ink by the pipeline), or ``"auto"``.
     pairs : tuple of Anchor
@@ -881,7 +881,7 @@ def validate_shot(shot: Shot, character: Character, clip: Clip, check_drawings: 
     Checks, in order: the clip's frame rate matches; ``frames`` and every example frame lie in the
     clip (``0..clip.n_frames - 1``) and every example frame in the shot's ``frames``; a glTF camera
     exists; pose joints exist (with close names suggested) and scale offsets keep the joint's scale
-    positive at the example frame; ``pose: "auto"`` has correspondences to fit; vertex and edge
+    positive at the example frame; vertex and edge
     indices exist (edges must be triangle edges); anchor positions lie inside the image; drawing files
     exist and raster ones have the camera's image size.
 
@@ -975,14 +975,7 @@ def validate_shot(shot: Shot, character: Character, clip: Clip, check_drawings: 
                         "use a scale offset above -current scale",
                         list(off.scale),
                     )
-        elif not e.pairs and not (e.anchors == "auto" or len(e.anchors) > 0):
-            raise _error(
-                src,
-                f"{wi}.pose",
-                "has nothing to fit to: the example has no anchors or pairs",
-                "add anchors, or give the pose edit explicitly",
-                "auto",
-            )
+        # pose "auto" always has the drawing to fit to (anchors, when given, weigh in too)
         for key, items in (("anchors", e.anchors), ("pairs", e.pairs)):
             if isinstance(items, tuple) and items:
                 if edge_keys is None:

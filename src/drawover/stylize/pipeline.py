@@ -168,13 +168,43 @@ def edited_clip(shot: Shot, character: Character, clip: Clip) -> Clip:
     edits = []
     for k, ex in enumerate(shot.examples):
         if ex.pose == "auto":
-            raise BadShotError(f"{shot.path}: examples[{k}].pose = 'auto': automatic pose fitting is not available yet")
+            off = _fit_auto_pose(shot, k, ex, character, clip, edits)
+            edits.append(MotionEdit(ex.frame, ex.before, ex.after, off))
+            continue
         off = pose_offset(
             character.skeleton, clip, ex.frame, ex.pose.joints, ex.pose.root_offset, f"examples[{k}].pose"
         )
         if not off.is_zero():
             edits.append(MotionEdit(ex.frame, ex.before, ex.after, off))
     return apply_motion_edits(clip, edits)
+
+
+def _fit_auto_pose(shot: Shot, k: int, ex: Example, character: Character, clip: Clip, edits: list):
+    """``pose: "auto"``: fit the example's pose offset to its drawing (and anchors).
+
+    The fit starts from ``clip`` with ``edits`` (those of the examples before this one) applied; the camera is
+    the shot's, resolved on the unedited ``clip`` as :func:`stylize` gets it. Raises :class:`SolverError` with the
+    fit's "could not fit" message (naming the residual) rather than returning a doubtful pose.
+    """
+    from drawover.errors import SolverError
+    from drawover.io.shot import resolve_camera
+    from drawover.stylize.pose_fit import fit_pose
+
+    where = f"{shot.path}: examples[{k}].pose = 'auto'"
+    camera = resolve_camera(shot, character, clip)
+    base = apply_motion_edits(clip, edits)
+    path = Path(ex.drawing)
+    if not path.is_file():
+        raise BadShotError(f"{where}: the drawing {path} is missing; the pose is fitted to it")
+    try:
+        drawing = load_drawing(path, (camera.width, camera.height), allow_empty=True)
+    except (BadShotError, BadFileError) as e:
+        raise BadShotError(f"{where}: {e}") from None
+    anchors = list(ex.anchors) if ex.anchors != "auto" else []
+    fit = fit_pose(character, base, int(ex.frame), camera, drawing, anchors=anchors)
+    if not fit.converged:
+        raise SolverError(f"{where}: {fit.message}")
+    return fit.offset
 
 
 def shown_vertices(character: Character, T_world_node: np.ndarray, bind: np.ndarray) -> np.ndarray:

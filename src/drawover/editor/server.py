@@ -1,0 +1,324 @@
+"""The editor's HTTP server: a FastAPI app over one :class:`~drawover.editor.session.Session`.
+
+Every endpoint is thin: it parses the request, calls the session (which calls the library) and answers
+JSON or PNG. Refused requests answer ``{"error": message}`` with a 4xx status and change nothing.
+
+Endpoints (``{frame}`` is an example's frame):
+
+=======  ===========================================  =================================================
+GET      ``/``                                        the app (``static/index.html``)
+GET      ``/api/state``                               shot, clip, image size, joints, flags
+GET      ``/api/frame.png``                           ``frame, mode=original|edited|stylized,
+                                                      style=toon|lines, scale, download``
+GET      ``/api/skeleton``                            joint positions in the image at ``frame``
+POST     ``/api/examples``                            ``{frame, before?, after?}`` add an example
+PATCH    ``/api/examples/{frame}``                    ``{before?, after?, gesture?}`` its range
+DELETE   ``/api/examples/{frame}``                    remove it
+GET      ``/api/examples/{frame}/drawing``            the drawing
+POST     ``/api/examples/{frame}/drawing``            multipart ``file`` (PNG/JPEG, <= 50 MB), ``name?``
+POST     ``/api/examples/{frame}/pose``               ``{op, ...}`` rotate / ik / root / length / scale / reset
+POST     ``/api/examples/{frame}/snap``               ``{xy, side=mesh|ink}`` where a click would snap
+GET      ``/api/examples/{frame}/anchors``            anchors with both ends in the image, and the matched
+                                                      curves between them (``curves=0``: without)
+POST     ``/api/examples/{frame}/anchors``            ``{mesh_xy, xy}`` add (both ends snap); the answers
+                                                      of this and the next two leave the curves out
+PATCH    ``/api/examples/{frame}/anchors/{i}``        ``{mesh_xy?, xy?, gesture?}`` drag an end
+DELETE   ``/api/examples/{frame}/anchors/{i}``        remove
+GET      ``/api/examples/{frame}/preview.png``        the stylized frame at ``frame`` (``quick=1``: at once,
+                                                      with the curves next to a changed anchor left out)
+POST     ``/api/undo``, ``/api/redo``                 one step
+POST     ``/api/save``                                write drawings and the shot file (atomically)
+POST     ``/api/export``                              save, then stylize + render in the background
+GET      ``/api/export``                              export progress
+GET      ``/api/export/files/{name}``                 ``stylized.glb``, ``preview.mp4``, ``report.json``
+=======  ===========================================  =================================================
+"""
+
+from __future__ import annotations
+
+import socket
+from pathlib import Path
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import FileResponse, JSONResponse, Response
+from fastapi.staticfiles import StaticFiles
+from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from drawover.errors import DrawoverError
+
+from .export import EXPORT_FILES, ExportJob
+from .session import MAX_UPLOAD_BYTES, EditorError, Session
+
+__all__ = ["STATIC", "create_app", "free_port", "serve"]
+
+STATIC = Path(__file__).resolve().parent / "static"
+"""The client: plain HTML, CSS and ES modules."""
+
+
+def _json_body(body: Any) -> dict[str, Any]:
+    if not isinstance(body, dict):
+        raise EditorError(400, "the request body must be a JSON object")
+    return body
+
+
+async def _read_json(request: Request) -> dict[str, Any]:
+    try:
+        body = await request.json()
+    except ValueError:
+        raise EditorError(400, "the request body is not valid JSON") from None
+    return _json_body(body)
+
+
+def create_app(session: Session) -> FastAPI:
+    """The editor app for ``session``.
+
+    Parameters
+    ----------
+    session : Session
+
+    Returns
+    -------
+    fastapi.FastAPI
+    """
+    app = FastAPI(title="drawover editor", docs_url=None, redoc_url=None, openapi_url="/api/openapi.json")
+    app.state.session = session
+    export = ExportJob(session.path, session.folder / f"{session.path.stem}_export", len(session.shot.frame_indices))
+    session.export = export
+
+    @app.exception_handler(EditorError)
+    async def _editor_error(_request: Request, exc: EditorError) -> JSONResponse:
+        return JSONResponse({"error": str(exc)}, status_code=exc.status)
+
+    @app.exception_handler(DrawoverError)
+    async def _drawover_error(_request: Request, exc: DrawoverError) -> JSONResponse:
+        return JSONResponse({"error": " ".join(str(exc).split())}, status_code=422)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        what = "no such page or file" if exc.status_code == 404 else str(exc.detail)
+        return JSONResponse({"error": f"{request.url.path}: {what}"}, status_code=exc.status_code)
+
+    @app.exception_handler(RequestValidationError)
+    async def _bad_request(_request: Request, exc: RequestValidationError) -> JSONResponse:
+        parts = [f"{'.'.join(str(x) for x in e.get('loc', ()) if x not in ('query', 'path', 'body'))}: {e.get('msg')}"
+                 for e in exc.errors()]  # fmt: skip
+        return JSONResponse({"error": "bad request: " + "; ".join(parts)}, status_code=400)
+
+    def state() -> dict[str, Any]:
+        return session.state()
+
+    # ---------------------------------------------------------------- app and state
+
+    @app.get("/", include_in_schema=False)
+    def index() -> FileResponse:
+        return FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-cache"})
+
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+
+    @app.get("/api/state")
+    def get_state() -> dict[str, Any]:
+        return state()
+
+    @app.get("/api/frame.png")
+    def frame_png(frame: int, mode: str = "edited", style: str = "toon", scale: float = 1.0,
+                  download: bool = False) -> Response:  # fmt: skip
+        png = session.render_png(frame, mode, style, scale, opaque=download)
+        headers = {"Cache-Control": "no-store"}
+        if download:
+            kind = "lines" if style == "lines" else "frame"
+            headers["Content-Disposition"] = f'attachment; filename="{session.path.stem}_{kind}_{frame:04d}.png"'
+        return Response(png, media_type="image/png", headers=headers)
+
+    @app.get("/api/skeleton")
+    def skeleton(frame: int) -> dict[str, Any]:
+        return session.skeleton_view(frame)
+
+    # ---------------------------------------------------------------- examples
+
+    @app.post("/api/examples")
+    async def add_example(request: Request) -> dict[str, Any]:
+        body = await _read_json(request)
+        await run_in_threadpool(session.add_example, body.get("frame"), body.get("before"), body.get("after"))
+        return state()
+
+    @app.patch("/api/examples/{frame}")
+    async def patch_example(frame: int, request: Request) -> dict[str, Any]:
+        body = await _read_json(request)
+        await run_in_threadpool(session.set_range, frame, body.get("before"), body.get("after"), body.get("gesture"))
+        return state()
+
+    @app.delete("/api/examples/{frame}")
+    def delete_example(frame: int) -> dict[str, Any]:
+        session.remove_example(frame)
+        return state()
+
+    @app.get("/api/examples/{frame}/drawing")
+    def get_drawing(frame: int) -> FileResponse:
+        p = session.drawing_file(frame)
+        media = "image/jpeg" if p.suffix.lower() in (".jpg", ".jpeg") else "image/png"
+        return FileResponse(p, media_type=media, headers={"Cache-Control": "no-store"})
+
+    @app.post("/api/examples/{frame}/drawing")
+    async def upload_drawing(frame: int, request: Request) -> dict[str, Any]:
+        session.example_index(frame)
+        length = request.headers.get("content-length")
+        if length is not None and length.isdigit() and int(length) > MAX_UPLOAD_BYTES + 64 * 1024:
+            raise EditorError(413, f"the upload is {int(length) / 2**20:.0f} MB; drawings up to 50 MB are accepted")
+        try:
+            form = await request.form(max_files=1, max_fields=4)
+        except Exception:  # noqa: BLE001 - any malformed multipart body
+            raise EditorError(400, "send the drawing as a multipart form with a 'file' field") from None
+        try:
+            upload = form.get("file")
+            if upload is None or isinstance(upload, str):
+                raise EditorError(400, "send the drawing as a multipart form with a 'file' field")
+            data = await upload.read(MAX_UPLOAD_BYTES + 1)
+            name = form.get("name")
+            rel = await run_in_threadpool(session.set_drawing, frame, data, name if isinstance(name, str) else None)
+        finally:
+            await form.close()
+        return {**state(), "drawing": rel}
+
+    # ---------------------------------------------------------------- pose
+
+    @app.post("/api/examples/{frame}/pose")
+    async def pose(frame: int, request: Request) -> dict[str, Any]:
+        body = await _read_json(request)
+        await run_in_threadpool(session.pose_op, frame, body)
+        return {"version": session.version, "dirty": session.dirty, "can_undo": bool(session.undo_stack),
+                "can_redo": bool(session.redo_stack), "pose": session.doc["examples"][session.example_index(frame)]
+                .get("pose")}  # fmt: skip
+
+    # ---------------------------------------------------------------- anchors
+
+    @app.post("/api/examples/{frame}/snap")
+    async def snap(frame: int, request: Request) -> dict[str, Any]:
+        body = await _read_json(request)
+        side = body.get("side", "mesh")
+        if side == "mesh":
+            return await run_in_threadpool(session.snap_mesh, frame, body.get("xy"))
+        if side == "ink":
+            return await run_in_threadpool(session.snap_ink, frame, body.get("xy"))
+        raise EditorError(400, f"side {side!r}: use mesh (the rendering) or ink (the drawing)")
+
+    @app.get("/api/examples/{frame}/anchors")
+    def anchors(frame: int, curves: bool = True) -> dict[str, Any]:
+        return session.anchors_view(frame, curves)
+
+    @app.post("/api/examples/{frame}/anchors")
+    async def add_anchor(frame: int, request: Request) -> dict[str, Any]:
+        body = await _read_json(request)
+        i = await run_in_threadpool(session.add_anchor, frame, body.get("mesh_xy"), body.get("xy"))
+        return {**session.anchors_view(frame, curves=False), "index": i, "state": state()}
+
+    @app.patch("/api/examples/{frame}/anchors/{index}")
+    async def move_anchor(frame: int, index: int, request: Request) -> dict[str, Any]:
+        body = await _read_json(request)
+        await run_in_threadpool(session.move_anchor, frame, index, body.get("mesh_xy"), body.get("xy"),
+                                body.get("gesture"))  # fmt: skip
+        return {**session.anchors_view(frame, curves=False), "state": state()}
+
+    @app.delete("/api/examples/{frame}/anchors/{index}")
+    def delete_anchor(frame: int, index: int) -> dict[str, Any]:
+        session.delete_anchor(frame, index)
+        return {**session.anchors_view(frame, curves=False), "state": state()}
+
+    @app.get("/api/examples/{frame}/preview.png")
+    def preview(frame: int, scale: float = 1.0, quick: bool = False) -> Response:
+        if not 0.2 <= scale <= 1.0:
+            raise EditorError(400, f"scale {scale!r}: use a value between 0.2 and 1")
+        png = session.preview_png(frame, scale, quick)
+        return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
+
+    # ---------------------------------------------------------------- history, save, export
+
+    @app.post("/api/undo")
+    def undo() -> dict[str, Any]:
+        if not session.undo():
+            raise EditorError(409, "nothing to undo")
+        return state()
+
+    @app.post("/api/redo")
+    def redo() -> dict[str, Any]:
+        if not session.redo():
+            raise EditorError(409, "nothing to redo")
+        return state()
+
+    @app.post("/api/save")
+    def save() -> dict[str, Any]:
+        saved = session.save()
+        return {**state(), **saved}
+
+    @app.post("/api/export")
+    def start_export() -> dict[str, Any]:
+        if export.state == "running":
+            raise EditorError(409, "an export is already running; wait for it to finish")
+        missing = [e["frame"] for e in session.doc["examples"] if not session.drawing_file_exists(e["frame"])]
+        if missing:
+            raise EditorError(
+                409, f"frame(s) {', '.join(map(str, missing))} have no drawing yet; load one or remove them"
+            )
+        session.save()
+        export.start()
+        return export.status()
+
+    @app.get("/api/export")
+    def export_status() -> dict[str, Any]:
+        return export.status()
+
+    @app.get("/api/export/files/{name:path}")
+    def export_file(name: str) -> FileResponse:
+        if name not in EXPORT_FILES:
+            status = 404 if "/" not in name and ".." not in name else 400
+            raise EditorError(status, f"{name!r} is not an export output; ask for one of {', '.join(EXPORT_FILES)}")
+        p = export.out_dir / name
+        if not p.is_file():
+            raise EditorError(404, f"{name} has not been exported yet; press Export first")
+        media = {"stylized.glb": "model/gltf-binary", "preview.mp4": "video/mp4"}.get(name, "application/json")
+        return FileResponse(p, media_type=media, filename=name)
+
+    return app
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that is free on ``host`` right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=print) -> None:
+    """Serve the editor until interrupted.
+
+    Parameters
+    ----------
+    session : Session
+    host : str
+        ``127.0.0.1`` (this computer only) unless asked otherwise.
+    port : int
+        ``0`` picks a free port.
+    announce : callable
+        Called with the line that gives the URL.
+    """
+    import uvicorn
+
+    try:
+        if port == 0:
+            port = free_port(host)
+        else:
+            with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+                try:
+                    sock.bind((host, port))
+                except OSError as e:
+                    raise DrawoverError(
+                        f"cannot listen on {host}:{port} ({e.strerror}); pick another port with --port, or --port 0"
+                    ) from None
+        app = create_app(session)
+        shown = "127.0.0.1" if host in ("127.0.0.1", "localhost") else host
+        announce(f"drawover editor: http://{shown}:{port}/  ({session.path.name}; press Ctrl+C to stop)")
+        uvicorn.run(app, host=host, port=port, log_level="warning")
+    finally:
+        session.close()

@@ -1,0 +1,1078 @@
+"""The editor's state and every edit it makes.
+
+The state is small: the shot as a JSON-ready dict (the canonical form :func:`drawover.io.shot.shot_to_dict`
+writes, paths relative to the shot file), the loaded character and clip, the undo and redo stacks (earlier
+dicts), drawings uploaded but not saved yet (in a temporary folder outside the shot folder), and caches of
+what is slow to recompute (welded topology per character, the posed mesh and its lines at each example
+frame, rendered frames, ink maps, the stylized result). Every edit builds a new dict, checks it with the
+same functions the CLI uses (:func:`~drawover.io.shot.shot_from_dict`, :func:`~drawover.io.shot.validate_shot`)
+and only then replaces the current one, so a refused edit changes nothing. (Anchors are checked where
+they are made: a mesh point comes from snapping to the visible lines and is checked against the mesh's
+triangle edges, indexed once; a drawing point is inside the image.)
+
+A *gesture* (a drag) sends many updates with the same ``gesture`` id: the first pushes one undo step and
+each update is applied to the state from before the gesture, so a drag is one undo step and its updates
+carry totals, not increments.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import io
+import json
+import os
+import tempfile
+import threading
+import time
+from collections import OrderedDict
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from PIL import Image, UnidentifiedImageError
+
+from drawover.errors import DrawoverError
+from drawover.geometry.mesh import weld_by_position
+from drawover.geometry.transforms import (
+    matrix_to_quat,
+    matrix_to_trs,
+    quat_to_matrix,
+    quat_to_rotvec,
+    rotvec_to_matrix,
+)
+from drawover.io.files import atomic_write_bytes
+from drawover.io.load import load_character
+from drawover.io.shot import (
+    FORMAT,
+    Shot,
+    open_shot,
+    resolve_camera,
+    save_shot,
+    shot_clip,
+    shot_from_dict,
+    shot_to_dict,
+    validate_shot,
+)
+from drawover.rig.clip import Clip
+from drawover.rig.fk import global_transforms, local_transforms
+from drawover.rig.ik import solve_ik
+from drawover.rig.skinning import pose_clip
+from drawover.stylize.motion_edit import root_joint
+from drawover.stylize.pipeline import StylizeResult, edited_clip, mesh_points, stylize, stylized_vertices
+from drawover.view.camera import Camera
+from drawover.view.lines import line_topology
+from drawover.view.render import RenderStyle, render_buffers
+
+from .preview import ExampleFrame, carry_over, example_correspondences, line_chains, preview_offsets
+from .snap import InkMap, load_ink, snap_to_chains
+
+__all__ = ["EditorError", "Session", "MAX_UPLOAD_BYTES"]
+
+MAX_UPLOAD_BYTES = 50 * 1024 * 1024
+"""Largest drawing upload accepted (50 MB)."""
+
+DEFAULT_EASE = 6
+"""Default ``before`` / ``after`` of a new example, frames (cut to the shot's ends)."""
+
+MESH_SNAP_PX = 30.0
+INK_SNAP_PX = 40.0
+
+
+class EditorError(DrawoverError):
+    """A request the editor refuses; ``status`` is the HTTP status that goes with it.
+
+    Parameters
+    ----------
+    status : int
+        400 bad request, 404 unknown example/anchor, 409 conflict, 413 too large, 415 wrong type,
+        422 a value that does not fit the shot.
+    message : str
+        What is wrong and what to do, for the status line.
+    """
+
+    def __init__(self, status: int, message: str) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+def _rounded(v: np.ndarray, nd: int = 6) -> list[float]:
+    return [float(round(float(x), nd)) + 0.0 for x in np.asarray(v, dtype=np.float64).reshape(-1)]
+
+
+def _encode_png_fast(image: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(image)).save(buf, format="PNG", compress_level=1)
+    return buf.getvalue()
+
+
+def _key(value: Any) -> str:
+    return json.dumps(value, sort_keys=True, separators=(",", ":"))
+
+
+class _LRU(OrderedDict):
+    def __init__(self, size: int) -> None:
+        super().__init__()
+        self.size = size
+
+    def get_or(self, key: Any, make: Callable[[], Any]) -> Any:
+        if key in self:
+            self.move_to_end(key)
+            return self[key]
+        value = make()
+        self[key] = value
+        while len(self) > self.size:
+            self.popitem(last=False)
+        return value
+
+
+def _copy_doc(doc: dict[str, Any]) -> dict[str, Any]:
+    """A deep copy that shares the examples' ``pairs`` lists (the editor never changes them)."""
+    memo: dict[int, Any] = {}
+    for e in doc.get("examples", []):
+        if isinstance(e.get("pairs"), list):
+            memo[id(e["pairs"])] = e["pairs"]
+    return copy.deepcopy(doc, memo)
+
+
+def _strip_pairs(doc: dict[str, Any]) -> dict[str, Any]:
+    out = dict(doc)
+    out["examples"] = [{k: v for k, v in e.items() if k != "pairs"} for e in doc.get("examples", [])]
+    return out
+
+
+class Session:
+    """One shot open in the editor.
+
+    Parameters
+    ----------
+    shot_path : str or pathlib.Path
+        The shot file. It is read if it exists; otherwise ``character_path`` starts a new shot there.
+    character_path : str or pathlib.Path, optional
+        For a new shot: the character file (its first clip, all frames, automatic camera, 640x480).
+
+    Raises
+    ------
+    DrawoverError
+        For a shot or character that cannot be read.
+    """
+
+    def __init__(self, shot_path: str | Path, character_path: str | Path | None = None) -> None:
+        self.path = Path(os.path.abspath(shot_path))
+        self.folder = self.path.parent
+        self.lock = threading.RLock()
+        if self.path.exists():
+            # drawings are not required yet: the editor is where they get made
+            shot, self.character, self.clip = open_shot(self.path, check_drawings=False)
+            self.is_new = False
+        else:
+            if character_path is None:
+                raise EditorError(404, f"{self.path}: shot file not found; give a shot file or a character file")
+            self.character = load_character(character_path)
+            shot = self._new_shot(Path(os.path.abspath(character_path)))
+            self.clip = shot_clip(shot, self.character)
+            self.is_new = True
+        self.doc: dict[str, Any] = shot_to_dict(shot)
+        # dense pairs made by other programs are kept as they are: parsed once, shared by every state
+        self._pairs: dict[int, tuple[list, tuple]] = {}
+        for e, ex in zip(self.doc["examples"], shot.examples, strict=True):
+            if "pairs" in e:
+                self._pairs[id(e["pairs"])] = (e["pairs"], ex.pairs)
+        self.saved_doc: dict[str, Any] | None = None if self.is_new else _copy_doc(self.doc)
+        self.undo_stack: list[dict[str, Any]] = []
+        self.redo_stack: list[dict[str, Any]] = []
+        self.version = 0
+        self._gesture: str | None = None
+        self._pending_dir = tempfile.TemporaryDirectory(prefix="drawover-editor-")
+        self.pending: dict[str, Path] = {}  # drawing path (relative, as in the doc) -> uploaded file
+        mesh = self.character.mesh
+        self.camera: Camera = resolve_camera(shot, self.character, self.clip)
+        self.weld = weld_by_position(mesh.positions)
+        self.topology = line_topology(mesh.positions, mesh.faces, self.weld)
+        self.weights = mesh.dense_weights()
+        self._root = root_joint(self.character.skeleton)
+        self._shot_cache: tuple[int, Shot] | None = None
+        self._clips = _LRU(8)
+        self._frames = _LRU(96)
+        self._example_frames = _LRU(8)
+        self._inks = _LRU(8)
+        self._stylized = _LRU(1)
+        self._previews = _LRU(8)
+        self._curve_cache = _LRU(8)
+        self._edge_keys: np.ndarray | None = None
+        self._last_found: dict[tuple, tuple[list, Any]] = {}  # (frame, pose, drawing) -> the last full stage 2
+        self.export = None  # set by the server (an ExportJob)
+
+    # ------------------------------------------------------------------ basics
+
+    def _new_shot(self, character_path: Path) -> Shot:
+        names = self.character.clip_names
+        if not names:
+            raise EditorError(422, f"{character_path}: has no animation to edit; give a character with a clip")
+        clip = self.character.clip(0, 24.0)
+        rel = os.path.relpath(character_path, self.folder)
+        data = {
+            "format": FORMAT,
+            "character": {"path": Path(rel).as_posix(), "clip": names[0]},
+            "fps": 24,
+            "frames": [0, int(clip.n_frames) - 1],
+            "camera": "auto",
+            "examples": [],
+        }
+        return shot_from_dict(data, self.path)
+
+    @property
+    def shot(self) -> Shot:
+        """The current state as a :class:`~drawover.io.shot.Shot` (paths absolute)."""
+        if self._shot_cache is None or self._shot_cache[0] != self.version:
+            self._shot_cache = (self.version, self._shot_of(self.doc))
+        return self._shot_cache[1]
+
+    def _shot_of(self, doc: dict[str, Any]) -> Shot:
+        """Parse ``doc``; its (unchanged) pairs are taken from the parse made when the shot was opened."""
+        shot = shot_from_dict(_strip_pairs(doc), self.path)
+        if not any("pairs" in e for e in doc["examples"]):
+            return shot
+        examples = []
+        for e, ex in zip(doc["examples"], shot.examples, strict=True):
+            if "pairs" in e:
+                known = self._pairs.get(id(e["pairs"]))
+                pairs = known[1] if known is not None and known[0] is e["pairs"] else None
+                if pairs is None:
+                    pairs = shot_from_dict({**_strip_pairs(doc), "examples": [e]}, self.path).examples[0].pairs
+                ex = dataclasses.replace(ex, pairs=pairs)
+            examples.append(ex)
+        return dataclasses.replace(shot, examples=tuple(examples))
+
+    @property
+    def dirty(self) -> bool:
+        """True when there are changes that are not in the shot file."""
+        return self.saved_doc is None or self.doc != self.saved_doc
+
+    def _check(self, doc: dict[str, Any], anchors_of: int | None | str = "all") -> None:
+        """Check ``doc`` against the character (raises :class:`~drawover.errors.BadShotError`).
+
+        The pairs were checked when the shot was opened and never change. ``anchors_of``: check the anchors
+        of every example (``"all"``), of one example index only, or of none (``None``: the edit did not
+        touch anchors, which were checked when they were set); skipping them saves the mesh-edge look-up.
+        """
+        d = _strip_pairs(doc)
+        if anchors_of != "all":
+            d["examples"] = [
+                e if k == anchors_of or e.get("pose") == "auto" or e.get("anchors") == "auto" else {**e, "anchors": []}
+                for k, e in enumerate(d["examples"])
+            ]
+        validate_shot(shot_from_dict(d, self.path), self.character, self.clip, check_drawings=False)
+
+    def example_index(self, frame: int, doc: dict[str, Any] | None = None) -> int:
+        """Index of the example at ``frame``; :class:`EditorError` 404 when there is none."""
+        for k, e in enumerate((doc or self.doc)["examples"]):
+            if e["frame"] == frame:
+                return k
+        raise EditorError(404, f"there is no drawing at frame {frame}; add one there first (Add drawing)")
+
+    def edit(self, change: Callable[[dict[str, Any]], None], gesture: str | None = None,
+             anchors_of: int | None | str = "all") -> None:  # fmt: skip
+        """Apply ``change`` to a copy of the state, check it, and make it current.
+
+        Parameters
+        ----------
+        change : callable
+            Mutates the dict it is given; may raise :class:`EditorError`.
+        gesture : str, optional
+            Updates of one drag share an id: the first pushes the undo step, later ones start again from
+            the state before the drag.
+        anchors_of : "all", int or None
+            Whose anchors the change touches (see :meth:`_check`).
+        """
+        with self.lock:
+            same = gesture is not None and gesture == self._gesture and bool(self.undo_stack)
+            base = self.undo_stack[-1] if same else self.doc
+            doc = _copy_doc(base)
+            change(doc)
+            self._check(doc, anchors_of)  # raises BadShotError: nothing changes
+            if not same:
+                self.undo_stack.append(self.doc)
+                del self.undo_stack[:-200]
+            self._gesture = gesture
+            self.redo_stack.clear()
+            self.doc = doc
+            self.version += 1
+
+    def undo(self) -> bool:
+        """Go back one edit. Returns False when there is nothing to undo."""
+        with self.lock:
+            if not self.undo_stack:
+                return False
+            self.redo_stack.append(self.doc)
+            self.doc = self.undo_stack.pop()
+            self._gesture = None
+            self.version += 1
+            return True
+
+    def redo(self) -> bool:
+        """Redo the last undone edit. Returns False when there is nothing to redo."""
+        with self.lock:
+            if not self.redo_stack:
+                return False
+            self.undo_stack.append(self.doc)
+            self.doc = self.redo_stack.pop()
+            self._gesture = None
+            self.version += 1
+            return True
+
+    def state(self) -> dict[str, Any]:
+        """What the client shows: the shot (pairs summarised), clip, camera, joints, flags."""
+        with self.lock:
+            sk = self.character.skeleton
+            doc = _strip_pairs(self.doc)
+            doc["examples"] = [_copy_doc(e) for e in doc["examples"]]
+            examples = []
+            for e, full in zip(doc["examples"], self.doc["examples"], strict=True):
+                n_pairs = len(full.get("pairs", []))
+                rel = e["drawing"]
+                e["pairs_count"] = n_pairs
+                e["has_drawing"] = rel in self.pending or self._resolve(rel).is_file()
+                e["pending_drawing"] = rel in self.pending
+                examples.append(e)
+            doc["examples"] = examples
+            return {
+                "shot": doc,
+                "name": self.path.name,
+                "folder": str(self.folder),
+                "version": self.version,
+                "dirty": self.dirty,
+                "can_undo": bool(self.undo_stack),
+                "can_redo": bool(self.redo_stack),
+                "clip": {"name": self.clip.name, "n_frames": int(self.clip.n_frames), "fps": float(self.clip.fps)},
+                "image": {"width": self.camera.width, "height": self.camera.height},
+                "joints": [{"name": sk.names[j], "parent": self._joint_parent(j)} for j in sk.joint_indices.tolist()],
+                "root_joint": sk.names[self._root],
+                "export": self.export.status() if self.export is not None else None,
+            }
+
+    def _joint_parent(self, j: int) -> str | None:
+        sk = self.character.skeleton
+        p = int(sk.parents[j])
+        while p >= 0 and not sk.is_joint[p]:
+            p = int(sk.parents[p])
+        return sk.names[p] if p >= 0 else None
+
+    def _resolve(self, rel: str) -> Path:
+        return Path(os.path.abspath(self.folder / rel))
+
+    def _frame_arg(self, frame: int) -> int:
+        if not isinstance(frame, int) or not 0 <= frame < self.clip.n_frames:
+            raise EditorError(422, f"frame {frame!r} is outside the clip's frames 0..{self.clip.n_frames - 1}")
+        return frame
+
+    # ------------------------------------------------------------------ examples
+
+    def add_example(self, frame: int, before: int | None = None, after: int | None = None) -> None:
+        """Add an example (a drawing to come) at ``frame``."""
+        a, b = self.doc["frames"]
+        if not isinstance(frame, int) or not a <= frame <= b:
+            raise EditorError(422, f"frame {frame!r} is outside the shot's frames {a}..{b}; move the playhead there")
+        if any(e["frame"] == frame for e in self.doc["examples"]):
+            raise EditorError(409, f"frame {frame} already has a drawing; select it instead")
+        ex = {
+            "frame": frame,
+            "drawing": f"drawings/f{frame:04d}.png",
+            "before": int(min(DEFAULT_EASE, frame - a)) if before is None else before,
+            "after": int(min(DEFAULT_EASE, b - frame)) if after is None else after,
+            "pose": {"joints": {}, "root_offset": [0, 0, 0]},
+            "anchors": [],
+        }
+
+        def change(doc: dict[str, Any]) -> None:
+            doc["examples"].append(ex)
+            doc["examples"].sort(key=lambda e: e["frame"])
+
+        self.edit(change, anchors_of=None)
+
+    def remove_example(self, frame: int) -> None:
+        """Remove the example at ``frame`` (its drawing file stays on disk)."""
+        k = self.example_index(frame)
+        self.edit(lambda doc: doc["examples"].pop(k), anchors_of=None)
+
+    def set_range(self, frame: int, before: Any = None, after: Any = None, gesture: str | None = None) -> None:
+        """Set the ease-in / ease-out lengths (frames) of the example at ``frame``."""
+        k = self.example_index(frame)
+        for name, v in (("before", before), ("after", after)):
+            if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < 0):
+                raise EditorError(422, f"{name} = {v!r}: give a whole number of frames, 0 or more")
+
+        def change(doc: dict[str, Any]) -> None:
+            e = doc["examples"][k]
+            if before is not None:
+                e["before"] = before
+            if after is not None:
+                e["after"] = after
+
+        self.edit(change, gesture, anchors_of=None)
+
+    # ------------------------------------------------------------------ drawings
+
+    def set_drawing(self, frame: int, data: bytes, name: str | None = None) -> str:
+        """Attach an uploaded drawing to the example at ``frame``; it is written beside the shot on save.
+
+        Parameters
+        ----------
+        frame : int
+        data : bytes
+            A PNG or JPEG file of exactly the camera's image size.
+        name : str, optional
+            File name to use under ``drawings/`` (default ``fNNNN.png`` / ``.jpg``); must stay inside the
+            shot folder.
+
+        Returns
+        -------
+        str
+            The drawing's path relative to the shot file.
+        """
+        k = self.example_index(frame)
+        if len(data) > MAX_UPLOAD_BYTES:
+            raise EditorError(413, f"the drawing is {len(data) / 2**20:.0f} MB; drawings up to 50 MB are accepted")
+        try:
+            with Image.open(io.BytesIO(data)) as im:
+                fmt = im.format
+                im.load()
+                size = im.size
+        except (UnidentifiedImageError, OSError, ValueError, Image.DecompressionBombError):
+            raise EditorError(
+                415, "that file is not a PNG or JPEG image; save the drawing as PNG and try again"
+            ) from None
+        if fmt not in ("PNG", "JPEG"):
+            raise EditorError(415, f"the drawing is a {fmt} image; save it as PNG (or JPEG) and try again")
+        w, h = self.camera.width, self.camera.height
+        if size != (w, h):
+            raise EditorError(
+                422,
+                f"the drawing is {size[0]}x{size[1]} pixels but the frames are {w}x{h}; draw over the downloaded "
+                "frame and keep its canvas size",
+            )
+        ext = ".png" if fmt == "PNG" else ".jpg"
+        rel = self._drawing_name(frame, name, ext)
+        tmp = Path(self._pending_dir.name) / f"{len(self.pending)}_{time.monotonic_ns()}{ext}"
+        tmp.write_bytes(data)
+
+        def change(doc: dict[str, Any]) -> None:
+            doc["examples"][k]["drawing"] = rel
+
+        with self.lock:
+            self.pending[rel] = tmp
+            self.edit(change, anchors_of=None)
+        return rel
+
+    def _drawing_name(self, frame: int, name: str | None, ext: str) -> str:
+        if name:
+            if "/" in name or "\\" in name or name in (".", "..") or name.startswith(".") or ":" in name:
+                raise EditorError(
+                    400, f"drawing name {name!r} leaves the shot folder's drawings/; give a plain file name"
+                )
+            stem, sfx = os.path.splitext(name)
+            if sfx.lower() not in (".png", ".jpg", ".jpeg"):
+                raise EditorError(400, f"drawing name {name!r} must end in .png or .jpg")
+            rel = f"drawings/{stem}{ext}"
+        else:
+            rel = f"drawings/f{frame:04d}{ext}"
+        target = self._resolve(rel)
+        if os.path.commonpath([target, self.folder]) != str(self.folder):
+            raise EditorError(400, f"drawing name {name!r} leaves the shot folder; give a plain file name")
+        # never overwrite a file on disk (the saved shot or the undo history may point at it): number a new one
+        stem = rel[: -len(ext)]
+        n = 1
+        while rel in self.pending or self._resolve(rel).exists():
+            n += 1
+            rel = f"{stem}-{n}{ext}"
+        return rel
+
+    def drawing_file(self, frame: int) -> Path:
+        """The drawing of the example at ``frame`` (uploaded or on disk); 404 when there is none yet."""
+        with self.lock:
+            k = self.example_index(frame)
+            rel = self.doc["examples"][k]["drawing"]
+            p = self.pending.get(rel) or self._resolve(rel)
+            if not p.is_file():
+                raise EditorError(404, f"frame {frame} has no drawing yet; upload one (Load drawing)")
+            return p
+
+    def drawing_file_exists(self, frame: int) -> bool:
+        """True when the example at ``frame`` has a drawing (uploaded or on disk)."""
+        try:
+            self.drawing_file(frame)
+        except EditorError:
+            return False
+        return True
+
+    def _ink(self, frame: int) -> InkMap:
+        return self._drawing(frame)[0]
+
+    def _drawing(self, frame: int) -> tuple[InkMap, Any]:
+        p = self.drawing_file(frame)
+        st = p.stat()
+        size = (self.camera.width, self.camera.height)
+        return self._inks.get_or((str(p), st.st_mtime_ns, st.st_size), lambda: load_ink(p, size))
+
+    # ------------------------------------------------------------------ posing
+
+    def edited(self, doc: dict[str, Any] | None = None) -> Clip:
+        """The clip with the pose edits of ``doc`` (default: the current state)."""
+        doc = self.doc if doc is None else doc
+        key = _key([[e["frame"], e["before"], e["after"], e.get("pose")] for e in doc["examples"]])
+
+        def make() -> Clip:
+            d = _strip_pairs(doc)
+            # a pose left to automatic fitting (not available yet) is shown unchanged
+            d["examples"] = [{**e, "pose": {}} if e.get("pose") == "auto" else e for e in d["examples"]]
+            return edited_clip(shot_from_dict(d, self.path), self.character, self.clip)
+
+        return self._clips.get_or(key, make)
+
+    def _pose_key(self, doc: dict[str, Any] | None = None) -> str:
+        doc = self.doc if doc is None else doc
+        return _key([[e["frame"], e["before"], e["after"], e.get("pose")] for e in doc["examples"]])
+
+    def skeleton_view(self, frame: int) -> dict[str, Any]:
+        """Joint positions in the image at ``frame`` (edited pose), and the selected example's sliders."""
+        frame = self._frame_arg(frame)
+        with self.lock:
+            sk = self.character.skeleton
+            clip = self.edited()
+            G = global_transforms(sk, local_transforms(clip.frames([frame])))[0]
+            joints = sk.joint_indices
+            xy, depth = self.camera.project(G[joints, :3, 3])
+            offsets: dict[str, Any] = {}
+            try:
+                e = self.doc["examples"][self.example_index(frame)]
+                pose = e.get("pose", {})
+                offsets = pose.get("joints", {}) if isinstance(pose, dict) else {}
+            except EditorError:
+                pass
+            out = []
+            for i, j in enumerate(joints.tolist()):
+                name = sk.names[j]
+                off = offsets.get(name, {})
+                t0 = self.clip.translation[frame, j]
+                s0 = self.clip.scale[frame, j]
+                tr = np.asarray(off.get("translation", [0, 0, 0]), dtype=np.float64)
+                sc = np.asarray(off.get("scale", [0, 0, 0]), dtype=np.float64)
+                length = 1.0 + float(tr @ t0 / (t0 @ t0)) if t0 @ t0 > 1e-18 else 1.0
+                out.append({
+                    "name": name,
+                    "parent": self._joint_parent(j),
+                    "xy": _rounded(xy[i], 2),
+                    "depth": float(depth[i]),
+                    "posed": name in offsets,
+                    "length": round(length, 4),
+                    "scale": round(float(1.0 + np.mean(sc / np.where(s0 != 0, s0, 1.0))), 4),
+                })  # fmt: skip
+            return {"frame": frame, "joints": out, "root": sk.names[self._root]}
+
+    def pose_op(self, frame: int, body: dict[str, Any]) -> None:
+        """One pose edit of the example at ``frame``.
+
+        ``body["op"]`` is one of
+
+        - ``rotate``: ``joint``, ``angles`` ``{"view": a, "right": b, "up": c}`` radians about the camera's
+          axes (the view axis points into the picture), totals since the gesture began;
+        - ``ik``: ``joint`` (the end effector), ``target`` ``[x, y]`` pixels, ``chain`` (number of parents);
+        - ``root``: ``delta`` ``[dx, dy]`` pixels, moves the character in the picture plane;
+        - ``length``: ``joint``, ``value`` (bone length factor, 1 = unchanged);
+        - ``scale``: ``joint``, ``value`` (scale factor, 1 = unchanged);
+        - ``reset``: ``joint`` (or none: the whole pose).
+        """
+        k = self.example_index(frame)
+        op = body.get("op")
+        gesture = body.get("gesture")
+        sk = self.character.skeleton
+        if op not in ("rotate", "ik", "root", "length", "scale", "reset"):
+            raise EditorError(400, f"unknown pose operation {op!r}; use rotate, ik, root, length, scale or reset")
+        j = None
+        if op != "root" and (op != "reset" or body.get("joint") is not None):
+            name = body.get("joint")
+            try:
+                j = sk.index(name) if isinstance(name, str) else -1
+            except KeyError:
+                j = -1
+            if j < 0 or not sk.is_joint[j]:
+                raise EditorError(422, f"joint {name!r} does not exist in {self.character.source_label}")
+
+        def change(doc: dict[str, Any]) -> None:
+            e = doc["examples"][k]
+            if e.get("pose") == "auto":
+                if op == "reset" and j is None:  # from automatic fitting back to posing by hand
+                    e["pose"] = {"joints": {}, "root_offset": [0, 0, 0]}
+                    return
+                raise EditorError(409, f"the pose at frame {frame} is 'auto'; press Reset pose to pose it by hand")
+            pose = e.setdefault("pose", {"joints": {}, "root_offset": [0, 0, 0]})
+            pose.setdefault("joints", {})
+            pose.setdefault("root_offset", [0, 0, 0])
+            if op == "reset":
+                if j is None:
+                    pose["joints"], pose["root_offset"] = {}, [0, 0, 0]
+                else:
+                    pose["joints"].pop(sk.names[j], None)
+                return
+            if op == "root":
+                d = np.asarray(body.get("delta", [0, 0]), dtype=np.float64)
+                if d.shape != (2,) or not np.all(np.isfinite(d)):
+                    raise EditorError(422, "delta must be [dx, dy] pixels")
+                G = self._globals(doc, frame)
+                pc = self.camera.to_camera(G[self._root, :3, 3][None])[0]
+                size = self.camera.pixel_size_at(np.array(-pc[2]))
+                right, up = self.camera.T_world_camera[:3, 0], self.camera.T_world_camera[:3, 1]
+                move = right * d[0] * size[0] - up * d[1] * size[1]
+                pose["root_offset"] = _rounded(np.asarray(pose["root_offset"], dtype=np.float64) + move)
+                return
+            assert j is not None
+            off = pose["joints"].setdefault(sk.names[j], {})
+            if op in ("length", "scale"):
+                v = body.get("value")
+                if not isinstance(v, int | float) or isinstance(v, bool) or not 0.05 <= v <= 20:
+                    raise EditorError(422, f"{op} = {v!r}: give a factor between 0.05 and 20 (1 = unchanged)")
+                if op == "length":
+                    off["translation"] = _rounded((v - 1.0) * self.clip.translation[frame, j])
+                else:
+                    off["scale"] = _rounded((v - 1.0) * self.clip.scale[frame, j])
+            elif op == "rotate":
+                ang = body.get("angles", {})
+                if not isinstance(ang, dict):
+                    raise EditorError(422, "angles must be {view, right, up} in radians")
+                a = [float(ang.get(n, 0.0)) for n in ("view", "right", "up")]
+                if not np.all(np.isfinite(a)):
+                    raise EditorError(422, "angles must be finite numbers")
+                Tc = self.camera.T_world_camera[:3, :3]
+                R_w = (
+                    rotvec_to_matrix(-Tc[:, 2] * a[0])
+                    @ rotvec_to_matrix(Tc[:, 0] * a[1])
+                    @ rotvec_to_matrix(Tc[:, 1] * a[2])
+                )
+                self._set_world_rotation(doc, frame, pose, j, R_w)
+            elif op == "ik":
+                tgt = np.asarray(body.get("target", []), dtype=np.float64)
+                n = body.get("chain", 2)
+                if tgt.shape != (2,) or not np.all(np.isfinite(tgt)):
+                    raise EditorError(422, "target must be [x, y] pixels")
+                if not isinstance(n, int) or not 1 <= n <= 8:
+                    raise EditorError(422, f"chain = {n!r}: give 1 to 8 parents")
+                self._ik(doc, frame, pose, j, tgt, n)
+            if not any(off.get(f) for f in ("rotvec", "translation", "scale")):
+                pose["joints"].pop(sk.names[j], None)
+
+        self.edit(change, gesture, anchors_of=None)
+
+    def _globals(self, doc: dict[str, Any], frame: int) -> np.ndarray:
+        clip = self.edited(doc)
+        return global_transforms(self.character.skeleton, local_transforms(clip.frames([frame])))[0]
+
+    def _set_world_rotation(self, doc, frame: int, pose: dict, j: int, R_w: np.ndarray) -> None:
+        """Rotate joint ``j`` by the world rotation ``R_w`` about its origin, as a change of its offset."""
+        sk = self.character.skeleton
+        clip = self.edited(doc)
+        G = self._globals(doc, frame)
+        p = int(sk.parents[j])
+        Rp = _rotation_part(G[p, :3, :3]) if p >= 0 else np.eye(3)
+        R_shown = quat_to_matrix(clip.rotation[frame, j])
+        R_new = Rp.T @ R_w @ Rp @ R_shown
+        self._store_rotation(pose, sk.names[j], R_shown, R_new)
+
+    def _store_rotation(self, pose: dict, name: str, R_shown: np.ndarray, R_new: np.ndarray) -> None:
+        # shown = base . Exp(v)  =>  v' = Log(Exp(v) . shown^T . new)
+        off = pose["joints"].setdefault(name, {})
+        v = np.asarray(off.get("rotvec", [0, 0, 0]), dtype=np.float64)
+        R = rotvec_to_matrix(v) @ R_shown.T @ R_new
+        rv = quat_to_rotvec(matrix_to_quat(R))
+        off["rotvec"] = _rounded(rv)
+        if not np.any(rv):
+            off.pop("rotvec")
+
+    def _ik(self, doc, frame: int, pose: dict, j: int, target_xy: np.ndarray, n: int) -> None:
+        sk = self.character.skeleton
+        clip = self.edited(doc)
+        L = local_transforms(clip.frames([frame]))[0]
+        G = global_transforms(sk, L[None])[0]
+        pc = self.camera.to_camera(G[j, :3, 3][None])[0]
+        target = self._unproject(target_xy, float(-pc[2]))
+        res = solve_ik(sk, L, j, target, n)
+        for c in res.chain.tolist():
+            R_new = quat_to_matrix(matrix_to_trs(res.T_parent_node[c])[1])
+            R_shown = quat_to_matrix(clip.rotation[frame, c])
+            self._store_rotation(pose, sk.names[c], R_shown, R_new)
+            if not pose["joints"][sk.names[c]]:
+                pose["joints"].pop(sk.names[c])
+
+    def _unproject(self, xy: np.ndarray, depth: float) -> np.ndarray:
+        c = self.camera
+        X = (xy[0] - c.cx) / c.fx
+        Y = -(xy[1] - c.cy) / c.fy
+        if not c.orthographic:
+            X, Y = X * depth, Y * depth
+        return c.T_world_camera[:3, :3] @ np.array([X, Y, -depth]) + c.T_world_camera[:3, 3]
+
+    # ------------------------------------------------------------------ anchors
+
+    def _example_frame(self, frame: int) -> ExampleFrame:
+        """The posed mesh at ``frame`` with its visible lines (cached while the pose stays the same)."""
+
+        def make() -> ExampleFrame:
+            mesh = self.character.mesh
+            V = pose_clip(self.character, self.edited(), [frame])[0]
+            fr = render_buffers(self.camera, V, mesh.faces, mesh.colors, RenderStyle(lines_only=True),
+                                weld=self.weld, topology=self.topology)  # fmt: skip
+            chains = line_chains(self.camera, V, mesh.faces, fr.buffers, fr.lines, self.topology)
+            return ExampleFrame(V, fr.buffers, fr.lines, chains)
+
+        return self._example_frames.get_or((frame, self._pose_key()), make)
+
+    def _check_xy(self, xy: Any, what: str) -> np.ndarray:
+        p = np.asarray(xy if xy is not None else [], dtype=np.float64)
+        W, H = self.camera.width, self.camera.height
+        if p.shape != (2,) or not np.all(np.isfinite(p)):
+            raise EditorError(422, f"{what} must be [x, y] in pixels")
+        if not (0 <= p[0] <= W and 0 <= p[1] <= H):
+            raise EditorError(
+                422, f"{what} ({p[0]:g}, {p[1]:g}) is outside the {W}x{H} image; click inside the picture"
+            )
+        return p
+
+    def snap_mesh(self, frame: int, xy: Any) -> dict[str, Any]:
+        """Snap a click to the nearest visible line point of the rendering at ``frame``."""
+        with self.lock:
+            self.example_index(frame)
+            p = self._check_xy(xy, "the click")
+            s = snap_to_chains(self._example_frame(frame).chains, p, MESH_SNAP_PX)
+            if s is None:
+                raise EditorError(422, "no visible line of the character near that click; click on one of its lines")
+            self._check_mesh_point(s.anchor)
+            return {"mesh": s.anchor, "at": [round(s.at[0], 2), round(s.at[1], 2)], "distance": round(s.distance, 2)}
+
+    def _check_mesh_point(self, m: dict[str, Any]) -> None:
+        """What :func:`~drawover.io.shot.validate_shot` checks of a mesh point, with the edges indexed once."""
+        n = self.character.mesh.n_vertices
+        if self._edge_keys is None:
+            f = np.asarray(self.character.mesh.faces, dtype=np.int64)
+            e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+            self._edge_keys = np.unique(e.min(axis=1) * n + e.max(axis=1))
+        ids = [m["vertex"]] if "vertex" in m else list(m["edge"])
+        ok = all(0 <= int(v) < n for v in ids)
+        if ok and "edge" in m:
+            key = min(ids) * n + max(ids)
+            i = int(np.searchsorted(self._edge_keys, key))
+            ok = i < len(self._edge_keys) and self._edge_keys[i] == key and ids[0] != ids[1]
+        if not ok:
+            raise EditorError(422, f"that line point ({m}) is not a point of the mesh; click on another line")
+
+    def snap_ink(self, frame: int, xy: Any) -> dict[str, Any]:
+        """Snap a click to the nearest ink of the drawing at ``frame`` (or keep it if there is none near)."""
+        with self.lock:
+            self.example_index(frame)
+            p = self._check_xy(xy, "the click")
+            q = self._ink(frame).snap(p, INK_SNAP_PX)
+            if q is None:
+                return {"xy": [round(float(p[0]), 2), round(float(p[1]), 2)], "on_ink": False}
+            return {"xy": [q[0], q[1]], "on_ink": True}
+
+    def add_anchor(self, frame: int, mesh_xy: Any, xy: Any) -> int:
+        """Add an anchor: ``mesh_xy`` snaps to a line of the rendering, ``xy`` to the drawing's ink."""
+        with self.lock:
+            k = self.example_index(frame)
+            self._check_xy(mesh_xy, "the point on the rendering")
+            self._check_xy(xy, "the point on the drawing")
+            m = self.snap_mesh(frame, mesh_xy)
+            d = self.snap_ink(frame, xy)
+            entry = {**m["mesh"], "xy": d["xy"]}
+            anchors = self.doc["examples"][k].get("anchors", [])
+            if anchors == "auto":
+                anchors = []
+            if any(_same_point(a, entry) for a in anchors):
+                raise EditorError(409, "that line point already has an anchor; drag the existing one instead")
+
+            def change(doc: dict[str, Any]) -> None:
+                e = doc["examples"][k]
+                if e.get("anchors") == "auto":
+                    e["anchors"] = []
+                e.setdefault("anchors", []).append(entry)
+
+            self.edit(change, anchors_of=None)  # the entry comes from snap_mesh/snap_ink: checked there
+            return len(self.doc["examples"][k]["anchors"]) - 1
+
+    def _anchor_index(self, frame: int, index: Any) -> tuple[int, int]:
+        k = self.example_index(frame)
+        anchors = self.doc["examples"][k].get("anchors", [])
+        if anchors == "auto" or not isinstance(index, int) or not 0 <= index < len(anchors):
+            raise EditorError(404, f"frame {frame} has no anchor {index!r}")
+        return k, index
+
+    def move_anchor(self, frame: int, index: int, mesh_xy: Any = None, xy: Any = None, gesture: str | None = None):
+        """Drag an anchor's rendering end (re-snaps to the lines) or drawing end (re-snaps to the ink)."""
+        with self.lock:
+            k, i = self._anchor_index(frame, index)
+            new: dict[str, Any] = {}
+            if mesh_xy is not None:
+                new.update(self.snap_mesh(frame, mesh_xy)["mesh"])
+            if xy is not None:
+                new["xy"] = self.snap_ink(frame, xy)["xy"]
+            if not new:
+                raise EditorError(400, "give mesh_xy (rendering end) or xy (drawing end) to move the anchor to")
+
+            def change(doc: dict[str, Any]) -> None:
+                a = doc["examples"][k]["anchors"][i]
+                if "vertex" in new or "edge" in new:
+                    for f in ("vertex", "edge", "t"):
+                        a.pop(f, None)
+                a.update(new)
+                doc["examples"][k]["anchors"][i] = {f: a[f] for f in ("vertex", "edge", "t", "xy") if f in a}
+
+            self.edit(change, gesture, anchors_of=None)  # ditto
+
+    def delete_anchor(self, frame: int, index: int) -> None:
+        """Remove one anchor."""
+        with self.lock:
+            k, i = self._anchor_index(frame, index)
+            self.edit(lambda doc: doc["examples"][k]["anchors"].pop(i), anchors_of=None)
+
+    def anchors_view(self, frame: int, curves: bool = True) -> dict[str, Any]:
+        """Each anchor's two ends in the image (the mesh point as posed now, and the drawing point).
+
+        With ``curves`` also the matched curves the correspondence stage traces between consecutive anchors.
+        """
+        with self.lock:
+            k = self.example_index(frame)
+            shot = self.shot
+            ex = shot.examples[k]
+            anchors = list(ex.anchors) if ex.anchors != "auto" else []
+            at = self.camera.project(mesh_points(anchors, self._example_frame(frame).vertices))[0] if anchors else []
+            out = []
+            for a, p in zip(anchors, at, strict=True):
+                mesh = {"vertex": a.vertex} if a.vertex is not None else {"edge": list(a.edge), "t": a.t}
+                out.append({"mesh_at": _rounded(p, 2), "xy": list(a.xy), "mesh": mesh})
+            found, notes = self._curves(frame, anchors) if curves and len(anchors) >= 2 else ([], [])
+            return {"frame": frame, "anchors": out, "pairs_count": len(ex.pairs), "curves": found, "notes": notes,
+                    "with_curves": curves}  # fmt: skip
+
+    def _drawing_id(self, rel: str) -> str:
+        """Identity of a drawing file's content (path and modification), for cache keys."""
+        p = self.pending.get(rel) or self._resolve(rel)
+        try:
+            st = p.stat()
+        except OSError:
+            return f"{p}:missing"
+        return f"{p}:{st.st_mtime_ns}:{st.st_size}"
+
+    def _found_key(self, frame: int) -> tuple:
+        e = self.doc["examples"][self.example_index(frame)]
+        return (frame, self._pose_key(), _key(e.get("anchors")), self._drawing_id(e["drawing"]))
+
+    def correspondences(self, frame: int, quick: bool = False):
+        """Stage 2 at the example frame: snapped anchors and traced pairs (cached), as the pipeline finds them.
+
+        Parameters
+        ----------
+        frame : int
+        quick : bool
+            When the full result for the current anchors is not ready, return at once the earlier result
+            with the curves next to changed anchors left out (:func:`~drawover.editor.preview.carry_over`).
+
+        Raises
+        ------
+        BadShotError
+            When the correspondence stage refuses the anchors (no ink near one, two at one place, ...).
+        """
+        with self.lock:
+            k = self.example_index(frame)
+            ex = self.shot.examples[k]
+            e = self.doc["examples"][k]
+            anchors = list(ex.anchors) if ex.anchors != "auto" else []
+            key = self._found_key(frame)
+            if key in self._curve_cache:
+                return self._curve_cache.get_or(key, lambda: None)
+            last = self._last_found.get(key[:1] + key[1:2] + key[3:])
+            if quick and last is not None:
+                old_anchors, previous = last
+                new_anchors = e.get("anchors") if isinstance(e.get("anchors"), list) else []
+                return carry_over(previous, old_anchors, anchors, new_anchors)
+            # as in the pipeline: an example that brings its own dense pairs is not traced
+            drawing = self._drawing(frame)[1] if self.drawing_file_exists(frame) and not ex.pairs else None
+            ef = self._example_frame(frame)
+            placed = copy.deepcopy(e.get("anchors"))
+        # tracing takes a while: other requests (scrubbing, posing) go on meanwhile; the inputs are snapshots
+        found = example_correspondences(self.camera, ef, anchors, drawing, self.topology, self.weld,
+                                        where=f"frame {frame}: anchors")  # fmt: skip
+        with self.lock:
+            self._curve_cache[key] = found
+            while len(self._curve_cache) > self._curve_cache.size:
+                self._curve_cache.popitem(last=False)
+            self._last_found[key[:1] + key[1:2] + key[3:]] = (placed, found)
+        return found
+
+    def _curves(self, frame: int, anchors: list) -> tuple[list[dict[str, Any]], list[str]]:
+        """Matched curves between consecutive anchors, and what the correspondence stage said about them."""
+        if self.shot.examples[self.example_index(frame)].pairs:
+            return [], ["this drawing brings its own dense pairs, so the lines between anchors are not traced"]
+        try:
+            found = self.correspondences(frame)
+        except DrawoverError as err:
+            return [], [" ".join(str(err).split())]
+        curves = [{"mesh": np.round(c.mesh_curve, 1).tolist(), "ink": np.round(c.drawing_curve, 1).tolist(),
+                   "used": bool(c.used), "anchors": list(c.anchors)} for c in found.curves]  # fmt: skip
+        return curves, [w.message for w in found.warnings]
+
+    # ------------------------------------------------------------------ rendering
+
+    def render_png(self, frame: int, mode: str = "edited", style: str = "toon", scale: float = 1.0,
+                   opaque: bool = False) -> bytes:  # fmt: skip
+        """A frame as PNG bytes.
+
+        Parameters
+        ----------
+        frame : int
+            Clip frame.
+        mode : {"original", "edited", "stylized"}
+            The source clip, the clip with the pose edits (R(t), what one draws over), or the stylized result.
+        style : {"toon", "lines"}
+        scale : float
+            Image size relative to the camera's (0.25..1); the editor renders drags at half size.
+        opaque : bool
+            Toon frames over white (for drawing over) instead of transparent.
+        """
+        frame = self._frame_arg(frame)
+        if mode not in ("original", "edited", "stylized"):
+            raise EditorError(400, f"mode {mode!r}: use original, edited or stylized")
+        if style not in ("toon", "lines"):
+            raise EditorError(400, f"style {style!r}: use toon or lines")
+        if not 0.2 <= scale <= 1.0:
+            raise EditorError(400, f"scale {scale!r}: use a value between 0.2 and 1")
+        with self.lock:
+            if mode == "original":
+                dep = ""
+            elif mode == "edited":
+                dep = self._pose_key()
+            else:
+                dep = self._stylize_key()
+            key = (mode, dep, frame, style, round(scale, 3), opaque)
+            if key in self._frames:
+                return self._frames.get_or(key, lambda: b"")
+            if mode != "stylized":
+                V = self._vertices(frame, mode)
+        if mode == "stylized":  # the first stylized frame solves the whole shot: not under the lock
+            V = stylized_vertices(self.character, self.stylized(), np.array([frame]))[0]
+        png = _encode_png_fast(self._draw(V, style, scale, opaque))
+        with self.lock:
+            return self._frames.get_or(key, lambda: png)
+
+    def _vertices(self, frame: int, mode: str) -> np.ndarray:
+        if mode == "original":
+            return pose_clip(self.character, self.clip, [frame])[0]
+        return pose_clip(self.character, self.edited(), [frame])[0]
+
+    def _draw(self, V: np.ndarray, style: str, scale: float, opaque: bool, quick_lines: bool = False) -> np.ndarray:
+        mesh = self.character.mesh
+        cam = self.camera
+        if scale != 1.0:
+            cam = cam.with_size(max(16, round(cam.width * scale)), max(16, round(cam.height * scale)))
+        extra: dict[str, Any] = {}
+        if (quick_lines or scale < 1.0) and "line_method" in RenderStyle.__dataclass_fields__:
+            extra["line_method"] = "face-pair"  # drags, playback and the live preview: the renderer's quicker lines
+        st = RenderStyle(lines_only=style == "lines", background=(1.0, 1.0, 1.0, 1.0) if opaque else None, **extra)
+        return render_buffers(cam, V, mesh.faces, mesh.colors, st, weld=self.weld, topology=self.topology).image
+
+    def _stylize_key(self) -> str:
+        doc = _strip_pairs(self.doc)
+        doc["examples"] = [{**e, "drawing": self._drawing_id(e["drawing"]), "pairs": id(full.get("pairs"))}
+                           for e, full in zip(doc["examples"], self.doc["examples"], strict=True)]  # fmt: skip
+        return _key(doc)
+
+    def stylized(self) -> StylizeResult:
+        """The whole shot stylized by :func:`~drawover.stylize.pipeline.stylize` (cached per state).
+
+        Drawings uploaded but not saved yet are used from where they wait. The solve runs outside the
+        session's lock, on a snapshot of the shot.
+        """
+        with self.lock:
+            key = self._stylize_key()
+            if key in self._stylized:
+                return self._stylized.get_or(key, lambda: None)
+            shot = self.shot
+            examples = tuple(dataclasses.replace(ex, drawing=self.pending.get(e["drawing"], ex.drawing))
+                             for ex, e in zip(shot.examples, self.doc["examples"], strict=True))  # fmt: skip
+            shot = dataclasses.replace(shot, examples=examples)
+        result = stylize(shot, self.character, self.clip, self.camera)
+        with self.lock:
+            return self._stylized.get_or(key, lambda: result)
+
+    def preview_png(self, frame: int, scale: float = 1.0, quick: bool = False) -> bytes:
+        """The stylized frame at the example frame ``frame`` (this example's change, transparent PNG).
+
+        ``quick``: right after an anchor changed, bend the frame with the curves that did not change (see
+        :meth:`correspondences`) instead of waiting for every curve to be traced again.
+        """
+        with self.lock:
+            k = self.example_index(frame)
+            ex = self.shot.examples[k]
+            e = self.doc["examples"][k]
+            full = self._found_key(frame) in self._curve_cache
+            key = (self._found_key(frame), id(e.get("pairs")), self.doc.get("layers"), scale, quick and not full)
+            if key in self._previews:
+                return self._previews.get_or(key, lambda: b"")
+            ef = self._example_frame(frame)
+            layers = self.shot.layers
+        found = self.correspondences(frame, quick=quick)  # outside the lock: see correspondences
+        M = preview_offsets(self.camera, self.character, ef, ex, found, self.weights, self.weld, self.topology, layers)
+        png = _encode_png_fast(self._draw(ef.vertices + M, "toon", scale, False, quick_lines=True))
+        with self.lock:
+            return self._previews.get_or(key, lambda: png)
+
+    # ------------------------------------------------------------------ saving
+
+    def save(self) -> dict[str, Any]:
+        """Write uploaded drawings beside the shot, then the shot file (each atomically).
+
+        Returns
+        -------
+        dict
+            ``{"path": ..., "missing_drawings": [frames]}``.
+        """
+        with self.lock:
+            self._check(self.doc)
+            shot = self.shot
+            for e in self.doc["examples"]:
+                src = self.pending.get(e["drawing"])
+                if src is not None:
+                    target = self._resolve(e["drawing"])
+                    if os.path.commonpath([target, self.folder]) != str(self.folder):
+                        raise EditorError(400, f"drawing {e['drawing']!r} would leave the shot folder")
+                    atomic_write_bytes(target, src.read_bytes())
+            save_shot(shot, self.path)
+            for e in self.doc["examples"]:
+                self.pending.pop(e["drawing"], None)
+            self.saved_doc = _copy_doc(self.doc)
+            self.is_new = False
+            missing = [e["frame"] for e in self.doc["examples"] if not self._resolve(e["drawing"]).is_file()]
+            return {"path": str(self.path), "missing_drawings": missing}
+
+    def close(self) -> None:
+        """Remove the temporary folder of unsaved uploads."""
+        self._pending_dir.cleanup()
+
+
+def _rotation_part(A: np.ndarray) -> np.ndarray:
+    U, _, Vt = np.linalg.svd(A)
+    R = U @ Vt
+    if np.linalg.det(R) < 0:
+        U[:, -1] *= -1
+        R = U @ Vt
+    return R
+
+
+def _same_point(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    if "vertex" in a and "vertex" in b:
+        return a["vertex"] == b["vertex"]
+    if "edge" in a and "edge" in b:
+        ea, eb = a["edge"], b["edge"]
+        if ea == eb:
+            return abs(a["t"] - b["t"]) < 1e-9
+        if ea == eb[::-1]:
+            return abs(a["t"] - (1 - b["t"])) < 1e-9
+    return False

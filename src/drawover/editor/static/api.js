@@ -1,0 +1,73 @@
+// Talking to the editor server: JSON in, JSON (or an error message) out.
+
+export class ApiError extends Error {
+  constructor(status, message) {
+    super(message);
+    this.status = status;
+  }
+}
+
+async function parse(res) {
+  const type = res.headers.get("content-type") || "";
+  const body = type.includes("application/json") ? await res.json() : await res.text();
+  if (!res.ok) {
+    const msg = body && body.error ? body.error : `the server answered ${res.status}`;
+    throw new ApiError(res.status, msg);
+  }
+  return body;
+}
+
+export async function get(path) {
+  return parse(await fetch(path, { cache: "no-store" }));
+}
+
+export async function send(method, path, body) {
+  const init = { method, headers: {} };
+  if (body !== undefined) {
+    init.headers["content-type"] = "application/json";
+    init.body = JSON.stringify(body);
+  }
+  return parse(await fetch(path, init));
+}
+
+export async function upload(path, file) {
+  const form = new FormData();
+  form.append("file", file, file.name || "drawing.png");
+  return parse(await fetch(path, { method: "POST", body: form }));
+}
+
+// At most one request of a kind in flight; while one runs only the newest waiting call is kept.
+// Drags send many updates: this keeps the picture following the pointer without a queue building up.
+export class Coalescer {
+  constructor(fn) {
+    this.fn = fn;
+    this.running = null;
+    this.waiting = null;
+  }
+  push(...args) {
+    if (this.running) {
+      this.waiting = args;
+      return this.running;
+    }
+    this.running = (async () => {
+      try {
+        let next = args;
+        while (next) {
+          this.waiting = null;
+          await this.fn(...next);
+          next = this.waiting;
+        }
+      } finally {
+        this.running = null;
+      }
+    })();
+    return this.running;
+  }
+  async flush() {
+    while (this.running) await this.running;
+  }
+}
+
+export function gestureId() {
+  return `g${Date.now().toString(36)}${Math.random().toString(36).slice(2, 8)}`;
+}

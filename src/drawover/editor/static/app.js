@@ -1,0 +1,1010 @@
+// drawover editor client: the view, the panels and every interaction. Frames are rendered by the server.
+import { ApiError, Coalescer, gestureId, get, send, upload } from "./api.js";
+import { Timeline } from "./timeline.js";
+
+const $ = (sel) => document.querySelector(sel);
+const SVG = "http://www.w3.org/2000/svg";
+
+const ui = {
+  state: null, // the server's /api/state
+  frame: 0,
+  mode: "view",
+  show: "edited",
+  selected: null, // frame of the selected example
+  joint: null, // selected joint name
+  skeleton: null,
+  anchors: null,
+  anchorSel: null, // index of the selected anchor
+  pendingMesh: null, // first click of a new anchor: {at, mesh}
+  playing: false,
+  dragLowRes: false,
+  beforeAfter: "after",
+  frameToken: 0,
+};
+
+// ------------------------------------------------------------------------------------------ status
+
+function status(text, kind = "") {
+  const el = $("#status");
+  el.textContent = text;
+  el.className = kind;
+}
+
+function fail(err) {
+  let msg = err instanceof ApiError ? err.message : `Something went wrong: ${err.message || err}`;
+  msg = msg.charAt(0).toUpperCase() + msg.slice(1);
+  status(msg, "error");
+}
+
+async function guarded(fn) {
+  try {
+    return await fn();
+  } catch (err) {
+    fail(err);
+    return undefined;
+  }
+}
+
+// ------------------------------------------------------------------------------------------ state
+
+function examples() {
+  return ui.state ? ui.state.shot.examples : [];
+}
+
+function exampleAt(frame) {
+  return examples().find((e) => e.frame === frame) || null;
+}
+
+function selectedExample() {
+  return ui.selected === null ? null : exampleAt(ui.selected);
+}
+
+function applyState(s) {
+  ui.state = s;
+  if (ui.selected !== null && !exampleAt(ui.selected)) ui.selected = null;
+  $("#shot-name").textContent = `${s.name} — ${s.clip.name}, ${s.clip.fps} fps`;
+  $("#dirty").hidden = !s.dirty;
+  $("#undo").disabled = !s.can_undo;
+  $("#redo").disabled = !s.can_redo;
+  const [a, b] = s.shot.frames;
+  $("#frame").min = a;
+  $("#frame").max = b;
+  $("#frame-range").textContent = `of ${a}–${b}`;
+  const stage = $("#stage");
+  stage.dataset.w = s.image.width;
+  stage.dataset.h = s.image.height;
+  $("#overlay").setAttribute("viewBox", `0 0 ${s.image.width} ${s.image.height}`);
+  fitStage();
+  renderExampleList();
+  timeline.set(a, b, examples().map((e) => ({ ...e })), ui.selected);
+  timeline.setFrame(ui.frame);
+}
+
+async function refreshState() {
+  applyState(await get("/api/state"));
+}
+
+// ------------------------------------------------------------------------------------------ layout
+
+function fitStage() {
+  const stage = $("#stage");
+  const vp = $("#viewport");
+  const w = Number(stage.dataset.w || 640);
+  const h = Number(stage.dataset.h || 480);
+  const availW = vp.clientWidth - 20;
+  const availH = vp.clientHeight - 40;
+  const s = Math.max(0.1, Math.min(availW / w, availH / h));
+  stage.style.width = `${Math.floor(w * s)}px`;
+  stage.style.height = `${Math.floor(h * s)}px`;
+}
+window.addEventListener("resize", fitStage);
+
+// image coordinates (pixels of the camera image) of a pointer event
+function imageXY(ev) {
+  const r = $("#stage").getBoundingClientRect();
+  const w = Number($("#stage").dataset.w);
+  const h = Number($("#stage").dataset.h);
+  return [((ev.clientX - r.left) / r.width) * w, ((ev.clientY - r.top) / r.height) * h];
+}
+
+// size of one screen pixel in image pixels (to keep handles a constant size on screen)
+function px() {
+  const r = $("#stage").getBoundingClientRect();
+  return Number($("#stage").dataset.w) / Math.max(1, r.width);
+}
+
+// ------------------------------------------------------------------------------------------ frames
+
+function frameURL(frame, opts = {}) {
+  const mode = opts.mode || ui.show;
+  const q = new URLSearchParams({ frame, mode, v: ui.state ? ui.state.version : 0 });
+  if (opts.scale && opts.scale !== 1) q.set("scale", opts.scale);
+  return `/api/frame.png?${q}`;
+}
+
+// Load an image URL into the frame <img> once it has arrived; older requests never overwrite newer ones.
+function showImage(url, caption) {
+  const token = ++ui.frameToken;
+  return new Promise((resolve) => {
+    const img = new Image();
+    img.onload = () => {
+      if (token === ui.frameToken) {
+        $("#frame-img").src = url;
+        $("#frame-img").dataset.url = url;
+        if (caption !== undefined) $("#view-caption").textContent = caption;
+      }
+      resolve(true);
+    };
+    img.onerror = async () => {
+      if (token === ui.frameToken) {
+        try {
+          const res = await fetch(url);
+          const body = await res.json();
+          status(body.error || "could not draw this frame", "error");
+        } catch {
+          status("could not draw this frame", "error");
+        }
+      }
+      resolve(false);
+    };
+    img.src = url;
+  });
+}
+
+function captionFor(frame) {
+  const ex = exampleAt(frame);
+  const names = { edited: "posed", original: "original motion", stylized: "stylized" };
+  return `Frame ${frame} · ${names[ui.show]}${ex ? " · drawing frame" : ""}`;
+}
+
+async function showFrame(opts = {}) {
+  const f = ui.frame;
+  if (ui.mode === "preview" && exampleAt(f) && !ui.playing) {
+    if (ui.beforeAfter === "before") {
+      await showImage(frameURL(f, { mode: "edited" }), `Frame ${f} · before (your pose, not yet bent to the drawing)`);
+    } else {
+      await showPreview(false);
+    }
+  } else {
+    const mode = ui.mode === "pose" || ui.mode === "anchors" ? "edited" : ui.show;
+    await showImage(frameURL(f, { ...opts, mode }), captionFor(f));
+  }
+  updateDrawingOverlay();
+}
+
+function updateDrawingOverlay() {
+  const ex = exampleAt(ui.frame);
+  const img = $("#drawing-img");
+  const on = $("#show-drawing").checked && ex && ex.has_drawing;
+  img.hidden = !on;
+  img.style.opacity = $("#opacity").value;
+  if (on) {
+    const url = `/api/examples/${ex.frame}/drawing?d=${encodeURIComponent(ex.drawing)}&v=${ui.state.version}`;
+    if (img.dataset.url !== url) {
+      img.src = url;
+      img.dataset.url = url;
+    }
+  }
+}
+
+async function setFrame(frame, opts = {}) {
+  const [a, b] = ui.state.shot.frames;
+  ui.frame = Math.min(b, Math.max(a, Math.round(frame)));
+  $("#frame").value = ui.frame;
+  $("#add-frame").textContent = ui.frame;
+  $("#add-example").disabled = !!exampleAt(ui.frame);
+  timeline.setFrame(ui.frame);
+  if (exampleAt(ui.frame) && !ui.playing) select(ui.frame, { jump: false });
+  await Promise.all([showFrame(opts), ui.playing ? null : refreshOverlay()]);
+}
+
+// ------------------------------------------------------------------------------------------ examples panel
+
+function renderExampleList() {
+  const ul = $("#examples");
+  ul.replaceChildren();
+  if (!examples().length) {
+    const li = document.createElement("li");
+    li.className = "sub";
+    li.textContent = "No drawings yet. Go to a frame and press “Add drawing”.";
+    li.style.cursor = "default";
+    ul.append(li);
+  }
+  for (const e of examples()) {
+    const li = document.createElement("li");
+    li.dataset.frame = e.frame;
+    li.dataset.testid = `example-${e.frame}`;
+    if (e.frame === ui.selected) li.className = "selected";
+    const anchors = Array.isArray(e.anchors) ? e.anchors.length : e.anchors;
+    const drawing = e.has_drawing
+      ? `${e.drawing.split("/").pop()}${e.pending_drawing ? " (not saved yet)" : ""}`
+      : '<span class="warn">no drawing yet</span>';
+    li.innerHTML = `<div><strong>Frame ${e.frame}</strong> · ease ${e.before} in / ${e.after} out</div>
+      <div class="sub">${drawing} · ${anchors} anchors${e.pairs_count ? ` · ${e.pairs_count} pairs` : ""}</div>`;
+    li.addEventListener("click", () => select(e.frame, { jump: true }));
+    ul.append(li);
+  }
+  const ex = selectedExample();
+  $("#example-tools").hidden = !ex;
+  $("#add-example").disabled = !!exampleAt(ui.frame);
+  if (ex) {
+    $("#before").value = ex.before;
+    $("#after").value = ex.after;
+    const stem = ui.state.name.replace(/\.json$/, "");
+    $("#dl-frame").href = `/api/frame.png?frame=${ex.frame}&mode=edited&download=1&v=${ui.state.version}`;
+    $("#dl-frame").download = `${stem}_frame_${String(ex.frame).padStart(4, "0")}.png`;
+    $("#dl-lines").href = `/api/frame.png?frame=${ex.frame}&mode=edited&style=lines&download=1&v=${ui.state.version}`;
+    $("#dl-lines").download = `${stem}_lines_${String(ex.frame).padStart(4, "0")}.png`;
+  }
+}
+
+function select(frame, { jump }) {
+  if (ui.selected !== frame) {
+    ui.selected = frame;
+    ui.anchorSel = null;
+    ui.pendingMesh = null;
+  }
+  renderExampleList();
+  timeline.set(ui.state.shot.frames[0], ui.state.shot.frames[1], examples().map((e) => ({ ...e })), ui.selected);
+  if (jump && ui.frame !== frame) setFrame(frame);
+}
+
+async function addExample() {
+  await guarded(async () => {
+    applyState(await send("POST", "/api/examples", { frame: ui.frame }));
+    select(ui.frame, { jump: false });
+    const ex = exampleAt(ui.frame);
+    status(`Added a drawing frame at ${ui.frame} (eases in over ${ex.before}, out over ${ex.after} frames). ` +
+      "Download the frame, draw over it, and load the drawing.", "ok");
+    await showFrame();
+  });
+}
+
+async function removeExample() {
+  const ex = selectedExample();
+  if (!ex) return;
+  await guarded(async () => {
+    applyState(await send("DELETE", `/api/examples/${ex.frame}`));
+    status(`Removed the drawing frame ${ex.frame} (Undo brings it back).`, "ok");
+    await showFrame();
+    await refreshOverlay();
+  });
+}
+
+async function setRange(frame, change, gesture) {
+  const s = await send("PATCH", `/api/examples/${frame}`, { ...change, gesture });
+  applyState(s);
+  const e = exampleAt(frame);
+  status(`Frame ${frame}: eases in over ${e.before} and out over ${e.after} frames.`);
+}
+
+let rangeGesture = null;
+const rangeSender = new Coalescer((frame, change, gesture) => guarded(() => setRange(frame, change, gesture)));
+
+async function uploadDrawing(file) {
+  let ex = selectedExample() || exampleAt(ui.frame);
+  await guarded(async () => {
+    if (!ex) {
+      applyState(await send("POST", "/api/examples", { frame: ui.frame }));
+      ex = exampleAt(ui.frame);
+    }
+    if (file.size > 50 * 1024 * 1024) throw new ApiError(413, "That file is over 50 MB; save the drawing as a PNG.");
+    status(`Loading ${file.name}…`);
+    const s = await upload(`/api/examples/${ex.frame}/drawing`, file);
+    applyState(s);
+    select(ex.frame, { jump: true });
+    status(`Loaded ${file.name} as the drawing of frame ${ex.frame}. It is written beside the shot when you save.`, "ok");
+    updateDrawingOverlay();
+    await refreshOverlay();
+  });
+}
+
+// ------------------------------------------------------------------------------------------ overlay (skeleton, anchors)
+
+function clearOverlay() {
+  $("#overlay").replaceChildren();
+}
+
+async function refreshOverlay() {
+  if (!ui.state) return;
+  if (ui.mode === "pose") {
+    ui.skeleton = await guarded(() => get(`/api/skeleton?frame=${ui.frame}`));
+    drawSkeleton();
+  } else if (ui.mode === "anchors" && exampleAt(ui.frame)) {
+    ui.anchors = await guarded(() => get(`/api/examples/${ui.frame}/anchors`));
+    drawAnchors();
+  } else if (ui.mode === "preview" && exampleAt(ui.frame) && !ui.playing) {
+    ui.anchors = await guarded(() => get(`/api/examples/${ui.frame}/anchors?curves=0`));
+    drawPreviewAnchors();
+  } else {
+    clearOverlay();
+  }
+  updatePosePanel();
+}
+
+function el(name, attrs, parent) {
+  const e = document.createElementNS(SVG, name);
+  for (const [k, v] of Object.entries(attrs)) e.setAttribute(k, v);
+  if (parent) parent.append(e);
+  return e;
+}
+
+function drawSkeleton() {
+  const svg = $("#overlay");
+  svg.replaceChildren();
+  if (!ui.skeleton) return;
+  const r = 6 * px();
+  const byName = Object.fromEntries(ui.skeleton.joints.map((j) => [j.name, j]));
+  const g = el("g", {}, svg);
+  for (const j of ui.skeleton.joints) {
+    if (!j.parent || !byName[j.parent]) continue;
+    const p = byName[j.parent];
+    el("line", { x1: p.xy[0], y1: p.xy[1], x2: j.xy[0], y2: j.xy[1], class: "bone", "stroke-width": 5 * px() }, g);
+    el("line", { x1: p.xy[0], y1: p.xy[1], x2: j.xy[0], y2: j.xy[1], class: "bone-core", "stroke-width": 2.5 * px() }, g);
+  }
+  for (const j of ui.skeleton.joints) {
+    const cls = ["joint"];
+    if (j.posed) cls.push("posed");
+    if (j.name === ui.skeleton.root) cls.push("root");
+    if (j.name === ui.joint) cls.push("selected");
+    const c = el("circle", { cx: j.xy[0], cy: j.xy[1], r, class: cls.join(" "), "stroke-width": (j.name === ui.joint ? 3 : 1.5) * px() }, g);
+    c.dataset.joint = j.name;
+    c.dataset.testid = `joint-${j.name}`;
+    const t = el("title", {}, c);
+    t.textContent = j.name;
+  }
+}
+
+function drawAnchors() {
+  const svg = $("#overlay");
+  svg.replaceChildren();
+  const data = ui.anchors;
+  if (!data) return;
+  const r = 5.5 * px();
+  for (const c of data.curves || []) {
+    const extra = c.used ? "" : " unused";
+    const w = { "stroke-width": 2 * px() };
+    if (c.mesh) el("polyline", { points: c.mesh.map((p) => p.join(",")).join(" "), class: `curve-mesh${extra}`, ...w }, svg);
+    if (c.ink) el("polyline", { points: c.ink.map((p) => p.join(",")).join(" "), class: `curve-ink${extra}`, ...w }, svg);
+  }
+  data.anchors.forEach((a, i) => {
+    el("line", { x1: a.mesh_at[0], y1: a.mesh_at[1], x2: a.xy[0], y2: a.xy[1], class: "link", "stroke-width": 1.2 * px() }, svg);
+  });
+  data.anchors.forEach((a, i) => {
+    const sel = i === ui.anchorSel ? " selected" : "";
+    const sw = (i === ui.anchorSel ? 3 : 1.5) * px();
+    const m = el("circle", { cx: a.mesh_at[0], cy: a.mesh_at[1], r, class: `anchor-mesh${sel}`, "stroke-width": sw }, svg);
+    m.dataset.anchor = i;
+    m.dataset.end = "mesh";
+    const k = el("circle", { cx: a.xy[0], cy: a.xy[1], r, class: `anchor-ink${sel}`, "stroke-width": sw }, svg);
+    k.dataset.anchor = i;
+    k.dataset.end = "ink";
+    const label = el("text", { x: a.xy[0] + r * 1.3, y: a.xy[1] - r * 1.3, class: "anchor-label", "font-size": 12 * px(), "stroke-width": 3 * px() }, svg);
+    label.textContent = i + 1;
+  });
+  if (ui.pendingMesh) {
+    el("circle", { cx: ui.pendingMesh.at[0], cy: ui.pendingMesh.at[1], r: r * 1.6, class: "pending", "stroke-width": 2 * px() }, svg);
+    el("circle", { cx: ui.pendingMesh.at[0], cy: ui.pendingMesh.at[1], r, class: "anchor-mesh", "stroke-width": 1.5 * px() }, svg);
+  }
+  $("#anchor-count").textContent = data.anchors.length;
+  $("#pairs-note").textContent = data.pairs_count ? `(+ ${data.pairs_count} pairs from another program)` : "";
+  $("#delete-anchor").disabled = ui.anchorSel === null;
+  const curves = data.curves || [];
+  const used = curves.filter((c) => c.used).length;
+  $("#curve-note").textContent = curves.length
+    ? `${used} of ${curves.length} lines between anchors matched to the ink` + (used < curves.length ? " (grey: not matched — add an anchor between)" : "")
+    : "";
+  $("#curve-note").title = (data.notes || []).join("\n");
+}
+
+// In the preview the drawing ends of the anchors can be dragged: the stylized frame follows.
+function drawPreviewAnchors() {
+  const svg = $("#overlay");
+  svg.replaceChildren();
+  if (!ui.anchors || ui.beforeAfter === "before") return;
+  const r = 5 * px();
+  ui.anchors.anchors.forEach((a, i) => {
+    const k = el("circle", { cx: a.xy[0], cy: a.xy[1], r, class: "anchor-ink", "stroke-width": 1.5 * px() }, svg);
+    k.dataset.anchor = i;
+    k.dataset.end = "ink";
+    const t = el("title", {}, k);
+    t.textContent = `Anchor ${i + 1}: drag to move where it goes in the drawing`;
+  });
+}
+
+async function showPreview(quick) {
+  const f = ui.frame;
+  const q = new URLSearchParams({ v: ui.state.version });
+  if (quick) q.set("quick", "1");
+  return showImage(`/api/examples/${f}/preview.png?${q}`, `Frame ${f} · after: stylized to the drawing${quick ? " (refining…)" : ""}`);
+}
+
+async function previewDown(ev) {
+  const t = ev.target;
+  if (!(t.dataset && t.dataset.anchor !== undefined)) return;
+  anchorDrag = { index: Number(t.dataset.anchor), end: "ink", gesture: gestureId(), moved: false, preview: true };
+  $("#overlay").setPointerCapture(ev.pointerId);
+}
+
+async function previewUp(ev) {
+  const d = anchorDrag;
+  anchorDrag = null;
+  if (!d) return;
+  if ($("#overlay").hasPointerCapture(ev.pointerId)) $("#overlay").releasePointerCapture(ev.pointerId);
+  if (!d.moved) return;
+  const res = await guarded(() => send("PATCH", `/api/examples/${ui.frame}/anchors/${d.index}`, { xy: d.last, gesture: d.gesture }));
+  if (!res) return;
+  ui.anchors = res;
+  applyState(res.state);
+  drawPreviewAnchors();
+  status(`Anchor ${d.index + 1} moved; the preview follows (refining the traced lines…)`);
+  await showPreview(true);
+  await showPreview(false);
+  status(`Anchor ${d.index + 1} moved. Preview updated.`, "ok");
+}
+
+// ------------------------------------------------------------------------------------------ modes
+
+function setMode(mode) {
+  ui.mode = mode;
+  for (const b of document.querySelectorAll(".mode")) b.classList.toggle("active", b.dataset.mode === mode);
+  for (const p of document.querySelectorAll(".mode-panel")) p.hidden = p.dataset.for !== mode;
+  ui.pendingMesh = null;
+  const needsExample = mode === "pose" || mode === "anchors" || mode === "preview";
+  if (needsExample && !exampleAt(ui.frame)) {
+    const ex = selectedExample() || examples()[0];
+    if (ex) {
+      select(ex.frame, { jump: true });
+    } else {
+      status("Add a drawing frame first: posing, anchors and the preview work at a drawing's frame.", "error");
+    }
+  }
+  const hints = {
+    view: "View: scrub the timeline or press Space to play.",
+    pose: "Pose: drag a joint to turn it (Shift: towards/away from you); pick “Move end” to drag hands and feet.",
+    anchors: "Anchors: click a line of the character, then click the same place in the drawing.",
+    preview: "Preview: the drawing's frame after stylizing. B switches before/after.",
+  };
+  if (exampleAt(ui.frame) || mode === "view") status(hints[mode]);
+  showFrame();
+  refreshOverlay();
+}
+
+// ------------------------------------------------------------------------------------------ pose
+
+function updatePosePanel() {
+  $("#joint-name").textContent = ui.joint || "none — click one";
+  const j = ui.skeleton && ui.joint ? ui.skeleton.joints.find((x) => x.name === ui.joint) : null;
+  for (const id of ["#bone-length", "#bone-scale", "#reset-joint"]) $(id).disabled = !j;
+  if (j) {
+    $("#bone-length").value = j.length;
+    $("#bone-scale").value = j.scale;
+    $("#bone-length-v").textContent = `${Math.round(j.length * 100)}%`;
+    $("#bone-scale-v").textContent = `${Math.round(j.scale * 100)}%`;
+  }
+}
+
+function tool() {
+  return document.querySelector('input[name="tool"]:checked').value;
+}
+
+async function poseOp(body, final) {
+  const ex = exampleAt(ui.frame);
+  if (!ex) throw new ApiError(409, "Posing works at a drawing frame; add one here first.");
+  const res = await send("POST", `/api/examples/${ex.frame}/pose`, body);
+  ui.state.version = res.version;
+  ui.state.dirty = res.dirty;
+  ui.state.can_undo = res.can_undo;
+  ui.state.can_redo = res.can_redo;
+  ex.pose = res.pose;
+  $("#dirty").hidden = !res.dirty;
+  $("#undo").disabled = !res.can_undo;
+  $("#redo").disabled = !res.can_redo;
+  const [sk] = await Promise.all([
+    get(`/api/skeleton?frame=${ui.frame}`),
+    showImage(frameURL(ui.frame, { mode: "edited", scale: final ? 1 : 0.5 }), captionFor(ui.frame)),
+  ]);
+  ui.skeleton = sk;
+  drawSkeleton();
+  updatePosePanel();
+}
+
+const poseSender = new Coalescer((body, final) => guarded(() => poseOp(body, final)));
+let poseDrag = null;
+
+function poseDown(ev) {
+  const target = ev.target;
+  const ex = exampleAt(ui.frame);
+  if (!ex) {
+    status("Posing works at a drawing frame: add one here first.", "error");
+    return;
+  }
+  const t = tool();
+  const xy = imageXY(ev);
+  if (t === "root") {
+    poseDrag = { op: "root", start: xy, gesture: gestureId() };
+    status("Moving the whole character…");
+  } else if (target.dataset && target.dataset.joint) {
+    const name = target.dataset.joint;
+    ui.joint = name;
+    const j = ui.skeleton.joints.find((x) => x.name === name);
+    if (!j.parent) {
+      status(`${name} is the root: use “Move whole character” to move it.`, "error");
+      drawSkeleton();
+      return;
+    }
+    const parent = ui.skeleton.joints.find((x) => x.name === j.parent);
+    // Turn: swing the bone that ends at this joint about its parent joint (the joint follows the pointer).
+    // Move end: IK drags this joint and bends the joints above it.
+    poseDrag = { op: t, joint: name, pivot: j.parent, center: parent.xy, start: xy, gesture: gestureId(), shift: ev.shiftKey };
+    status(t === "ik" ? `Moving ${name}; ${$("#ik-chain").value} joints above it follow.` : `Swinging ${name} about ${j.parent}…`);
+  } else {
+    ui.joint = null;
+    drawSkeleton();
+    updatePosePanel();
+    return;
+  }
+  $("#overlay").setPointerCapture(ev.pointerId);
+  drawSkeleton();
+  updatePosePanel();
+}
+
+function poseBody(d, xy) {
+  if (d.op === "root") return { op: "root", delta: [xy[0] - d.start[0], xy[1] - d.start[1]], gesture: d.gesture };
+  if (d.op === "ik") {
+    return { op: "ik", joint: d.joint, target: xy, chain: Number($("#ik-chain").value) || 2, gesture: d.gesture };
+  }
+  if (d.shift) {
+    const k = 0.01;
+    return { op: "rotate", joint: d.pivot, angles: { up: (xy[0] - d.start[0]) * k, right: (xy[1] - d.start[1]) * k }, gesture: d.gesture };
+  }
+  const a0 = Math.atan2(d.start[1] - d.center[1], d.start[0] - d.center[0]);
+  const a1 = Math.atan2(xy[1] - d.center[1], xy[0] - d.center[0]);
+  let a = a1 - a0;
+  if (d.lastAngle !== undefined) {
+    while (a - d.lastAngle > Math.PI) a -= 2 * Math.PI;
+    while (a - d.lastAngle < -Math.PI) a += 2 * Math.PI;
+  }
+  d.lastAngle = a;
+  return { op: "rotate", joint: d.pivot, angles: { view: a }, gesture: d.gesture };
+}
+
+function poseMove(ev) {
+  if (!poseDrag) return;
+  const xy = imageXY(ev);
+  poseDrag.moved = true;
+  poseDrag.last = xy;
+  poseSender.push(poseBody(poseDrag, xy), false);
+}
+
+async function poseUp(ev) {
+  const d = poseDrag;
+  poseDrag = null;
+  if (!d) return;
+  if ($("#overlay").hasPointerCapture(ev.pointerId)) $("#overlay").releasePointerCapture(ev.pointerId);
+  if (!d.moved) {
+    status(`Selected ${d.joint || "the character"}. Drag to pose it.`);
+    return;
+  }
+  await poseSender.flush();
+  await poseSender.push(poseBody(d, d.last), true);
+  const what = d.op === "root" ? "Moved the character" : d.op === "ik" ? `Moved ${d.joint} (IK)` : `Turned ${d.pivot}`;
+  status(`${what} at frame ${ui.frame}.`, "ok");
+  await refreshState();
+}
+
+async function slider(op, value) {
+  if (!ui.joint) return;
+  await poseSender.push({ op, joint: ui.joint, value: Number(value), gesture: `${op}-${ui.joint}-${sliderGesture}` }, false);
+}
+let sliderGesture = gestureId();
+
+// ------------------------------------------------------------------------------------------ anchors
+
+let anchorDrag = null;
+
+async function anchorsChanged(res, message) {
+  ui.anchors = { ...res, curves: ui.anchors ? ui.anchors.curves : [] };
+  if (res.state) applyState(res.state);
+  drawAnchors();
+  if (message) status(message, "ok");
+  // the matched curves take longer: fetch them after the dots are drawn
+  const frame = ui.frame;
+  const version = ui.state.version;
+  const full = await guarded(() => get(`/api/examples/${frame}/anchors`));
+  if (full && ui.mode === "anchors" && ui.frame === frame && ui.state.version === version && !anchorDrag) {
+    ui.anchors = full;
+    drawAnchors();
+  }
+}
+
+async function anchorDown(ev) {
+  const ex = exampleAt(ui.frame);
+  if (!ex) {
+    status("Anchors belong to a drawing frame: add one here first.", "error");
+    return;
+  }
+  const t = ev.target;
+  if (t.dataset && t.dataset.anchor !== undefined) {
+    ui.anchorSel = Number(t.dataset.anchor);
+    anchorDrag = { index: ui.anchorSel, end: t.dataset.end, gesture: gestureId(), moved: false };
+    $("#overlay").setPointerCapture(ev.pointerId);
+    drawAnchors();
+    status(`Anchor ${ui.anchorSel + 1} selected: drag to adjust, Delete removes it.`);
+    return;
+  }
+  const xy = imageXY(ev);
+  if (!ex.has_drawing) {
+    status("Load the drawing first: the second click of an anchor snaps to its ink.", "error");
+    return;
+  }
+  if (!ui.pendingMesh) {
+    const snap = await guarded(() => send("POST", `/api/examples/${ex.frame}/snap`, { xy, side: "mesh" }));
+    if (!snap) return;
+    ui.pendingMesh = snap;
+    ui.anchorSel = null;
+    drawAnchors();
+    status("Now click where this point is in the drawing (Esc cancels).");
+    return;
+  }
+  const res = await guarded(() => send("POST", `/api/examples/${ex.frame}/anchors`, { mesh_xy: ui.pendingMesh.at, xy }));
+  ui.pendingMesh = null;
+  if (!res) {
+    drawAnchors();
+    return;
+  }
+  ui.anchorSel = res.index;
+  const a = res.anchors[res.index];
+  await anchorsChanged(res, `Anchor ${res.index + 1} placed: the character's line at (${a.mesh_at.map((v) => v.toFixed(0)).join(", ")}) ` +
+    `goes to the ink at (${a.xy.map((v) => v.toFixed(0)).join(", ")}).`);
+}
+
+const anchorSender = new Coalescer(async (frame, index, body) => {
+  const res = await guarded(() => send("PATCH", `/api/examples/${frame}/anchors/${index}`, body));
+  if (res) await anchorsChanged(res);
+});
+
+function anchorMove(ev) {
+  if (!anchorDrag) return;
+  const xy = imageXY(ev);
+  anchorDrag.moved = true;
+  anchorDrag.last = xy;
+  // move the dot at once; the server snaps it
+  const sel = anchorDrag.end === "mesh" ? ".anchor-mesh" : ".anchor-ink";
+  const dot = [...document.querySelectorAll(sel)].find((c) => Number(c.dataset.anchor) === anchorDrag.index);
+  if (dot) {
+    dot.setAttribute("cx", xy[0]);
+    dot.setAttribute("cy", xy[1]);
+  }
+}
+
+async function anchorUp(ev) {
+  const d = anchorDrag;
+  anchorDrag = null;
+  if (!d) return;
+  if ($("#overlay").hasPointerCapture(ev.pointerId)) $("#overlay").releasePointerCapture(ev.pointerId);
+  if (!d.moved) return;
+  const body = d.end === "mesh" ? { mesh_xy: d.last, gesture: d.gesture } : { xy: d.last, gesture: d.gesture };
+  await anchorSender.push(ui.frame, d.index, body);
+  status(`Anchor ${d.index + 1} moved (${d.end === "mesh" ? "snapped to the character's line" : "snapped to the ink"}).`, "ok");
+}
+
+async function deleteAnchor() {
+  if (ui.anchorSel === null || !exampleAt(ui.frame)) return;
+  const i = ui.anchorSel;
+  const res = await guarded(() => send("DELETE", `/api/examples/${ui.frame}/anchors/${i}`));
+  if (!res) return;
+  ui.anchorSel = null;
+  await anchorsChanged(res, `Anchor ${i + 1} removed (Undo brings it back).`);
+}
+
+// ------------------------------------------------------------------------------------------ playback
+
+async function play(range) {
+  if (ui.playing) {
+    ui.playing = false;
+    return;
+  }
+  const [a, b] = range || ui.state.shot.frames;
+  ui.playing = true;
+  $("#play").textContent = "❚❚ Pause";
+  clearOverlay();
+  const fps = ui.state.clip.fps;
+  const t0 = performance.now();
+  const start = range ? a : ui.frame >= b ? a : ui.frame;
+  const showMode = range ? "stylized" : ui.show;
+  status(showMode === "stylized" ? "Playing the stylized result (the first pass solves the drawings)…" : "Playing…");
+  try {
+    while (ui.playing) {
+      const elapsed = (performance.now() - t0) / 1000;
+      let f = start + Math.floor(elapsed * fps);
+      if (f > b) {
+        if (range) break;
+        f = a + ((f - a) % (b - a + 1));
+      }
+      ui.frame = f;
+      $("#frame").value = f;
+      timeline.setFrame(f);
+      const ok = await showImage(frameURL(f, { mode: showMode, scale: 0.5 }), `Frame ${f} · playing ${showMode === "stylized" ? "stylized" : ""}`);
+      if (!ok) break;
+    }
+  } finally {
+    ui.playing = false;
+    $("#play").textContent = "▶ Play";
+    status(`Stopped at frame ${ui.frame}.`);
+    await setFrame(ui.frame);
+  }
+}
+
+// ------------------------------------------------------------------------------------------ history, save, export
+
+async function undoRedo(which) {
+  const s = await guarded(() => send("POST", `/api/${which}`));
+  if (!s) return;
+  applyState(s);
+  status(which === "undo" ? "Undone." : "Redone.", "ok");
+  await showFrame();
+  await refreshOverlay();
+}
+
+async function save() {
+  const res = await guarded(() => send("POST", "/api/save"));
+  if (!res) return;
+  applyState(res);
+  const missing = res.missing_drawings || [];
+  status(`Saved ${res.name}` + (missing.length ? ` — frame(s) ${missing.join(", ")} still need a drawing.` : "."), missing.length ? "" : "ok");
+}
+
+let exportTimer = null;
+
+async function exportShot() {
+  const res = await guarded(() => send("POST", "/api/export"));
+  if (!res) return;
+  await refreshState();
+  $("#export-box").hidden = false;
+  $("#dl-glb").hidden = true;
+  $("#dl-mp4").hidden = true;
+  status("Saved. Exporting: solving the drawings, then rendering every frame…");
+  clearInterval(exportTimer);
+  exportTimer = setInterval(pollExport, 500);
+  pollExport();
+}
+
+async function pollExport() {
+  const s = await guarded(() => get("/api/export"));
+  if (!s) return;
+  $("#export-progress").value = s.progress;
+  $("#export-message").textContent = s.message;
+  if (s.state === "running") return;
+  clearInterval(exportTimer);
+  if (s.state === "done") {
+    const t = Date.now();
+    if (s.files.includes("stylized.glb")) {
+      $("#dl-glb").href = `/api/export/files/stylized.glb?t=${t}`;
+      $("#dl-glb").hidden = false;
+    }
+    if (s.files.includes("preview.mp4")) {
+      $("#dl-mp4").href = `/api/export/files/preview.mp4?t=${t}`;
+      $("#dl-mp4").hidden = false;
+    }
+    $("#export-message").textContent = `done in ${s.elapsed_s} s`;
+    status(`Exported to ${s.folder}: download stylized.glb and preview.mp4 above.`, "ok");
+  } else if (s.state === "failed") {
+    status(`Export failed: ${s.message}`, "error");
+  }
+}
+
+// ------------------------------------------------------------------------------------------ wiring
+
+const timeline = new Timeline($("#timeline"), {
+  onScrub: (f) => setFrame(f, { scale: ui.playing ? 0.5 : 1 }),
+  onSelect: (f) => select(f, { jump: true }),
+  onRange: (frame, change, final) => {
+    if (!rangeGesture) rangeGesture = gestureId();
+    const g = rangeGesture;
+    if (final) rangeGesture = null;
+    rangeSender.push(frame, change, g);
+  },
+});
+
+function wire() {
+  // a clicked button keeps no focus, so Space plays instead of pressing it again
+  document.addEventListener("click", (ev) => {
+    const b = ev.target.closest && ev.target.closest("button");
+    if (b) b.blur();
+  });
+  $("#undo").addEventListener("click", () => undoRedo("undo"));
+  $("#redo").addEventListener("click", () => undoRedo("redo"));
+  $("#save").addEventListener("click", save);
+  $("#export").addEventListener("click", exportShot);
+  $("#add-example").addEventListener("click", addExample);
+  $("#remove-example").addEventListener("click", removeExample);
+  $("#upload").addEventListener("change", (ev) => {
+    const f = ev.target.files[0];
+    ev.target.value = "";
+    if (f) uploadDrawing(f);
+  });
+  for (const id of ["before", "after"]) {
+    $(`#${id}`).addEventListener("change", (ev) => {
+      const ex = selectedExample();
+      if (ex) guarded(() => setRange(ex.frame, { [id]: Number(ev.target.value) }, null));
+    });
+  }
+  $("#show-drawing").addEventListener("change", updateDrawingOverlay);
+  $("#opacity").addEventListener("input", updateDrawingOverlay);
+  for (const b of document.querySelectorAll(".mode")) b.addEventListener("click", () => setMode(b.dataset.mode));
+  $("#show").addEventListener("change", (ev) => {
+    ui.show = ev.target.value;
+    if (ui.mode !== "view") setMode("view");
+    else showFrame();
+  });
+  $("#frame").addEventListener("change", (ev) => setFrame(Number(ev.target.value)));
+  $("#prev").addEventListener("click", () => setFrame(ui.frame - 1));
+  $("#next").addEventListener("click", () => setFrame(ui.frame + 1));
+  $("#play").addEventListener("click", () => play());
+  $("#play-range").addEventListener("click", () => {
+    const ex = exampleAt(ui.frame) || selectedExample();
+    if (!ex) return;
+    const [a, b] = ui.state.shot.frames;
+    play([Math.max(a, ex.frame - ex.before), Math.min(b, ex.frame + ex.after)]);
+  });
+  for (const r of document.querySelectorAll('input[name="ba"]')) {
+    r.addEventListener("change", () => {
+      ui.beforeAfter = r.value;
+      showFrame();
+      drawPreviewAnchors();
+    });
+  }
+  $("#bone-length").addEventListener("input", (ev) => {
+    $("#bone-length-v").textContent = `${Math.round(ev.target.value * 100)}%`;
+    slider("length", ev.target.value);
+  });
+  $("#bone-scale").addEventListener("input", (ev) => {
+    $("#bone-scale-v").textContent = `${Math.round(ev.target.value * 100)}%`;
+    slider("scale", ev.target.value);
+  });
+  for (const id of ["#bone-length", "#bone-scale"]) {
+    $(id).addEventListener("change", async () => {
+      await poseSender.flush();
+      sliderGesture = gestureId();
+      await showFrame();
+      await refreshState();
+      status(`${ui.joint}: ${id === "#bone-length" ? "bone length" : "scale"} ${Math.round($(id).value * 100)}%.`, "ok");
+    });
+  }
+  $("#reset-joint").addEventListener("click", () => guarded(async () => {
+    await poseOp({ op: "reset", joint: ui.joint }, true);
+    await refreshState();
+    status(`Reset ${ui.joint} to the original motion at this frame.`, "ok");
+  }));
+  $("#reset-pose").addEventListener("click", () => guarded(async () => {
+    await poseOp({ op: "reset" }, true);
+    await refreshState();
+    status("Reset the whole pose of this drawing frame.", "ok");
+  }));
+  $("#delete-anchor").addEventListener("click", deleteAnchor);
+
+  const ov = $("#overlay");
+  ov.addEventListener("pointerdown", (ev) => {
+    if (ui.mode === "pose") poseDown(ev);
+    else if (ui.mode === "anchors") anchorDown(ev);
+    else if (ui.mode === "preview") previewDown(ev);
+  });
+  ov.addEventListener("pointermove", (ev) => {
+    if (ui.mode === "pose") poseMove(ev);
+    else if (ui.mode === "anchors" || ui.mode === "preview") anchorMove(ev);
+  });
+  for (const type of ["pointerup", "pointercancel"]) {
+    ov.addEventListener(type, (ev) => {
+      if (ui.mode === "pose") poseUp(ev);
+      else if (ui.mode === "anchors") anchorUp(ev);
+      else if (ui.mode === "preview") previewUp(ev);
+    });
+  }
+
+  // drag and drop a drawing anywhere on the window
+  const stage = $("#stage");
+  window.addEventListener("dragover", (ev) => {
+    ev.preventDefault();
+    stage.classList.add("dropping");
+    $("#drop-hint").hidden = false;
+  });
+  window.addEventListener("dragleave", (ev) => {
+    if (ev.relatedTarget === null) {
+      stage.classList.remove("dropping");
+      $("#drop-hint").hidden = true;
+    }
+  });
+  window.addEventListener("drop", (ev) => {
+    ev.preventDefault();
+    stage.classList.remove("dropping");
+    $("#drop-hint").hidden = true;
+    const f = ev.dataTransfer.files[0];
+    if (f) uploadDrawing(f);
+  });
+
+  window.addEventListener("beforeunload", (ev) => {
+    if (ui.state && ui.state.dirty) {
+      ev.preventDefault();
+      ev.returnValue = "";
+    }
+  });
+
+  window.addEventListener("keydown", (ev) => {
+    const typing = ev.target instanceof HTMLInputElement && ev.target.type !== "range" && ev.target.type !== "checkbox" && ev.target.type !== "radio";
+    const ctrl = ev.ctrlKey || ev.metaKey;
+    const key = ev.key.toLowerCase();
+    if (ctrl && key === "z") {
+      ev.preventDefault();
+      undoRedo(ev.shiftKey ? "redo" : "undo");
+      return;
+    }
+    if (ctrl && key === "y") {
+      ev.preventDefault();
+      undoRedo("redo");
+      return;
+    }
+    if (ctrl && key === "s") {
+      ev.preventDefault();
+      save();
+      return;
+    }
+    if (typing || ctrl || ev.altKey) return;
+    if (ev.key === " ") {
+      ev.preventDefault();
+      play();
+    } else if (ev.key === "ArrowLeft") {
+      ev.preventDefault();
+      setFrame(ui.frame - (ev.shiftKey ? 10 : 1));
+    } else if (ev.key === "ArrowRight") {
+      ev.preventDefault();
+      setFrame(ui.frame + (ev.shiftKey ? 10 : 1));
+    } else if (ev.key === "Home") {
+      setFrame(ui.state.shot.frames[0]);
+    } else if (ev.key === "End") {
+      setFrame(ui.state.shot.frames[1]);
+    } else if (ev.key === "Delete" || ev.key === "Backspace") {
+      if (ui.mode === "anchors") {
+        ev.preventDefault();
+        deleteAnchor();
+      }
+    } else if (ev.key === "Escape") {
+      if (ui.pendingMesh) {
+        ui.pendingMesh = null;
+        drawAnchors();
+        status("Cancelled the anchor.");
+      }
+    } else if (["1", "2", "3", "4"].includes(ev.key)) {
+      setMode(["view", "pose", "anchors", "preview"][Number(ev.key) - 1]);
+    } else if (key === "d") {
+      $("#show-drawing").checked = !$("#show-drawing").checked;
+      updateDrawingOverlay();
+    } else if (key === "b" && ui.mode === "preview") {
+      ui.beforeAfter = ui.beforeAfter === "after" ? "before" : "after";
+      document.querySelector(`input[name="ba"][value="${ui.beforeAfter}"]`).checked = true;
+      showFrame();
+      drawPreviewAnchors();
+    } else if (ui.mode === "pose" && ["r", "i", "m"].includes(key)) {
+      const v = { r: "rotate", i: "ik", m: "root" }[key];
+      document.querySelector(`input[name="tool"][value="${v}"]`).checked = true;
+    }
+  });
+}
+
+async function main() {
+  wire();
+  try {
+    await refreshState();
+    const ex = examples()[0];
+    ui.frame = ex ? ex.frame : ui.state.shot.frames[0];
+    if (ex) ui.selected = ex.frame;
+    await setFrame(ui.frame);
+    const e = examples().length;
+    status(`Opened ${ui.state.name}: ${ui.state.clip.n_frames} frames, ${e} drawing frame${e === 1 ? "" : "s"}.`, "ok");
+    document.body.dataset.ready = "1";
+  } catch (err) {
+    fail(err);
+  }
+}
+
+main();

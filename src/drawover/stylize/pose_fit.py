@@ -1,0 +1,727 @@
+"""Automatic pose fit (the paper's "could be automated", §3.1): joint rotations that make R(te) match a drawing.
+
+The unknowns are a rotation vector ``v_j`` for each fitted joint, applied in the joint's local frame after
+its clip rotation exactly as :mod:`~drawover.stylize.motion_edit` applies it (``R_j = R0_j · Exp(v_j)``), and a
+world-space root offset ``r`` (the shot's ``root_offset``). Together they are ``x = (v_1, ..., v_K, r)``.
+
+**Residuals.** The visible silhouette, crease and boundary points of the posed mesh
+(:func:`~drawover.view.silhouettes.extract_chains`) are mesh points (barycentric combinations of vertices), so
+their image positions ``x_i(x)`` are a smooth function of the pose. Three kinds of residual, each robust:
+
+- *line → ink*: ``d(x_i)``, the distance to the drawing's ink (:func:`scipy.ndimage.distance_transform_edt`
+  of the ink mask), sampled bilinearly; its gradient ``∇d`` is sampled from the same (lightly blurred) map;
+- *ink → line*: for a subsample of the ink's centre line, the distance to the nearest projected line point
+  (a KD-tree, re-matched every step, as in ICP), so lines cannot shrink into ink-dense areas and drawn parts
+  pull the mesh parts nearest them;
+- *anchors*: the projected anchor mesh point minus its drawing position, weighted ``anchor_weight`` each.
+
+Line and ink residuals are mean-normalised and weighted by a Cauchy loss through IRLS weights
+``1 / (1 + (d / c)²)``. A Tikhonov prior ``prior · |v_j|²`` (px² per rad²) pulls towards no change, and a
+weak one the root offset (measured in pixels at the character's depth).
+
+**Coarse to fine.** For each level ``s`` of ``levels`` the lines are found on an image ``s`` times smaller (so
+fewer, cheaper line points) and the distance map is the block minimum of the full-resolution one over
+``s × s`` blocks, blurred by one block; the Cauchy scale grows with ``s``. A pose far from the drawing is thus
+pulled by broad, smooth distances first and refined on sharp ones last. Residuals are always in
+full-resolution pixels, projected with the full camera.
+
+**Solver.** Levenberg–Marquardt on the normal equations ``(JᵀWJ + Λ + μ diag) δ = −(JᵀWr + Λx)``, a step
+accepted only where the robust cost falls (``μ`` shrinks on success, grows on failure). Visibility changes with
+the pose, so each outer iteration re-rasterises and re-extracts the visible lines, then takes a few LM steps
+with those mesh points fixed. Joint angles are clamped to ``max_angle``.
+
+**Vectorised FK and the analytic Jacobian.** Forward kinematics is one batched product per tree level
+(:func:`~drawover.rig.fk.global_transforms`). For a point skinned as ``p = Σ_b w_b p_b``, ``p_b = M_b x̂`` (``M_b``
+bone ``b``'s skinning matrix, ``x̂`` the bind position), perturb joint ``j``'s local rotation on the right,
+``R0_j Exp(v_j) Exp(u)``. Let ``o_j`` be the joint's world origin and ``A_j`` the linear part of its world frame
+without its own scale (``G_j`` with the columns divided by the joint's local scale). Every bone in the joint's
+subtree moves rigidly with that frame, so
+
+    ∂p_b/∂u = −A_j [q_bj]×,   q_bj = A_j⁻¹ (p_b − o_j),
+
+which for a rotation (or uniform scale) ``A_j = s R_j`` is the familiar ``∂p_b/∂θ_axis = ω_world × (p_b − o_j)``
+with ``ω_world = R_j u``. Bones outside the subtree do not move. Blending by the skin weights (and by the
+barycentric weights of the mesh point) is linear, so with ``P_j = Σ_b w_b [b ∈ subtree(j)] (p_b − o_j)`` and
+``Q_j = A_j⁻¹ P_j``, ``∂p/∂u = −A_j [Q_j]×``. For an image-space residual with world gradient ``g = (∂r/∂x_img)
+(∂x_img/∂p)`` (the projection's Jacobian: ``f/z`` and ``f x/z²`` terms for a pinhole), ``∂r/∂u = Q_j × (A_jᵀ g)``,
+a cross product for all points and joints at once. The rotation vector's own coordinates enter through the
+right Jacobian of SO(3), ``Exp(v + δ) ≈ Exp(v) Exp(J_r(v) δ)``, ``J_r(v) = I − (1 − cos θ)/θ² [v]× +
+(θ − sin θ)/θ³ [v]×²``, so ``∂r/∂v_j = (∂r/∂u) J_r(v_j)``. The root offset moves every bone under the root by
+``r``: ``∂p/∂r = Σ_b w_b [b ∈ subtree(root)] I``. No finite differences, no per-joint Python objects.
+
+**Failing safely.** The result's residual is the symmetric mean chamfer between the visible lines of the
+fitted pose and the ink's centre line. Above ``fail_px`` (default 0.6 % of the image diagonal, about 4.8 px at
+640×480) the fit reports ``converged=False`` with a "could not fit" message naming the residual; so does a
+drawing without ink. A drawing of something else or one mirrored left to right ends there instead of in a
+contorted pose (the angle clamp bounds what the solver may try).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drawover.geometry.mesh import weld_by_position
+from drawover.geometry.transforms import quat_multiply, rotvec_to_quat, trs_to_matrix
+from drawover.rig.character import Character
+from drawover.rig.clip import Clip
+from drawover.rig.fk import forward_kinematics, global_transforms
+from drawover.rig.skinning import morphed_positions
+from drawover.stylize.motion_edit import PoseOffset, root_joint
+from drawover.view.camera import Camera
+from drawover.view.lines import line_topology
+from drawover.view.raster import rasterize
+from drawover.view.silhouettes import extract_chains
+
+__all__ = ["PoseFit", "PoseModel", "fit_pose"]
+
+_MAX_INK_POINTS = 2500  # ink centre-line samples per level (a grid subsample)
+_MIN_LINE_POINTS = 8
+
+
+@dataclass(frozen=True, eq=False)
+class PoseFit:
+    """The result of :func:`fit_pose`.
+
+    Attributes
+    ----------
+    offset : PoseOffset
+        Dense offsets (rotation vectors on the fitted joints, the root offset in the root's local
+        translation), ready for :class:`~drawover.stylize.motion_edit.MotionEdit`.
+    joints : dict of str to (3,) ndarray
+        Fitted rotation vector (radians, local frame) of every fitted joint that moved.
+    root_offset : (3,) ndarray
+        World-space root offset (file units), as a shot's ``pose.root_offset``.
+    residual_px_before, residual_px_after : float
+        Symmetric mean chamfer (pixels) between the visible lines and the ink's centre line, at the unedited
+        pose and at the fitted one (``inf`` for a drawing without ink).
+    converged : bool
+        False when the drawing could not be fitted (see ``message``); the offsets are then not to be used.
+    message : str
+        One line: what the fit reached, or why it could not fit.
+    iterations : int
+        LM steps taken over all levels.
+    seconds : float
+        Wall time of the fit.
+    """
+
+    offset: PoseOffset
+    joints: dict[str, np.ndarray]
+    root_offset: np.ndarray
+    residual_px_before: float
+    residual_px_after: float
+    converged: bool
+    message: str
+    iterations: int = 0
+    seconds: float = 0.0
+    history: tuple = field(default=(), repr=False)
+    attempted: PoseOffset | None = field(default=None, repr=False)
+
+
+class PoseModel:
+    """Posed mesh points and their analytic image Jacobian as functions of the fit parameters.
+
+    The parameters are ``x = (v_1, ..., v_K, r)`` (``3K + 3``, or ``3K`` without the root): a local rotation
+    vector per fitted joint and a world root offset. See the module notes for the derivative.
+
+    Parameters
+    ----------
+    character : Character
+    clip : Clip
+        The clip whose frame ``frame`` is the starting pose.
+    frame : int
+    camera : Camera
+    joints : sequence of int
+        Skeleton node indices of the fitted joints.
+    root : bool
+        Fit the root offset too.
+    """
+
+    def __init__(self, character: Character, clip: Clip, frame: int, camera: Camera, joints: Sequence[int],
+                 root: bool = True) -> None:  # fmt: skip
+        sk, mesh = character.skeleton, character.mesh
+        self.character, self.camera = character, camera
+        self.skeleton, self.mesh = sk, mesh
+        f = int(frame)
+        self.rot0 = clip.rotation[f].copy()
+        self.tra0 = clip.translation[f].copy()
+        self.sca0 = clip.scale[f].copy()
+        self.bind = morphed_positions(mesh, clip.morph_weights[f : f + 1])[0]
+        self.js = np.asarray(joints, dtype=np.int64).reshape(-1)
+        self.K = len(self.js)
+        self.root = bool(root)
+        self.n_params = 3 * self.K + (3 if root else 0)
+        J = sk.n_nodes
+        parents = sk.parents
+        # desc[i, n]: node n is joint js[i] or below it (nodes are sorted parent-first)
+        desc = np.zeros((self.K, J), bool)
+        desc[np.arange(self.K), self.js] = True
+        self.root_node = root_joint(sk)
+        rdesc = np.zeros(J, bool)
+        rdesc[self.root_node] = True
+        for n in range(J):  # one pass over nodes, not vertices
+            p = parents[n]
+            if p >= 0:
+                desc[:, n] |= desc[:, p]
+                rdesc[n] |= rdesc[p]
+        self.bone_desc = desc[:, mesh.bone_node]  # (K, B)
+        self.bone_root = rdesc[mesh.bone_node]  # (B,)
+        G0 = forward_kinematics(sk, clip.frames(f))[0]
+        p = parents[self.root_node]
+        # world offset -> the root's parent frame, as pose_offset converts it (the parent never moves here)
+        self.root_to_local = np.linalg.inv(G0[p, :3, :3]) if p >= 0 else np.eye(3)
+        self.G0 = G0
+
+    # ---- pose ---------------------------------------------------------------------------------------
+    def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``x -> (rotvecs (K, 3), root offset (3,))``."""
+        x = np.asarray(x, dtype=np.float64)
+        v = x[: 3 * self.K].reshape(self.K, 3)
+        r = x[3 * self.K :] if self.root else np.zeros(3)
+        return v, r
+
+    def pose(self, x: np.ndarray) -> np.ndarray:
+        """World transforms of every node at parameters ``x``. ``-> (J, 4, 4)``."""
+        v, r = self.split(x)
+        rot = self.rot0.copy()
+        if self.K:
+            rot[self.js] = quat_multiply(self.rot0[self.js], rotvec_to_quat(v))
+        tra = self.tra0.copy()
+        if self.root:
+            tra[self.root_node] += self.root_to_local @ r
+        L = trs_to_matrix(tra, rot, self.sca0)
+        return global_transforms(self.skeleton, L[None])[0]
+
+    def vertices(self, G: np.ndarray) -> np.ndarray:
+        """All skinned vertices at world transforms ``G``. ``-> (V, 3)``."""
+        from drawover.rig.skinning import skin_positions
+
+        return skin_positions(self.mesh, G[None], self.bind)[0]
+
+    def offset(self, x: np.ndarray) -> PoseOffset:
+        """Dense :class:`PoseOffset` of parameters ``x`` (root offset in the root's parent frame)."""
+        v, r = self.split(x)
+        off = PoseOffset.zeros(self.skeleton.n_nodes)
+        off.rotvec[self.js] = v
+        if self.root:
+            off.translation[self.root_node] += self.root_to_local @ r
+        return off
+
+    # ---- points and Jacobian ------------------------------------------------------------------------
+    def _vertex_terms(self, G: np.ndarray, verts: np.ndarray, v_rot: np.ndarray):
+        """Per vertex: position, ``P_j`` (subtree-weighted offsets from each joint) and root weight."""
+        mesh = self.mesh
+        Mb = G[mesh.bone_node] @ mesh.inverse_bind  # (B, 4, 4)
+        bi = mesh.bone_index[verts]  # (U, k)
+        bw = mesh.bone_weight[verts]
+        xh = self.bind[verts]
+        M = Mb[bi]  # (U, k, 4, 4)
+        pb = np.einsum("ukab,ub->uka", M[..., :3, :3], xh) + M[..., :3, 3]  # (U, k, 3)
+        pos = np.einsum("uk,uka->ua", bw, pb)
+        wm = bw[:, :, None] * self.bone_desc.T[bi]  # (U, k, K)
+        o = G[self.js, :3, 3]  # (K, 3)
+        Pj = np.einsum("ukj,uka->uja", wm, pb) - wm.sum(axis=1)[:, :, None] * o[None]
+        wr = np.einsum("uk,uk->u", bw, self.bone_root[bi].astype(np.float64))
+        return pos, Pj, wr
+
+    def points(self, G: np.ndarray, vertex: np.ndarray, bary: np.ndarray, need_jac: bool = True):
+        """Mesh points at world transforms ``G``, and what their Jacobian needs.
+
+        Returns ``p (N, 3)`` and, with ``need_jac``, ``Q (N, K, 3)``, ``A (K, 3, 3)``, ``w_root (N,)``.
+        """
+        vertex = np.asarray(vertex, dtype=np.int64)
+        bary = np.asarray(bary, dtype=np.float64)
+        uniq, inv = np.unique(vertex.reshape(-1), return_inverse=True)
+        inv = inv.reshape(vertex.shape)
+        if not need_jac:
+            pos = self._positions(G, uniq)
+            return np.einsum("nk,nka->na", bary, pos[inv])
+        pos, Pj, wr = self._vertex_terms(G, uniq, None)
+        p = np.einsum("nk,nka->na", bary, pos[inv])
+        P = np.einsum("nk,nkja->nja", bary, Pj[inv])  # (N, K, 3)
+        w_root = np.einsum("nk,nk->n", bary, wr[inv])
+        A = G[self.js, :3, :3] / self.sca0[self.js][:, None, :]  # world frame without the joint's own scale
+        Q = np.einsum("jab,njb->nja", np.linalg.inv(A), P) if self.K else np.zeros((len(p), 0, 3))
+        return p, Q, A, w_root
+
+    def _positions(self, G: np.ndarray, verts: np.ndarray) -> np.ndarray:
+        mesh = self.mesh
+        Mb = G[mesh.bone_node] @ mesh.inverse_bind
+        bi, bw = mesh.bone_index[verts], mesh.bone_weight[verts]
+        M = Mb[bi]
+        pb = np.einsum("ukab,ub->uka", M[..., :3, :3], self.bind[verts]) + M[..., :3, 3]
+        return np.einsum("uk,uka->ua", bw, pb)
+
+    def project_jacobian(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pixels, depth and ``∂xy/∂p`` of world points with the full camera. ``-> (N,2), (N,), (N,2,3)``."""
+        cam = self.camera
+        T = cam.T_camera_world
+        R = T[:3, :3]
+        pc = np.einsum("ab,nb->na", R, p) + T[:3, 3]
+        z = -pc[:, 2]
+        D = np.zeros((len(p), 2, 3))
+        if cam.orthographic:
+            X, Y = pc[:, 0], pc[:, 1]
+            D[:, 0, 0] = cam.fx
+            D[:, 1, 1] = -cam.fy
+        else:
+            iz = 1.0 / np.where(np.abs(z) > 1e-12, z, 1e-12)
+            X, Y = pc[:, 0] * iz, pc[:, 1] * iz
+            D[:, 0, 0] = cam.fx * iz
+            D[:, 0, 2] = cam.fx * pc[:, 0] * iz * iz
+            D[:, 1, 1] = -cam.fy * iz
+            D[:, 1, 2] = -cam.fy * pc[:, 1] * iz * iz
+        xy = np.stack([cam.cx + cam.fx * X, cam.cy - cam.fy * Y], axis=1)
+        return xy, z, np.einsum("nab,bc->nac", D, R)
+
+    def row_jacobian(
+        self, x: np.ndarray, g: np.ndarray, Q: np.ndarray, A: np.ndarray, w_root: np.ndarray
+    ) -> np.ndarray:
+        """Jacobian rows of residuals with world gradients ``g (N, 3)`` at the points ``Q``/``w_root`` describe.
+
+        ``∂r/∂v_j = (Q_j × A_jᵀ g) J_r(v_j)`` and ``∂r/∂r_root = w_root g``. ``-> (N, n_params)``.
+        """
+        v, _ = self.split(x)
+        N = len(g)
+        out = np.zeros((N, self.n_params))
+        if self.K:
+            Ag = np.einsum("jba,nb->nja", A, g)  # A_j^T g
+            du = np.cross(Q, Ag)  # (N, K, 3)
+            out[:, : 3 * self.K] = np.einsum("nja,jab->njb", du, _right_jacobian(v)).reshape(N, -1)
+        if self.root:
+            out[:, 3 * self.K :] = w_root[:, None] * g
+        return out
+
+    def image_jacobian(self, x: np.ndarray, vertex: np.ndarray, bary: np.ndarray):
+        """Pixels of mesh points and their Jacobian ``∂xy/∂x``. ``-> xy (N, 2), depth (N,), J (N, 2, n)``."""
+        G = self.pose(x)
+        p, Q, A, wr = self.points(G, vertex, bary)
+        xy, z, Dp = self.project_jacobian(p)
+        N = len(p)
+        rows = self.row_jacobian(x, Dp.reshape(2 * N, 3), np.repeat(Q, 2, axis=0), A, np.repeat(wr, 2))
+        return xy, z, rows.reshape(N, 2, -1)
+
+
+def _gram(J: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``Jᵀ diag(w) J`` without BLAS threads (tiny products, where a threaded GEMM only adds contention)."""
+    return np.einsum("na,nb->ab", J * w[:, None], J)
+
+
+def _right_jacobian(v: np.ndarray) -> np.ndarray:
+    """Right Jacobian of SO(3): ``Exp(v + δ) ≈ Exp(v) Exp(J_r(v) δ)``. ``(K, 3) -> (K, 3, 3)``."""
+    th = np.linalg.norm(v, axis=1)
+    Kx = np.zeros((len(v), 3, 3))
+    Kx[:, 0, 1], Kx[:, 0, 2], Kx[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    Kx[:, 1, 0], Kx[:, 2, 0], Kx[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    small = th < 1e-6
+    ts = np.where(small, 1.0, th)
+    a = np.where(small, 0.5 - th**2 / 24.0, (1.0 - np.cos(ts)) / ts**2)
+    b = np.where(small, 1.0 / 6.0 - th**2 / 120.0, (ts - np.sin(ts)) / ts**3)
+    return np.eye(3)[None] - a[:, None, None] * Kx + b[:, None, None] * (Kx @ Kx)
+
+
+# --------------------------------------------------------------------------------------------------
+# Distance maps
+# --------------------------------------------------------------------------------------------------
+
+
+class _DistanceMap:
+    """Distance to ink at one level: block minimum of the full-resolution EDT over ``s × s``, blurred."""
+
+    def __init__(self, edt: np.ndarray, s: int) -> None:
+        from scipy.ndimage import gaussian_filter
+
+        H, W = edt.shape
+        Hs, Ws = -(-H // s), -(-W // s)
+        pad = np.full((Hs * s, Ws * s), np.inf)
+        pad[:H, :W] = edt
+        pad[:H, W:] = edt[:, -1:]
+        pad[H:, :] = pad[H - 1 : H, :]
+        d = pad.reshape(Hs, s, Ws, s).min(axis=(1, 3))
+        if s > 1:
+            d = gaussian_filter(d, 1.0, mode="nearest")
+        else:
+            d = gaussian_filter(d, 0.5, mode="nearest")
+        self.s = s
+        self.d = d
+        gy, gx = np.gradient(d)
+        self.gx, self.gy = gx / s, gy / s  # per full-resolution pixel
+
+    def sample(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distance (full-resolution px) and its gradient at full-resolution pixels. ``-> (N,), (N, 2)``."""
+        s = self.s
+        Hs, Ws = self.d.shape
+        u = np.clip(xy[:, 0] / s - 0.5, 0.0, Ws - 1.0)
+        w = np.clip(xy[:, 1] / s - 0.5, 0.0, Hs - 1.0)
+        i0 = np.minimum(np.floor(w).astype(np.int64), Hs - 2) if Hs > 1 else np.zeros(len(w), np.int64)
+        j0 = np.minimum(np.floor(u).astype(np.int64), Ws - 2) if Ws > 1 else np.zeros(len(u), np.int64)
+        i1, j1 = np.minimum(i0 + 1, Hs - 1), np.minimum(j0 + 1, Ws - 1)
+        fy, fx = w - i0, u - j0
+
+        def bil(m):
+            return (m[i0, j0] * (1 - fx) + m[i0, j1] * fx) * (1 - fy) + (m[i1, j0] * (1 - fx) + m[i1, j1] * fx) * fy
+
+        return bil(self.d), np.stack([bil(self.gx), bil(self.gy)], axis=1)
+
+
+# --------------------------------------------------------------------------------------------------
+# The fit
+# --------------------------------------------------------------------------------------------------
+
+
+def _cauchy(r: np.ndarray, c: float) -> tuple[np.ndarray, np.ndarray]:
+    """Cauchy loss ``ρ = c²/2 log(1 + (r/c)²)`` and its IRLS weight ``1/(1 + (r/c)²)``."""
+    q = (r / c) ** 2
+    return 0.5 * c * c * np.log1p(q), 1.0 / (1.0 + q)
+
+
+def _ink_points(drawing, s: int) -> np.ndarray:
+    """Centre-line pixels of the ink, one per ``s × s`` cell (at most about :data:`_MAX_INK_POINTS`)."""
+    skel = getattr(drawing, "skeleton", None)
+    if skel is None:
+        from skimage.morphology import skeletonize
+
+        skel = skeletonize(np.asarray(drawing.mask, bool))
+    r, c = np.nonzero(skel)
+    xy = np.stack([c + 0.5, r + 0.5], axis=1).astype(np.float64)
+    if len(xy) == 0:
+        return xy
+    step = float(s)
+    while True:
+        cell = np.floor(xy / step).astype(np.int64)
+        _, first = np.unique(cell[:, 0] * 1_000_003 + cell[:, 1], return_index=True)
+        if len(first) <= _MAX_INK_POINTS:
+            return xy[np.sort(first)]
+        step *= 1.4
+
+
+@dataclass
+class _Ink:
+    mask: np.ndarray
+    skeleton: np.ndarray
+
+
+@dataclass
+class _Lines:
+    vertex: np.ndarray
+    bary: np.ndarray
+
+
+def fit_pose(
+    character: Character,
+    clip: Clip,
+    frame: int,
+    camera: Camera,
+    drawing,
+    *,
+    anchors: Sequence = (),
+    joints: Sequence[str] | None = None,
+    root: bool = True,
+    max_angle: float = np.radians(60.0),
+    prior: float = 0.3,
+    levels: Sequence[int] = (4, 2, 1),
+    anchor_weight: float = 1.0,
+    ink_weight: float = 0.3,
+    robust_px: float = 2.5,
+    fail_px: float | None = None,
+    steps: int = 4,
+    outer: Sequence[int] | None = None,
+    prior_growth: float = 4.0,
+    min_explained: float = 0.5,
+    start: Mapping[str, Sequence[float]] | None = None,
+    check_mirror: bool = True,
+    mirror_ratio: float = 0.9,
+) -> PoseFit:
+    """Fit joint rotation offsets (and a root offset) so that R(te)'s visible lines lie on the drawing's ink.
+
+    Parameters
+    ----------
+    character : Character
+    clip : Clip
+        The clip to start from (with any other edits already applied); frame ``frame`` is the example frame.
+    frame : int
+    camera : Camera
+        The camera the drawing was made from; the drawing is ``camera.height × camera.width``.
+    drawing : Drawing or None
+        A :class:`~drawover.io.drawing.Drawing` (its ``mask`` and ``skeleton`` are used) or anything with a
+        boolean ``mask``; None or no ink gives a failed fit.
+    anchors : sequence of Anchor
+        Mesh points (vertex, or ``t`` along an edge) with drawing positions; heavily weighted residuals.
+    joints : sequence of str, optional
+        Names of the joints to fit; None: every skin joint.
+    root : bool
+        Also fit a world-space root offset.
+    max_angle : float
+        Largest rotation (radians) any fitted joint may turn.
+    prior : float
+        Tikhonov weight toward no change, in px² of mean line distance per rad² of each joint's offset.
+    levels : sequence of int
+        Image down-scaling factors, coarse to fine.
+    anchor_weight : float
+        Weight of each anchor's squared pixel error against the mean-normalised line terms.
+    ink_weight : float
+        Weight of the ink → line term against the line → ink term.
+    robust_px : float
+        Cauchy scale at the finest level (pixels); level ``s`` uses ``s`` times it.
+    fail_px : float, optional
+        Largest residual (symmetric chamfer, px) a fit may leave and still count as converged; default
+        0.6 % of the image diagonal.
+    steps : int
+        LM steps per outer iteration (between line re-extractions).
+    outer : sequence of int, optional
+        Outer iterations per level (default 4 at the coarsest, 3 at the others).
+    prior_growth : float
+        The prior is ``prior_growth ** log2(s)`` times stronger at level ``s`` (a continuation: the coarse
+        levels move the big joints, the fine ones the rest).
+    min_explained : float
+        Least fraction of the ink's centre line within ``2 robust_px`` of the fitted lines.
+    start : mapping of joint name to rotation vector, optional
+        Starting offsets (default none).
+    check_mirror : bool
+        Also fit the drawing mirrored left to right (a second fit); when that fits clearly better
+        (residual below ``mirror_ratio`` times the fit's), the drawing is taken for a mirrored one and refused.
+    mirror_ratio : float
+
+    Returns
+    -------
+    PoseFit
+    """
+    from scipy.spatial import cKDTree
+
+    t_start = time.perf_counter()
+    sk, mesh = character.skeleton, character.mesh
+    if joints is None:
+        js = sk.joint_indices
+    else:
+        js = np.array([sk.index(n) for n in joints], dtype=np.int64)
+    model = PoseModel(character, clip, frame, camera, js, root=root)
+    n = model.n_params
+    x = np.zeros(n)
+    for name, rv in (start or {}).items():
+        i = int(np.flatnonzero(model.js == sk.index(name))[0])
+        x[3 * i : 3 * i + 3] = rv
+    H, W = camera.height, camera.width
+    diag = float(np.hypot(W, H))
+    fail = 0.006 * diag if fail_px is None else float(fail_px)
+    zero = PoseFit(PoseOffset.zeros(sk.n_nodes), {}, np.zeros(3), np.inf, np.inf, False, "", 0, 0.0)
+
+    def failed(msg: str, before: float = np.inf, after: float = np.inf) -> PoseFit:
+        return PoseFit(zero.offset, {}, np.zeros(3), before, after, False, msg, 0, time.perf_counter() - t_start)
+
+    mask = None if drawing is None else np.asarray(drawing.mask, bool)
+    if mask is None or not mask.any():
+        return failed("could not fit the pose: the drawing has no ink (residual inf px)")
+    if mask.shape != (H, W):
+        return failed(f"could not fit the pose: the drawing is {mask.shape[1]}x{mask.shape[0]}, the camera "
+                      f"{W}x{H}")  # fmt: skip
+    from scipy.ndimage import distance_transform_edt
+
+    skel = getattr(drawing, "skeleton", None)
+    centre = np.asarray(skel, bool) if skel is not None and np.any(skel) else mask
+    edt = distance_transform_edt(~centre)  # distance to the ink's centre line
+    weld = weld_by_position(mesh.positions)
+    topo = line_topology(mesh.positions, mesh.faces, weld)
+    faces = mesh.faces
+
+    # anchors as mesh points
+    if anchors:
+        from drawover.stylize.correspond import anchor_mesh_points
+
+        av, ab = anchor_mesh_points(list(anchors))
+        axy = np.array([a.xy for a in anchors], dtype=np.float64).reshape(-1, 2)
+    else:
+        av, ab, axy = np.zeros((0, 3), np.int64), np.zeros((0, 3)), np.zeros((0, 2))
+    n_anchor = len(axy)
+
+    # prior: rotations in px² per rad²; the root offset in pixels at the character's depth (10 px costs 1 px²)
+    depth0 = float(np.median(camera.project(model.vertices(model.G0)[:: max(1, mesh.n_vertices // 500)])[1]))
+    px_per_unit = camera.fx / max(depth0, 1e-9) if not camera.orthographic else camera.fx
+    lam0 = np.full(n, float(prior))
+    if root:
+        lam0[3 * model.K :] = (0.1 * px_per_unit) ** 2
+    lam = lam0
+
+    def lines_at(xv: np.ndarray, s: int) -> _Lines:
+        G = model.pose(xv)
+        V = model.vertices(G)
+        cam_s = camera if s == 1 else camera.with_size(max(1, -(-W // s)), max(1, -(-H // s)))
+        buf = rasterize(cam_s, V, faces)
+        ch = extract_chains(cam_s, V, faces, buf, topology=topo, spacing_px=1.0, refine=None if s == 1 else 1)
+        return _Lines(ch.vertex, ch.bary)
+
+    def measure(xv: np.ndarray, tree_ink) -> tuple[float, float]:
+        """Mean distance of the visible lines to the ink's centre line, and the fraction of ink they explain."""
+        ln = lines_at(xv, 1)
+        if len(ln.vertex) < _MIN_LINE_POINTS:
+            return np.inf, 0.0
+        p = model.points(model.pose(xv), ln.vertex, ln.bary, need_jac=False)
+        xy, z = camera.project(p)
+        xy = xy[z > 0]
+        if len(xy) == 0:
+            return np.inf, 0.0
+        d_f, _ = tree_ink.query(xy)
+        d_b, _ = cKDTree(xy).query(ink_full)
+        return float(d_f.mean()), float(np.mean(d_b <= explain_px))
+
+    ink_full = _ink_points(drawing, 1)
+    tree_full = cKDTree(ink_full)
+    explain_px = 2.0 * robust_px
+    before, _ = measure(x, tree_full)
+    if not np.isfinite(before):
+        return failed("could not fit the pose: no visible lines of the character at this frame")
+
+    def evaluate(xv, ln: _Lines, dmap: _DistanceMap, ink_xy: np.ndarray, c: float, need_jac: bool):
+        """Robust cost, and with ``need_jac`` the normal equations (H, g)."""
+        G = model.pose(xv)
+        allv = np.concatenate([ln.vertex, av]) if n_anchor else ln.vertex
+        allb = np.concatenate([ln.bary, ab]) if n_anchor else ln.bary
+        if need_jac:
+            p, Q, A, wr = model.points(G, allv, allb)
+        else:
+            p = model.points(G, allv, allb, need_jac=False)
+        xy, z, Dp = model.project_jacobian(p)
+        nl = len(ln.vertex)
+        ok = z[:nl] > 0
+        li = np.flatnonzero(ok)
+        if len(li) < _MIN_LINE_POINTS:
+            return np.inf, None, None
+        d, gd = dmap.sample(xy[li])
+        rho_f, w_f = _cauchy(d, c)
+        cost = rho_f.mean()
+        # ink -> nearest line point
+        tree = cKDTree(xy[li])
+        dist_b, nb = tree.query(ink_xy)
+        rho_b, w_b = _cauchy(dist_b, c)
+        cost += ink_weight * rho_b.mean()
+        a_res = xy[nl:] - axy if n_anchor else np.zeros((0, 2))
+        cost += anchor_weight * float(np.sum(a_res**2))
+        cost += 0.5 * float(np.sum(lam * xv * xv))
+        if not need_jac:
+            return cost, None, None
+        # line -> ink rows: r = d, grad wrt pixel = gd
+        g_f = np.einsum("na,nab->nb", gd, Dp[li])
+        J_f = model.row_jacobian(xv, g_f, Q[li], A, wr[li])
+        Hm = _gram(J_f, w_f / len(li))
+        gv = np.einsum("na,n->a", J_f, w_f * d / len(li))
+        # ink -> line rows: r = |x_m - ink|, grad = unit vector
+        m = li[nb]
+        u = xy[m] - ink_xy
+        u /= np.maximum(dist_b, 1e-9)[:, None]
+        g_b = np.einsum("na,nab->nb", u, Dp[m])
+        J_b = model.row_jacobian(xv, g_b, Q[m], A, wr[m])
+        wb = ink_weight * w_b / len(ink_xy)
+        Hm += _gram(J_b, wb)
+        gv += np.einsum("na,n->a", J_b, wb * dist_b)
+        if n_anchor:
+            ia = np.arange(nl, nl + n_anchor)
+            Ja = model.row_jacobian(xv, Dp[ia].reshape(-1, 3), np.repeat(Q[ia], 2, axis=0), A, np.repeat(wr[ia], 2))
+            Hm += _gram(Ja, np.full(len(Ja), 2.0 * anchor_weight))
+            gv += 2.0 * anchor_weight * np.einsum("na,n->a", Ja, a_res.reshape(-1))
+        Hm += np.diag(lam)
+        gv += lam * xv
+        return cost, Hm, gv
+
+    def clamp(xv: np.ndarray) -> np.ndarray:
+        if model.K == 0:
+            return xv
+        v = xv[: 3 * model.K].reshape(-1, 3)
+        ang = np.linalg.norm(v, axis=1)
+        scale = np.where(ang > max_angle, max_angle / np.maximum(ang, 1e-12), 1.0)
+        out = xv.copy()
+        out[: 3 * model.K] = (v * scale[:, None]).reshape(-1)
+        return out
+
+    levels = [int(s) for s in levels]
+    if outer is None:
+        outer = [4] + [3] * (len(levels) - 1)
+    n_steps = 0
+    history = []
+    mu = 1e-2
+    for s, n_outer in zip(levels, outer, strict=False):
+        lam = lam0 * (prior_growth ** np.log2(s))
+        dmap = _DistanceMap(edt, s)
+        ink_xy = _ink_points(drawing, s)
+        c = robust_px * s
+        for _ in range(int(n_outer)):
+            ln = lines_at(x, s)
+            if len(ln.vertex) < _MIN_LINE_POINTS:
+                break
+            cost, Hm, gv = evaluate(x, ln, dmap, ink_xy, c, True)
+            if Hm is None:
+                break
+            start_cost = cost
+            for _ in range(int(steps)):
+                D = np.diag(Hm).copy()
+                accepted = False
+                for _ in range(6):
+                    try:
+                        delta = np.linalg.solve(Hm + mu * np.diag(np.maximum(D, 1e-9)), -gv)
+                    except np.linalg.LinAlgError:
+                        mu *= 10.0
+                        continue
+                    x_new = clamp(x + delta)
+                    c_new, _, _ = evaluate(x_new, ln, dmap, ink_xy, c, False)
+                    n_steps += 1
+                    if c_new < cost:
+                        x = x_new
+                        mu = max(mu / 3.0, 1e-7)
+                        accepted = True
+                        break
+                    mu *= 4.0
+                if not accepted:
+                    break
+                cost, Hm, gv = evaluate(x, ln, dmap, ink_xy, c, True)
+                if Hm is None:
+                    break
+            history.append((s, start_cost, cost))
+            if start_cost - cost < 1e-4 * max(start_cost, 1e-9):
+                break
+
+    after, explained = measure(x, tree_full)
+    v, r = model.split(x)
+    names = sk.names
+    fitted = {names[j]: v[i].copy() for i, j in enumerate(model.js) if np.any(np.abs(v[i]) > 1e-9)}
+    seconds = time.perf_counter() - t_start
+    big = [f"{names[j]} {np.degrees(np.linalg.norm(v[i])):.0f}°" for i, j in enumerate(model.js)
+           if np.linalg.norm(v[i]) > np.radians(5)]  # fmt: skip
+    if not (after <= fail and explained >= min_explained):
+        why = (f"the residual is {after:.2f} px after the fit ({before:.2f} px before; at most {fail:.2f} px counts "
+               "as a fit)" if not after <= fail else
+               f"the residual is {after:.2f} px but the lines explain only {100 * explained:.0f} % of the ink "
+               f"(at least {100 * min_explained:.0f} % needed)")  # fmt: skip
+        msg = (f"could not fit the pose to the drawing: {why}; check that the drawing shows this character at "
+               "this frame from the shot's camera, or place anchors")  # fmt: skip
+        return PoseFit(
+            zero.offset,
+            {},
+            np.zeros(3),
+            before,
+            after,
+            False,
+            msg,
+            n_steps,
+            seconds,
+            tuple(history),
+            attempted=model.offset(x),
+        )
+    if check_mirror:
+        flipped = _Ink(mask[:, ::-1].copy(), np.asarray(getattr(drawing, "skeleton", mask), bool)[:, ::-1].copy())
+        kw = dict(joints=[names[j] for j in model.js], root=root, max_angle=max_angle, prior=prior, levels=levels,
+                  ink_weight=ink_weight, robust_px=robust_px, fail_px=np.inf, steps=steps, prior_growth=prior_growth,
+                  outer=outer, min_explained=0.0, check_mirror=False)  # fmt: skip
+        alt = fit_pose(character, clip, frame, camera, flipped, **kw)
+        alt_after = alt.residual_px_after if alt.converged else np.inf
+        if alt_after < mirror_ratio * after:
+            msg = (f"could not fit the pose to the drawing: it matches the character better mirrored left to right "
+                   f"(residual {alt_after:.2f} px mirrored, {after:.2f} px as drawn); check that the drawing is "
+                   "not flipped")  # fmt: skip
+            return PoseFit(zero.offset, {}, np.zeros(3), before, after, False, msg, n_steps,
+                           time.perf_counter() - t_start, tuple(history), attempted=model.offset(x))  # fmt: skip
+        seconds = time.perf_counter() - t_start
+    msg = (f"fitted {len(fitted)} joint(s) in {n_steps} steps: residual {before:.2f} px -> {after:.2f} px, "
+           f"{100 * explained:.0f} % of the ink explained"
+           + (f" ({', '.join(big)})" if big else ""))  # fmt: skip
+    return PoseFit(model.offset(x), fitted, r.copy(), before, after, True, msg, n_steps, seconds, tuple(history))

@@ -1,0 +1,432 @@
+"""The editor's HTTP API, endpoint by endpoint, with the bad requests it must refuse (FastAPI TestClient)."""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import warnings
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from drawover.editor.server import create_app
+from drawover.editor.session import Session
+from drawover.io.gltf_read import load_gltf
+from drawover.io.shot import load_shot, open_shot
+
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")  # starlette's note about httpx2
+    from fastapi.testclient import TestClient
+
+W, H = 320, 240
+
+
+@pytest.fixture
+def session(fixed_camera_shot):
+    s = Session(fixed_camera_shot)
+    yield s
+    s.close()
+
+
+@pytest.fixture
+def client(session):
+    with TestClient(create_app(session)) as c:
+        yield c
+
+
+def disk(folder) -> dict[str, str]:
+    """Every file under ``folder`` and a hash of its bytes."""
+    return {str(p.relative_to(folder)): hashlib.sha1(p.read_bytes()).hexdigest() for p in sorted(folder.rglob("*"))
+            if p.is_file()}  # fmt: skip
+
+
+def png_bytes(size=(W, H), ink=True) -> bytes:
+    img = np.full((size[1], size[0], 3), 255, np.uint8)
+    if ink:
+        img[100:104, 40:280] = 20  # a horizontal stroke
+        img[40:200, 158:162] = 20  # a vertical stroke
+    buf = io.BytesIO()
+    Image.fromarray(img).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def decode(png: bytes) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(png)))
+
+
+def refused(r, status: int, words: str) -> None:
+    assert r.status_code == status, r.text
+    body = r.json()
+    assert words.lower() in body["error"].lower(), body
+
+
+# ----------------------------------------------------------------------------------------------- state, frames
+
+
+def test_index_static_and_state(client):
+    r = client.get("/")
+    assert r.status_code == 200 and "drawover" in r.text and "/static/app.js" in r.text
+    for name in ("app.js", "api.js", "timeline.js", "style.css"):
+        assert client.get(f"/static/{name}").status_code == 200, name
+    s = client.get("/api/state").json()
+    assert s["name"] == "shot.json" and s["image"] == {"width": W, "height": H}
+    assert [e["frame"] for e in s["shot"]["examples"]] == [30, 70]
+    assert s["shot"]["examples"][0]["pairs_count"] > 100 and "pairs" not in s["shot"]["examples"][0]
+    assert s["dirty"] is False and s["can_undo"] is False and s["clip"]["n_frames"] == 97
+    assert any(j["name"] == "thigh_L" and j["parent"] == "hips" for j in s["joints"])
+
+
+def test_frames_in_every_mode_and_bad_requests(client):
+    imgs = {}
+    for mode in ("original", "edited", "stylized"):
+        r = client.get(f"/api/frame.png?frame=30&mode={mode}")
+        assert r.status_code == 200 and r.headers["content-type"] == "image/png"
+        imgs[mode] = decode(r.content)
+        assert imgs[mode].shape == (H, W, 4)
+    # the pose edit at frame 30 changes the picture, and stylizing changes it again
+    assert np.abs(imgs["original"].astype(int) - imgs["edited"]).max() > 100
+    assert np.abs(imgs["edited"].astype(int) - imgs["stylized"]).max() > 100
+    lines = decode(client.get("/api/frame.png?frame=30&style=lines").content)
+    assert lines[..., 3].min() == 255 and (lines[..., :3] < 80).any()  # black on opaque white
+    half = decode(client.get("/api/frame.png?frame=30&scale=0.5").content)
+    assert half.shape == (H // 2, W // 2, 4)
+    r = client.get("/api/frame.png?frame=30&download=1")
+    assert (
+        "attachment" in r.headers["content-disposition"] and "shot_frame_0030.png" in r.headers["content-disposition"]
+    )
+    assert decode(r.content)[..., 3].min() == 255  # for drawing over: opaque
+    refused(client.get("/api/frame.png?frame=300"), 422, "outside the clip")
+    refused(client.get("/api/frame.png?frame=3&mode=wrong"), 400, "mode")
+    refused(client.get("/api/frame.png?frame=3&style=oil"), 400, "style")
+    refused(client.get("/api/frame.png?frame=3&scale=5"), 400, "scale")
+    refused(client.get("/api/frame.png?frame=x"), 400, "frame")
+
+
+def test_skeleton(client):
+    sk = client.get("/api/skeleton?frame=30").json()
+    names = {j["name"]: j for j in sk["joints"]}
+    assert sk["root"] == "root" and names["thigh_L"]["posed"] and not names["thigh_R"]["posed"]
+    assert all(0 <= j["xy"][0] <= W and 0 <= j["xy"][1] <= H for j in sk["joints"])
+    refused(client.get("/api/skeleton?frame=-1"), 422, "outside")
+
+
+# ----------------------------------------------------------------------------------------------- examples
+
+
+def test_add_change_remove_example_and_refusals(client, fixed_camera_shot):
+    before = disk(fixed_camera_shot.parent)
+    s = client.post("/api/examples", json={"frame": 50}).json()
+    ex = next(e for e in s["shot"]["examples"] if e["frame"] == 50)
+    assert (ex["before"], ex["after"], ex["has_drawing"]) == (6, 6, False) and s["dirty"]
+    refused(client.post("/api/examples", json={"frame": 50}), 409, "already has a drawing")
+    refused(client.post("/api/examples", json={"frame": 500}), 422, "outside the shot")
+    refused(client.post("/api/examples", content=b"{nope"), 400, "not valid json")
+    s = client.patch("/api/examples/50", json={"before": 3, "after": 9}).json()
+    ex = next(e for e in s["shot"]["examples"] if e["frame"] == 50)
+    assert (ex["before"], ex["after"]) == (3, 9)
+    refused(client.patch("/api/examples/50", json={"before": -2}), 422, "whole number")
+    refused(client.patch("/api/examples/51", json={"before": 2}), 404, "no drawing at frame 51")
+    s = client.delete("/api/examples/50").json()
+    assert [e["frame"] for e in s["shot"]["examples"]] == [30, 70]
+    refused(client.delete("/api/examples/50"), 404, "no drawing at frame 50")
+    assert disk(fixed_camera_shot.parent) == before  # nothing is written before Save
+
+
+def test_drawing_upload_and_every_bad_upload(client, fixed_camera_shot):
+    folder = fixed_camera_shot.parent
+    client.post("/api/examples", json={"frame": 50})
+    before = disk(folder)
+    refused(client.get("/api/examples/50/drawing"), 404, "no drawing yet")
+    refused(client.post("/api/examples/50/drawing", files={"file": ("notes.txt", b"hello, not a picture")}), 415,
+            "not a png")  # fmt: skip
+    refused(client.post("/api/examples/50/drawing", files={"file": ("d.png", png_bytes((200, 100)))}), 422,
+            "200x100")  # fmt: skip
+    gif = io.BytesIO()
+    Image.new("RGB", (W, H), "white").save(gif, format="GIF")
+    refused(client.post("/api/examples/50/drawing", files={"file": ("d.gif", gif.getvalue())}), 415, "GIF")
+    big = png_bytes() + b"\0" * (50 * 1024 * 1024)
+    refused(client.post("/api/examples/50/drawing", files={"file": ("big.png", big)}), 413, "50 MB")
+    for name in ("../../evil.png", "..", "sub/dir.png", "/etc/passwd.png", ".hidden.png"):
+        refused(client.post("/api/examples/50/drawing", files={"file": ("d.png", png_bytes())}, data={"name": name}),
+                400, "shot folder" if name != "/etc/passwd.png" else "")  # fmt: skip
+    refused(client.post("/api/examples/51/drawing", files={"file": ("d.png", png_bytes())}), 404, "frame 51")
+    refused(client.post("/api/examples/50/drawing", content=b"garbage", headers={"content-type": "text/plain"}), 400,
+            "multipart")  # fmt: skip
+    assert disk(folder) == before
+    s = client.post("/api/examples/50/drawing", files={"file": ("mine.png", png_bytes())}).json()
+    assert s["drawing"] == "drawings/f0050.png"
+    ex = next(e for e in s["shot"]["examples"] if e["frame"] == 50)
+    assert ex["has_drawing"] and ex["pending_drawing"]
+    assert client.get("/api/examples/50/drawing").content == png_bytes()
+    assert disk(folder) == before  # uploads wait for Save
+    # an existing drawing is never overwritten: a second upload for frame 30 gets a new name
+    s = client.post("/api/examples/30/drawing", files={"file": ("x.png", png_bytes())}).json()
+    assert s["drawing"] == "drawings/f0030-2.png"
+
+
+# ----------------------------------------------------------------------------------------------- pose
+
+
+def test_pose_operations_change_the_frame(client, session):
+    sk0 = {j["name"]: j["xy"] for j in client.get("/api/skeleton?frame=30").json()["joints"]}
+    img0 = client.get("/api/frame.png?frame=30").content
+    r = client.post("/api/examples/30/pose", json={"op": "rotate", "joint": "shoulder_L", "angles": {"view": 0.5}})
+    assert r.status_code == 200, r.text
+    assert "shoulder_L" in r.json()["pose"]["joints"]
+    sk1 = {j["name"]: j["xy"] for j in client.get("/api/skeleton?frame=30").json()["joints"]}
+    assert np.linalg.norm(np.subtract(sk1["hand_L"], sk0["hand_L"])) > 5
+    assert np.allclose(sk1["shoulder_L"], sk0["shoulder_L"], atol=1e-6)  # turned about its own origin
+    # the hand swings about the shoulder by the angle asked for, seen in the picture (about the view axis)
+    a0 = np.subtract(sk0["hand_L"], sk0["shoulder_L"])
+    a1 = np.subtract(sk1["hand_L"], sk1["shoulder_L"])
+    turn = np.arctan2(a1[1], a1[0]) - np.arctan2(a0[1], a0[0])
+    assert abs((turn + np.pi) % (2 * np.pi) - np.pi - 0.5) < 0.1
+    assert client.get("/api/frame.png?frame=30").content != img0
+    # IK: drag the foot 15 px to the right; the foot follows, the hips stay
+    target = [sk1["foot_L"][0] + 15, sk1["foot_L"][1]]
+    client.post("/api/examples/30/pose", json={"op": "ik", "joint": "foot_L", "target": target, "chain": 2})
+    sk2 = {j["name"]: j["xy"] for j in client.get("/api/skeleton?frame=30").json()["joints"]}
+    assert np.linalg.norm(np.subtract(sk2["foot_L"], target)) < 1.0
+    assert np.allclose(sk2["hips"], sk1["hips"], atol=1e-6)
+    # root: 10 px right in the picture
+    client.post("/api/examples/30/pose", json={"op": "root", "delta": [10, 0]})
+    sk3 = {j["name"]: j["xy"] for j in client.get("/api/skeleton?frame=30").json()["joints"]}
+    assert np.allclose(np.subtract(sk3["root"], sk2["root"]), [10, 0], atol=0.05)
+    # sliders: bone length and scale read back as set
+    client.post("/api/examples/30/pose", json={"op": "length", "joint": "shin_L", "value": 1.5})
+    client.post("/api/examples/30/pose", json={"op": "scale", "joint": "head", "value": 1.25})
+    sk4 = {j["name"]: j for j in client.get("/api/skeleton?frame=30").json()["joints"]}
+    assert sk4["shin_L"]["length"] == pytest.approx(1.5) and sk4["head"]["scale"] == pytest.approx(1.25)
+    # reset one joint, then the whole pose
+    client.post("/api/examples/30/pose", json={"op": "reset", "joint": "head"})
+    assert "head" not in session.doc["examples"][0]["pose"]["joints"]
+    client.post("/api/examples/30/pose", json={"op": "reset"})
+    assert session.doc["examples"][0]["pose"] == {"joints": {}, "root_offset": [0, 0, 0]}
+    # the result stays a valid shot
+    session.save()
+    open_shot(session.path)
+
+
+def test_pose_gesture_is_one_undo_step_and_applies_totals(client, session):
+    for k in range(1, 6):
+        body = {"op": "rotate", "joint": "neck", "angles": {"view": 0.1 * k}, "gesture": "drag1"}
+        client.post("/api/examples/30/pose", json=body)
+    one = json.loads(json.dumps(session.doc["examples"][0]["pose"]["joints"]["neck"]))
+    client.post("/api/undo")
+    assert "neck" not in session.doc["examples"][0]["pose"]["joints"]
+    client.post("/api/redo")
+    assert session.doc["examples"][0]["pose"]["joints"]["neck"] == one
+    client.post("/api/examples/30/pose", json={"op": "rotate", "joint": "neck", "angles": {"view": 0.5}})
+    assert np.allclose(session.doc["examples"][0]["pose"]["joints"]["neck"]["rotvec"],
+                       2 * np.asarray(one["rotvec"]), atol=1e-4)  # fmt: skip
+
+
+def test_pose_refusals(client, fixed_camera_shot):
+    before = disk(fixed_camera_shot.parent)
+    v = client.get("/api/state").json()["version"]
+    refused(client.post("/api/examples/30/pose", json={"op": "dance"}), 400, "unknown pose operation")
+    refused(client.post("/api/examples/30/pose", json={"op": "rotate", "joint": "tail"}), 422, "joint 'tail'")
+    refused(client.post("/api/examples/31/pose", json={"op": "reset"}), 404, "no drawing at frame 31")
+    refused(client.post("/api/examples/30/pose", json={"op": "length", "joint": "shin_L", "value": 0}), 422, "factor")
+    refused(client.post("/api/examples/30/pose", json={"op": "ik", "joint": "foot_L", "target": [1]}), 422, "target")
+    refused(client.post("/api/examples/30/pose", json={"op": "ik", "joint": "foot_L", "target": [1, 2], "chain": 99}),
+            422, "chain")  # fmt: skip
+    refused(client.post("/api/examples/30/pose", json=[1, 2]), 400, "json object")
+    assert client.get("/api/state").json()["version"] == v and disk(fixed_camera_shot.parent) == before
+
+
+# ----------------------------------------------------------------------------------------------- anchors
+
+
+def _line_points(session, frame):
+    """The visible line points anchors snap to (the chains the correspondence stage uses)."""
+    return np.asarray(session._example_frame(frame).chains.xy)
+
+
+def test_snap_both_sides(client, session):
+    pts = _line_points(session, 30)
+    p = pts[len(pts) // 2]
+    r = client.post("/api/examples/30/snap", json={"xy": [p[0] + 3, p[1] + 2], "side": "mesh"}).json()
+    assert r["distance"] <= np.hypot(3, 2) + 1e-6
+    assert np.min(np.linalg.norm(pts - r["at"], axis=1)) < 0.5  # lands on a visible line point
+    ink = session._ink(30)
+    rows, cols = np.nonzero(ink.ink)
+    q = np.array([cols[0] + 0.5 + 4, rows[0] + 0.5])
+    s = client.post("/api/examples/30/snap", json={"xy": q.tolist(), "side": "ink"}).json()
+    assert s["on_ink"] and ink.on_ink(s["xy"])
+    refused(client.post("/api/examples/30/snap", json={"xy": [W + 5, 10], "side": "mesh"}), 422, "outside")
+    refused(client.post("/api/examples/30/snap", json={"xy": [5, 10], "side": "moon"}), 400, "side")
+    refused(client.post("/api/examples/30/snap", json={"xy": [1, 1], "side": "mesh"}), 422, "no visible line")
+
+
+def test_anchor_add_move_delete_and_refusals(client, session, fixed_camera_shot):
+    folder = fixed_camera_shot.parent
+    pts = _line_points(session, 30)
+    n0 = len(session.doc["examples"][0]["anchors"])
+    before_disk = disk(folder)
+    p = pts[len(pts) // 3]
+    r = client.post("/api/examples/30/anchors", json={"mesh_xy": p.tolist(), "xy": [p[0] + 6, p[1]]})
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert body["index"] == n0 and len(body["anchors"]) == n0 + 1
+    a = body["anchors"][-1]
+    assert np.min(np.linalg.norm(pts - a["mesh_at"], axis=1)) < 0.5
+    assert session._ink(30).on_ink(a["xy"])
+    refused(client.post("/api/examples/30/anchors", json={"mesh_xy": p.tolist(), "xy": [p[0] + 6, p[1]]}), 409,
+            "already has an anchor")  # fmt: skip
+    v = session.version
+    refused(client.post("/api/examples/30/anchors", json={"mesh_xy": p.tolist(), "xy": [W + 1, 5]}), 422,
+            "outside the 320x240 image")  # fmt: skip
+    refused(client.post("/api/examples/30/anchors", json={"mesh_xy": [-3, 5], "xy": [5, 5]}), 422, "outside")
+    refused(client.post("/api/examples/30/anchors", json={"mesh_xy": [3, 5]}), 422, "drawing must be")
+    refused(client.post("/api/examples/31/anchors", json={"mesh_xy": [3, 5], "xy": [5, 5]}), 404, "frame 31")
+    refused(client.patch(f"/api/examples/30/anchors/{n0 + 5}", json={"xy": [5, 5]}), 404, "no anchor")
+    refused(client.patch(f"/api/examples/30/anchors/{n0}", json={"xy": [5, H + 9]}), 422, "outside")
+    refused(client.patch(f"/api/examples/30/anchors/{n0}", json={}), 400, "mesh_xy")
+    assert session.version == v
+    # drag the drawing end, in a gesture
+    for k in range(3):
+        r = client.patch(f"/api/examples/30/anchors/{n0}", json={"xy": [p[0] + 6 + k, p[1] + 1], "gesture": "a"})
+        assert r.status_code == 200, r.text
+    assert session._ink(30).on_ink(r.json()["anchors"][n0]["xy"])
+    q = pts[2 * len(pts) // 3]
+    r = client.patch(f"/api/examples/30/anchors/{n0}", json={"mesh_xy": q.tolist()})
+    assert np.linalg.norm(np.subtract(r.json()["anchors"][n0]["mesh_at"], q)) < 1.0
+    r = client.delete(f"/api/examples/30/anchors/{n0}")
+    assert len(r.json()["anchors"]) == n0
+    refused(client.delete(f"/api/examples/30/anchors/{n0}"), 404, "no anchor")
+    assert disk(folder) == before_disk
+
+
+def test_preview_follows_the_anchors(client, session):
+    img = decode(client.get("/api/examples/30/preview.png").content)
+    edited = decode(client.get("/api/frame.png?frame=30").content)
+    assert img.shape == (H, W, 4) and np.abs(img.astype(int) - edited).max() > 100  # the drawing bends it
+    # move one anchor's drawing end: the preview changes
+    a = session.doc["examples"][0]["anchors"][0]
+    client.patch("/api/examples/30/anchors/0", json={"xy": [a["xy"][0] - 25, a["xy"][1] + 20]})
+    img2 = decode(client.get("/api/examples/30/preview.png").content)
+    assert np.abs(img2.astype(int) - img).max() > 100
+    # quick: right after a change, the curves that did not change are kept and the rest retraced later
+    a1 = session.doc["examples"][0]["anchors"][1]
+    client.patch("/api/examples/30/anchors/1", json={"xy": [a1["xy"][0] + 15, a1["xy"][1]]})
+    quick = decode(client.get("/api/examples/30/preview.png?quick=1").content)
+    full = decode(client.get("/api/examples/30/preview.png").content)
+    assert quick.shape == full.shape == (H, W, 4)
+    assert np.abs(quick.astype(int) - img2).max() > 50  # it already shows the move
+    again = decode(client.get("/api/examples/30/preview.png?quick=1").content)
+    assert np.array_equal(again, full)  # once the full result exists, quick gives it
+    refused(client.get("/api/examples/31/preview.png"), 404, "frame 31")
+    refused(client.get("/api/examples/30/preview.png?scale=3"), 400, "scale")
+
+
+# ----------------------------------------------------------------------------------------------- history, save, export
+
+
+def test_undo_redo_every_kind_of_edit(client, session):
+    refused(client.post("/api/redo"), 409, "nothing to redo")
+    refused(client.post("/api/undo"), 409, "nothing to undo")
+    start = json.dumps(session.doc, sort_keys=True)
+    client.post("/api/examples", json={"frame": 50})
+    client.patch("/api/examples/50", json={"after": 2})
+    client.post("/api/examples/50/drawing", files={"file": ("d.png", png_bytes())})
+    client.post("/api/examples/30/pose", json={"op": "root", "delta": [3, 0]})
+    client.delete("/api/examples/30/anchors/0")
+    states = []
+    while client.get("/api/state").json()["can_undo"]:
+        states.append(json.dumps(session.doc, sort_keys=True))
+        assert client.post("/api/undo").status_code == 200
+    assert len(states) == 5 and json.dumps(session.doc, sort_keys=True) == start
+    assert client.get("/api/state").json()["dirty"] is False
+    for s in reversed(states):
+        assert client.post("/api/redo").json()["can_undo"]
+        assert json.dumps(session.doc, sort_keys=True) == s
+
+
+def test_save_writes_drawings_and_the_shot_and_reopens(client, session, fixed_camera_shot):
+    folder = fixed_camera_shot.parent
+    client.post("/api/examples", json={"frame": 50})
+    client.post("/api/examples/50/drawing", files={"file": ("d.png", png_bytes())})
+    r = client.post("/api/save").json()
+    assert r["dirty"] is False and r["missing_drawings"] == []
+    assert (folder / "drawings" / "f0050.png").read_bytes() == png_bytes()
+    assert not list(folder.glob(".*.part"))
+    shot, _, _ = open_shot(fixed_camera_shot)  # drawings and all
+    assert [e.frame for e in shot.examples] == [30, 70, 50] or [e.frame for e in shot.examples] == [30, 50, 70]
+    assert len(shot.examples[0].pairs) > 100  # pairs made by another program are kept
+    again = Session(fixed_camera_shot)
+    assert again.doc == session.doc and not again.dirty
+    again.close()
+    # saving a shot with a frame that still lacks its drawing works, and says so
+    client.post("/api/examples", json={"frame": 10})
+    assert client.post("/api/save").json()["missing_drawings"] == [10]
+    assert load_shot(fixed_camera_shot).examples[0].frame == 10
+
+
+def test_export_runs_in_the_background_and_offers_downloads(client, session, fixed_camera_shot, tmp_path):
+    refused(client.get("/api/export/files/stylized.glb"), 404, "not been exported")
+    client.post("/api/examples", json={"frame": 50})
+    refused(client.post("/api/export"), 409, "no drawing yet")
+    client.delete("/api/examples/50")
+    r = client.post("/api/export")
+    assert r.status_code == 200 and r.json()["state"] == "running"
+    refused(client.post("/api/export"), 409, "already running")
+    session.export.wait(300)
+    st = client.get("/api/export").json()
+    assert st["state"] == "done", st
+    assert st["progress"] == 1.0 and set(st["files"]) == {"stylized.glb", "preview.mp4", "report.json"}
+    glb = client.get("/api/export/files/stylized.glb")
+    assert glb.status_code == 200 and glb.content[:4] == b"glTF"
+    (tmp_path / "dl.glb").write_bytes(glb.content)
+    c = load_gltf(tmp_path / "dl.glb")
+    assert c.mesh.n_morph == 2 and "stylized" in c.clip_names
+    assert client.get("/api/export/files/preview.mp4").content[4:8] == b"ftyp"
+    for bad in ("../shot.json", "..%2Fshot.json", "frames/0000.png", "/etc/passwd"):
+        r = client.get(f"/api/export/files/{bad}")
+        assert r.status_code in (400, 404) and "error" in r.json(), bad
+
+
+def test_new_shot_from_a_character(demo_source, tmp_path):
+    import shutil
+
+    glb = tmp_path / "creature.glb"
+    shutil.copy(demo_source / "creature.glb", glb)
+    s = Session(tmp_path / "creature_shot.json", character_path=glb)
+    assert s.is_new and s.dirty and s.doc["examples"] == [] and s.doc["character"]["path"] == "creature.glb"
+    with TestClient(create_app(s)) as c:
+        assert c.get("/api/frame.png?frame=0").status_code == 200
+        c.post("/api/examples", json={"frame": 12})
+        c.post("/api/save")
+    assert load_shot(tmp_path / "creature_shot.json").examples[0].frame == 12
+    s.close()
+
+
+def test_a_pose_left_to_automatic_fitting_still_shows(fixed_camera_shot):
+    data = json.loads(fixed_camera_shot.read_text())
+    data["examples"][0]["pose"] = "auto"
+    fixed_camera_shot.write_text(json.dumps(data))
+    s = Session(fixed_camera_shot)
+    with TestClient(create_app(s)) as c:
+        assert c.get("/api/frame.png?frame=30").status_code == 200
+        assert c.get("/api/skeleton?frame=30").status_code == 200
+        refused(c.post("/api/examples/30/pose", json={"op": "root", "delta": [1, 0]}), 409, "'auto'")
+        assert c.post("/api/examples/30/pose", json={"op": "reset"}).status_code == 200
+        assert s.doc["examples"][0]["pose"] == {"joints": {}, "root_offset": [0, 0, 0]}
+    s.close()
+
+
+def test_opening_a_bad_shot_says_what_is_wrong(fixed_camera_shot, tmp_path, capsys):
+    from drawover.cli import main
+    from drawover.errors import BadShotError
+
+    data = json.loads(fixed_camera_shot.read_text())
+    data["character"]["path"] = "missing.glb"
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(data))
+    with pytest.raises(BadShotError, match="character.path"):
+        Session(bad)
+    assert main(["edit", str(bad), "--port", "0"]) == 2
+    assert "character.path" in capsys.readouterr().err
+    assert main(["edit", str(tmp_path / "nothing.json"), "--port", "0"]) == 2
