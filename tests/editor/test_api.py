@@ -237,6 +237,117 @@ def test_pose_refusals(client, fixed_camera_shot):
     assert client.get("/api/state").json()["version"] == v and disk(fixed_camera_shot.parent) == before
 
 
+# ----------------------------------------------------------------------------------------------- pose fit
+
+
+@pytest.fixture
+def unposed_shot(fixed_camera_shot):
+    """The demo shot cut to its first example (frame 30): the demo's own drawing, pose reset, no anchors/pairs."""
+    data = json.loads(fixed_camera_shot.read_text())
+    e = data["examples"][0]
+    e["pose"] = {"joints": {}, "root_offset": [0, 0, 0]}
+    e["anchors"] = []
+    e.pop("pairs", None)
+    data["examples"] = [e]
+    fixed_camera_shot.write_text(json.dumps(data))
+    return fixed_camera_shot
+
+
+def _chamfer(session, frame):
+    """Symmetric mean distance (px) between the visible lines at ``frame`` and the drawing's ink centre line."""
+    from scipy.spatial import cKDTree
+
+    from drawover.io.drawing import load_drawing
+
+    lines = _line_points(session, frame)
+    d = load_drawing(session.drawing_file(frame), (W, H))
+    rows, cols = np.nonzero(d.skeleton)
+    ink = np.stack([cols + 0.5, rows + 0.5], axis=1)
+    return 0.5 * (cKDTree(ink).query(lines)[0].mean() + cKDTree(lines).query(ink)[0].mean())
+
+
+def _joints_xy(c, frame=30):
+    return {j["name"]: np.array(j["xy"]) for j in c.get(f"/api/skeleton?frame={frame}").json()["joints"]}
+
+
+def test_fit_pose_to_the_drawing_is_one_undoable_edit(unposed_shot):
+    s = Session(unposed_shot)
+    with TestClient(create_app(s)) as c:
+        old_pose = json.loads(json.dumps(s.doc["examples"][0]["pose"]))
+        before = _chamfer(s, 30)
+        img0 = c.get("/api/frame.png?frame=30").content
+        r = c.post("/api/examples/30/pose", json={"op": "fit"})
+        assert r.status_code == 200, r.text
+        fit = r.json()["fit"]
+        assert fit["residual_px_after"] < 0.7 * fit["residual_px_before"], fit
+        assert "fitted" in fit["message"] and fit["joints"] >= 3
+        pose = s.doc["examples"][0]["pose"]
+        assert pose == r.json()["pose"] and "thigh_L" in pose["joints"]  # the leg the demo drawing lifts
+        after = _chamfer(s, 30)
+        assert after < 0.7 * before, (before, after)
+        assert c.get("/api/frame.png?frame=30").content != img0
+        st = c.get("/api/state").json()
+        assert st["dirty"] and st["can_undo"] and st["fit"] is None
+        # one undo step puts the old pose back, redo the fitted one
+        assert c.post("/api/undo").status_code == 200
+        assert s.doc["examples"][0]["pose"] == old_pose and not c.get("/api/state").json()["can_undo"]
+        assert _chamfer(s, 30) == pytest.approx(before)
+        c.post("/api/redo")
+        assert s.doc["examples"][0]["pose"] == pose
+        # the fitted pose is a valid shot
+        s.save()
+        shot, _, _ = open_shot(s.path)
+        assert "thigh_L" in shot.examples[0].pose.joints
+    s.close()
+
+
+def test_fit_pose_limited_to_a_chain_starts_from_the_present_pose(unposed_shot):
+    s = Session(unposed_shot)
+    with TestClient(create_app(s)) as c:
+        assert c.post("/api/examples/30/pose", json={"op": "fit"}).status_code == 200
+        fitted = json.loads(json.dumps(s.doc["examples"][0]["pose"]))
+        foot = np.array(_joints_xy(c)["foot_L"])
+        # knock the left leg out by hand, lengthen a bone of the other leg a little
+        c.post("/api/examples/30/pose", json={"op": "rotate", "joint": "thigh_L", "angles": {"view": -0.4}})
+        c.post("/api/examples/30/pose", json={"op": "length", "joint": "shin_R", "value": 1.02})
+        assert np.linalg.norm(_joints_xy(c)["foot_L"] - foot) > 8
+        hand = json.loads(json.dumps(s.doc["examples"][0]["pose"]))
+        r = c.post("/api/examples/30/pose", json={"op": "fit", "joint": "foot_L", "chain": 2})
+        assert r.status_code == 200, r.text
+        assert r.json()["fit"]["joints"] == 3
+        pose = s.doc["examples"][0]["pose"]
+        chain = {"foot_L", "shin_L", "thigh_L"}
+        for name, off in hand["joints"].items():  # every joint outside the chain is left as it was
+            if name not in chain:
+                assert pose["joints"][name] == off, name
+        assert pose["root_offset"] == fitted["root_offset"]  # no root move for a chain
+        assert np.linalg.norm(_joints_xy(c)["foot_L"] - foot) < 3  # the leg is back on the drawing
+        c.post("/api/undo")
+        assert s.doc["examples"][0]["pose"] == hand
+    s.close()
+
+
+def test_fit_pose_that_cannot_fit_changes_nothing(unposed_shot):
+    s = Session(unposed_shot)
+    with TestClient(create_app(s)) as c:
+        folder = unposed_shot.parent
+        refused(c.post("/api/examples/30/pose", json={"op": "fit", "joints": ["tail"]}), 422, "joint 'tail'")
+        refused(c.post("/api/examples/30/pose", json={"op": "fit", "joints": 3}), 422, "joints")
+        refused(c.post("/api/examples/30/pose", json={"op": "fit", "root": "yes"}), 422, "root")
+        refused(c.post("/api/examples/31/pose", json={"op": "fit"}), 404, "no drawing at frame 31")
+        c.post("/api/examples", json={"frame": 50})
+        refused(c.post("/api/examples/50/pose", json={"op": "fit"}), 409, "no drawing yet")
+        # a blank drawing: the fit's own "could not fit" message, and nothing changes
+        c.post("/api/examples/30/drawing", files={"file": ("blank.png", png_bytes(ink=False))})
+        before = disk(folder)
+        doc = json.dumps(s.doc, sort_keys=True)
+        v = s.version
+        refused(c.post("/api/examples/30/pose", json={"op": "fit"}), 422, "could not fit")
+        assert json.dumps(s.doc, sort_keys=True) == doc and s.version == v and disk(folder) == before
+        assert c.get("/api/state").json()["fit"] is None
+    s.close()
+
+
 # ----------------------------------------------------------------------------------------------- anchors
 
 

@@ -1,14 +1,18 @@
 """The whole draw-over job in a real headless Chromium, as an animator does it, with a screenshot of each step.
 
 Open the demo shot, add a drawing frame, load a drawing (file picker and drag-and-drop), pose a leg by
-dragging its foot, change the ease range on the timeline, place four anchors by clicking (they snap to the lines
-and to the ink), look at the preview, save, reload and find it all again, export and download the glb.
-Screenshots go to the test's ``out`` folder.
+dragging its foot, fit the pose to the drawing (and undo it), change the ease range on the timeline, place
+four anchors by clicking (they snap to the lines and to the ink), look at the preview, save, reload and find
+it all again, export and download the glb.
+Screenshots go to the test's ``out`` folder; with ``DRAWOVER_DOC_IMAGES=docs/images`` three of them are also
+written there, 1000 px wide, for the user guide (docs/editor.md).
 """
 
 from __future__ import annotations
 
 import base64
+import json
+import os
 import shutil
 import threading
 import time
@@ -179,6 +183,23 @@ def test_draw_over_workflow_in_chromium(server, out_dir, tmp_path):
         assert frame_png() != before_png
         snap("posed")
 
+        # 4b. fit the pose to the drawing (made before the drag): the shin goes back; Ctrl+Z takes the fit back
+        hand_pose = json.loads(json.dumps(ex["pose"]))
+        posed_png = frame_png()
+        page.click("#fit-pose")
+        status_has("Fitted the pose at frame 50", timeout=60_000)
+        ex = next(e for e in session.doc["examples"] if e["frame"] == F)
+        assert ex["pose"] != hand_pose and frame_png() != posed_png
+        sk3 = {j["name"]: j["xy"] for j in session.skeleton_view(F)["joints"]}
+        assert np.linalg.norm(np.subtract(sk3["foot_L"], sk["foot_L"])) < np.linalg.norm(
+            np.subtract(sk2["foot_L"], sk["foot_L"])
+        )  # the foot went back towards the drawing
+        snap("fitted")
+        page.keyboard.press("Control+z")
+        status_has("Undone.")
+        ex = next(e for e in session.doc["examples"] if e["frame"] == F)
+        assert ex["pose"] == hand_pose
+
         # 5. the timeline: drag the end of frame 50's range three frames later
         handle = page.locator("[data-testid='handle-50-after']").bounding_box()
         tl = page.locator("#timeline").bounding_box()
@@ -290,3 +311,25 @@ def test_draw_over_workflow_in_chromium(server, out_dir, tmp_path):
     print("screenshots:", *shots, sep="\n  ")
     assert all(p.stat().st_size > 10_000 for p in shots)
     shutil.copytree(out_dir, tmp_path / "screenshots", dirs_exist_ok=True)
+    if os.environ.get("DRAWOVER_DOC_IMAGES"):  # the user guide's pictures: docs/editor.md
+        _doc_images(shots, Path(os.environ["DRAWOVER_DOC_IMAGES"]))
+
+
+DOC_IMAGES = {"fitted": "editor-pose.png", "anchors": "editor-anchors.png", "preview": "editor-preview.png"}
+"""Screenshot step -> the file name docs/editor.md shows it under."""
+
+
+def _doc_images(shots: list[Path], folder: Path, width: int = 1000) -> None:
+    """Copy the steps the user guide shows into ``folder``, ``width`` pixels wide.
+
+    ``DRAWOVER_DOC_IMAGES=docs/images pytest tests/editor/test_browser.py`` remakes them.
+    """
+    folder.mkdir(parents=True, exist_ok=True)
+    for path in shots:
+        name = DOC_IMAGES.get(path.stem.split("_", 1)[1])
+        if name is None:
+            continue
+        with Image.open(path) as im:
+            im = im.convert("RGB")
+            im = im.resize((width, round(im.height * width / im.width)), Image.LANCZOS)
+            im.quantize(256, method=Image.Quantize.MEDIANCUT).save(folder / name, optimize=True)  # small files

@@ -13,6 +13,10 @@ triangle edges, indexed once; a drawing point is inside the image.)
 A *gesture* (a drag) sends many updates with the same ``gesture`` id: the first pushes one undo step and
 each update is applied to the state from before the gesture, so a drag is one undo step and its updates
 carry totals, not increments.
+
+"Fit pose to drawing" (:meth:`Session.fit_pose`) runs :func:`~drawover.stylize.pose_fit.fit_pose` outside the
+lock on a snapshot of the example (its drawing, anchors and pose) and writes the result as one edit; a fit
+that does not converge changes nothing and its message goes back to the user.
 """
 
 from __future__ import annotations
@@ -202,6 +206,7 @@ class Session:
         self._curve_cache = _LRU(8)
         self._edge_keys: np.ndarray | None = None
         self._last_found: dict[tuple, tuple[list, Any]] = {}  # (frame, pose, drawing) -> the last full stage 2
+        self.fitting: dict[str, Any] | None = None  # the pose fit in progress: {"frame", "started", "joints"}
         self.export = None  # set by the server (an ExportJob)
 
     # ------------------------------------------------------------------ basics
@@ -350,6 +355,7 @@ class Session:
                 "joints": [{"name": sk.names[j], "parent": self._joint_parent(j)} for j in sk.joint_indices.tolist()],
                 "root_joint": sk.names[self._root],
                 "export": self.export.status() if self.export is not None else None,
+                "fit": self.fit_status(),
             }
 
     def _joint_parent(self, j: int) -> str | None:
@@ -524,7 +530,7 @@ class Session:
 
         def make() -> Clip:
             d = _strip_pairs(doc)
-            # a pose left to automatic fitting (not available yet) is shown unchanged
+            # a pose left to automatic fitting (``"auto"``, fitted when stylizing) is shown unchanged
             d["examples"] = [{**e, "pose": {}} if e.get("pose") == "auto" else e for e in d["examples"]]
             return edited_clip(shot_from_dict(d, self.path), self.character, self.clip)
 
@@ -581,14 +587,25 @@ class Session:
         - ``root``: ``delta`` ``[dx, dy]`` pixels, moves the character in the picture plane;
         - ``length``: ``joint``, ``value`` (bone length factor, 1 = unchanged);
         - ``scale``: ``joint``, ``value`` (scale factor, 1 = unchanged);
-        - ``reset``: ``joint`` (or none: the whole pose).
+        - ``reset``: ``joint`` (or none: the whole pose);
+        - ``fit``: fit the pose to the drawing (see :meth:`fit_pose`): ``joints`` (a list of names, or ``"all"``,
+          the default) or ``joint`` and ``chain`` (that joint and ``chain`` joints above it), ``root`` (also move
+          the whole character; default only when fitting all joints).
+
+        Returns
+        -------
+        dict or None
+            For ``fit``: what the fit reached (see :meth:`fit_pose`).
         """
         k = self.example_index(frame)
         op = body.get("op")
         gesture = body.get("gesture")
         sk = self.character.skeleton
+        if op == "fit":
+            return self.fit_pose(frame, joints=body.get("joints"), joint=body.get("joint"), chain=body.get("chain"),
+                                 root=body.get("root"))  # fmt: skip
         if op not in ("rotate", "ik", "root", "length", "scale", "reset"):
-            raise EditorError(400, f"unknown pose operation {op!r}; use rotate, ik, root, length, scale or reset")
+            raise EditorError(400, f"unknown pose operation {op!r}; use rotate, ik, root, length, scale, reset or fit")
         j = None
         if op != "root" and (op != "reset" or body.get("joint") is not None):
             name = body.get("joint")
@@ -605,7 +622,9 @@ class Session:
                 if op == "reset" and j is None:  # from automatic fitting back to posing by hand
                     e["pose"] = {"joints": {}, "root_offset": [0, 0, 0]}
                     return
-                raise EditorError(409, f"the pose at frame {frame} is 'auto'; press Reset pose to pose it by hand")
+                raise EditorError(
+                    409, f"the pose at frame {frame} is 'auto'; press Reset pose or Fit pose to pose it by hand"
+                )
             pose = e.setdefault("pose", {"joints": {}, "root_offset": [0, 0, 0]})
             pose.setdefault("joints", {})
             pose.setdefault("root_offset", [0, 0, 0])
@@ -662,6 +681,159 @@ class Session:
                 pose["joints"].pop(sk.names[j], None)
 
         self.edit(change, gesture, anchors_of=None)
+        return None
+
+    # ------------------------------------------------------------------ automatic pose fit
+
+    def fit_status(self) -> dict[str, Any] | None:
+        """The pose fit in progress (``{"frame", "joints", "elapsed_s"}``), or None."""
+        f = self.fitting
+        if f is None:
+            return None
+        return {"frame": f["frame"], "joints": f["joints"], "elapsed_s": round(time.time() - f["started"], 1)}
+
+    def _fit_joints(self, joints: Any, joint: Any, chain: Any) -> list[str] | None:
+        """The joint names a fit may turn (None: every skin joint); :class:`EditorError` 422 for bad ones."""
+        sk = self.character.skeleton
+
+        def skin_joint(name: Any) -> int:
+            try:
+                j = sk.index(name) if isinstance(name, str) else -1
+            except KeyError:
+                j = -1
+            if j < 0 or not sk.is_joint[j]:
+                raise EditorError(422, f"joint {name!r} does not exist in {self.character.source_label}")
+            return j
+
+        if joint is not None:
+            if joints not in (None, "all"):
+                raise EditorError(400, "give either joints (a list of names) or joint and chain, not both")
+            n = 2 if chain is None else chain
+            if not isinstance(n, int) or isinstance(n, bool) or not 0 <= n <= 16:
+                raise EditorError(422, f"chain = {n!r}: give 0 to 16 joints above the selected one")
+            names = [sk.names[skin_joint(joint)]]
+            while len(names) <= n:
+                parent = self._joint_parent(sk.index(names[-1]))
+                if parent is None:
+                    break
+                names.append(parent)
+            return names
+        if joints is None or joints == "all":
+            return None
+        if not isinstance(joints, list) or not joints:
+            raise EditorError(422, 'joints must be "all" or a list of joint names')
+        return list(dict.fromkeys(sk.names[skin_joint(n)] for n in joints))
+
+    def fit_pose(self, frame: int, joints: Any = None, joint: Any = None, chain: Any = None,
+                 root: Any = None) -> dict[str, Any]:  # fmt: skip
+        """Fit the pose of the example at ``frame`` to its drawing (and anchors); one undoable edit.
+
+        Calls :func:`~drawover.stylize.pose_fit.fit_pose` from the example's current pose: the joints being
+        fitted start from their present rotations (the other examples' edits and this pose's lengths, scales
+        and other joints stay as they are), and the fitted root offset is added to the present one. The fit
+        runs outside the session's lock; edits made meanwhile to this example make its result stale (409).
+
+        Parameters
+        ----------
+        frame : int
+            The example's frame.
+        joints : list of str or "all", optional
+            The joints the fit may turn (default all).
+        joint, chain : str, int, optional
+            Instead of ``joints``: this joint and ``chain`` skin joints above it (default 2).
+        root : bool, optional
+            Also move the whole character (default: when fitting all joints).
+
+        Returns
+        -------
+        dict
+            ``{"message", "residual_px_before", "residual_px_after", "joints" (how many turned), "seconds"}``.
+
+        Raises
+        ------
+        EditorError
+            404 no example, 409 no drawing yet / a fit already running / the example changed meanwhile,
+            422 bad joints or a fit that did not converge (the fit's "could not fit" message; nothing changes).
+        """
+        from drawover.stylize.pose_fit import fit_pose
+
+        names = self._fit_joints(joints, joint, chain)
+        if root is None:
+            root = names is None
+        if not isinstance(root, bool):
+            raise EditorError(422, f"root = {root!r}: give true or false")
+        with self.lock:
+            if self.fitting is not None:
+                raise EditorError(409, f"a pose fit at frame {self.fitting['frame']} is already running; wait for it")
+            k = self.example_index(frame)
+            if not self.drawing_file_exists(frame):
+                raise EditorError(409, f"frame {frame} has no drawing yet; load one first: the pose is fitted to it")
+            e = self.doc["examples"][k]
+            pose = e.get("pose")
+            pose = {"joints": {}, "root_offset": [0, 0, 0]} if not isinstance(pose, dict) else copy.deepcopy(pose)
+            pose.setdefault("joints", {})
+            pose.setdefault("root_offset", [0, 0, 0])
+            fitted = set(self.character.skeleton.names[j] for j in self.character.skeleton.joint_indices.tolist()) \
+                if names is None else set(names)  # fmt: skip
+            start: dict[str, list[float]] = {}
+            base_pose = copy.deepcopy(pose)
+            for name in fitted:
+                off = base_pose["joints"].get(name)
+                if off and "rotvec" in off:
+                    start[name] = list(off.pop("rotvec"))
+                    if not off:
+                        base_pose["joints"].pop(name)
+            base_doc = _copy_doc(self.doc)
+            base_doc["examples"][k]["pose"] = base_pose
+            base_clip = self.edited(base_doc)  # the fitted joints' rotations come back in through ``start``
+            ex = self.shot.examples[k]
+            anchors = list(ex.anchors) if ex.anchors != "auto" else []
+            drawing = self._drawing(frame)[1]
+            snapshot = self._fit_snapshot(frame)
+            self.fitting = {"frame": frame, "started": time.time(),
+                            "joints": "all" if names is None else len(names)}  # fmt: skip
+        try:
+            fit = fit_pose(self.character, base_clip, frame, self.camera, drawing, anchors=anchors, joints=names,
+                           root=root, start=start or None)  # fmt: skip
+        finally:
+            with self.lock:
+                self.fitting = None
+        message = " ".join(fit.message.split())
+        if not fit.converged:
+            raise EditorError(422, message[:1].upper() + message[1:] + "; the pose is unchanged")
+        new_pose = copy.deepcopy(base_pose)
+        for name in fitted:
+            rv = fit.joints.get(name)
+            if rv is None or not np.any(np.abs(rv) > 1e-6):
+                continue
+            new_pose["joints"].setdefault(name, {})["rotvec"] = _rounded(rv)
+        if root:
+            new_pose["root_offset"] = _rounded(np.asarray(base_pose["root_offset"], dtype=np.float64) + fit.root_offset)
+        new_pose["joints"] = dict(sorted(new_pose["joints"].items()))
+        with self.lock:
+            if self._fit_snapshot(frame) != snapshot:
+                raise EditorError(409, f"the drawing frame {frame} changed while the pose was being fitted; "
+                                       "press Fit pose again")  # fmt: skip
+
+            def change(doc: dict[str, Any]) -> None:
+                doc["examples"][self.example_index(frame, doc)]["pose"] = new_pose
+
+            self.edit(change, anchors_of=None)
+        return {
+            "message": message,
+            "residual_px_before": round(float(fit.residual_px_before), 3),
+            "residual_px_after": round(float(fit.residual_px_after), 3),
+            "joints": len([n for n in fitted if n in fit.joints]),
+            "seconds": round(float(fit.seconds), 2),
+        }
+
+    def _fit_snapshot(self, frame: int) -> tuple:
+        """What a fit at ``frame`` depends on: every pose, this example's anchors and its drawing."""
+        try:
+            e = self.doc["examples"][self.example_index(frame)]
+        except EditorError:
+            return (None,)
+        return (self._pose_key(), _key(e.get("anchors")), self._drawing_id(e["drawing"]))
 
     def _globals(self, doc: dict[str, Any], frame: int) -> np.ndarray:
         clip = self.edited(doc)

@@ -507,6 +507,54 @@ async function poseOp(body, final) {
   ui.skeleton = sk;
   drawSkeleton();
   updatePosePanel();
+  return res;
+}
+
+// "Fit pose to drawing": the server fits the joints (a few seconds); the status line counts the time.
+let fitting = false;
+
+async function fitPose() {
+  if (fitting) return;
+  const ex = exampleAt(ui.frame);
+  if (!ex) {
+    status("Fitting works at a drawing frame: add one here first.", "error");
+    return;
+  }
+  if (!ex.has_drawing) {
+    status("Load the drawing first: the pose is fitted to it.", "error");
+    return;
+  }
+  const chainOnly = $("#fit-chain").checked;
+  if (chainOnly && !ui.joint) {
+    status("Click a joint first, or untick “Only the selected joint”.", "error");
+    return;
+  }
+  const chain = Number($("#ik-chain").value) || 2;
+  const body = chainOnly ? { op: "fit", joint: ui.joint, chain } : { op: "fit" };
+  const what = chainOnly ? `${ui.joint} and ${chain} joint${chain === 1 ? "" : "s"} above it` : "the pose";
+  fitting = true;
+  $("#fit-pose").disabled = true;
+  document.body.dataset.fitting = "1";
+  const t0 = performance.now();
+  const tick = () => status(`Fitting ${what} to the drawing… ${Math.round((performance.now() - t0) / 1000)} s`);
+  tick();
+  const timer = setInterval(tick, 500);
+  try {
+    const res = await poseOp(body, true);
+    clearInterval(timer);
+    const f = res.fit;
+    status(`Fitted ${what} at frame ${ex.frame}: the lines are now ${f.residual_px_after.toFixed(1)} px from the ink ` +
+      `on average (were ${f.residual_px_before.toFixed(1)} px), ${f.joints} joint${f.joints === 1 ? "" : "s"} turned. ` +
+      "Undo puts the old pose back.", "ok");
+    await refreshState();
+  } catch (err) {
+    clearInterval(timer);
+    fail(err);
+  } finally {
+    fitting = false;
+    $("#fit-pose").disabled = false;
+    delete document.body.dataset.fitting;
+  }
 }
 
 const poseSender = new Coalescer((body, final) => guarded(() => poseOp(body, final)));
@@ -882,6 +930,7 @@ function wire() {
     await refreshState();
     status("Reset the whole pose of this drawing frame.", "ok");
   }));
+  $("#fit-pose").addEventListener("click", fitPose);
   $("#delete-anchor").addEventListener("click", deleteAnchor);
 
   const ov = $("#overlay");
@@ -984,6 +1033,8 @@ function wire() {
       document.querySelector(`input[name="ba"][value="${ui.beforeAfter}"]`).checked = true;
       showFrame();
       drawPreviewAnchors();
+    } else if (ui.mode === "pose" && key === "f") {
+      fitPose();
     } else if (ui.mode === "pose" && ["r", "i", "m"].includes(key)) {
       const v = { r: "rotate", i: "ik", m: "root" }[key];
       document.querySelector(`input[name="tool"][value="${v}"]`).checked = true;
