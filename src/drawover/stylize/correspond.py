@@ -62,6 +62,7 @@ __all__ = [
     "anchor_mesh_points",
     "chains_from_lines",
     "correspond",
+    "correspond_auto",
     "InkCentres",
     "correspondence_image",
     "ink_centres",
@@ -376,6 +377,23 @@ class CorrespondOptions:
         Weight of its bending energy, relative to the data.
     refine_anchor_weight : float
         Weight of each anchor in that fit, relative to one snapped line point (the anchors win).
+    auto_radius_px : tuple of float
+        ``anchors: "auto"`` (:func:`correspond_auto`): one snapping pass per entry, coarse to fine, starting
+        from the identity field (after an optional global similarity).
+    auto_bending : tuple of float
+        The field's bending weight in the fit after each of those passes but the last (stiff first, so wrong
+        snaps at the coarse radii do not bend it).
+    auto_global_steps : int
+        Robust ICP steps of the global similarity alignment of the lines to the ink centre line (0: none).
+    auto_robust_px : float
+        Scale of the Cauchy weights of every auto fit (global and field): residuals beyond it count less.
+    unsure_run_px : float
+        A run of a line this long (arc length, pixels) with no ink support, or with two strokes competing
+        for it, is reported as an ``"unsure"`` region (:class:`SnapWarning`).
+    unsure_compete_px : float
+        Two strokes compete for a snapped line point where a second stroke that no other line took, at least
+        2 px across from the chosen one, was within this much of the chosen one's distance from where the line
+        started (after the global alignment).
     """
 
     snap_mesh_px: float = 8.0
@@ -404,6 +422,12 @@ class CorrespondOptions:
     refine_spacing_px: float = 16.0
     refine_bending: float = 1.0
     refine_anchor_weight: float = 20.0
+    auto_radius_px: tuple[float, ...] = (12.0, 8.0, 5.0, 3.0)
+    auto_bending: tuple[float, ...] = (30.0, 10.0, 3.0)
+    auto_global_steps: int = 10
+    auto_robust_px: float = 3.0
+    unsure_run_px: float = 24.0
+    unsure_compete_px: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -415,23 +439,34 @@ class SnapWarning:
     kind : str
         ``"no_line_near"`` (the anchor's mesh point is not near a visible line: used as placed, no
         curves), ``"curve_rejected"`` (a traced curve does not follow the ink: its pairs are left out),
-        ``"curve_failed"`` (no path along the ink between two anchors).
+        ``"curve_failed"`` (no path along the ink between two anchors), ``"unsure"`` (``anchors: "auto"``:
+        a region of the lines with little ink support or two strokes competing for it; add an anchor there).
     anchors : tuple of int
         The anchor indices concerned.
     message : str
     distance_px : float
-        The distance that was too large (nan where none applies).
+        The distance that was too large (nan where none applies; for ``"unsure"`` the length of line concerned).
+    bbox : (4,) tuple of float or None
+        ``(x0, y0, x1, y1)`` image box of the region concerned (``"unsure"``), pixels.
+    chains : tuple of int
+        The line chains concerned (``"unsure"``).
     """
 
     kind: str
     anchors: tuple[int, ...]
     message: str
     distance_px: float = float("nan")
+    bbox: tuple[float, float, float, float] | None = None
+    chains: tuple[int, ...] = ()
 
     def as_dict(self) -> dict:
         d = {"kind": self.kind, "anchors": list(self.anchors), "message": self.message}
         if np.isfinite(self.distance_px):
             d["distance_px"] = round(float(self.distance_px), 3)
+        if self.bbox is not None:
+            d["bbox"] = [round(float(v), 1) for v in self.bbox]
+        if self.chains:
+            d["chains"] = [int(c) for c in self.chains]
         return d
 
 
@@ -1742,6 +1777,252 @@ def _subset(corr: Correspondences, rows: np.ndarray) -> Correspondences:
 
 
 # --------------------------------------------------------------------------------------------------
+# Automatic correspondence (anchors: "auto")
+# --------------------------------------------------------------------------------------------------
+
+
+def correspond_auto(
+    chains: ChainLike,
+    drawing: Drawing | None = None,
+    *,
+    centres: InkCentres | None = None,
+    options: CorrespondOptions = CorrespondOptions(),  # noqa: B008 - frozen
+    where: str = "anchors",
+) -> Correspondences:
+    """Match the visible lines to the drawing's strokes with no anchors (``anchors: "auto"``).
+
+    The refinement of :func:`refine_correspondences`, started from nothing: a global similarity aligns the
+    lines to the ink's centre line (a few robust ICP steps, kept only where it lowers the robust cost), then
+    a smooth image-plane field, starting from the identity, is fitted coarse to fine. Each pass pushes every
+    visible line point through the similarity and the field, snaps it to the ink with
+    :func:`snap_lines_to_ink`'s rules (stroke direction, not beyond a stroke's end or across a gap, not to ink
+    another line is much closer to, not to interior strokes, in order along the chain) within
+    ``options.auto_radius_px`` (12, 8, 5, 3 px), and refits the field point-to-line with Cauchy weights
+    (``options.auto_robust_px``) and a bending weight that relaxes from pass to pass
+    (``options.auto_bending``). The last pass's snapped points are the pairs, as the anchor-based path
+    makes them (one curve per chain, ``anchors == (-1, -1)``).
+
+    Where the match is unsure, a run of line of at least ``options.unsure_run_px`` with no ink support, or
+    with a second stroke about as near as the chosen one (two strokes competing), has no pairs and is
+    reported: one ``SnapWarning("unsure", ...)`` per region, with its image box (on the rendering) and chains,
+    so the user knows where to add an anchor.
+
+    Parameters
+    ----------
+    chains : ChainLike
+        Visible line chains of the shown mesh at the example frame.
+    drawing : Drawing, optional
+        The example's drawing (its :func:`ink_centres` are found here unless ``centres`` is given).
+    centres : InkCentres, optional
+        :func:`ink_centres` of the drawing, when already computed.
+    options : CorrespondOptions
+    where : str
+        How messages name the example, e.g. ``"shot.json: examples[0].anchors"``.
+
+    Returns
+    -------
+    Correspondences
+        No anchor rows; dense pairs on every snapped chain (thinned to ``options.spacing_px``), per-chain
+        curves with ``snap_distance_px`` and ``snap_coverage``, and the ``"unsure"`` warnings.
+    """
+    if centres is None:
+        if drawing is None:
+            raise ValueError("correspond_auto needs the drawing or its ink centres")
+        centres = ink_centres(drawing)
+    cxy = np.asarray(chains.xy, dtype=np.float64).reshape(-1, 2)
+    P = len(cxy)
+    if P == 0 or len(centres) == 0:
+        what = "no visible lines" if P == 0 else "no ink"
+        return _empty_correspondences([SnapWarning("unsure", (), f"{where} = 'auto': {what}; nothing matched")])
+    radii = tuple(float(r) for r in options.auto_radius_px) or (3.0,)
+    bend = tuple(options.auto_bending) or (options.refine_bending,)
+    sR, t = _global_similarity(cxy, centres, options.auto_global_steps, radii[0])
+    base = cxy @ sR.T + t
+    field = _SmoothField(cxy, options.refine_spacing_px, bend[0])
+    none = np.zeros((0, 2))
+    snap = None
+    sigma = float(options.auto_robust_px)
+    for it, radius in enumerate(radii):
+        w = base + field(cxy)
+        snap = _snap_points(chains, w, centres, radius, none, options)
+        if it == len(radii) - 1:
+            break
+        m = np.flatnonzero(snap.has)
+        if len(m) < 3:
+            continue
+        nrm = snap.normal[m]
+        rhs = np.einsum("pc,pc->p", nrm, snap.target[m] - base[m])
+        field.bending = float(bend[min(it, len(bend) - 1)])
+        wt = np.ones(len(m))
+        for _ in range(2):  # IRLS: fit, reweight the residuals (Cauchy), refit
+            field.fit(none, none, 0.0, cxy[m], nrm, rhs, wt)
+            res = np.einsum("pc,pc->p", nrm, field(cxy[m])) - rhs
+            wt = 1.0 / (1.0 + (res / sigma) ** 2)
+    assert snap is not None
+    w = base + field(cxy)
+    empty = _empty_correspondences()
+    out = _snapped_correspondences(empty, empty, chains, snap, options)
+    compete = _competing(chains, w, base, snap, centres, radii[0], options)
+    return dataclasses.replace(out, warnings=tuple(_unsure_regions(chains, cxy, snap, compete, options, where)))
+
+
+def _global_similarity(cxy: np.ndarray, centres: InkCentres, steps: int, radius_px: float):
+    """Robust ICP of a similarity ``p -> sR p + t`` of the line points onto the ink's centre line.
+
+    Point-to-point Umeyama steps with Cauchy weights (scale annealed from ``1.5 radius_px`` to ``radius_px / 2``)
+    on every 4th line point, nearest ink within ``4 radius_px``; the result is kept only where it lowers the
+    robust cost by at least 2 % (else the identity).
+    Returns ``sR (2, 2)`` and ``t (2,)``.
+    """
+    eye, zero = np.eye(2), np.zeros(2)
+    if steps <= 0 or len(cxy) < 8:
+        return eye, zero
+    p = cxy[:: max(1, len(cxy) // 1500)] if len(cxy) > 6000 else cxy[::4] if len(cxy) > 40 else cxy
+    sig = 0.5 * radius_px
+    cap = 4.0 * radius_px
+
+    def cost(sR, t):
+        d, _ = centres.tree.query(p @ sR.T + t, k=1, distance_upper_bound=cap)
+        return float(np.log1p((np.minimum(d, cap) / sig) ** 2).sum())
+
+    best = (eye, zero)
+    c0 = cost(eye, zero)
+    sR, t = eye, zero
+    n = int(steps)
+    for i in range(n):
+        w = p @ sR.T + t
+        d, q = centres.tree.query(w, k=1, distance_upper_bound=cap)
+        ok = np.isfinite(d)
+        if ok.sum() < 8:
+            break
+        a, b = p[ok], centres.xy[q[ok]]
+        s_i = sig * 3.0 ** (1.0 - i / max(n - 1, 1))  # annealed: wide first, then robust
+        wt = 1.0 / (1.0 + (d[ok] / s_i) ** 2)
+        wt /= wt.sum()
+        ma, mb = wt @ a, wt @ b
+        A, B = a - ma, b - mb
+        S = (B * wt[:, None]).T @ A  # cross-covariance
+        U, sv, Vt = np.linalg.svd(S)
+        D = np.diag([1.0, np.sign(np.linalg.det(U @ Vt))])
+        R = U @ D @ Vt
+        var = float((wt * (A * A).sum(axis=1)).sum())
+        scale = float(np.trace(np.diag(sv) @ D) / max(var, 1e-12))
+        scale = float(np.clip(scale, 0.7, 1.4))
+        sR, t = scale * R, mb - scale * R @ ma
+    c1 = cost(sR, t)
+    if c1 < 0.98 * c0:
+        best = (sR, t)
+    return best
+
+
+def _competing(chains: ChainLike, w: np.ndarray, base: np.ndarray, snap: _Snap, centres: InkCentres,
+               radius_px: float, options: CorrespondOptions) -> np.ndarray:  # fmt: skip
+    """Snapped line points that a second stroke competes for. ``-> (P,)``.
+
+    A competitor is centre line along the warped line's direction, at least 2 px across from the chosen ink,
+    that no other line snapped to (within 1.5 px), in a blob that belongs to the lines, and about as near to
+    the line's starting position ``base`` (within ``options.unsure_compete_px`` of the chosen ink's distance,
+    inside ``radius_px``): from where the line started, the drawing does not say which stroke it is.
+    """
+    from scipy.spatial import cKDTree
+
+    out = np.zeros(len(w), bool)
+    idx = np.flatnonzero(snap.has)
+    if len(idx) < 2:
+        return out
+    tw = _chain_tangents(w, np.asarray(chains.start, np.int64), np.asarray(chains.closed, bool))[idx]
+    k = int(min(16, len(centres)))
+    d1 = np.linalg.norm(snap.target[idx] - base[idx], axis=1)
+    dist, cand = centres.tree.query(base[idx], k=k, distance_upper_bound=radius_px)
+    dist, cand = dist.reshape(len(idx), k), cand.reshape(len(idx), k)
+    valid = np.isfinite(dist) & (dist <= (d1 + options.unsure_compete_px)[:, None])
+    ci = np.where(valid, cand, 0)
+    cos = np.abs(np.einsum("pkc,pc->pk", centres.tangent[ci], tw))
+    valid &= (cos >= np.cos(np.radians(options.snap_angle_deg))) | (centres.coherence[ci] < options.snap_min_coherence)
+    valid &= np.abs(np.einsum("pkc,pc->pk", centres.xy[ci] - snap.target[idx][:, None], snap.normal[idx])) > 2.0
+    # ink that belongs to the lines at all (the blobs near the final warped lines: not interior strokes)
+    d_ink, _ = cKDTree(w).query(centres.xy, k=1, distance_upper_bound=radius_px)
+    frac = np.bincount(centres.component, np.isfinite(d_ink).astype(np.float64), minlength=centres.n_components)
+    frac /= np.maximum(np.bincount(centres.component, minlength=centres.n_components), 1)
+    valid &= (frac >= options.snap_blob_fraction)[centres.component[ci]]
+    if not valid.any():
+        return out
+    # claimed ink: the snapped target of another line (or of a part of this chain far along it) is there
+    r, c = np.nonzero(valid)
+    kk = int(min(8, len(idx)))
+    dt, jt = cKDTree(snap.target[idx]).query(centres.xy[ci[r, c]], k=kk, distance_upper_bound=1.5)
+    dt, jt = dt.reshape(len(r), kk), jt.reshape(len(r), kk)
+    ok = np.isfinite(dt)
+    jt = np.where(ok, jt, 0)
+    ch, sa = snap.chain_of[idx], snap.s[idx]
+    other = (ch[jt] != ch[r][:, None]) | (np.abs(sa[jt] - sa[r][:, None]) > 8.0)
+    free = ~(ok & other).any(axis=1)
+    hit = np.zeros(len(idx), bool)
+    hit[r[free]] = True
+    out[idx] = hit
+    return out
+
+
+def _unsure_regions(chains: ChainLike, cxy: np.ndarray, snap: _Snap, compete: np.ndarray,
+                    options: CorrespondOptions, where: str) -> list[SnapWarning]:  # fmt: skip
+    """``"unsure"`` warnings: long runs of line points with no ink support or competing strokes, by region."""
+    bad = ~snap.has | compete
+    P = len(bad)
+    if not bad.any():
+        return []
+    chain_of, s = snap.chain_of, snap.s
+    new = np.ones(P, bool)
+    new[1:] = ~bad[:-1] | (chain_of[1:] != chain_of[:-1])
+    run = np.cumsum(new) - 1
+    ids = run[bad]
+    bidx = np.flatnonzero(bad)
+    first = np.full(run[-1] + 1, -1, np.int64)
+    last = np.full(run[-1] + 1, -1, np.int64)
+    first[ids[::-1]] = bidx[::-1]
+    last[ids] = bidx
+    runs = [(int(f), int(la)) for f, la in zip(first, last, strict=True)
+            if f >= 0 and s[la] - s[f] >= options.unsure_run_px]  # fmt: skip
+    if not runs:
+        return []
+    boxes = np.array([[*cxy[f : la + 1].min(axis=0), *cxy[f : la + 1].max(axis=0)] for f, la in runs])
+    # regions: runs whose boxes (grown by 8 px) overlap
+    parent = list(range(len(runs)))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    g = 8.0
+    for i in range(len(runs)):
+        for j in range(i + 1, len(runs)):
+            a, b = boxes[i], boxes[j]
+            if a[0] - g <= b[2] and b[0] - g <= a[2] and a[1] - g <= b[3] and b[1] - g <= a[3]:
+                parent[root(i)] = root(j)
+    groups: dict[int, list[int]] = {}
+    for i in range(len(runs)):
+        groups.setdefault(root(i), []).append(i)
+    out = []
+    for members in groups.values():
+        box = boxes[members]
+        bb = (float(box[:, 0].min()), float(box[:, 1].min()), float(box[:, 2].max()), float(box[:, 3].max()))
+        pts = np.concatenate([np.arange(runs[i][0], runs[i][1] + 1) for i in members])
+        length = float(sum(s[runs[i][1]] - s[runs[i][0]] for i in members))
+        n_comp = int(np.count_nonzero(compete[pts]))
+        why = ("two strokes compete for the line" if n_comp > 0.5 * len(pts)
+               else "no ink follows the line")  # fmt: skip
+        ch = tuple(sorted({int(chain_of[runs[i][0]]) for i in members}))
+        out.append(SnapWarning(
+            "unsure", (),
+            f"{where} = 'auto': {why} along {length:.0f} px of the rendering's lines in x {bb[0]:.0f}-{bb[2]:.0f}, "
+            f"y {bb[1]:.0f}-{bb[3]:.0f} (chains {list(ch)}); no pairs there. Add an anchor there if the drawing "
+            "has that line", length, bb, ch))  # fmt: skip
+    out.sort(key=lambda w_: -w_.distance_px)
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
 # Picture
 # --------------------------------------------------------------------------------------------------
 
@@ -1758,7 +2039,7 @@ def correspondence_image(rendering: np.ndarray, drawing: Drawing, corr: Correspo
     both sides (orange: the character's line, green: the ink it was matched to; red: a curve that was
     traced but not used), with thin grey ticks joining some of the pairs; each anchor is a numbered dot
     on both sides (orange on the rendering, green on the drawing) joined by a line, red if it has a
-    warning.
+    warning. Regions of an automatic match that are unsure (``SnapWarning("unsure")``) are red boxes.
 
     Parameters
     ----------
@@ -1803,6 +2084,11 @@ def correspondence_image(rendering: np.ndarray, drawing: Drawing, corr: Correspo
         small = ImageFont.load_default(size=9 * scale)
     except TypeError:  # Pillow without FreeType
         font = small = ImageFont.load_default()
+    unsure = [w for w in corr.warnings if w.kind == "unsure" and w.bbox is not None]
+    for w in unsure:
+        x0, y0, x1, y1 = w.bbox
+        d.rectangle([(x0 - 3) * scale, (y0 - 3) * scale, (x1 + 3) * scale, (y1 + 3) * scale],
+                    outline=rgb(_BAD_RGB, 230), width=2 * scale)  # fmt: skip
     warned = {i for w in corr.warnings if w.kind == "no_line_near" for i in w.anchors}
     rad = 3.5 * scale
     for a in corr.anchors:
@@ -1822,6 +2108,8 @@ def correspondence_image(rendering: np.ndarray, drawing: Drawing, corr: Correspo
     ]
     if any(not c.used for c in corr.curves):
         legend.append((_BAD_RGB, "traced but not used (see report)"))
+    if unsure:
+        legend.append((_BAD_RGB, f"unsure: {len(unsure)} region(s), add anchors"))
     if corr.warnings:
         legend.append((None, f"{len(corr.warnings)} warning(s) in report.json"))
     x0, y0, lh = 6 * scale, 6 * scale, 12 * scale

@@ -33,6 +33,7 @@ from drawover.stylize.correspond import (
     anchor_mesh_points,
     chains_from_lines,
     correspond,
+    correspond_auto,
     interpolate_mesh_points,
 )
 from drawover.stylize.interpret import disparity_to_world
@@ -357,19 +358,24 @@ def stylize(
             bind = base_bind[k] + np.einsum("k,kvc->vc", others, offsets)
             V_te = shown_vertices(character, G_te[k], bind)
             p, depth = camera.project(V_te)
-            if ex.anchors == "auto":
-                raise BadShotError(
-                    f"{shot.path}: examples[{k}].anchors = 'auto': automatic correspondence is not available yet"
-                )
-            anchors = list(ex.anchors)
+            auto = ex.anchors == "auto"
+            anchors = [] if auto else list(ex.anchors)
             if topology is None:
                 topology = line_topology(mesh.positions, mesh.faces, weld)
             drawing, draw_warnings = drawings[k]
             fr = render_buffers(camera, V_te, mesh.faces, mesh.colors, RenderStyle(), weld=weld, topology=topology)
             # an example that brings its own dense pairs is not traced: they are the correspondence
             traced_drawing = drawing if not ex.pairs else None
-            found = _correspond_example(shot, k, anchors, traced_drawing, camera, V_te, mesh.faces, fr, topology,
-                                        weld, options.correspond)  # fmt: skip
+            if auto and traced_drawing is not None:  # anchors "auto": match the lines to the strokes, no anchors
+                chains = _line_chains(camera, V_te, mesh.faces, fr, topology, weld)
+                found = correspond_auto(chains, traced_drawing, options=options.correspond,
+                                        where=f"{shot.path}: examples[{k}].anchors")  # fmt: skip
+            elif auto and not ex.pairs:
+                raise BadShotError(f"{shot.path}: examples[{k}].anchors = 'auto': the drawing {ex.drawing} is missing "
+                                   "or has no ink; the correspondences are found on it")  # fmt: skip
+            else:
+                found = _correspond_example(shot, k, anchors, traced_drawing, camera, V_te, mesh.faces, fr, topology,
+                                            weld, options.correspond)  # fmt: skip
             found = dataclasses.replace(found, warnings=tuple(draw_warnings) + found.warnings)
             seen[k] = ExampleCorrespondence(int(ex.frame), fr.image, drawing, found)
             pv, pb = anchor_mesh_points(list(ex.pairs))
