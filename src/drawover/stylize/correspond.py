@@ -45,6 +45,7 @@ import numba
 import numpy as np
 
 from drawover.errors import BadShotError
+from drawover.geometry.graph import incidence_csr
 from drawover.io.drawing import Drawing
 from drawover.io.shot import Anchor
 from drawover.view.camera import Camera
@@ -186,20 +187,8 @@ def _walk_chains(n_nodes, ea, eb):
     Returns the node order, CSR chain starts, closed flags and one edge index per chain.
     """
     E = ea.shape[0]
-    deg = np.zeros(n_nodes, np.int64)
-    for e in range(E):
-        deg[ea[e]] += 1
-        deg[eb[e]] += 1
-    off = np.zeros(n_nodes + 1, np.int64)
-    for v in range(n_nodes):
-        off[v + 1] = off[v] + deg[v]
-    fill = off[:-1].copy()
-    adj = np.empty(2 * E, np.int64)
-    for e in range(E):
-        adj[fill[ea[e]]] = e
-        fill[ea[e]] += 1
-        adj[fill[eb[e]]] = e
-        fill[eb[e]] += 1
+    off, adj = incidence_csr(n_nodes, ea, eb)
+    deg = off[1:] - off[:-1]
     used = np.zeros(E, np.bool_)
     order = np.empty(2 * E + n_nodes, np.int64)
     starts = np.empty(E + 1, np.int64)

@@ -41,6 +41,7 @@ import numba
 import numpy as np
 
 from drawover.errors import DrawoverError
+from drawover.geometry.graph import incidence_csr
 from drawover.view.camera import Camera
 from drawover.view.lines import BOUNDARY, CREASE, SILHOUETTE, LineTopology, line_topology
 from drawover.view.raster import RasterBuffers
@@ -684,18 +685,7 @@ def _walk(n0, n1, N):
     """Chain segments through shared nodes. Returns segment order, flip (walked end 1 -> end 0), chain
     offsets ``(C + 1,)`` into the order and closed flags; chains end at nodes of degree other than 2."""
     S = n0.shape[0]
-    deg = np.zeros(N + 1, np.int64)
-    for s in range(S):
-        deg[n0[s] + 1] += 1
-        deg[n1[s] + 1] += 1
-    ptr = np.cumsum(deg)
-    fill = ptr[:-1].copy()
-    inc = np.empty(2 * S, np.int64)
-    for s in range(S):
-        inc[fill[n0[s]]] = s
-        fill[n0[s]] += 1
-        inc[fill[n1[s]]] = s
-        fill[n1[s]] += 1
+    ptr, inc = incidence_csr(N, n0, n1)
     used = np.zeros(S, np.bool_)
     order = np.empty(S, np.int64)
     flip = np.zeros(S, np.bool_)
