@@ -113,9 +113,7 @@ def _chamfer(case: Case, clip) -> float:
     return chamfer(segment_points(seg), case.synthetic.line_points()).symmetric
 
 
-@pytest.fixture(scope="module", params=sorted(CASES))
-def case(request, tmp_path_factory) -> Case:
-    name = request.param
+def _build(name: str, request, tmp_path_factory) -> Case:
     assets = None if name == "creature" else request.getfixturevalue("assets")
     c, joints, te = CASES[name](assets)
     for n in joints:
@@ -128,6 +126,22 @@ def case(request, tmp_path_factory) -> Case:
     folder = tmp_path_factory.mktemp(f"posefit_{name}")
     files = syn.write(folder, "truth")
     return Case(name, c, clip, cam, te, joints, truth, load_drawing(files["png"], (W, H)), syn, folder)
+
+
+@pytest.fixture(scope="module", params=sorted(CASES))
+def case(request, tmp_path_factory) -> Case:
+    return _build(request.param, request, tmp_path_factory)
+
+
+@pytest.fixture(scope="module", params=["creature", "CesiumMan"])
+def mirror_case(request, tmp_path_factory) -> Case:
+    """Two characters are enough for the mirrored-drawing check."""
+    return _build(request.param, request, tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def creature(request, tmp_path_factory) -> Case:
+    return _build("creature", request, tmp_path_factory)
 
 
 @pytest.fixture(scope="module")
@@ -152,9 +166,8 @@ def test_fit_recovers_the_drawn_pose(case, fits):
     assert angles.max() <= 60.0 + 1e-6
 
 
-def test_mirrored_drawing_is_refused(case):
-    if case.name not in ("creature", "CesiumMan"):
-        pytest.skip("two characters are enough for the mirror case")
+def test_mirrored_drawing_is_refused(mirror_case):
+    case = mirror_case
     rgb = case.synthetic.rgb[:, ::-1].copy()
     path = case.folder / "mirrored.png"
     write_png(path, rgb)
@@ -164,9 +177,8 @@ def test_mirrored_drawing_is_refused(case):
     assert fit.offset.is_zero()
 
 
-def test_empty_drawing_is_refused(case, tmp_path):
-    if case.name != "creature":
-        pytest.skip("once is enough")
+def test_empty_drawing_is_refused(creature, tmp_path):
+    case = creature
     path = tmp_path / "white.png"
     write_png(path, np.full((H, W, 3), 255, np.uint8))
     d = load_drawing(path, (W, H), allow_empty=True)
@@ -174,9 +186,8 @@ def test_empty_drawing_is_refused(case, tmp_path):
     assert not fit.converged and "could not fit" in fit.message and "no ink" in fit.message
 
 
-def test_drawing_of_something_else_is_refused(case, assets):
-    if case.name != "creature":
-        pytest.skip("once is enough")
+def test_drawing_of_something_else_is_refused(creature, assets):
+    case = creature
     fox = load_character(assets / "Fox/Fox.glb")
     fclip = fox.clip(0, 24)
     other = make_case(fox, fclip, case.camera, fclip.n_frames // 2, 0, 0, {}, field=lambda p: np.zeros_like(p))
@@ -186,9 +197,8 @@ def test_drawing_of_something_else_is_refused(case, assets):
     assert "could not fit" in fit.message and "residual" in fit.message
 
 
-def test_edited_clip_fits_auto_pose_and_raises_when_it_cannot(case, tmp_path):
-    if case.name != "creature":
-        pytest.skip("once is enough")
+def test_edited_clip_fits_auto_pose_and_raises_when_it_cannot(creature, tmp_path):
+    case = creature
     ex = case.truth.shot.examples[0]
     auto = Example(frame=ex.frame, drawing=case.folder / "truth.png", before=4, after=4, pose="auto")
     shot = Shot(**{**case.truth.shot.__dict__, "examples": (auto,), "camera": case.truth.shot.camera})
