@@ -51,6 +51,7 @@ from drawover.io.shot import Anchor
 from drawover.view.camera import Camera
 from drawover.view.lines import LineSet, LineTopology, _visible
 from drawover.view.raster import RasterBuffers
+from drawover.view.silhouettes import ChainSet
 
 __all__ = [
     "AnchorSnap",
@@ -88,54 +89,8 @@ class ChainLike(Protocol):
     closed: np.ndarray  # (C,) bool
 
 
-@dataclass(frozen=True, eq=False)
-class LineChains:
-    """Visible line chains built from the renderer's face-pair :class:`~drawover.view.lines.LineSet`.
-
-    The same attributes as ``drawover.view.silhouettes.ChainSet``; used where that module is not
-    available. Chains break at junctions (points where other than two segments meet).
-
-    Attributes
-    ----------
-    xy : (P, 2) float64
-        Pixels.
-    depth : (P,) float64
-        Camera depth.
-    vertex : (P, 3) int64
-        Mesh vertex ids; a point is ``sum(bary * V[vertex])``.
-    bary : (P, 3) float64
-    start : (C + 1,) int64
-        Chain ``c`` is points ``start[c]:start[c + 1]``, in order.
-    closed : (C,) bool
-        The chain's last point joins its first.
-    kind : (C,) int8
-        :data:`~drawover.view.lines.SILHOUETTE`, ``CREASE`` or ``BOUNDARY`` of the chain's first segment.
-    """
-
-    xy: np.ndarray
-    depth: np.ndarray
-    vertex: np.ndarray
-    bary: np.ndarray
-    start: np.ndarray
-    closed: np.ndarray
-    kind: np.ndarray
-
-    @property
-    def n_chains(self) -> int:
-        """Number of chains ``C``."""
-        return len(self.start) - 1
-
-    def chain(self, c: int) -> slice:
-        """Point slice of chain ``c``."""
-        return slice(int(self.start[c]), int(self.start[c + 1]))
-
-    def world(self, vertices: np.ndarray) -> np.ndarray:
-        """World positions of the points for vertices ``(V, 3)``. ``-> (P, 3)``."""
-        return interpolate_mesh_points(self.vertex, self.bary, vertices)
-
-    def weights(self, per_vertex: np.ndarray) -> np.ndarray:
-        """Per-vertex values ``(V, C)`` interpolated at the points. ``-> (P, C)``."""
-        return interpolate_mesh_points(self.vertex, self.bary, per_vertex)
+LineChains = ChainSet
+"""Chains built from the renderer's face-pair lines (:func:`chains_from_lines`) are ordinary ``ChainSet``s."""
 
 
 def chains_from_lines(lines: LineSet, camera: Camera, vertices_world: np.ndarray) -> LineChains:
