@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from drawover.geometry.mesh import weld_by_position
+from drawover.geometry.sampling import farthest_point_order
 from drawover.io.shot import Anchor, CameraSpec, Example, JointOffset, PoseEdit, Shot
 from drawover.rig.character import Character
 from drawover.rig.clip import Clip
@@ -207,12 +208,7 @@ def _spread_vertex_anchors(camera: Camera, lines, V_te, V_true, n: int) -> tuple
     xy_true = camera.project(V_true[vid])[0]
     inside = np.all((xy_true >= 1) & (xy_true <= [camera.width - 1, camera.height - 1]), axis=1)
     vid, xy_now, xy_true = vid[inside], xy_now[inside], xy_true[inside]
-    chosen = [0]
-    d = np.linalg.norm(xy_now - xy_now[0], axis=1)
-    while len(chosen) < min(n, len(vid)):
-        k = int(np.argmax(d))
-        chosen.append(k)
-        d = np.minimum(d, np.linalg.norm(xy_now - xy_now[k], axis=1))
+    chosen = farthest_point_order(xy_now, n)
     return tuple(Anchor(vertex=int(vid[k]), edge=None, t=0.0, xy=(float(xy_true[k, 0]), float(xy_true[k, 1])))
                  for k in chosen)  # fmt: skip
 
@@ -315,12 +311,7 @@ def drawing_anchors(
     vid, xy_draw, xy_now = vid[ok], xy_draw[ok], xy_now[ok]
     if len(vid) == 0:
         return ()
-    chosen = [0]
-    d = np.linalg.norm(xy_now - xy_now[0], axis=1)
-    while len(chosen) < min(n, len(vid)):
-        k = int(np.argmax(d))
-        chosen.append(k)
-        d = np.minimum(d, np.linalg.norm(xy_now - xy_now[k], axis=1))
+    chosen = farthest_point_order(xy_now, n)
     return tuple(Anchor(vertex=int(vid[k]), edge=None, t=0.0, xy=(float(xy_draw[k, 0]), float(xy_draw[k, 1])))
                  for k in chosen)  # fmt: skip
 

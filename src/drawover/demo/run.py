@@ -24,6 +24,7 @@ from drawover.demo.creature import build_creature
 from drawover.demo.dance import dance_animation
 from drawover.demo.drawing import ink_drawing
 from drawover.geometry.mesh import weld_by_position
+from drawover.geometry.sampling import farthest_point_order
 from drawover.io.gltf_read import load_gltf
 from drawover.io.gltf_write import write_glb
 from drawover.io.images import write_png
@@ -87,12 +88,7 @@ def _anchors(camera: Camera, shown: np.ndarray, target: np.ndarray, faces, color
     moved = np.linalg.norm(to - xy, axis=1)
     # farthest-point order in the image, with moved points counting as farther away
     score = 1.0 + moved / max(1.0, moved.max()) * 3.0
-    chosen = [int(np.argmax(moved))]
-    d = np.linalg.norm(xy - xy[chosen[0]], axis=1) * score
-    while len(chosen) < min(n, len(vid)):
-        k = int(np.argmax(d))
-        chosen.append(k)
-        d = np.minimum(d, np.linalg.norm(xy - xy[k], axis=1) * score)
+    chosen = farthest_point_order(xy, n, first=int(np.argmax(moved)), scale=score)
     return tuple(Anchor(vertex=int(vid[k]), edge=None, t=0.0, xy=(round(float(to[k, 0]), 2), round(float(to[k, 1]), 2)))
                  for k in chosen)  # fmt: skip
 
