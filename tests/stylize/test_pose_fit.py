@@ -89,6 +89,17 @@ CASES = {
             "LowerLeg.R": _deg(30, 0, 0),
         },
     ),  # fmt: skip
+    "PlatformerCharacter": _asset(
+        "Quaternius_PlatformerCharacter/Character.glb",
+        {
+            "UpperArm.L": _deg(0, 20, 28),
+            "UpperArm.R": _deg(-25, 0, -20),
+            "Head": _deg(15, 25, 0),
+            "Ear1.L": _deg(0, 0, 30),
+            "UpperLeg.R": _deg(28, 0, 12),
+            "Torso": _deg(0, 18, 12),
+        },
+    ),  # fmt: skip
 }
 
 
@@ -157,10 +168,7 @@ def test_fit_recovers_the_drawn_pose(case, fits):
     truth = _chamfer(case, case.truth.edited)
     print(f"{case.name}: chamfer unedited {before:.2f} px, fitted {after:.2f} px, true pose {truth:.2f} px; "
           f"{fit.message}; {fit.seconds:.2f} s")  # fmt: skip
-    # issue 7 asks >= 70 % everywhere; the Fox's head still falls into a wrong local minimum (measured 64 %),
-    # so it is held to what it reaches today until that is fixed (issue 7 stays open)
-    need = 0.6 if case.name == "Fox" else REDUCTION
-    assert after <= (1.0 - need) * before, f"{case.name}: chamfer {before:.2f} -> {after:.2f} px"
+    assert after <= (1.0 - REDUCTION) * before, f"{case.name}: chamfer {before:.2f} -> {after:.2f} px"
     assert fit.residual_px_after < fit.residual_px_before
     angles = np.degrees([np.linalg.norm(v) for v in fit.joints.values()])
     assert angles.max() <= 60.0 + 1e-6
@@ -235,3 +243,32 @@ def test_analytic_jacobian_matches_finite_differences(assets):
     fd = np.stack([(project(x + h * e) - project(x - h * e)) / (2 * h) for e in np.eye(len(x))], axis=-1)
     scale = np.abs(fd).max()
     np.testing.assert_allclose(J, fd, atol=1e-5 * scale, rtol=1e-5)
+
+
+def test_sparse_normal_equations_match_finite_differences(assets):
+    """``PoseModel.normal_equations`` (the numba sums the solver uses) against ``JᵀWJ`` and ``JᵀWr`` built from
+    central differences of world points through the motion edit, FK and skinning, on the Fox's joints."""
+    c = load_character(assets / "Fox/Fox.glb")
+    clip = c.clip(0, 24)
+    cam = clip_camera(c, clip, "auto", W, H)
+    js = c.skeleton.joint_indices
+    model = PoseModel(c, clip, 5, cam, js, root=True)
+    rng = np.random.default_rng(1)
+    x = rng.normal(scale=0.3, size=model.n_params)
+    N = 60
+    vid = rng.choice(c.mesh.n_vertices, size=(N, 3))
+    bary = rng.dirichlet(np.ones(3), size=N)
+    g = rng.normal(size=(N, 3))
+    w = rng.random(N)
+    r = rng.normal(size=N)
+
+    def world(xv):
+        V = pose_clip(c, apply_motion_edits(clip, [MotionEdit(5, 0, 0, model.offset(xv))]), [5])[0]
+        return np.einsum("nk,nkc->nc", bary, V[vid])
+
+    h = 1e-6
+    dp = np.stack([(world(x + h * e) - world(x - h * e)) / (2 * h) for e in np.eye(len(x))], axis=-1)  # (N, 3, n)
+    J = np.einsum("nc,nca->na", g, dp)
+    Hm, b = model.normal_equations(x, model.pose(x), vid, bary, g, w, r)
+    np.testing.assert_allclose(Hm, (J * w[:, None]).T @ J, atol=1e-5 * np.abs(Hm).max())
+    np.testing.assert_allclose(b, J.T @ (w * r), atol=1e-5 * np.abs(b).max())

@@ -19,11 +19,14 @@ Line and ink residuals are mean-normalised and weighted by a Cauchy loss through
 ``1 / (1 + (d / c)²)``. A Tikhonov prior ``prior · |v_j|²`` (px² per rad²) pulls towards no change, and a
 weak one the root offset (measured in pixels at the character's depth).
 
-**Coarse to fine.** For each level ``s`` of ``levels`` the lines are found on an image ``s`` times smaller (so
-fewer, cheaper line points) and the distance map is the block minimum of the full-resolution one over
+**Coarse to fine, from two starts.** For each level ``s`` the lines are found on an image ``s`` times smaller
+(so fewer, cheaper line points) and the distance map is the block minimum of the full-resolution one over
 ``s × s`` blocks, blurred by one block; the Cauchy scale grows with ``s``. A pose far from the drawing is thus
 pulled by broad, smooth distances first and refined on sharp ones last. Residuals are always in
-full-resolution pixels, projected with the full camera.
+full-resolution pixels, projected with the full camera. Which coarse level gives the right basin depends on
+the pose (a limb swung far out needs 1/8 of the image; a body whose parts overlap is better served from 1/4),
+so by default two coarse schedules run from the unedited pose, 1/8 → 1/4 and 1/4 alone; the one whose visible
+lines have the smaller symmetric chamfer to the ink goes on to 1/2 and full size.
 
 **Solver.** Levenberg–Marquardt on the normal equations ``(JᵀWJ + Λ + μ diag) δ = −(JᵀWr + Λx)``, a step
 accepted only where the robust cost falls (``μ`` shrinks on success, grows on failure). Visibility changes with
@@ -47,13 +50,19 @@ barycentric weights of the mesh point) is linear, so with ``P_j = Σ_b w_b [b �
 a cross product for all points and joints at once. The rotation vector's own coordinates enter through the
 right Jacobian of SO(3), ``Exp(v + δ) ≈ Exp(v) Exp(J_r(v) δ)``, ``J_r(v) = I − (1 − cos θ)/θ² [v]× +
 (θ − sin θ)/θ³ [v]×²``, so ``∂r/∂v_j = (∂r/∂u) J_r(v_j)``. The root offset moves every bone under the root by
-``r``: ``∂p/∂r = Σ_b w_b [b ∈ subtree(root)] I``. No finite differences, no per-joint Python objects.
+``r``: ``∂p/∂r = Σ_b w_b [b ∈ subtree(root)] I``. No finite differences, no per-joint Python objects. A point
+only moves with the joints above its bones, so the normal equations ``JᵀWJ`` and ``JᵀWr`` are summed in one
+compiled pass that touches, per residual, only those joints' columns (:meth:`PoseModel.normal_equations`):
+about ten times faster than the dense products for a 26-joint character.
 
-**Failing safely.** The result's residual is the symmetric mean chamfer between the visible lines of the
-fitted pose and the ink's centre line. Above ``fail_px`` (default 0.6 % of the image diagonal, about 4.8 px at
-640×480) the fit reports ``converged=False`` with a "could not fit" message naming the residual; so does a
-drawing without ink. A drawing of something else or one mirrored left to right ends there instead of in a
-contorted pose (the angle clamp bounds what the solver may try).
+**Failing safely.** The result's residual is the mean distance from the visible lines of the fitted pose to
+the ink's centre line. Above ``fail_px`` (default 0.6 % of the image diagonal, about 4.8 px at 640×480), or
+when the lines explain less than ``min_explained`` of the ink, the fit reports ``converged=False`` with a
+"could not fit" message naming the residual; so does a drawing without ink. A drawing of something else ends
+there instead of in a contorted pose (the angle clamp bounds what the solver may try). A near-symmetric
+character can bend into a drawing mirrored left to right, so the same fit, short of the finest level, is also
+run on the mirrored drawing; if that matches clearly better (symmetric chamfer below ``mirror_ratio`` times
+the drawing's own at the same stage) the drawing is refused as flipped.
 """
 
 from __future__ import annotations
@@ -62,6 +71,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from drawover.geometry.mesh import weld_by_position
@@ -80,6 +90,7 @@ __all__ = ["PoseFit", "PoseModel", "fit_pose"]
 
 _MAX_INK_POINTS = 2500  # ink centre-line samples per level (a grid subsample)
 _MIN_LINE_POINTS = 8
+_FIT_SPACING_PX = 2
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,7 +107,7 @@ class PoseFit:
     root_offset : (3,) ndarray
         World-space root offset (file units), as a shot's ``pose.root_offset``.
     residual_px_before, residual_px_after : float
-        Symmetric mean chamfer (pixels) between the visible lines and the ink's centre line, at the unedited
+        Mean distance (pixels) from the visible lines to the ink's centre line, at the unedited
         pose and at the fitted one (``inf`` for a drawing without ink).
     converged : bool
         False when the drawing could not be fitted (see ``message``); the offsets are then not to be used.
@@ -169,6 +180,10 @@ class PoseModel:
                 rdesc[n] |= rdesc[p]
         self.bone_desc = desc[:, mesh.bone_node]  # (K, B)
         self.bone_root = rdesc[mesh.bone_node]  # (B,)
+        # for each bone, the fitted joints it hangs below (CSR), for the sparse normal equations
+        bj, jj = np.nonzero(self.bone_desc.T)
+        self.anc_start = np.concatenate([[0], np.cumsum(np.bincount(bj, minlength=len(mesh.bone_node)))])
+        self.anc_joint = jj.astype(np.int64)
         G0 = forward_kinematics(sk, clip.frames(f))[0]
         p = parents[self.root_node]
         # world offset -> the root's parent frame, as pose_offset converts it (the parent never moves here)
@@ -295,6 +310,50 @@ class PoseModel:
             out[:, 3 * self.K :] = w_root[:, None] * g
         return out
 
+    def normal_equations(
+        self, x: np.ndarray, G: np.ndarray, vertex: np.ndarray, bary: np.ndarray, g: np.ndarray, w: np.ndarray,
+        r: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``Jᵀ diag(w) J`` and ``Jᵀ diag(w) r`` for residuals ``r`` with world gradients ``g`` at mesh points.
+
+        The same rows as :meth:`row_jacobian`, but each point only touches the joints its bones hang below,
+        so the sums cost ``O(N · (3a + 3)²)`` for ``a`` such joints instead of ``O(N · n_params²)``.
+
+        Parameters
+        ----------
+        x : (n_params,) float
+        G : (J, 4, 4) float
+            ``self.pose(x)``.
+        vertex, bary : (N, 3) int, (N, 3) float
+            Mesh points (one per residual; repeat a point for each of its residuals).
+        g : (N, 3) float
+            World gradient of each residual.
+        w, r : (N,) float
+            Weight and value of each residual.
+
+        Returns
+        -------
+        H : (n_params, n_params) float64
+        b : (n_params,) float64
+        """
+        mesh = self.mesh
+        v, _ = self.split(x)
+        Mb = np.ascontiguousarray(G[mesh.bone_node] @ mesh.inverse_bind)
+        A = np.ascontiguousarray(G[self.js, :3, :3] / self.sca0[self.js][:, None, :])
+        Ainv = np.ascontiguousarray(np.linalg.inv(A)) if self.K else A
+        Jr = np.ascontiguousarray(_right_jacobian(v))
+        o = np.ascontiguousarray(G[self.js, :3, 3])
+        H = np.zeros((self.n_params, self.n_params))
+        b = np.zeros(self.n_params)
+        _normal_equations_kernel(
+            np.ascontiguousarray(vertex, np.int64), np.ascontiguousarray(bary, np.float64),
+            np.ascontiguousarray(mesh.bone_index, np.int64), np.ascontiguousarray(mesh.bone_weight, np.float64),
+            Mb, np.ascontiguousarray(self.bind), self.anc_start, self.anc_joint, self.bone_root, o, A, Ainv, Jr,
+            np.ascontiguousarray(g, np.float64), np.ascontiguousarray(w, np.float64),
+            np.ascontiguousarray(r, np.float64), self.root, H, b,
+        )  # fmt: skip
+        return H, b
+
     def image_jacobian(self, x: np.ndarray, vertex: np.ndarray, bary: np.ndarray):
         """Pixels of mesh points and their Jacobian ``∂xy/∂x``. ``-> xy (N, 2), depth (N,), J (N, 2, n)``."""
         G = self.pose(x)
@@ -305,9 +364,78 @@ class PoseModel:
         return xy, z, rows.reshape(N, 2, -1)
 
 
-def _gram(J: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """``Jᵀ diag(w) J`` without BLAS threads (tiny products, where a threaded GEMM only adds contention)."""
-    return np.einsum("na,nb->ab", J * w[:, None], J)
+@numba.njit(cache=True)
+def _normal_equations_kernel(vertex, bary, bi, bw, Mb, bind, anc_start, anc_joint, bone_root, o, A, Ainv, Jr, g, w,
+                             r, root, H, b):  # pragma: no cover - compiled  # fmt: skip
+    """Accumulate ``H += w J_nᵀ J_n`` and ``b += w r J_n`` over residuals, touching only each row's joints."""
+    K = o.shape[0]
+    nk = bi.shape[1]
+    P = np.zeros((K, 3))
+    act = np.zeros(K, np.bool_)
+    cols = np.empty(3 * K + 3, np.int64)
+    vals = np.empty(3 * K + 3)
+    for n in range(vertex.shape[0]):
+        wn = w[n]
+        if wn == 0.0:
+            continue
+        wr = 0.0
+        for c in range(3):
+            bc = bary[n, c]
+            if bc == 0.0:
+                continue
+            vi = vertex[n, c]
+            x0, x1, x2 = bind[vi, 0], bind[vi, 1], bind[vi, 2]
+            for k in range(nk):
+                wt = bw[vi, k] * bc
+                if wt == 0.0:
+                    continue
+                bb = bi[vi, k]
+                m = Mb[bb]
+                p0 = m[0, 0] * x0 + m[0, 1] * x1 + m[0, 2] * x2 + m[0, 3]
+                p1 = m[1, 0] * x0 + m[1, 1] * x1 + m[1, 2] * x2 + m[1, 3]
+                p2 = m[2, 0] * x0 + m[2, 1] * x1 + m[2, 2] * x2 + m[2, 3]
+                for q in range(anc_start[bb], anc_start[bb + 1]):
+                    j = anc_joint[q]
+                    act[j] = True
+                    P[j, 0] += wt * (p0 - o[j, 0])
+                    P[j, 1] += wt * (p1 - o[j, 1])
+                    P[j, 2] += wt * (p2 - o[j, 2])
+                if bone_root[bb]:
+                    wr += wt
+        gx, gy, gz = g[n, 0], g[n, 1], g[n, 2]
+        na = 0
+        for j in range(K):
+            if not act[j]:
+                continue
+            q0 = Ainv[j, 0, 0] * P[j, 0] + Ainv[j, 0, 1] * P[j, 1] + Ainv[j, 0, 2] * P[j, 2]
+            q1 = Ainv[j, 1, 0] * P[j, 0] + Ainv[j, 1, 1] * P[j, 1] + Ainv[j, 1, 2] * P[j, 2]
+            q2 = Ainv[j, 2, 0] * P[j, 0] + Ainv[j, 2, 1] * P[j, 1] + Ainv[j, 2, 2] * P[j, 2]
+            a0 = A[j, 0, 0] * gx + A[j, 1, 0] * gy + A[j, 2, 0] * gz
+            a1 = A[j, 0, 1] * gx + A[j, 1, 1] * gy + A[j, 2, 1] * gz
+            a2 = A[j, 0, 2] * gx + A[j, 1, 2] * gy + A[j, 2, 2] * gz
+            d0 = q1 * a2 - q2 * a1
+            d1 = q2 * a0 - q0 * a2
+            d2 = q0 * a1 - q1 * a0
+            for e in range(3):
+                cols[na] = 3 * j + e
+                vals[na] = d0 * Jr[j, 0, e] + d1 * Jr[j, 1, e] + d2 * Jr[j, 2, e]
+                na += 1
+            act[j] = False
+            P[j, 0] = 0.0
+            P[j, 1] = 0.0
+            P[j, 2] = 0.0
+        if root:
+            cols[na], vals[na] = 3 * K, wr * gx
+            cols[na + 1], vals[na + 1] = 3 * K + 1, wr * gy
+            cols[na + 2], vals[na + 2] = 3 * K + 2, wr * gz
+            na += 3
+        wrn = wn * r[n]
+        for a in range(na):
+            ca, va = cols[a], vals[a]
+            b[ca] += wrn * va
+            wva = wn * va
+            for e in range(na):
+                H[ca, cols[e]] += wva * vals[e]
 
 
 def _right_jacobian(v: np.ndarray) -> np.ndarray:
@@ -378,13 +506,8 @@ def _cauchy(r: np.ndarray, c: float) -> tuple[np.ndarray, np.ndarray]:
     return 0.5 * c * c * np.log1p(q), 1.0 / (1.0 + q)
 
 
-def _ink_points(drawing, s: int) -> np.ndarray:
-    """Centre-line pixels of the ink, one per ``s × s`` cell (at most about :data:`_MAX_INK_POINTS`)."""
-    skel = getattr(drawing, "skeleton", None)
-    if skel is None:
-        from skimage.morphology import skeletonize
-
-        skel = skeletonize(np.asarray(drawing.mask, bool))
+def _ink_points(skel: np.ndarray, s: int) -> np.ndarray:
+    """Centre-line pixels ``skel (H, W) bool``, one per ``s × s`` cell (at most about :data:`_MAX_INK_POINTS`)."""
     r, c = np.nonzero(skel)
     xy = np.stack([c + 0.5, r + 0.5], axis=1).astype(np.float64)
     if len(xy) == 0:
@@ -399,15 +522,49 @@ def _ink_points(drawing, s: int) -> np.ndarray:
 
 
 @dataclass
-class _Ink:
+class _InkState:
+    """A drawing's ink as the fit uses it: mask, centre line, distance to it, and centre-line samples."""
+
     mask: np.ndarray
     skeleton: np.ndarray
+    edt: np.ndarray
+    tree: object
+    _points: dict
+
+    @classmethod
+    def of(cls, mask: np.ndarray, skeleton: np.ndarray) -> _InkState:
+        from scipy.ndimage import distance_transform_edt
+        from scipy.spatial import cKDTree
+
+        ink = cls(mask, skeleton, distance_transform_edt(~skeleton), None, {})
+        ink.tree = cKDTree(ink.points(1))
+        return ink
+
+    def points(self, s: int) -> np.ndarray:
+        """Centre-line samples one per ``s × s`` cell (:func:`_ink_points`), cached."""
+        if s not in self._points:
+            self._points[s] = _ink_points(self.skeleton, s)
+        return self._points[s]
 
 
 @dataclass
 class _Lines:
     vertex: np.ndarray
     bary: np.ndarray
+
+
+def _schedules(levels, outer) -> tuple[list[list[tuple[int, int]]], list[tuple[int, int]]]:
+    """Coarse-to-fine plans as ``(starts, tail)``: alternative coarse prefixes and the shared finer levels.
+
+    Each is a list of ``(scale, outer iterations)``. The default tries two coarse starts (from 1/8 and from
+    1/4 of the image), keeps the one whose lines lie best on the ink, and refines it at 1/2 and full size.
+    """
+    if levels is not None:
+        lv = [int(s) for s in levels]
+        out = list(outer) if outer is not None else [4] + [3] * (len(lv) - 1)
+        plan = list(zip(lv, out, strict=False))
+        return [plan[:-1]], plan[-1:]
+    return [[(8, 2), (4, 4)], [(4, 4)]], [(2, 3), (1, 3)]
 
 
 def fit_pose(
@@ -422,7 +579,7 @@ def fit_pose(
     root: bool = True,
     max_angle: float = np.radians(60.0),
     prior: float = 0.3,
-    levels: Sequence[int] = (4, 2, 1),
+    levels: Sequence[int] | None = None,
     anchor_weight: float = 1.0,
     ink_weight: float = 0.3,
     robust_px: float = 2.5,
@@ -458,8 +615,9 @@ def fit_pose(
         Largest rotation (radians) any fitted joint may turn.
     prior : float
         Tikhonov weight toward no change, in px² of mean line distance per rad² of each joint's offset.
-    levels : sequence of int
-        Image down-scaling factors, coarse to fine.
+    levels : sequence of int, optional
+        Image down-scaling factors, coarse to fine, ending at 1 (one schedule). Default: two coarse starts,
+        ``(8, 4)`` and ``(4,)``, the better of which goes on through ``(2, 1)``.
     anchor_weight : float
         Weight of each anchor's squared pixel error against the mean-normalised line terms.
     ink_weight : float
@@ -472,7 +630,8 @@ def fit_pose(
     steps : int
         LM steps per outer iteration (between line re-extractions).
     outer : sequence of int, optional
-        Outer iterations per level (default 4 at the coarsest, 3 at the others).
+        Outer iterations per level of ``levels`` (default 4 at the coarsest, 3 at the others; the default
+        schedules use 2 at 1/8, 4 at 1/4 and 3 below).
     prior_growth : float
         The prior is ``prior_growth ** log2(s)`` times stronger at level ``s`` (a continuation: the coarse
         levels move the big joints, the fine ones the rest).
@@ -481,8 +640,9 @@ def fit_pose(
     start : mapping of joint name to rotation vector, optional
         Starting offsets (default none).
     check_mirror : bool
-        Also fit the drawing mirrored left to right (a second fit); when that fits clearly better
-        (residual below ``mirror_ratio`` times the fit's), the drawing is taken for a mirrored one and refused.
+        Also fit the drawing mirrored left to right (a second fit, up to half resolution); when that fits
+        clearly better (symmetric chamfer below ``mirror_ratio`` times the drawing's own at the same stage), the
+        drawing is taken for a mirrored one and refused.
     mirror_ratio : float
 
     Returns
@@ -517,11 +677,14 @@ def fit_pose(
     if mask.shape != (H, W):
         return failed(f"could not fit the pose: the drawing is {mask.shape[1]}x{mask.shape[0]}, the camera "
                       f"{W}x{H}")  # fmt: skip
-    from scipy.ndimage import distance_transform_edt
 
     skel = getattr(drawing, "skeleton", None)
-    centre = np.asarray(skel, bool) if skel is not None and np.any(skel) else mask
-    edt = distance_transform_edt(~centre)  # distance to the ink's centre line
+    if skel is None or not np.any(skel):
+        from skimage.morphology import skeletonize
+
+        skel = skeletonize(mask)
+    skel = np.asarray(skel, bool)
+    ink = _InkState.of(mask, skel)
     weld = weld_by_position(mesh.positions)
     topo = line_topology(mesh.positions, mesh.faces, weld)
     faces = mesh.faces
@@ -542,46 +705,41 @@ def fit_pose(
     lam0 = np.full(n, float(prior))
     if root:
         lam0[3 * model.K :] = (0.1 * px_per_unit) ** 2
-    lam = lam0
 
-    def lines_at(xv: np.ndarray, s: int) -> _Lines:
+    def lines_at(xv: np.ndarray, s: int, spacing_px: float = 1.0) -> _Lines:
         G = model.pose(xv)
         V = model.vertices(G)
         cam_s = camera if s == 1 else camera.with_size(max(1, -(-W // s)), max(1, -(-H // s)))
         buf = rasterize(cam_s, V, faces)
-        ch = extract_chains(cam_s, V, faces, buf, topology=topo, spacing_px=1.0, refine=None if s == 1 else 1)
+        ch = extract_chains(cam_s, V, faces, buf, topology=topo, spacing_px=spacing_px, refine=None if s == 1 else 1)
         return _Lines(ch.vertex, ch.bary)
 
-    def measure(xv: np.ndarray, tree_ink) -> tuple[float, float]:
-        """Mean distance of the visible lines to the ink's centre line, and the fraction of ink they explain."""
+    def measure(xv: np.ndarray, ink: _InkState) -> tuple[float, float, float]:
+        """Mean distance of the visible lines to the ink's centre line, the fraction of ink they explain, and
+        the symmetric mean chamfer."""
         ln = lines_at(xv, 1)
         if len(ln.vertex) < _MIN_LINE_POINTS:
-            return np.inf, 0.0
+            return np.inf, 0.0, np.inf
         p = model.points(model.pose(xv), ln.vertex, ln.bary, need_jac=False)
         xy, z = camera.project(p)
         xy = xy[z > 0]
         if len(xy) == 0:
-            return np.inf, 0.0
-        d_f, _ = tree_ink.query(xy)
-        d_b, _ = cKDTree(xy).query(ink_full)
-        return float(d_f.mean()), float(np.mean(d_b <= explain_px))
+            return np.inf, 0.0, np.inf
+        d_f, _ = ink.tree.query(xy)
+        d_b, _ = cKDTree(xy).query(ink.points(1))
+        return float(d_f.mean()), float(np.mean(d_b <= explain_px)), 0.5 * float(d_f.mean() + d_b.mean())
 
-    ink_full = _ink_points(drawing, 1)
-    tree_full = cKDTree(ink_full)
     explain_px = 2.0 * robust_px
-    before, _ = measure(x, tree_full)
+    before, _, _ = measure(x, ink)
     if not np.isfinite(before):
         return failed("could not fit the pose: no visible lines of the character at this frame")
 
-    def evaluate(xv, ln: _Lines, dmap: _DistanceMap, ink_xy: np.ndarray, c: float, need_jac: bool):
+    def evaluate(xv, ln: _Lines, dmap: _DistanceMap, ink_xy: np.ndarray, c: float, need_jac: bool, lam):
         """Robust cost, and with ``need_jac`` the normal equations (H, g)."""
         G = model.pose(xv)
         allv = np.concatenate([ln.vertex, av]) if n_anchor else ln.vertex
         allb = np.concatenate([ln.bary, ab]) if n_anchor else ln.bary
-        if need_jac:
-            p, Q, A, wr = model.points(G, allv, allb)
-        else:
-            p = model.points(G, allv, allb, need_jac=False)
+        p = model.points(G, allv, allb, need_jac=False)
         xy, z, Dp = model.project_jacobian(p)
         nl = len(ln.vertex)
         ok = z[:nl] > 0
@@ -601,25 +759,17 @@ def fit_pose(
         cost += 0.5 * float(np.sum(lam * xv * xv))
         if not need_jac:
             return cost, None, None
-        # line -> ink rows: r = d, grad wrt pixel = gd
-        g_f = np.einsum("na,nab->nb", gd, Dp[li])
-        J_f = model.row_jacobian(xv, g_f, Q[li], A, wr[li])
-        Hm = _gram(J_f, w_f / len(li))
-        gv = np.einsum("na,n->a", J_f, w_f * d / len(li))
-        # ink -> line rows: r = |x_m - ink|, grad = unit vector
+        # one residual per row: line -> ink (r = d, pixel gradient ∇d), ink -> its nearest line point
+        # (r = distance, gradient the unit vector), and each anchor's x and y
         m = li[nb]
-        u = xy[m] - ink_xy
-        u /= np.maximum(dist_b, 1e-9)[:, None]
-        g_b = np.einsum("na,nab->nb", u, Dp[m])
-        J_b = model.row_jacobian(xv, g_b, Q[m], A, wr[m])
-        wb = ink_weight * w_b / len(ink_xy)
-        Hm += _gram(J_b, wb)
-        gv += np.einsum("na,n->a", J_b, wb * dist_b)
-        if n_anchor:
-            ia = np.arange(nl, nl + n_anchor)
-            Ja = model.row_jacobian(xv, Dp[ia].reshape(-1, 3), np.repeat(Q[ia], 2, axis=0), A, np.repeat(wr[ia], 2))
-            Hm += _gram(Ja, np.full(len(Ja), 2.0 * anchor_weight))
-            gv += 2.0 * anchor_weight * np.einsum("na,n->a", Ja, a_res.reshape(-1))
+        u = (xy[m] - ink_xy) / np.maximum(dist_b, 1e-9)[:, None]
+        ia = np.repeat(np.arange(nl, nl + n_anchor), 2)
+        rows = np.concatenate([li, m, ia])
+        g = np.concatenate([np.einsum("na,nab->nb", gd, Dp[li]), np.einsum("na,nab->nb", u, Dp[m]),
+                            Dp[nl:].reshape(-1, 3)])  # fmt: skip
+        w = np.concatenate([w_f / len(li), ink_weight * w_b / len(ink_xy), np.full(2 * n_anchor, 2.0 * anchor_weight)])
+        r = np.concatenate([d, dist_b, a_res.reshape(-1)])
+        Hm, gv = model.normal_equations(xv, G, allv[rows], allb[rows], g, w, r)
         Hm += np.diag(lam)
         gv += lam * xv
         return cost, Hm, gv
@@ -634,53 +784,80 @@ def fit_pose(
         out[: 3 * model.K] = (v * scale[:, None]).reshape(-1)
         return out
 
-    levels = [int(s) for s in levels]
-    if outer is None:
-        outer = [4] + [3] * (len(levels) - 1)
-    n_steps = 0
-    history = []
-    mu = 1e-2
-    for s, n_outer in zip(levels, outer, strict=False):
-        lam = lam0 * (prior_growth ** np.log2(s))
-        dmap = _DistanceMap(edt, s)
-        ink_xy = _ink_points(drawing, s)
-        c = robust_px * s
-        for _ in range(int(n_outer)):
-            ln = lines_at(x, s)
-            if len(ln.vertex) < _MIN_LINE_POINTS:
-                break
-            cost, Hm, gv = evaluate(x, ln, dmap, ink_xy, c, True)
-            if Hm is None:
-                break
-            start_cost = cost
-            for _ in range(int(steps)):
-                D = np.diag(Hm).copy()
-                accepted = False
-                for _ in range(6):
-                    try:
-                        delta = np.linalg.solve(Hm + mu * np.diag(np.maximum(D, 1e-9)), -gv)
-                    except np.linalg.LinAlgError:
-                        mu *= 10.0
-                        continue
-                    x_new = clamp(x + delta)
-                    c_new, _, _ = evaluate(x_new, ln, dmap, ink_xy, c, False)
-                    n_steps += 1
-                    if c_new < cost:
-                        x = x_new
-                        mu = max(mu / 3.0, 1e-7)
-                        accepted = True
-                        break
-                    mu *= 4.0
-                if not accepted:
+    def descend(xv: np.ndarray, schedule: Sequence[tuple[int, int]], mu: float, ink: _InkState):
+        """LM over the levels of ``schedule`` ((scale, outer iterations) pairs), coarse to fine."""
+        n_steps, hist = 0, []
+        for s, n_outer in schedule:
+            lam = lam0 * (prior_growth ** np.log2(s))
+            dmap = _DistanceMap(ink.edt, s)
+            # line and ink samples no closer than _FIT_SPACING_PX full-resolution pixels
+            ink_xy = ink.points(max(s, _FIT_SPACING_PX))
+            c = robust_px * s
+            for _ in range(int(n_outer)):
+                ln = lines_at(xv, s, max(1.0, _FIT_SPACING_PX / s))
+                if len(ln.vertex) < _MIN_LINE_POINTS:
                     break
-                cost, Hm, gv = evaluate(x, ln, dmap, ink_xy, c, True)
+                cost, Hm, gv = evaluate(xv, ln, dmap, ink_xy, c, True, lam)
                 if Hm is None:
                     break
-            history.append((s, start_cost, cost))
-            if start_cost - cost < 1e-4 * max(start_cost, 1e-9):
-                break
+                start_cost = cost
+                for _ in range(int(steps)):
+                    D = np.diag(Hm).copy()
+                    accepted = False
+                    for _ in range(6):
+                        try:
+                            delta = np.linalg.solve(Hm + mu * np.diag(np.maximum(D, 1e-9)), -gv)
+                        except np.linalg.LinAlgError:
+                            mu *= 10.0
+                            continue
+                        x_new = clamp(xv + delta)
+                        c_new, _, _ = evaluate(x_new, ln, dmap, ink_xy, c, False, lam)
+                        n_steps += 1
+                        if c_new < cost:
+                            xv = x_new
+                            mu = max(mu / 3.0, 1e-7)
+                            accepted = True
+                            break
+                        mu *= 4.0
+                    if not accepted:
+                        break
+                    cost, Hm, gv = evaluate(xv, ln, dmap, ink_xy, c, True, lam)
+                    if Hm is None:
+                        break
+                hist.append((s, start_cost, cost))
+                if start_cost - cost < 1e-4 * max(start_cost, 1e-9):
+                    break
+        return xv, n_steps, hist, mu
 
-    after, explained = measure(x, tree_full)
+    starts, tail = _schedules(levels, outer)
+
+    def solve(ink: _InkState, finish: bool):
+        """Fit to ``ink``: every coarse start, the best by symmetric chamfer, then the finer levels.
+
+        Returns the parameters, the symmetric chamfer before the finest level, steps and history; without
+        ``finish`` the finest level is skipped (enough to compare two drawings).
+        """
+        n_steps, history, best = 0, [], None
+        for plan in starts:
+            xc, k, hist, mu_c = descend(x, plan, 1e-2, ink)
+            n_steps += k
+            history += hist
+            score = measure(xc, ink)[2] if len(starts) > 1 else 0.0
+            if best is None or score < best[0]:
+                best = (score, xc, mu_c)
+        _, xs, mu = best
+        xs, k, hist, mu = descend(xs, tail[:-1], mu, ink)
+        n_steps += k
+        history += hist
+        half = measure(xs, ink)[2] if check_mirror else np.nan
+        if finish:
+            xs, k, hist, _ = descend(xs, tail[-1:], mu, ink)
+            n_steps += k
+            history += hist
+        return xs, half, n_steps, history
+
+    x, half, n_steps, history = solve(ink, True)
+    after, explained, _ = measure(x, ink)
     v, r = model.split(x)
     names = sk.names
     fitted = {names[j]: v[i].copy() for i, j in enumerate(model.js) if np.any(np.abs(v[i]) > 1e-9)}
@@ -708,15 +885,14 @@ def fit_pose(
             attempted=model.offset(x),
         )
     if check_mirror:
-        flipped = _Ink(mask[:, ::-1].copy(), np.asarray(getattr(drawing, "skeleton", mask), bool)[:, ::-1].copy())
-        kw = dict(joints=[names[j] for j in model.js], root=root, max_angle=max_angle, prior=prior, levels=levels,
-                  ink_weight=ink_weight, robust_px=robust_px, fail_px=np.inf, steps=steps, prior_growth=prior_growth,
-                  outer=outer, min_explained=0.0, check_mirror=False)  # fmt: skip
-        alt = fit_pose(character, clip, frame, camera, flipped, **kw)
-        alt_after = alt.residual_px_after if alt.converged else np.inf
-        if alt_after < mirror_ratio * after:
+        # the same fit, short of the finest level, to the drawing mirrored left to right; compared at the same
+        # stage, a clearly better match means the drawing is flipped (a near-symmetric character can otherwise
+        # bend into a mirrored drawing)
+        _, alt, k, _ = solve(_InkState.of(mask[:, ::-1].copy(), skel[:, ::-1].copy()), False)
+        n_steps += k
+        if alt < mirror_ratio * half:
             msg = (f"could not fit the pose to the drawing: it matches the character better mirrored left to right "
-                   f"(residual {alt_after:.2f} px mirrored, {after:.2f} px as drawn); check that the drawing is "
+                   f"(residual {alt:.2f} px mirrored, {half:.2f} px as drawn); check that the drawing is "
                    "not flipped")  # fmt: skip
             return PoseFit(zero.offset, {}, np.zeros(3), before, after, False, msg, n_steps,
                            time.perf_counter() - t_start, tuple(history), attempted=model.offset(x))  # fmt: skip
