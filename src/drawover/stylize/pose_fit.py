@@ -60,8 +60,8 @@ the ink's centre line. Above ``fail_px`` (default 0.6 % of the image diagonal, a
 when the lines explain less than ``min_explained`` of the ink, the fit reports ``converged=False`` with a
 "could not fit" message naming the residual; so does a drawing without ink. A drawing of something else ends
 there instead of in a contorted pose (the angle clamp bounds what the solver may try). A near-symmetric
-character can bend into a drawing mirrored left to right, so the same fit, short of the finest level, is also
-run on the mirrored drawing; if that matches clearly better (symmetric chamfer below ``mirror_ratio`` times
+character can bend into a drawing mirrored left to right, so the fit from the 1/4 start, up to half resolution,
+is also run on the mirrored drawing; if that matches clearly better (symmetric chamfer below ``mirror_ratio`` times
 the drawing's own at the same stage) the drawing is refused as flipped.
 """
 
@@ -834,15 +834,16 @@ def fit_pose(
     def solve(ink: _InkState, finish: bool):
         """Fit to ``ink``: every coarse start, the best by symmetric chamfer, then the finer levels.
 
-        Returns the parameters, the symmetric chamfer before the finest level, steps and history; without
-        ``finish`` the finest level is skipped (enough to compare two drawings).
+        Returns the parameters, the symmetric chamfer before the finest level, steps and history. Without
+        ``finish`` (enough to compare two drawings) only the last coarse start runs and the finest level is
+        skipped.
         """
         n_steps, history, best = 0, [], None
-        for plan in starts:
+        for plan in starts if finish else starts[-1:]:
             xc, k, hist, mu_c = descend(x, plan, 1e-2, ink)
             n_steps += k
             history += hist
-            score = measure(xc, ink)[2] if len(starts) > 1 else 0.0
+            score = measure(xc, ink)[2] if len(starts) > 1 and finish else 0.0
             if best is None or score < best[0]:
                 best = (score, xc, mu_c)
         _, xs, mu = best
@@ -885,7 +886,7 @@ def fit_pose(
             attempted=model.offset(x),
         )
     if check_mirror:
-        # the same fit, short of the finest level, to the drawing mirrored left to right; compared at the same
+        # the fit from one start, short of the finest level, to the drawing mirrored left to right; compared at the same
         # stage, a clearly better match means the drawing is flipped (a near-symmetric character can otherwise
         # bend into a mirrored drawing)
         _, alt, k, _ = solve(_InkState.of(mask[:, ::-1].copy(), skel[:, ::-1].copy()), False)
