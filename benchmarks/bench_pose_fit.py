@@ -3,7 +3,16 @@
 The demo creature at frame 30, 640x480, a known pose offset on six joints (20–30° each) drawn as a synthetic
 drawing (:func:`drawover.demo.ground_truth.case_drawing`, written as a PNG and read back). Times
 :func:`~drawover.stylize.pose_fit.fit_pose` over every skin joint from the unedited pose (the issue asks for
-≤ 2 s), median over 5 runs after a warm-up, and prints the chamfer before and after. Not a test.
+≤ 2 s), median over 5 runs after a warm-up, and prints the chamfer before and after.
+
+Then a robustness sweep the tests do not cover: for each of the demo creature, CesiumMan, the Fox and the two
+Quaternius characters, five random cases (seeded) of six joints turned 20–35° about random axes, drawn the same
+way at 320x240. A joint is a candidate when its subtree carries 3–60 % of the skin weight (visible, not the
+whole body). Reported per case: the chamfer of the unedited pose, of the fitted pose and of the true pose, the
+reduction from the unedited pose (issue 7 asks ≥ 70 %), and the share of the reachable reduction
+``(before - fitted) / (before - true)``. A case where even the true pose is not 70 % below the unedited one
+cannot pass (the drawing's own wobble is most of what is left), so it is listed but not counted.
+Not a test.
 """
 
 from __future__ import annotations
@@ -20,6 +29,7 @@ from drawover.demo.dance import dance_animation
 from drawover.demo.ground_truth import case_drawing, make_case
 from drawover.geometry.mesh import weld_by_position
 from drawover.io.drawing import load_drawing
+from drawover.io.load import load_character
 from drawover.rig.skinning import pose_clip
 from drawover.stylize.chamfer import chamfer, segment_points, visible_line_segments
 from drawover.stylize.motion_edit import MotionEdit, apply_motion_edits
@@ -27,6 +37,11 @@ from drawover.stylize.pose_fit import fit_pose
 from drawover.view.sequence import clip_camera
 
 W, H, FRAME, RUNS = 640, 480, 30, 5
+ASSETS = Path(__file__).resolve().parents[1].parent / "shared" / "assets"
+SWEEP = {"creature": None, "CesiumMan": "CesiumMan/CesiumMan.glb", "Fox": "Fox/Fox.glb",
+         "Knight": "Quaternius_Knight/KnightCharacter.glb",
+         "PlatformerCharacter": "Quaternius_PlatformerCharacter/Character.glb"}  # fmt: skip
+SWEEP_SIZE, SWEEP_SEEDS = (320, 240), 5
 JOINTS_DEG = {"hips": (-10, -25, 12), "neck": (12, 8, -25), "upper_arm_L": (-30, -8, 0), "forearm_L": (0, 18, -26),
               "thigh_R": (20, 0, 22), "antenna2_R": (-12, 14, 8)}  # fmt: skip
 
@@ -64,5 +79,77 @@ def main() -> None:
           f"true pose {cham(case.edited):.2f} px")  # fmt: skip
 
 
+def _creature():
+    c = build_creature()
+    return dataclasses.replace(c, animations=(dance_animation(c.skeleton),))
+
+
+def _candidates(c) -> list[int]:
+    """Skin joints whose subtree carries 3–60 % of the skin weight."""
+    sk, mesh = c.skeleton, c.mesh
+    below = np.eye(sk.n_nodes, dtype=bool)  # below[j, n]: n is j or under it (parents come first)
+    for n in range(sk.n_nodes):
+        if sk.parents[n] >= 0:
+            below[:, n] |= below[:, sk.parents[n]]
+    share = (mesh.dense_weights() @ below[:, mesh.bone_node].T.astype(float)).mean(axis=0)
+    return [int(j) for j in sk.joint_indices if 0.03 <= share[j] <= 0.6]
+
+
+def sweep() -> None:
+    w, h = SWEEP_SIZE
+    counted, reached, shown = [], [], 0
+    print(f"\nrobustness sweep, {w}x{h}, {SWEEP_SEEDS} random cases per character (6 joints, 20-35 deg):")
+    print("  character            seed  unedited  fitted   true  reduction  of reachable  time")
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, rel in SWEEP.items():
+            if rel is not None and not (ASSETS / rel).is_file():
+                print(f"  {name}: skipped, {ASSETS / rel} is absent")
+                continue
+            c = _creature() if rel is None else load_character(ASSETS / rel)
+            clip = c.clip(0, 24)
+            te = FRAME if rel is None else clip.n_frames // 2
+            cam = clip_camera(c, clip, "auto", w, h)
+            weld = weld_by_position(c.mesh.positions)
+            cand = _candidates(c)
+            for seed in range(SWEEP_SEEDS):
+                rng = np.random.default_rng(100 + seed)
+                joints = {}
+                for j in rng.choice(cand, size=min(6, len(cand)), replace=False):
+                    axis = rng.normal(size=3)
+                    joints[c.skeleton.names[j]] = tuple(axis / np.linalg.norm(axis) * np.radians(rng.uniform(20, 35)))
+                case = make_case(c, clip, cam, te, 0, 0, joints, field=lambda p: np.zeros_like(p))
+                syn = case_drawing(c, case, seed=5 + seed)
+                drawing = load_drawing(syn.write(Path(tmp), f"{name}{seed}")["png"], (w, h))
+
+                def cham(cl, c=c, te=te, cam=cam, weld=weld, syn=syn) -> float:
+                    V = pose_clip(c, cl, [te])[0]
+                    seg = visible_line_segments(cam, V, c.mesh.faces, weld=weld)
+                    return chamfer(segment_points(seg), syn.line_points()).symmetric
+
+                t0 = time.perf_counter()
+                fit = fit_pose(c, clip, te, cam, drawing)
+                dt = time.perf_counter() - t0
+                off = fit.offset if fit.converged else fit.attempted
+                before, true = cham(clip), cham(case.edited)
+                after = cham(apply_motion_edits(clip, [MotionEdit(te, 0, 0, off)]))
+                red, reach = 1 - after / before, (before - after) / max(before - true, 1e-9)
+                ok = true <= 0.3 * before  # the true pose itself reaches 70 %
+                if ok:
+                    counted.append(red)
+                shown += 1
+                reached.append(reach)
+                note = "" if ok else "  (not counted: the true pose is not 70 % below the unedited one)"
+                refused = "" if fit.converged else "  refused: " + fit.message[:60]
+                print(f"  {name:20s} {seed:4d}  {before:6.2f}  {after:6.2f}  {true:5.2f}  {100 * red:7.0f} %"
+                      f"  {100 * reach:10.0f} %  {dt:4.2f} s{note}{refused}")  # fmt: skip
+    r = np.asarray(counted)
+    if len(r):
+        print(f"  {np.sum(r >= 0.7)} of {len(r)} counted cases reach a 70 % reduction "
+              f"(median {100 * np.median(r):.0f} %, worst {100 * r.min():.0f} %); {shown - len(r)} not counted; "
+              f"share of the reachable reduction over all {shown}: median {100 * np.median(reached):.0f} %, "
+              f"{np.sum(np.asarray(reached) >= 0.9)} at 90 % or more")
+
+
 if __name__ == "__main__":
     main()
+    sweep()
