@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -15,7 +16,9 @@ from drawover.errors import file_error
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success it replaces ``path`` in one rename.
 
-    If the body raises, the temporary file is removed and ``path`` is untouched.
+    If the body raises, the temporary file is removed and ``path`` is untouched. Temporaries of ``path`` that a
+    killed process left behind (hidden ``.NAME.*.part`` files older than :data:`STALE_PART_SECONDS`) are removed
+    first; younger ones may belong to a save still in progress and are left alone.
     """
     path = Path(path)
     folder = path.parent
@@ -25,6 +28,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         raise file_error(
             folder, f"cannot create the output folder ({e.strerror})", "choose a writable folder"
         ) from None
+    _remove_stale_parts(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=folder)
     os.close(fd)
     tmp_path = Path(tmp)
@@ -36,6 +40,19 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         with contextlib.suppress(OSError):
             tmp_path.unlink()
         raise
+
+
+STALE_PART_SECONDS = 600.0
+
+
+def _remove_stale_parts(path: Path) -> None:
+    """Delete ``.NAME.*.part`` beside ``path`` not modified for :data:`STALE_PART_SECONDS` (best effort)."""
+    now = time.time()
+    with contextlib.suppress(OSError):
+        for part in path.parent.glob(f".{path.name}.*.part"):
+            with contextlib.suppress(OSError):
+                if now - part.stat().st_mtime > STALE_PART_SECONDS:
+                    part.unlink()
 
 
 def _read_umask() -> int:
