@@ -787,51 +787,30 @@ def _check_anchor_list(
     edge = np.array([a.edge if a.edge is not None else (-1, -1) for a in anchors], dtype=np.int64)
     xy = np.array([a.xy for a in anchors], dtype=np.float64)
     last = n_vertices - 1
-    bad = np.flatnonzero(vert > last)
-    if len(bad):
-        i = int(bad[0])
-        raise _error(
-            shot.path,
-            f"{where}[{i}].vertex",
-            f"is past the last vertex of {label} (it has {n_vertices}, 0..{last}){_more(bad)}",
-            "pick a vertex index below the vertex count",
-            int(vert[i]),
-        )
-    bad = np.flatnonzero(np.any(edge > last, axis=1))
-    if len(bad):
-        i = int(bad[0])
-        raise _error(
-            shot.path,
-            f"{where}[{i}].edge",
-            f"names a vertex past the last vertex of {label} (it has {n_vertices}, 0..{last}){_more(bad)}",
-            "pick vertex indices below the vertex count",
-            edge[i].tolist(),
-        )
     is_edge = edge[:, 0] >= 0
+    found = np.ones(len(anchors), bool)
     if np.any(is_edge):
         lo, hi = np.minimum(edge[:, 0], edge[:, 1]), np.maximum(edge[:, 0], edge[:, 1])
-        found = np.isin(lo * n_vertices + hi, edge_keys)
-        bad = np.flatnonzero(is_edge & ~found)
+        found = ~is_edge | np.isin(lo * n_vertices + hi, edge_keys)
+    inside = (xy[:, 0] >= 0) & (xy[:, 0] <= w) & (xy[:, 1] >= 0) & (xy[:, 1] <= h)
+    # (bad rows, field, problem, what to do, the offending value), checked in this order
+    checks = (
+        (vert > last, "vertex", f"is past the last vertex of {label} (it has {n_vertices}, 0..{last})",
+         "pick a vertex index below the vertex count", lambda i: int(vert[i])),
+        (np.any(edge > last, axis=1), "edge",
+         f"names a vertex past the last vertex of {label} (it has {n_vertices}, 0..{last})",
+         "pick vertex indices below the vertex count", lambda i: edge[i].tolist()),
+        (~found, "edge", f"is not an edge of any triangle of {label}",
+         "give two vertices of one triangle, or use a vertex anchor", lambda i: edge[i].tolist()),
+        (~inside, "xy", f"is outside the {w}x{h} image",
+         f"give pixel coordinates with 0 <= x <= {w} and 0 <= y <= {h} (origin top-left, y down)",
+         lambda i: xy[i].tolist()),
+    )  # fmt: skip
+    for rows, fld, problem, fix, value in checks:
+        bad = np.flatnonzero(rows)
         if len(bad):
             i = int(bad[0])
-            raise _error(
-                shot.path,
-                f"{where}[{i}].edge",
-                f"is not an edge of any triangle of {label}{_more(bad)}",
-                "give two vertices of one triangle, or use a vertex anchor",
-                edge[i].tolist(),
-            )
-    outside = ~((xy[:, 0] >= 0) & (xy[:, 0] <= w) & (xy[:, 1] >= 0) & (xy[:, 1] <= h))
-    bad = np.flatnonzero(outside)
-    if len(bad):
-        i = int(bad[0])
-        raise _error(
-            shot.path,
-            f"{where}[{i}].xy",
-            f"is outside the {w}x{h} image{_more(bad)}",
-            f"give pixel coordinates with 0 <= x <= {w} and 0 <= y <= {h} (origin top-left, y down)",
-            xy[i].tolist(),
-        )
+            raise _error(shot.path, f"{where}[{i}].{fld}", f"{problem}{_more(bad)}", fix, value(i))
 
 
 def _more(bad: np.ndarray) -> str:
