@@ -307,22 +307,19 @@ class Session:
 
     def undo(self) -> bool:
         """Go back one edit. Returns False when there is nothing to undo."""
-        with self.lock:
-            if not self.undo_stack:
-                return False
-            self.redo_stack.append(self.doc)
-            self.doc = self.undo_stack.pop()
-            self._gesture = None
-            self.version += 1
-            return True
+        return self._step(self.undo_stack, self.redo_stack)
 
     def redo(self) -> bool:
         """Redo the last undone edit. Returns False when there is nothing to redo."""
+        return self._step(self.redo_stack, self.undo_stack)
+
+    def _step(self, source: list, target: list) -> bool:
+        """Move the document to the top of ``source``, pushing the current one on ``target``."""
         with self.lock:
-            if not self.redo_stack:
+            if not source:
                 return False
-            self.undo_stack.append(self.doc)
-            self.doc = self.redo_stack.pop()
+            target.append(self.doc)
+            self.doc = source.pop()
             self._gesture = None
             self.version += 1
             return True
