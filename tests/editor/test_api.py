@@ -308,7 +308,7 @@ def test_fit_pose_limited_to_a_chain_starts_from_the_present_pose(unposed_shot):
         fitted = json.loads(json.dumps(s.doc["examples"][0]["pose"]))
         foot = np.array(_joints_xy(c)["foot_L"])
         # knock the left leg out by hand, lengthen a bone of the other leg a little
-        c.post("/api/examples/30/pose", json={"op": "rotate", "joint": "thigh_L", "angles": {"view": -0.4}})
+        c.post("/api/examples/30/pose", json={"op": "rotate", "joint": "thigh_L", "angles": {"view": -0.8}})
         c.post("/api/examples/30/pose", json={"op": "length", "joint": "shin_R", "value": 1.02})
         assert np.linalg.norm(_joints_xy(c)["foot_L"] - foot) > 8
         hand = json.loads(json.dumps(s.doc["examples"][0]["pose"]))
