@@ -19,14 +19,17 @@ Line and ink residuals are mean-normalised and weighted by a Cauchy loss through
 ``1 / (1 + (d / c)²)``. A Tikhonov prior ``prior · |v_j|²`` (px² per rad²) pulls towards no change, and a
 weak one the root offset (measured in pixels at the character's depth).
 
-**Coarse to fine, from two starts.** For each level ``s`` the lines are found on an image ``s`` times smaller
-(so fewer, cheaper line points) and the distance map is the block minimum of the full-resolution one over
+**Coarse to fine, from three starts.** For each level ``s`` the lines are found on an image ``s`` times
+smaller (so fewer, cheaper line points) and the distance map is the block minimum of the full-resolution one over
 ``s × s`` blocks, blurred by one block; the Cauchy scale grows with ``s``. A pose far from the drawing is thus
 pulled by broad, smooth distances first and refined on sharp ones last. Residuals are always in
-full-resolution pixels, projected with the full camera. Which coarse level gives the right basin depends on
-the pose (a limb swung far out needs 1/8 of the image; a body whose parts overlap is better served from 1/4),
-so by default two coarse schedules run from the unedited pose, 1/8 → 1/4 and 1/4 alone; the one whose visible
-lines have the smaller symmetric chamfer to the ink goes on to 1/2 and full size.
+full-resolution pixels, projected with the full camera. Which coarse level leads to the right basin depends on
+the pose (a limb swung far out needs a very coarse view; a body whose parts overlap is better served by a finer
+one), so three coarse schedules run from the unedited pose — 1/8 then 1/4, 1/4 alone, 1/2 alone, for a
+320×240 image — and the one whose visible lines have the smallest symmetric chamfer to the ink goes on through
+the finer levels to full size. The scales are of a 320×240 picture: at 640×480 each is doubled and the tail
+runs 1/4, 1/2, 1 (the basin is a share of the picture, not a number of pixels; measured, absolute scales lost
+the Fox's head and the Knight's arm at 640×480 that they found at 320×240).
 
 **Solver.** Levenberg–Marquardt on the normal equations ``(JᵀWJ + Λ + μ diag) δ = −(JᵀWr + Λx)``, a step
 accepted only where the robust cost falls (``μ`` shrinks on success, grows on failure). Visibility changes with
@@ -60,9 +63,9 @@ the ink's centre line. Above ``fail_px`` (default 0.6 % of the image diagonal, a
 when the lines explain less than ``min_explained`` of the ink, the fit reports ``converged=False`` with a
 "could not fit" message naming the residual; so does a drawing without ink. A drawing of something else ends
 there instead of in a contorted pose (the angle clamp bounds what the solver may try). A near-symmetric
-character can bend into a drawing mirrored left to right, so the fit from the 1/4 start, up to half resolution,
-is also run on the mirrored drawing; if that matches clearly better (symmetric chamfer below ``mirror_ratio`` times
-the drawing's own at the same stage) the drawing is refused as flipped.
+character can bend into a drawing mirrored left to right, so the fit from the second start, short of full
+resolution, is also run on the mirrored drawing; if that matches clearly better (symmetric chamfer below
+``mirror_ratio`` times the drawing's own at the same stage) the drawing is refused as flipped.
 """
 
 from __future__ import annotations
@@ -91,6 +94,7 @@ __all__ = ["PoseFit", "PoseModel", "fit_pose"]
 _MAX_INK_POINTS = 2500  # ink centre-line samples per level (a grid subsample)
 _MIN_LINE_POINTS = 8
 _FIT_SPACING_PX = 2
+_REFERENCE_DIAG_PX = 400.0  # the default schedules are in scales of a 320x240 image
 
 
 @dataclass(frozen=True, eq=False)
@@ -553,18 +557,22 @@ class _Lines:
     bary: np.ndarray
 
 
-def _schedules(levels, outer) -> tuple[list[list[tuple[int, int]]], list[tuple[int, int]]]:
+def _schedules(levels, outer, W: int, H: int) -> tuple[list[list[tuple[int, int]]], list[tuple[int, int]]]:
     """Coarse-to-fine plans as ``(starts, tail)``: alternative coarse prefixes and the shared finer levels.
 
-    Each is a list of ``(scale, outer iterations)``. The default tries two coarse starts (from 1/8 and from
-    1/4 of the image), keeps the one whose lines lie best on the ink, and refines it at 1/2 and full size.
+    Each is a list of ``(scale, outer iterations)``. The default, for a 320×240 image, tries three coarse starts
+    (from 1/8 then 1/4, from 1/4, from 1/2), keeps the one whose lines lie best on the ink, and refines it at
+    1/2 and full size; for larger images every coarse scale is multiplied by the nearest power of two of the
+    size ratio (so the basin is the same share of the picture) and the tail gains the levels in between.
     """
     if levels is not None:
         lv = [int(s) for s in levels]
         out = list(outer) if outer is not None else [4] + [3] * (len(lv) - 1)
         plan = list(zip(lv, out, strict=False))
         return [plan[:-1]], plan[-1:]
-    return [[(8, 2), (4, 4)], [(4, 4)]], [(2, 3), (1, 3)]
+    f = int(2 ** max(0, round(np.log2(np.hypot(W, H) / _REFERENCE_DIAG_PX))))
+    tail = [(2**k, 3) for k in range(int(np.log2(2 * f)), -1, -1)]
+    return [[(8 * f, 2), (4 * f, 4)], [(4 * f, 4)], [(2 * f, 4)]], tail
 
 
 def fit_pose(
@@ -616,8 +624,8 @@ def fit_pose(
     prior : float
         Tikhonov weight toward no change, in px² of mean line distance per rad² of each joint's offset.
     levels : sequence of int, optional
-        Image down-scaling factors, coarse to fine, ending at 1 (one schedule). Default: two coarse starts,
-        ``(8, 4)`` and ``(4,)``, the better of which goes on through ``(2, 1)``.
+        Image down-scaling factors, coarse to fine, ending at 1 (one schedule). Default: three coarse starts
+        (see the module notes), the best of which goes on to full size.
     anchor_weight : float
         Weight of each anchor's squared pixel error against the mean-normalised line terms.
     ink_weight : float
@@ -631,7 +639,7 @@ def fit_pose(
         LM steps per outer iteration (between line re-extractions).
     outer : sequence of int, optional
         Outer iterations per level of ``levels`` (default 4 at the coarsest, 3 at the others; the default
-        schedules use 2 at 1/8, 4 at 1/4 and 3 below).
+        schedules use 2 at 1/8, 4 at a start's own level and 3 in the tail).
     prior_growth : float
         The prior is ``prior_growth ** log2(s)`` times stronger at level ``s`` (a continuation: the coarse
         levels move the big joints, the fine ones the rest).
@@ -640,7 +648,7 @@ def fit_pose(
     start : mapping of joint name to rotation vector, optional
         Starting offsets (default none).
     check_mirror : bool
-        Also fit the drawing mirrored left to right (a second fit, up to half resolution); when that fits
+        Also fit the drawing mirrored left to right (a second fit, short of full resolution); when that fits
         clearly better (symmetric chamfer below ``mirror_ratio`` times the drawing's own at the same stage), the
         drawing is taken for a mirrored one and refused.
     mirror_ratio : float
@@ -829,17 +837,17 @@ def fit_pose(
                     break
         return xv, n_steps, hist, mu
 
-    starts, tail = _schedules(levels, outer)
+    starts, tail = _schedules(levels, outer, W, H)
 
     def solve(ink: _InkState, finish: bool):
         """Fit to ``ink``: every coarse start, the best by symmetric chamfer, then the finer levels.
 
         Returns the parameters, the symmetric chamfer before the finest level, steps and history. Without
-        ``finish`` (enough to compare two drawings) only the last coarse start runs and the finest level is
-        skipped.
+        ``finish`` (enough to compare two drawings) only the second coarse start (1/4) runs and the finest
+        level is skipped.
         """
         n_steps, history, best = 0, [], None
-        for plan in starts if finish else starts[-1:]:
+        for plan in starts if finish else [starts[min(1, len(starts) - 1)]]:
             xc, k, hist, mu_c = descend(x, plan, 1e-2, ink)
             n_steps += k
             history += hist
