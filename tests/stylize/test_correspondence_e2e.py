@@ -117,12 +117,16 @@ def _run(s: Setup, variant: str, n: int) -> dict:
     res = stylize(shot, c, s.clip, cam)
     rep = res.reports[0]
     found = res.correspondences[0].correspondences if res.correspondences else None
-    _, V_true = case_frames(c, s.case)
+    V_te, V_true = case_frames(c, s.case)
     out = {"traced": int(getattr(rep, "traced_pairs", 0)), "warnings": list(getattr(rep, "warnings", ()))}
     if found is not None and found.n_pairs:
         dense = found.curve >= 0
         mesh_pts = np.einsum("nk,nkc->nc", found.bary[dense], V_true[found.vertex[dense]])
-        truth = d.drawn_xy(cam.project(mesh_pts)[0])
+        # a point of a refined (smooth-patch) silhouette is drawn off its support on the flat face: carry that
+        # image offset at te along (0 on fine meshes)
+        lift = found.mesh_xy[dense] - cam.project(np.einsum("nk,nkc->nc", found.bary[dense],
+                                                            V_te[found.vertex[dense]]))[0]  # fmt: skip
+        truth = d.drawn_xy(cam.project(mesh_pts)[0] + lift)
         out["pairs"] = pair_errors(found.xy[dense], truth)
         # diagnostics: how far the traced positions are from the drawn line at all (across the line)
         out["off_line"] = chamfer(found.xy[dense], d.line_points()).a_to_b

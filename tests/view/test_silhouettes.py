@@ -1,5 +1,6 @@
 """Smooth silhouette chains against analytic truths: the sphere's projected circle, a torus's numerically solved
-contour, occlusion by another sphere; bary/world consistency, resampling, welding, coarse-mesh refinement."""
+contour, occlusion by another sphere; bary/world consistency, resampling, welding; coarse meshes (a 160-face
+sphere, the Fox) refined onto smooth patches: on the true circle, and no zigzag."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from drawover.view.camera import auto_camera, orthographic, perspective
 from drawover.view.lines import BOUNDARY, CREASE, SILHOUETTE, line_topology
 from drawover.view.raster import rasterize
 from drawover.view.render import RenderStyle, render_buffers
-from drawover.view.silhouettes import extract_chains
+from drawover.view.silhouettes import auto_refine, extract_chains
 
 
 def cam_on_z(W=320, H=240, dist=5.0, ortho=False):
@@ -178,36 +179,114 @@ def test_fox_refined_outline_stays_on_the_mesh(assets):
     cam = auto_camera(v, 640, 480)
     rb = rasterize(cam, v, f)
     topo = line_topology(v, f)
-    coarse = extract_chains(cam, v, f, rb, topology=topo, refine=1, kinds=(SILHOUETTE,), spacing_px=3.0)
+    coarse = extract_chains(cam, v, f, rb, topology=topo, refine=1, kinds=(SILHOUETTE,), spacing_px=1.0)
     fine = extract_chains(cam, v, f, rb, topology=topo, kinds=(SILHOUETTE,), spacing_px=3.0)  # auto refine
+    assert auto_refine(cam, v, topo) > 1 and fine.lift is not None and coarse.lift is None
     assert fine.n_points > 50
-    np.testing.assert_allclose(cam.project(fine.world(v))[0], fine.xy, atol=1e-6)
-    # the refined silhouette follows the unrefined one (within a couple of pixels)
+    # every point keeps its original face and barycentrics (skin weights interpolate as before) ...
+    np.testing.assert_array_equal(fine.vertex, f[fine.face])
+    assert np.all(fine.bary >= 0) and np.allclose(fine.bary.sum(1), 1.0)
+    # ... and `world` (support + lift) is what is drawn, while the support on the flat face is close by
+    xy, depth = cam.project(fine.world(v))
+    np.testing.assert_allclose(xy, fine.xy, atol=1e-6)
+    np.testing.assert_allclose(depth, fine.depth, rtol=1e-9)
+    off = np.linalg.norm(cam.project(fine.weights(v))[0] - fine.xy, axis=1)
+    assert np.median(off) < 1.5 and off.max() < 8.0, (np.median(off), off.max())  # the ears bulge most
+    # the smooth silhouette follows the unrefined one (within a couple of pixels)
     d, _ = cKDTree(coarse.xy).query(fine.xy)
-    assert np.median(d) < 1.0
+    assert np.median(d) < 1.5 and np.percentile(d, 90) < 4.0, (np.median(d), np.percentile(d, 90))
 
 
-def max_turning_deg(ch) -> float:
-    out = [0.0]
+def corner_turning(ch, lo_deg: float = 20.0, hi_deg: float = 100.0, skip: int = 3) -> float:
+    """Zigzag: degrees of turning at corners (steps turning by ``lo_deg`` to ``hi_deg``) per 100 px of chain.
+
+    A polygonal outline turns at its corners; a smooth one turns a little at every step. Turns beyond
+    ``hi_deg`` are cusps (a smooth surface's contour folds back where it goes behind itself) and the last
+    ``skip`` steps at both ends of an open chain (which ends at a cusp or where it goes behind something)
+    are left out: neither is a zigzag.
+    """
+    total, length = 0.0, 0.0
     for k in range(ch.n_chains):
         p = ch.xy[ch.chain(k)]
-        if len(p) >= 3:
-            d = np.diff(p, axis=0)
-            a = np.arctan2(d[:, 1], d[:, 0])
-            out.append(float(np.degrees(np.abs((np.diff(a) + np.pi) % (2 * np.pi) - np.pi)).max()))
-    return max(out)
+        length += np.linalg.norm(np.diff(p, axis=0), axis=1).sum()
+        if ch.closed[k]:
+            p = np.concatenate([p[-1:], p, p[:1]])
+        if len(p) < 3:
+            continue
+        d = np.diff(p, axis=0)
+        a = np.degrees(np.abs((np.diff(np.arctan2(d[:, 1], d[:, 0])) + np.pi) % (2 * np.pi) - np.pi))
+        if not ch.closed[k]:
+            a = a[skip : len(a) - skip]
+        total += a[(a > lo_deg) & (a < hi_deg)].sum()
+    return 100.0 * total / length
 
 
-@pytest.mark.xfail(reason="linear subdivision with Phong normals barely changes the zero set of g (exactly none "
-                   "for an orthographic camera); the Fox's silhouette keeps its hairpins", strict=False)  # fmt: skip
-def test_fox_refine_reduces_turning(assets):
-    v, f = fox_bind(assets)
-    cam = auto_camera(v, 640, 480)
+FOX_POSES = [(0, 0), (1, 0), (1, 8), (2, 13)]  # (clip, frame at 24 fps): Survey, Walk twice, Run
+
+
+def test_fox_refine_removes_the_zigzag(assets):
+    """On four posed frames of the Fox (576 triangles), the smooth-patch silhouette turns at corners less than
+    half as much as the one on the flat faces (measured 0.41, 0.33, 0.56, 0.41), and it is as long."""
+    from drawover.io.load import load_character
+    from drawover.rig.skinning import pose_clip
+
+    c = load_character(assets / "Fox" / "Fox.glb")
+    f = c.mesh.faces
+    topo = line_topology(c.mesh.positions, f)
+    ratios = []
+    for clip, frame in FOX_POSES:
+        v = pose_clip(c, c.clip(clip, 24), np.array([frame]))[0]
+        cam = auto_camera(v, 640, 480)
+        rb = rasterize(cam, v, f)
+        kw = dict(topology=topo, kinds=(SILHOUETTE,), spacing_px=2.0, min_length_px=10.0)
+        flat = extract_chains(cam, v, f, rb, refine=1, **kw)
+        smooth = extract_chains(cam, v, f, rb, **kw)  # auto refine
+        assert auto_refine(cam, v, topo) > 1
+        assert smooth.lengths().sum() == pytest.approx(flat.lengths().sum(), rel=0.05)
+        ratios.append(corner_turning(smooth) / corner_turning(flat))
+    assert max(ratios) < 0.65 and np.mean(ratios) < 0.5, np.round(ratios, 2)
+
+
+def fibonacci_polyhedron(n: int):
+    """A coarse polyhedral unit sphere: the convex hull of ``n`` Fibonacci points (``2n − 4`` faces, outward)."""
+    from scipy.spatial import ConvexHull
+
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    phi = np.pi * (3.0 - np.sqrt(5.0)) * i
+    v = np.stack([np.sqrt(1.0 - z * z) * np.cos(phi), np.sqrt(1.0 - z * z) * np.sin(phi), z], axis=1)
+    f = ConvexHull(v).simplices.astype(np.int64)
+    inward = np.einsum("ij,ij->i", np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), v[f].sum(1)) < 0
+    f[inward] = f[inward][:, ::-1]
+    return v, f
+
+
+@pytest.mark.parametrize("ortho", [False, True])
+def test_coarse_sphere_silhouette_lies_on_the_true_circle(ortho):
+    """160 flat faces seen ~360 px across: the facets' outline is up to 6–7 px inside the sphere's circle (4–5 px
+    on average), the smooth-patch silhouette 1.25 px at most (0.5–0.6 px on average), and it is round."""
+    v, f = fibonacci_polyhedron(82)
+    assert len(f) == 160
+    T = look_at([0.3, 0.5, 5.0], [0, 0, 0], [0, 1, 0])
+    cam = orthographic(T, 480, 480, 1.4) if ortho else perspective(T, 480, 480, 30.0)
     rb = rasterize(cam, v, f)
-    kw = dict(kinds=(SILHOUETTE,), spacing_px=3.0, min_length_px=10.0)
-    assert max_turning_deg(extract_chains(cam, v, f, rb, refine=8, **kw)) < max_turning_deg(
-        extract_chains(cam, v, f, rb, refine=1, **kw)
-    )
+    centre = cam.project(np.zeros((1, 3)))[0][0]
+    rho = cam.fx if ortho else cam.fx / np.sqrt(np.sum(cam.eye**2) - 1.0)
+    flat = extract_chains(cam, v, f, rb, refine=1)
+    smooth = extract_chains(cam, v, f, rb)  # auto refine
+    assert auto_refine(cam, v, line_topology(v, f)) > 1
+    for ch in (flat, smooth):
+        assert ch.n_chains == 1 and ch.closed[0] and ch.kind[0] == SILHOUETTE
+    e_flat = np.abs(np.linalg.norm(flat.xy - centre, axis=1) - rho)
+    e = np.abs(np.linalg.norm(smooth.xy - centre, axis=1) - rho)
+    assert e_flat.max() > 5.0 and e.max() < 1.5 and e.mean() < 0.75, (e_flat.max(), e.max(), e.mean())
+    assert e.max() < 0.25 * e_flat.max()
+    # round: the facets' outline turns at its corners, the smooth one never by more than 10 degrees a pixel
+    assert corner_turning(flat, lo_deg=10.0) > 10.0 and corner_turning(smooth, lo_deg=10.0) == 0.0
+    # its points are on the smooth patch, near the sphere, and map back onto the flat faces
+    np.testing.assert_allclose(cam.project(smooth.world(v))[0], smooth.xy, atol=1e-6)
+    assert np.abs(np.linalg.norm(smooth.world(v), axis=1) - 1.0).max() < 0.01
+    assert np.all(np.linalg.norm(smooth.weights(v), axis=1) < 1.0 + 1e-9)
 
 
 def test_renderer_draws_chains_by_default_and_keeps_face_pairs(uv_sphere):

@@ -25,6 +25,8 @@ from drawover.view.toon import shade
 
 __all__ = ["FrameRender", "RenderStyle", "render_buffers", "render_frame"]
 
+_SMOOTH_REACH_PX = 3.0  # a refined silhouette this close to the polygonal outline draws that part of it
+
 
 @dataclass(frozen=True)
 class RenderStyle:
@@ -170,7 +172,7 @@ def render_buffers(
                                 crease_deg=style.crease_deg, refine=style.refine, spacing_px=1.0,
                                 min_inner_silhouette_px=min_px)  # fmt: skip
         cov = draw_lines(chains.segments(), (H, W), width)
-        gaps = _outline_gaps(camera, v, f, buffers, topo, cov)
+        gaps = _outline_gaps(camera, v, f, buffers, topo, cov, chains, width)
         if len(gaps):
             cov = np.maximum(cov, draw_lines(gaps, (H, W), width))
     else:
@@ -184,6 +186,8 @@ def render_buffers(
     else:
         normals = vertex_normals(v, f, weld=weld) if normals_world is None else normals_world
         base = shade(buffers, camera, v, f, colors, normals, bands=style.bands)
+        if getattr(chains, "lift", None) is not None:
+            base = _fill_to_smooth_outline(camera, v, chains, buffers, base)
         a_s = base[..., 3:4]
         alpha = c + (1.0 - c) * a_s
         premul = c * ink + (1.0 - c) * a_s * base[..., :3]
@@ -199,12 +203,16 @@ def render_buffers(
     )
 
 
-def _outline_gaps(camera, v, f, buffers, topo, cov) -> np.ndarray:
+def _outline_gaps(camera, v, f, buffers, topo, cov, chains: ChainSet | None = None, width: float = 1.0) -> np.ndarray:
     """Face-pair outline segments that the drawn chains miss, ``(S, 2, 2)``.
 
-    On a coarse mesh the smooth silhouette runs up to a couple of pixels inside the polygonal outline that
-    is rasterised; where the stroke does not reach a piece of that outline (its middle has no ink and
-    touches the background), the piece itself is drawn, so the body's edge is always inked.
+    The smooth silhouette can run a pixel or two inside the polygonal outline that is rasterised; where the
+    stroke does not reach a piece of that outline (its middle has no ink and touches the background), the
+    piece itself is drawn, so the body's edge is always inked. On a refined coarse mesh (``chains.lift`` set)
+    the silhouette lies on the smooth patch over the faces, a few pixels off the polygonal outline on either
+    side; there every piece whose middle touches the background is walked pixel by pixel and only its runs
+    farther than :data:`_SMOOTH_REACH_PX` (plus half a stroke) from every silhouette point are drawn, so the
+    outline is neither drawn twice nor left bare where the smooth line turns away from it.
     """
     fp = extract_lines(camera, v, f, buffers, topo, kinds=(SILHOUETTE,))
     if len(fp) == 0:
@@ -218,7 +226,68 @@ def _outline_gaps(camera, v, f, buffers, topo, cov) -> np.ndarray:
     for dy in (-1, 0, 1):  # 3x3 neighbourhood
         for dx in (-1, 0, 1):
             near_bg |= bg[np.clip(py + dy, 0, H - 1), np.clip(px + dx, 0, W - 1)]
-    return fp.segments[near_bg & (cov[py, px] < 0.5)]
+    if getattr(chains, "lift", None) is None:
+        return fp.segments[near_bg & (cov[py, px] < 0.5)]
+    from scipy.spatial import cKDTree
+
+    seg = fp.segments[near_bg]
+    sil = chains.xy[np.repeat(chains.kind == SILHOUETTE, np.diff(chains.start))]
+    if len(seg) == 0 or len(sil) == 0:
+        return seg
+    # samples about a pixel apart along every piece, both ends included
+    n = np.maximum(1, np.ceil(np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1)).astype(np.int64))
+    sid = np.repeat(np.arange(len(seg)), n + 1)
+    u = (np.arange(len(sid)) - np.repeat(np.cumsum(n + 1) - (n + 1), n + 1)) / np.repeat(n, n + 1)
+    q = seg[sid, 0] + u[:, None] * (seg[sid, 1] - seg[sid, 0])
+    reach = _SMOOTH_REACH_PX + 0.5 * width
+    d, _ = cKDTree(sil).query(q, distance_upper_bound=reach + 1.0)
+    bare = d > reach
+    # grown by the reach along its piece, so a drawn run meets the smooth line it leaves
+    grown = bare.copy()
+    for k in range(1, int(np.ceil(reach)) + 1):
+        grown[k:] |= bare[:-k] & (sid[k:] == sid[:-k])
+        grown[:-k] |= bare[k:] & (sid[:-k] == sid[k:])
+    bare = grown
+    # consecutive bare samples of one piece make a drawn sub-segment
+    k = np.flatnonzero(bare[:-1] & bare[1:] & (sid[:-1] == sid[1:]))
+    return np.stack([q[k], q[k + 1]], axis=1)
+
+
+def _fill_to_smooth_outline(camera: Camera, v: np.ndarray, chains: ChainSet, buffers: RasterBuffers,
+                            base: np.ndarray) -> np.ndarray:  # fmt: skip
+    """The flat fill grown out to a refined silhouette that is drawn beyond it (``chains.lift`` set).
+
+    Between every drawn silhouette step and its support on the flat faces lies a thin quad (its world points,
+    :meth:`ChainSet.world`, and their supports, :meth:`ChainSet.weights`); the background pixels those quads
+    cover take the colour of the nearest shaded pixel, so the fill meets its outline. ``base (H, W, 4)``.
+    """
+    on = np.repeat(chains.kind == SILHOUETTE, np.diff(chains.start))
+    P = chains.n_points
+    nxt = np.arange(1, P + 1)
+    nxt[chains.start[1:] - 1] = np.where(chains.closed, chains.start[:-1], -1)
+    i = np.flatnonzero(on & (nxt >= 0))
+    if len(i) == 0:
+        return base
+    j = nxt[i]
+    pts = np.concatenate([chains.weights(v), chains.world(v)])
+    tris = np.concatenate([np.stack([i, j, P + i], axis=1), np.stack([j, P + j, P + i], axis=1)])
+    paint = (rasterize(camera, pts, tris).face_id >= 0) & (buffers.face_id < 0)
+    if not paint.any():
+        return base
+    from scipy.spatial import cKDTree
+
+    # the nearest shaded pixel is on the fill's border: a covered pixel with a background 4-neighbour
+    cov = np.pad(buffers.face_id >= 0, 1)
+    inner = cov[1:-1, 1:-1]
+    border = inner & ~(cov[:-2, 1:-1] & cov[2:, 1:-1] & cov[1:-1, :-2] & cov[1:-1, 2:])
+    by, bx = np.nonzero(border)
+    if len(by) == 0:
+        return base
+    py, px = np.nonzero(paint)
+    _, k = cKDTree(np.stack([by, bx], axis=1)).query(np.stack([py, px], axis=1))
+    out = base.copy()
+    out[py, px] = base[by[k], bx[k]]
+    return out
 
 
 def render_frame(

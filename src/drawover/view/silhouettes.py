@@ -11,14 +11,19 @@ With ``normals_world`` the given per-vertex normals are used instead. The zero s
 one segment per triangle that has a sign change, its ends at ``τ = g0 / (g0 − g1)`` on the two crossed edges,
 and segments are chained through the welded edges they share into open polylines and closed loops.
 
-**Coarse meshes.** With ``refine = r > 1`` every triangle is split linearly into ``r²`` sub-triangles whose
-corners are barycentric combinations of the original three vertices; at each sub-vertex the normal is the
-Phong blend ``normalize(Σ b_i n_i)`` and ``g`` is evaluated at the sub-vertex's position, and the zero
-crossings are taken on the sub-edges. We chose this over the paper's smooth-then-re-inflate subdivision
-because every line point must stay *on an original face*: it then is an exact convex combination of at most
-three original vertices and carries their skin weights exactly (a point of a smoothed, re-inflated surface
-is not on the mesh that is skinned and rasterised, so neither its weights nor its visibility would be exact).
-``refine=None`` picks ``r`` from the mean projected edge length (no refinement below 12 px).
+**Coarse meshes.** With ``refine = r > 1`` the silhouette is found and placed on a smooth surface over the
+posed mesh instead of on its flat facets (whose kinks make the outline of a coarse mesh zigzag). Each face
+carries a PN triangle (Vlachos et al. 2001) built from its corners and corner normals: a cubic patch through the
+three vertices whose edges leave each corner in that corner's tangent plane (at most 30° out of it, so a corner
+normal far off its face cannot blow the patch up). Both faces of a smooth edge build the same edge curve, so the
+patches meet without gaps. The face's parameter triangle is split into ``r²`` sub-triangles; at each sub-vertex
+``g`` is evaluated at the patch point with the Phong normal ``normalize(Σ b_i n_i)``, and the zero crossings are
+taken on the sub-edges as above. A line point then is a barycentric point ``b`` of an *original* face (``face``,
+``vertex``, ``bary``: skin weights interpolate exactly as before), drawn at the patch point over it (``xy``,
+``depth``); its offset from the flat point ``Σ b_i V_i`` is kept in the face's frame (``lift``), so
+:meth:`ChainSet.world` gives the drawn point on this pose and carries it along on any other. Creases and
+boundaries stay on the mesh edges. ``refine=None`` picks ``r`` from the mean projected edge length (no
+refinement below 12 px); fine meshes (``r = 1``) are unchanged.
 
 **Creases** (dihedral angle above ``crease_deg``) and **open boundaries** (edges with one face) are chains
 along mesh edges of the welded topology; chains break where three or more such edges meet.
@@ -30,7 +35,9 @@ at depth ``>= z − tol`` (``tol`` 1.5 pixel footprints), or shows the sample's 
 "own" means any face sharing a welded vertex with the point's face: a smooth silhouette lies a little inside
 the polygonal outline, often on a back face just behind the front face next to it. Chains are split where
 visibility changes and the pieces resampled by arc length about ``spacing_px`` apart; a resampled point lies
-on the segment of its chain that contains it, so it is interpolated in that segment's face.
+on the segment of its chain that contains it, so it is interpolated in that segment's face. A point of a
+refined silhouette is tested at its flat point (the buffers are the flat mesh's): the patch point may lie a
+little in front of the faces or outside the polygonal outline.
 """
 
 from __future__ import annotations
@@ -53,6 +60,7 @@ _TOL_PX = 1.5  # depth tolerance, in pixel footprints at the sample's depth
 _AUTO_EDGE_PX = 12.0  # refine automatically when the mean projected edge is longer than this
 _AUTO_SUB_PX = 4.0  # ... into sub-edges about this long
 _AUTO_MAX = 8
+_PN_TILT = 0.5  # sine of the largest angle (30°) at which a smooth patch's edge leaves its corner's tangent plane
 
 
 @dataclass(frozen=True, eq=False)
@@ -68,7 +76,8 @@ class ChainSet:
     vertex : (P, 3) int64
         Original mesh vertex ids of each point's support (the corners of ``face``).
     bary : (P, 3) float64
-        Non-negative weights summing to 1: ``point = Σ_k bary[:, k] * V[vertex[:, k]]``.
+        Non-negative weights summing to 1: the point's support on its face, ``Σ_k bary[:, k] * V[vertex[:, k]]``
+        (skin weights and every per-vertex value interpolate with these).
     start : (C + 1,) int64
         CSR offsets: chain ``c`` is points ``start[c]:start[c + 1]``, in order along the line.
     closed : (C,) bool
@@ -78,6 +87,11 @@ class ChainSet:
         :data:`~drawover.view.lines.BOUNDARY`.
     face : (P,) int64
         Index into ``faces`` of the triangle each point lies on (``vertex == faces[face]``).
+    lift : (P, 3) float64 or None
+        Where a point lies off its flat face (silhouettes of a refined, coarse mesh lie on the smooth patch over
+        the face): the offset from its support in the face's frame, ``a (V1 − V0) + b (V2 − V0) + c m`` with
+        ``m = (V1 − V0) × (V2 − V0) / sqrt|(V1 − V0) × (V2 − V0)|`` and ``V0, V1, V2 = V[vertex]``. None: every
+        point is on its face. :meth:`world` adds it, so ``xy`` and ``depth`` are the projection of ``world``.
     """
 
     xy: np.ndarray
@@ -88,6 +102,7 @@ class ChainSet:
     closed: np.ndarray
     kind: np.ndarray
     face: np.ndarray | None = None
+    lift: np.ndarray | None = None
 
     @property
     def n_chains(self) -> int:
@@ -112,9 +127,17 @@ class ChainSet:
         return np.repeat(np.arange(self.n_chains), np.diff(self.start))
 
     def world(self, vertices_world: np.ndarray) -> np.ndarray:
-        """Positions of the points on a mesh pose. ``(V, 3) -> (P, 3)``; any pose of the same mesh."""
+        """Positions of the points on a mesh pose. ``(V, 3) -> (P, 3)``; any pose of the same mesh.
+
+        The support ``Σ bary V[vertex]`` plus the :attr:`lift`, carried by the face's frame at that pose (at the
+        pose the chains were extracted on, exactly the points drawn at ``xy``).
+        """
         v = np.asarray(vertices_world, dtype=np.float64)
-        return np.einsum("pk,pkc->pc", self.bary, v[self.vertex])
+        corners = v[self.vertex]
+        p = np.einsum("pk,pkc->pc", self.bary, corners)
+        if self.lift is not None and len(p):
+            p = p + np.einsum("pcj,pj->pc", _face_frames(corners), self.lift)
+        return p
 
     def weights(self, per_vertex: np.ndarray) -> np.ndarray:
         """Per-vertex values interpolated at the points. ``(V,) or (V, C) -> (P,) or (P, C)``.
@@ -206,8 +229,8 @@ def extract_chains(
     crease_deg : float
         Dihedral angle (degrees between the two face normals) above which an edge is a crease.
     refine : int, optional
-        Split every triangle into ``refine²`` for the silhouette search (Phong normals at the new points);
-        ``None`` chooses with :func:`auto_refine`, 1 is off.
+        Find the silhouettes on each face's smooth patch (see the module notes), sampled ``refine²`` times per
+        triangle; ``None`` chooses with :func:`auto_refine`, 1 is off (the flat faces, as for fine meshes).
     spacing_px : float
         Distance between consecutive points along a chain, pixels (arc length; each visible piece is cut
         into equal steps as close to this as its length allows).
@@ -300,18 +323,37 @@ def extract_chains(
     S = len(s_face)
     order, flip, cstart, cclosed = _walk(inv[:S].copy(), inv[S:].copy(), int(inv.max()) + 1)
 
-    # project both ends of every segment
+    # project both ends of every segment: on the flat faces (visibility), and where the line is drawn
     corners = v[f[s_face]]  # (S, 3, 3)
     ends_w = np.einsum("sek,skc->sec", s_b, corners)  # (S, 2, 3)
     xy, z = camera.project(ends_w.reshape(-1, 3))
     xy, z = np.ascontiguousarray(xy.reshape(S, 2, 2)), np.ascontiguousarray(z.reshape(S, 2))
+    smooth_sil = r > 1 and SILHOUETTE in want
+    xy_o, z_o = xy, z
+    if smooth_sil:
+        sil = np.flatnonzero(s_kind == SILHOUETTE)
+        ends_s = ends_w.copy()
+        ends_s[sil] = _pn_points(v, fv, cn, np.repeat(s_face[sil], 2), s_b[sil].reshape(-1, 3)).reshape(-1, 2, 3)
+        xy_o, z_o = camera.project(ends_s.reshape(-1, 3))
+        xy_o, z_o = np.ascontiguousarray(xy_o.reshape(S, 2, 2)), np.ascontiguousarray(z_o.reshape(S, 2))
     ckind = s_kind[order[cstart[:-1]]] if len(cstart) > 1 else np.zeros(0, np.int8)
     foot = 1.0 / camera.fx
     out = _visible_resample(
-        order, flip, cstart, cclosed, ckind, s_face, s_b, xy, z, fv, buffers.depth, buffers.face_id,
+        order, flip, cstart, cclosed, ckind, s_face, s_b, xy, z, xy_o, z_o, fv, buffers.depth, buffers.face_id,
         ortho, foot, float(camera.znear), float(spacing_px), float(min_length_px), float(min_inner_silhouette_px),
     )  # fmt: skip
     p_xy, p_z, p_face, p_bary, p_start, p_closed, p_kind = out
+    lift = None
+    if smooth_sil:
+        # silhouette points at their own barycentrics on the smooth patch, and that offset in the face's frame
+        on = np.flatnonzero(np.repeat(p_kind == SILHOUETTE, np.diff(p_start)))
+        lift = np.zeros((len(p_face), 3))
+        if len(on):
+            flat = np.einsum("pk,pkc->pc", p_bary[on], v[f[p_face[on]]])
+            ps = _pn_points(v, fv, cn, p_face[on], np.ascontiguousarray(p_bary[on]))
+            lift[on] = _to_face_frame(v[f[p_face[on]]], ps - flat)
+            xy_s, z_s = camera.project(ps)
+            p_xy[on], p_z[on] = xy_s, z_s
     return ChainSet(
         xy=p_xy,
         depth=p_z,
@@ -321,7 +363,28 @@ def extract_chains(
         closed=p_closed,
         kind=p_kind,
         face=p_face,
+        lift=lift,
     )
+
+
+def _face_frames(corners: np.ndarray) -> np.ndarray:
+    """Columns ``V1 − V0``, ``V2 − V0`` and ``m = (V1 − V0) × (V2 − V0) / sqrt|…|`` per face. ``(N, 3, 3)``."""
+    e1, e2 = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
+    n = np.cross(e1, e2)
+    m = n / np.maximum(np.sqrt(np.linalg.norm(n, axis=1, keepdims=True)), 1e-300)
+    return np.stack([e1, e2, m], axis=2)
+
+
+def _to_face_frame(corners: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """Coefficients of world offsets ``(N, 3)`` in the frames of :func:`_face_frames` (0 on degenerate faces)."""
+    B = _face_frames(corners)
+    det = np.linalg.det(B)  # |(V1 − V0) × (V2 − V0)|^(3/2)
+    size = np.linalg.norm(B[:, :, 0], axis=1) * np.linalg.norm(B[:, :, 1], axis=1)
+    ok = np.isfinite(det) & (np.abs(det) > 1e-9 * size**1.5)
+    out = np.zeros_like(offset)
+    if ok.any():
+        out[ok] = np.linalg.solve(B[ok], offset[ok][:, :, None])[:, :, 0]
+    return out
 
 
 def _empty() -> ChainSet:
@@ -497,15 +560,70 @@ def _grid_index(i, j, r):
     return j * (r + 1) - (j * (j - 1)) // 2 + i
 
 
+# ------------------------------------------------------------------------------------------- smooth patch
+@numba.njit(cache=True, inline="always")
+def _pn_at(v, fv, cn, t, k0, k1, k2, b0, b1, b2, out):
+    """Point and normal of face ``t``'s smooth patch at barycentrics ``(b0, b1, b2)`` of its corners
+    ``(k0, k1, k2)``: ``out[0:3]`` the point, ``out[3:6]`` the (unnormalised) normal.
+
+    The point is the cubic Bézier triangle of PN triangles (Vlachos et al. 2001): each edge third is
+    projected onto the tangent plane of its nearer corner. The normal is the linear (Phong) blend of the
+    corner normals. Along a side (one barycentric exactly 0) both depend on that side's two corners only, so
+    with the corners given in the same order the two faces of an edge compute the very same numbers.
+    """
+    i0, i1, i2 = fv[t, k0], fv[t, k1], fv[t, k2]
+    # w_ab = (P_b − P_a) · N_a: how far the edge leaves the tangent plane at a
+    w01 = w10 = w12 = w21 = w20 = w02 = 0.0
+    l01 = l12 = l20 = 0.0
+    for c in range(3):
+        e01 = v[i1, c] - v[i0, c]
+        e12 = v[i2, c] - v[i1, c]
+        e20 = v[i0, c] - v[i2, c]
+        n0, n1, n2 = cn[t, k0, c], cn[t, k1, c], cn[t, k2, c]
+        w01 += e01 * n0
+        w10 -= e01 * n1
+        w12 += e12 * n1
+        w21 -= e12 * n2
+        w20 += e20 * n2
+        w02 -= e20 * n0
+        l01 += e01 * e01
+        l12 += e12 * e12
+        l20 += e20 * e20
+    # at most _PN_TILT out of the tangent plane: bounds the bulge where a corner normal is far off the face
+    l01, l12, l20 = _PN_TILT * np.sqrt(l01), _PN_TILT * np.sqrt(l12), _PN_TILT * np.sqrt(l20)
+    w01, w10 = min(max(w01, -l01), l01), min(max(w10, -l01), l01)
+    w12, w21 = min(max(w12, -l12), l12), min(max(w21, -l12), l12)
+    w20, w02 = min(max(w20, -l20), l20), min(max(w02, -l20), l20)
+    for c in range(3):
+        p0, p1, p2 = v[i0, c], v[i1, c], v[i2, c]
+        n0, n1, n2 = cn[t, k0, c], cn[t, k1, c], cn[t, k2, c]
+        c210 = (2.0 * p0 + p1 - w01 * n0) / 3.0
+        c120 = (2.0 * p1 + p0 - w10 * n1) / 3.0
+        c021 = (2.0 * p1 + p2 - w12 * n1) / 3.0
+        c012 = (2.0 * p2 + p1 - w21 * n2) / 3.0
+        c102 = (2.0 * p2 + p0 - w20 * n2) / 3.0
+        c201 = (2.0 * p0 + p2 - w02 * n0) / 3.0
+        e = (c210 + c120 + c021 + c012 + c102 + c201) / 6.0
+        c111 = e + 0.5 * (e - (p0 + p1 + p2) / 3.0)
+        # the side (k0, k1) first: terms with b2 = 0 then add exact zeros
+        out[c] = (
+            p0 * b0 * b0 * b0 + p1 * b1 * b1 * b1 + 3.0 * (c210 * b0 * b0 * b1 + c120 * b0 * b1 * b1)
+            + p2 * b2 * b2 * b2 + 3.0 * (c021 * b1 * b1 * b2 + c012 * b1 * b2 * b2 + c102 * b2 * b2 * b0
+                                         + c201 * b2 * b0 * b0) + 6.0 * c111 * b0 * b1 * b2
+        )  # fmt: skip
+        out[3 + c] = n0 * b0 + n1 * b1 + n2 * b2
+
+
 @numba.njit(cache=True)
 def _face_grid(t, v, fv, cn, eye, fwd, ortho, r, g):
-    """``g`` at every sub-vertex of face ``t``; sub-vertices on a side are evaluated from that side's two ends
-    in the order of their welded ids, so both faces of a smooth edge get the very same numbers."""
+    """``g`` at every sub-vertex of face ``t``, at the point and normal of its smooth patch (:func:`_pn_at`).
+
+    Sub-vertices on a side are evaluated with that side's two corners in the order of their welded ids, so both
+    faces of a smooth edge get the very same numbers."""
+    buf = np.empty(6)
     for j in range(r + 1):
         for i in range(r + 1 - j):
             k = _grid_index(i, j, r)
-            side = -1
-            u = 0
             if i == 0 and j == 0:
                 corner = 0
             elif i == r:
@@ -514,43 +632,41 @@ def _face_grid(t, v, fv, cn, eye, fwd, ortho, r, g):
                 corner = 2
             else:
                 corner = -1
-                if j == 0:
-                    side, u = 0, i
-                elif i + j == r:
-                    side, u = 1, j
-                elif i == 0:
-                    side, u = 2, r - j
             if corner >= 0:
                 p = fv[t, corner]
                 g[k] = _g_at(v[p, 0], v[p, 1], v[p, 2], cn[t, corner, 0], cn[t, corner, 1], cn[t, corner, 2],
                              eye, fwd, ortho)  # fmt: skip
-            elif side >= 0:
+                continue
+            side, u = -1, 0
+            if j == 0:
+                side, u = 0, i
+            elif i + j == r:
+                side, u = 1, j
+            elif i == 0:
+                side, u = 2, r - j
+            if side >= 0:
                 c0, c1 = side, (side + 1) % 3
                 if fv[t, c0] > fv[t, c1]:
                     c0, c1 = c1, c0
                     u = r - u
-                w1 = u / r
-                w0 = (r - u) / r
-                p0, p1 = fv[t, c0], fv[t, c1]
-                g[k] = _g_at(
-                    w0 * v[p0, 0] + w1 * v[p1, 0], w0 * v[p0, 1] + w1 * v[p1, 1], w0 * v[p0, 2] + w1 * v[p1, 2],
-                    w0 * cn[t, c0, 0] + w1 * cn[t, c1, 0], w0 * cn[t, c0, 1] + w1 * cn[t, c1, 1],
-                    w0 * cn[t, c0, 2] + w1 * cn[t, c1, 2], eye, fwd, ortho,
-                )  # fmt: skip
+                _pn_at(v, fv, cn, t, c0, c1, 3 - c0 - c1, (r - u) / r, u / r, 0.0, buf)
             else:
                 b1, b2 = i / r, j / r
-                b0 = 1.0 - b1 - b2
-                p0, p1, p2 = fv[t, 0], fv[t, 1], fv[t, 2]
-                nn = np.zeros(3)
-                for cc in range(3):
-                    nn[cc] = b0 * cn[t, 0, cc] + b1 * cn[t, 1, cc] + b2 * cn[t, 2, cc]
-                g[k] = _g_at(
-                    b0 * v[p0, 0] + b1 * v[p1, 0] + b2 * v[p2, 0],
-                    b0 * v[p0, 1] + b1 * v[p1, 1] + b2 * v[p2, 1],
-                    b0 * v[p0, 2] + b1 * v[p1, 2] + b2 * v[p2, 2],
-                    nn[0], nn[1], nn[2], eye, fwd, ortho,
-                )  # fmt: skip
+                _pn_at(v, fv, cn, t, 0, 1, 2, 1.0 - b1 - b2, b1, b2, buf)
+            g[k] = _g_at(buf[0], buf[1], buf[2], buf[3], buf[4], buf[5], eye, fwd, ortho)
     return
+
+
+@numba.njit(cache=True, parallel=True)
+def _pn_points(v, fv, cn, face, bary):
+    """Points of the faces' smooth patches at barycentrics. ``(N,), (N, 3) -> (N, 3)``."""
+    N = face.shape[0]
+    out = np.empty((N, 3))
+    for q in numba.prange(N):
+        buf = np.empty(6)
+        _pn_at(v, fv, cn, face[q], 0, 1, 2, bary[q, 0], bary[q, 1], bary[q, 2], buf)
+        out[q, 0], out[q, 1], out[q, 2] = buf[0], buf[1], buf[2]
+    return out
 
 
 @numba.njit(cache=True, inline="always")
@@ -758,8 +874,16 @@ def _sample_visible(x, y, z, t, kind, fv, depth, face_id, tol, t2):
 
 
 @numba.njit(cache=True)
-def _visible_resample(order, flip, cstart, cclosed, ckind, s_face, s_b, xy, z, fv, depth, face_id,
+def _visible_resample(order, flip, cstart, cclosed, ckind, s_face, s_b, xy, z, xy_o, z_o, fv, depth, face_id,
                       ortho, foot, znear, spacing, min_len, min_inner):  # fmt: skip
+    """Visible runs of every chain, resampled by arc length.
+
+    ``xy, z`` are the segment ends on the flat faces (what the buffers were rasterised from: visibility is
+    sampled there), ``xy_o, z_o`` where the line is drawn (the smooth patch; the same arrays when unrefined):
+    arc lengths, spacing and the returned positions follow those. A point at parameter ``u`` of a segment is
+    looked up at the flat point of the same parameter (and so is the background test of short inner pieces).
+    Returns per point its position, depth, face and barycentrics, and the chain offsets, closed flags and kinds.
+    """
     C = cstart.shape[0] - 1
     H, W = face_id.shape
     # upper bound on output points
@@ -767,13 +891,15 @@ def _visible_resample(order, flip, cstart, cclosed, ckind, s_face, s_b, xy, z, f
     n_samp = 0
     for q in range(order.shape[0]):
         s = order[q]
-        ln = np.sqrt((xy[s, 1, 0] - xy[s, 0, 0]) ** 2 + (xy[s, 1, 1] - xy[s, 0, 1]) ** 2)
-        if not np.isfinite(ln) or z[s, 0] <= znear or z[s, 1] <= znear:
-            ln = 0.0
+        ln = np.sqrt((xy_o[s, 1, 0] - xy_o[s, 0, 0]) ** 2 + (xy_o[s, 1, 1] - xy_o[s, 0, 1]) ** 2)
+        lf = np.sqrt((xy[s, 1, 0] - xy[s, 0, 0]) ** 2 + (xy[s, 1, 1] - xy[s, 0, 1]) ** 2)
+        if not (np.isfinite(ln) and np.isfinite(lf)) or min(z[s, 0], z[s, 1], z_o[s, 0], z_o[s, 1]) <= znear:
+            ln = lf = 0.0
         total_len += ln
-        n_samp += int(np.ceil(ln / 0.5)) + 1
+        n_samp += int(np.ceil(max(ln, lf) / 0.5)) + 1
     P_max = int(total_len / spacing) + 4 * n_samp + 8
     o_xy = np.empty((P_max, 2))
+    o_fxy = np.empty((P_max, 2))
     o_z = np.empty(P_max)
     o_face = np.empty(P_max, np.int64)
     o_bary = np.empty((P_max, 3))
@@ -788,10 +914,15 @@ def _visible_resample(order, flip, cstart, cclosed, ckind, s_face, s_b, xy, z, f
         m = q1 - q0
         kind = ckind[c]
         # per oriented segment: screen ends, depths, cumulative arc length
-        A = np.empty((m, 2))
+        A = np.empty((m, 2))  # drawn ends (arc length, output)
         B = np.empty((m, 2))
         za = np.empty(m)
         zb = np.empty(m)
+        Af = np.empty((m, 2))  # flat ends (visibility)
+        Bf = np.empty((m, 2))
+        zfa = np.empty(m)
+        zfb = np.empty(m)
+        nks = np.empty(m, np.int64)
         ok = np.empty(m, np.bool_)
         cum = np.empty(m + 1)
         cum[0] = 0.0
@@ -799,12 +930,17 @@ def _visible_resample(order, flip, cstart, cclosed, ckind, s_face, s_b, xy, z, f
         for k in range(m):
             s = order[q0 + k]
             e0, e1 = (1, 0) if flip[q0 + k] else (0, 1)
-            A[k, 0], A[k, 1], B[k, 0], B[k, 1] = xy[s, e0, 0], xy[s, e0, 1], xy[s, e1, 0], xy[s, e1, 1]
-            za[k], zb[k] = z[s, e0], z[s, e1]
-            ok[k] = za[k] > znear and zb[k] > znear and np.isfinite(A[k, 0]) and np.isfinite(B[k, 0])
+            A[k, 0], A[k, 1], B[k, 0], B[k, 1] = xy_o[s, e0, 0], xy_o[s, e0, 1], xy_o[s, e1, 0], xy_o[s, e1, 1]
+            za[k], zb[k] = z_o[s, e0], z_o[s, e1]
+            Af[k, 0], Af[k, 1], Bf[k, 0], Bf[k, 1] = xy[s, e0, 0], xy[s, e0, 1], xy[s, e1, 0], xy[s, e1, 1]
+            zfa[k], zfb[k] = z[s, e0], z[s, e1]
+            ok[k] = (min(za[k], zb[k], zfa[k], zfb[k]) > znear and np.isfinite(A[k, 0]) and np.isfinite(B[k, 0])
+                     and np.isfinite(Af[k, 0]) and np.isfinite(Bf[k, 0]))  # fmt: skip
             ln = np.sqrt((B[k, 0] - A[k, 0]) ** 2 + (B[k, 1] - A[k, 1]) ** 2) if ok[k] else 0.0
+            lf = np.sqrt((Bf[k, 0] - Af[k, 0]) ** 2 + (Bf[k, 1] - Af[k, 1]) ** 2) if ok[k] else 0.0
             cum[k + 1] = cum[k] + ln
-            ns += int(np.ceil(ln / _STEP_PX)) + 1
+            nks[k] = max(1, int(np.ceil(max(ln, lf) / _STEP_PX)))
+            ns += nks[k] + 1
         L = cum[m]
         closed = cclosed[c]
         # visibility samples: arc position and flag
@@ -813,9 +949,7 @@ def _visible_resample(order, flip, cstart, cclosed, ckind, s_face, s_b, xy, z, f
         n = 0
         for k in range(m):
             ln = cum[k + 1] - cum[k]
-            nk = int(np.ceil(ln / _STEP_PX))
-            if nk < 1:
-                nk = 1
+            nk = nks[k]
             s = order[q0 + k]
             t = s_face[s]
             last_seg = k == m - 1
@@ -825,13 +959,13 @@ def _visible_resample(order, flip, cstart, cclosed, ckind, s_face, s_b, xy, z, f
                 if not ok[k]:
                     vis = False
                 else:
-                    x = A[k, 0] + u * (B[k, 0] - A[k, 0])
-                    y = A[k, 1] + u * (B[k, 1] - A[k, 1])
+                    x = Af[k, 0] + u * (Bf[k, 0] - Af[k, 0])
+                    y = Af[k, 1] + u * (Bf[k, 1] - Af[k, 1])
                     if ortho:
-                        zz = za[k] + u * (zb[k] - za[k])
+                        zz = zfa[k] + u * (zfb[k] - zfa[k])
                         tol = _TOL_PX * foot + 1e-6 * zz
                     else:
-                        zz = 1.0 / ((1.0 - u) / za[k] + u / zb[k])
+                        zz = 1.0 / ((1.0 - u) / zfa[k] + u / zfb[k])
                         tol = _TOL_PX * foot * zz + 1e-6 * zz
                     vis = _sample_visible(x, y, zz, t, kind, fv, depth, face_id, tol, -1)
                 sp[n] = cum[k] + u * ln
@@ -923,6 +1057,8 @@ def _visible_resample(order, flip, cstart, cclosed, ckind, s_face, s_b, xy, z, f
                 e0, e1 = (1, 0) if flip[q0 + k] else (0, 1)
                 o_xy[n_p, 0] = A[k, 0] + u * (B[k, 0] - A[k, 0])
                 o_xy[n_p, 1] = A[k, 1] + u * (B[k, 1] - A[k, 1])
+                o_fxy[n_p, 0] = Af[k, 0] + u * (Bf[k, 0] - Af[k, 0])
+                o_fxy[n_p, 1] = Af[k, 1] + u * (Bf[k, 1] - Af[k, 1])
                 o_z[n_p] = zz
                 o_face[n_p] = s_face[s]
                 tot = 0.0
@@ -938,7 +1074,7 @@ def _visible_resample(order, flip, cstart, cclosed, ckind, s_face, s_b, xy, z, f
             if kind == 0 and min_inner > 0.0 and length < min_inner:
                 touch = False
                 for i in range(p0, n_p):
-                    px, py = int(np.floor(o_xy[i, 0])), int(np.floor(o_xy[i, 1]))
+                    px, py = int(np.floor(o_fxy[i, 0])), int(np.floor(o_fxy[i, 1]))
                     if not (0 <= px < W and 0 <= py < H):
                         touch = True
                         break
