@@ -72,7 +72,7 @@ def _speed_table(rows: list[dict]) -> list[str]:
 
 
 def _quality_md(q: dict) -> list[str]:
-    from benchmarks.quality import CONDITIONS
+    from benchmarks.quality import AUTO_CONDITIONS, CONDITIONS
 
     s = q["summary"]
     lines = [
@@ -80,16 +80,19 @@ def _quality_md(q: dict) -> list[str]:
         "| silhouette IoU at te | over the range | fold-overs (total; cases) | cases |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for cond in CONDITIONS:
+    for cond in CONDITIONS + AUTO_CONDITIONS:
         c = s["conditions"].get(cond)
         if c is None:
             continue
+        refused = f" ({c['refused']} refused)" if c.get("refused") else ""
         lines.append(
-            f"| {cond} | {100 * c['vertex_te']:.3f} | {100 * c['vertex_range']:.3f} | {c['chamfer_te']:.2f} | "
-            f"{c['chamfer_range']:.2f} | {c['iou_te']:.4f} | {c['iou_range']:.4f} | "
-            f"{c['foldovers_total']:,}; {c['cases_with_foldovers']} | {c['n']} |"
+            f"| {cond} | {_pct(c['vertex_te'])} | {_pct(c['vertex_range'])} | {_fmt_px(c['chamfer_te'])} | "
+            f"{_fmt_px(c['chamfer_range'])} | {_fmt_iou(c['iou_te'])} | {_fmt_iou(c['iou_range'])} | "
+            f"{c['foldovers_total']:,}; {c['cases_with_foldovers']} | {c['n']}{refused} |"
         )
     lines.append("")
+    if q.get("date"):
+        lines += [f"Quality section regenerated on {q['date']} (`python -m benchmarks --only quality`).", ""]
     lines.append("Medians over the cases (fold-overs: summed). Claims, checked on the same cases:")
     lines.append("")
     ml = s["conditions"].get("multi-layer")
@@ -132,6 +135,19 @@ def _quality_md(q: dict) -> list[str]:
             + " px (dense pairs + 16 anchors: "
             + (f"{100 * ml['vertex_te']:.3f} %, {ml['chamfer_te']:.2f} px)." if ml else "—).")
         )
+    auto = {k: s["conditions"].get(k) for k in AUTO_CONDITIONS}
+    if all(auto.values()):
+        full, four = auto["auto pose + auto anchors"], auto["auto pose + 4 anchors"]
+        lines.append(
+            "- **Automatic pose and correspondence (issue 7)** — target: the stylized frame within 2.0 px mean "
+            "chamfer of the drawing with nothing given but the drawing, within 1.5 px with 4 anchors. Chamfer at te "
+            f"(median): auto pose {_fmt_px(auto['auto pose']['chamfer_te'])} px (dense pairs), auto anchors "
+            f"{_fmt_px(auto['auto anchors']['chamfer_te'])} px (true pose), both {_fmt_px(full['chamfer_te'])} px, "
+            f"auto pose + 4 anchors {_fmt_px(four['chamfer_te'])} px; the pose fit refused "
+            + ", ".join(f"{auto[k]['refused']} of {auto[k]['n'] + auto[k]['refused']} ({k})"
+                        for k in AUTO_CONDITIONS if k != "auto anchors")
+            + f"; median time per stylize {_fmt(full.get('seconds'))} s (auto pose + auto anchors). Per case below."
+        )  # fmt: skip
     lines += [
         "",
         "<details><summary>Every case (multi-layer vs single-layer at te, overlap vertices)</summary>",
@@ -150,11 +166,54 @@ def _quality_md(q: dict) -> list[str]:
             f"{100 * m['vertex_range']:.3f} / {100 * si['vertex_range']:.3f} / {100 * n['vertex_range']:.3f} |"
         )
     lines += ["", "</details>"]
+    lines += _auto_cases_md(q["cases"])
     if q.get("skipped"):
         lines += ["", "Cases skipped:", ""] + [f"- {f['case']}: {f['why']}" for f in q["skipped"]]
     if q["failures"]:
         lines += ["", "Cases that failed:", ""] + [f"- {f['case']}: {f['error']}" for f in q["failures"]]
     return lines
+
+
+def _pct(x) -> str:
+    return "—" if x is None or math.isnan(x) else f"{100 * x:.3f}"
+
+
+def _fmt_px(x) -> str:
+    return "—" if x is None or math.isnan(x) else f"{x:.2f}"
+
+
+def _fmt_iou(x) -> str:
+    return "—" if x is None or math.isnan(x) else f"{x:.4f}"
+
+
+def _auto_cases_md(cases: list[dict]) -> list[str]:
+    """Per case: chamfer at te of the automatic rows (or "refused"), beside multi-layer's."""
+    from benchmarks.quality import AUTO_CONDITIONS
+
+    cases = [r for r in cases if any(k in r["conditions"] for k in AUTO_CONDITIONS)]
+    if not cases:
+        return []
+    out = [
+        "",
+        "<details><summary>Every case, automatic rows (chamfer at te, px; vertex error at te, % height)</summary>",
+        "",
+        "| character | camera | te | multi-layer | " + " | ".join(AUTO_CONDITIONS) + " |",
+        "|---|---|---|---|" + "---|" * len(AUTO_CONDITIONS),
+    ]
+    for r in cases:
+        c = r["conditions"]
+
+        def cell(k, c=c):
+            v = c.get(k)
+            if v is None:
+                return "—"
+            if "refused" in v:
+                return "refused"
+            return f"{_fmt_px(v['chamfer_te'])}; {_pct(v['vertex_te'])} %"
+
+        out.append(f"| {r['character']} | {r['camera']} | {r['te']} | {cell('multi-layer')} | "
+                   + " | ".join(cell(k) for k in AUTO_CONDITIONS) + " |")  # fmt: skip
+    return out + ["", "</details>"]
 
 
 def _scripts(quick: bool) -> list[dict]:

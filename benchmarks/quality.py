@@ -21,6 +21,22 @@ edit removed: the warp must carry the whole change, and the frames away from te 
 skeleton); *T^R = (T^-1)^T* (the multi-layer result propagated with the inverse transpose, implemented
 here in benchmarks/ only); *n anchors* (anchors only).
 
+The automatic rows (issue 7) get an actual drawing of the true frame: :func:`~drawover.demo.ground_truth.case_drawing`
+(1–6 px strokes, ±1.5 px wobble, gaps, interior strokes; seeded per case), written as a PNG:
+
+* *auto pose*: the multi-layer shot (same dense pairs and 16 anchors) with ``pose: "auto"``: the pose is fitted
+  to the drawing and the 16 anchors, starting from the unedited clip;
+* *auto anchors*: the true pose edit, ``anchors: "auto"`` on the drawing, no pairs;
+* *auto pose + auto anchors*: the whole automatic path, nothing given but the drawing;
+* *auto pose + 4 anchors*: ``pose: "auto"`` and 4 anchors an animator would click on the drawing
+  (:func:`~drawover.demo.ground_truth.drawing_anchors`), no pairs.
+
+They run on the ``auto`` camera's cases only (ten cases: five characters, two frames each) to keep the section's
+time reasonable: each pose fit at 640x480 takes seconds. Where the pipeline refuses (the pose fit's ``SolverError``:
+the drawing does not fit; or any other ``DrawoverError``), the condition has no metrics for that case and is counted
+as *refused*; its medians are over the other cases. The vertex error of the *auto pose* rows is large by nature: a
+pose that matches the drawing in the image need not match the true pose in depth; the chamfer is the figure to read.
+
 Errors, against the truth of :func:`~drawover.demo.ground_truth.truth_vertices`, at te and averaged over the
 frames of the range (te - before .. te + after, every 2nd frame, te included):
 
@@ -60,6 +76,7 @@ CHARACTERS = {
     ),
 }
 CAMERA_YAWS = {"auto": 0.0, "auto+50°": 50.0, "auto-80°": -80.0}
+AUTO_CAMERAS = ("auto",)  # the automatic rows run on these cameras' cases only (each pose fit takes seconds)
 
 
 def load(name: str):
@@ -294,7 +311,45 @@ def run_case(name: str, cam_name: str, frac: float, loaded: dict, step: int) -> 
             "foldovers": rep.foldovers,
             "residual_px": rep.residual_px_mean,
         }
+    if cam_name in AUTO_CAMERAS:
+        conds.update(auto_conditions(c, case, pairs, seed, metrics, frames, shot_with, solve))
     out["conditions"] = conds
+    return out
+
+
+def auto_conditions(character, case, pairs, seed: int, metrics: Metrics, frames, shot_with, solve) -> dict:
+    """The automatic rows (see the module docstring) on one case: ``{condition: metrics or {"refused": why}}``."""
+    import tempfile
+    import time
+
+    from drawover.demo.ground_truth import case_drawing, drawing_anchors
+    from drawover.errors import DrawoverError
+    from drawover.stylize.pipeline import stylized_vertices
+
+    drawing = case_drawing(character, case, seed=seed % 2**31)
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        png = drawing.write(tmp, "drawing")["png"]
+        shots = {
+            "auto pose": shot_with(pairs=pairs, pose="auto", drawing=png),
+            "auto anchors": shot_with(pairs=(), anchors="auto", drawing=png),
+            "auto pose + auto anchors": shot_with(pairs=(), anchors="auto", pose="auto", drawing=png),
+            "auto pose + 4 anchors": shot_with(pairs=(), anchors=drawing_anchors(character, case, drawing, 4),
+                                               pose="auto", drawing=png),
+        }  # fmt: skip
+        for cond, shot in shots.items():
+            t0 = time.perf_counter()
+            try:
+                res, rep = solve(shot)
+            except DrawoverError as exc:  # the pose fit's "could not fit" (SolverError), or a shot it makes invalid
+                out[cond] = {"refused": str(exc), "seconds": time.perf_counter() - t0}
+                continue
+            out[cond] = {
+                **metrics.evaluate(stylized_vertices(character, res, frames)),
+                "foldovers": rep.foldovers,
+                "residual_px": rep.residual_px_mean,
+                "seconds": time.perf_counter() - t0,
+            }
     return out
 
 
@@ -318,23 +373,32 @@ def run(quick: bool, log=print) -> dict:
         except Exception as exc:  # noqa: BLE001 - one broken case must not hide the others
             failures.append({"case": f"{name}/{cam_name}/{frac}", "error": failure(exc)})
             log(f"  quality {name} / {cam_name} / {frac}: FAILED {failure(exc)}")
-    return {"cases": results, "failures": failures, "skipped": skipped, "summary": summarize(results)}
+    import datetime
+
+    return {"cases": results, "failures": failures, "skipped": skipped, "summary": summarize(results),
+            "date": datetime.datetime.now().strftime("%Y-%m-%d %H:%M")}  # fmt: skip
 
 
 CONDITIONS = ("multi-layer", "single-layer", "no motion edit", "T^R = (T^-1)^T", "4 anchors", "8 anchors", "16 anchors")
+AUTO_CONDITIONS = ("auto pose", "auto anchors", "auto pose + auto anchors", "auto pose + 4 anchors")
 METRICS = ("vertex_te", "vertex_range", "chamfer_te", "chamfer_range", "iou_te", "iou_range", "foldovers")
 
 
 def summarize(results: list[dict]) -> dict:
     out: dict = {"conditions": {}}
-    for cond in CONDITIONS:
-        vals = [r["conditions"][cond] for r in results if cond in r["conditions"]]
-        if not vals:
+    for cond in CONDITIONS + AUTO_CONDITIONS:
+        ran = [r["conditions"][cond] for r in results if cond in r["conditions"]]
+        vals = [v for v in ran if "refused" not in v]
+        if not ran:
             continue
-        s = {m: float(np.median([v[m] for v in vals])) for m in METRICS if m != "foldovers"}
+        nan = float("nan")
+        s = {m: float(np.median([v[m] for v in vals])) if vals else nan for m in METRICS if m != "foldovers"}
         s["foldovers_total"] = int(sum(v["foldovers"] for v in vals))
         s["cases_with_foldovers"] = int(sum(v["foldovers"] > 0 for v in vals))
         s["n"] = len(vals)
+        s["refused"] = len(ran) - len(vals)
+        if any("seconds" in v for v in ran):
+            s["seconds"] = float(np.median([v["seconds"] for v in ran]))
         out["conditions"][cond] = s
     overlap = [r for r in results if r["conditions"]["multi-layer"]["overlap_vertices"] >= 20]
     wins = []

@@ -58,6 +58,10 @@ def test_quick_benchmarks_give_a_number_on_every_row(tmp_path):
         "4 anchors",
         "8 anchors",
         "16 anchors",
+        "auto pose",
+        "auto anchors",
+        "auto pose + auto anchors",
+        "auto pose + 4 anchors",
     }
     for name, c in conds.items():
         for k in ("vertex_te", "vertex_range", "chamfer_te", "chamfer_range", "iou_te", "iou_range"):

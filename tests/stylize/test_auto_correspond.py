@@ -1,8 +1,9 @@
 """Automatic correspondence (``anchors: "auto"``, :func:`drawover.stylize.correspond.correspond_auto`).
 
-Ground-truth cases for the demo creature and CesiumMan (:func:`drawover.demo.ground_truth.make_case`: a known
-pose offset plus the default 12 px bulge and 6 px shear over the upper part of the character), drawn as the
-end-to-end tests draw them (:func:`~drawover.demo.ground_truth.case_drawing`: 1–6 px strokes, ±1.5 px wobble,
+Ground-truth cases for the demo creature, CesiumMan, the Fox and the Quaternius Knight and PlatformerCharacter
+(:func:`drawover.demo.ground_truth.make_case`: a known pose offset plus the default 12 px bulge and 6 px shear
+over the upper part of the character), drawn as the end-to-end tests draw them
+(:func:`~drawover.demo.ground_truth.case_drawing`: 1–6 px strokes, ±1.5 px wobble,
 gaps, interior strokes) and written as a PNG. The pipeline gets the true pose and no anchors (``"auto"``), or
 4 anchors (:func:`~drawover.demo.ground_truth.drawing_anchors`). Measured: the mean symmetric chamfer
 (:mod:`drawover.stylize.chamfer`) between the stylized frame's visible lines and the drawing's true stroke
@@ -38,14 +39,22 @@ def _creature(assets):
     c = build_creature()
     c = dataclasses.replace(c, animations=(dance_animation(c.skeleton),))
     joints = {"antenna1_L": (0.0, 0.0, 0.5), "antenna2_R": (0.0, 0.0, -0.4), "thigh_L": (0.6, 0.0, 0.2)}
-    return c, joints, 30
+    return c, 0, joints, 30
 
 
-def _cesium(assets):
-    return load_character(assets / "CesiumMan/CesiumMan.glb"), {"Skeleton_arm_joint_L__4_": (0.0, 0.3, 0.4)}, None
+def _asset(rel, clip, joints):
+    """A shared asset's case: ``(character, clip, true pose offset, example frame: the middle)``."""
+    return lambda assets: (load_character(assets / rel), clip, joints, None)
 
 
-CASES = {"creature": _creature, "CesiumMan": _cesium}
+CASES = {
+    "creature": _creature,
+    "CesiumMan": _asset("CesiumMan/CesiumMan.glb", 0, {"Skeleton_arm_joint_L__4_": (0.0, 0.3, 0.4)}),
+    "Fox": _asset("Fox/Fox.glb", 0, {"b_LeftUpperArm_09": (0.4, 0.0, -0.2), "b_Tail02_013": (0.0, 0.3, 0.3)}),
+    "Knight": _asset("Quaternius_Knight/KnightCharacter.glb", "HumanArmature|Walking", {"UpperArm.L": (0.0, 0.3, 0.4)}),
+    "PlatformerCharacter": _asset("Quaternius_PlatformerCharacter/Character.glb", "CharacterArmature|Walk",
+                                  {"UpperArm.L": (0.0, 0.3, 0.4)}),
+}  # fmt: skip
 
 
 @dataclasses.dataclass
@@ -62,8 +71,8 @@ class Setup:
 
 
 def _build(name, assets, folder) -> Setup:
-    c, joints, te = CASES[name](assets)
-    clip = c.clip(0, 24)
+    c, clip_id, joints, te = CASES[name](assets)
+    clip = c.clip(clip_id, 24)
     te = clip.n_frames // 2 if te is None else te
     cam = clip_camera(c, clip, "auto", 640, 480)
     case = make_case(c, clip, cam, te, 8, 10, joints)

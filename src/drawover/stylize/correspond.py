@@ -384,7 +384,8 @@ class SnapWarning:
         ``"no_line_near"`` (the anchor's mesh point is not near a visible line: used as placed, no
         curves), ``"curve_rejected"`` (a traced curve does not follow the ink: its pairs are left out),
         ``"curve_failed"`` (no path along the ink between two anchors), ``"unsure"`` (``anchors: "auto"``:
-        a region of the lines with little ink support or two strokes competing for it; add an anchor there).
+        a region of the lines with little ink support or two strokes competing for it; add an anchor there),
+        ``"anchor_hidden"`` (``pose: "auto"``: anchors hidden at the fitted pose, left out of the correspondence).
     anchors : tuple of int
         The anchor indices concerned.
     message : str
@@ -719,8 +720,8 @@ def correspond(
     return refine_correspondences(traced, chains, ink_centres(drawing), options)
 
 
-def _check_visible(camera: Camera, r, z, buffers: RasterBuffers, vert, where: str) -> None:
-    """Raise for anchors whose mesh point is outside the image, behind the camera or hidden."""
+def _anchor_visibility(camera: Camera, r, z, buffers: RasterBuffers) -> tuple[np.ndarray, np.ndarray]:
+    """Per projected anchor point: inside the image (and in front of the camera), and not hidden. ``-> (n,), (n,)``."""
     H, W = buffers.shape
     inside = (z > 0) & (r[:, 0] >= 0) & (r[:, 0] <= W) & (r[:, 1] >= 0) & (r[:, 1] <= H)
     pz = np.where(z > 0, z, 1.0)
@@ -730,6 +731,21 @@ def _check_visible(camera: Camera, r, z, buffers: RasterBuffers, vert, where: st
     rr = np.clip(r, 0.0, [W - 1e-6, H - 1e-6])
     vis = _visible(np.ascontiguousarray(rr), pz, tol, none, none, np.ones(len(z), np.bool_),
                    buffers.depth, buffers.face_id)  # fmt: skip
+    return inside, vis
+
+
+def anchors_visible(anchors: Sequence[Anchor], camera: Camera, vertices_world: np.ndarray,
+                    buffers: RasterBuffers) -> np.ndarray:  # fmt: skip
+    """Which anchors :func:`correspond` accepts: mesh point inside the image and not hidden. ``-> (n,) bool``."""
+    vert, bary = anchor_mesh_points(list(anchors))
+    r, z = camera.project(interpolate_mesh_points(vert, bary, np.asarray(vertices_world, dtype=np.float64)))
+    inside, vis = _anchor_visibility(camera, r, z, buffers)
+    return inside & vis
+
+
+def _check_visible(camera: Camera, r, z, buffers: RasterBuffers, vert, where: str) -> None:
+    """Raise for anchors whose mesh point is outside the image, behind the camera or hidden."""
+    inside, vis = _anchor_visibility(camera, r, z, buffers)
     bad = np.flatnonzero(~(inside & vis))
     if len(bad) == 0:
         return

@@ -31,6 +31,7 @@ from drawover.stylize.correspond import (
     CorrespondOptions,
     SnapWarning,
     anchor_mesh_points,
+    anchors_visible,
     chains_from_lines,
     correspond,
     correspond_auto,
@@ -374,6 +375,9 @@ def stylize(
                 raise BadShotError(f"{shot.path}: examples[{k}].anchors = 'auto': the drawing {ex.drawing} is missing "
                                    "or has no ink; the correspondences are found on it")  # fmt: skip
             else:
+                if ex.pose == "auto" and anchors:  # the user never saw the fitted pose: hidden anchors are dropped
+                    anchors, hidden_warnings = _visible_anchors(shot, k, anchors, camera, V_te, fr)
+                    draw_warnings = [*draw_warnings, *hidden_warnings]
                 found = _correspond_example(shot, k, anchors, traced_drawing, camera, V_te, mesh.faces, fr, topology,
                                             weld, options.correspond)  # fmt: skip
             found = dataclasses.replace(found, warnings=tuple(draw_warnings) + found.warnings)
@@ -381,6 +385,12 @@ def stylize(
             pv, pb = anchor_mesh_points(list(ex.pairs))
             points = (np.concatenate([found.vertex, pv]), np.concatenate([found.bary, pb]))
             r = camera.project(mesh_points(points, V_te))[0]
+            # a line point is where its line was drawn (a refined silhouette lies on the smooth patch, off its
+            # support on the flat face): the warp moves that position, and the offset travels with the point
+            lift_xy = np.zeros_like(r)
+            if getattr(fr.chains, "lift", None) is not None:
+                lift_xy[: len(found)] = found.mesh_xy - r[: len(found)]
+            r = r + lift_xy
             x = np.concatenate([found.xy, np.array([c.xy for c in ex.pairs], dtype=np.float64).reshape(-1, 2)])
             cw = mesh_points(points, weights)
             s_xy, s_w = support_points(camera, character, V_te, weights, np.concatenate([r, x]), radius,
@@ -401,7 +411,7 @@ def stylize(
             offsets[k] = bind_space_offsets(mesh, G_te[k], M)
             timings["interpret_propagate"] += time.perf_counter() - t3
             xy_after = camera.project(V_te + M)[0]
-            r_after = camera.project(mesh_points(points, V_te + M))[0]
+            r_after = camera.project(mesh_points(points, V_te + M))[0] + lift_xy
             res = np.linalg.norm(r_after - x, axis=1) if len(x) else np.zeros(0)
             res0 = np.linalg.norm(r - x, axis=1) if len(x) else np.zeros(0)
             summary = found.report()
@@ -480,6 +490,24 @@ def _line_chains(camera: Camera, V_te: np.ndarray, faces: np.ndarray, fr: FrameR
     except ImportError:
         return chains_from_lines(fr.lines, camera, V_te)
     return extract_chains(camera, V_te, faces, fr.buffers, topology=topology)
+
+
+def _visible_anchors(shot: Shot, k: int, anchors: list[Anchor], camera: Camera, V_te: np.ndarray,
+                     fr: FrameRender) -> tuple[list[Anchor], list[SnapWarning]]:  # fmt: skip
+    """``pose: "auto"``: the anchors visible at the fitted pose, and one warning naming those that are not.
+
+    The fit has used every anchor; one still hidden (or outside the image) at the fitted pose cannot be matched to
+    a line, and the user placed it on a pose they never saw, so it is left out of the correspondence rather than
+    refused as :func:`~drawover.stylize.correspond.correspond` refuses a hidden anchor.
+    """
+    ok = anchors_visible(anchors, camera, V_te, fr.buffers)
+    if ok.all():
+        return anchors, []
+    bad = np.flatnonzero(~ok).tolist()
+    msg = (f"{shot.path}: examples[{k}].anchors{bad}: hidden or outside the image at the fitted pose (pose "
+           "'auto'); used by the pose fit but not for the correspondence. Check the fitted pose there, or move "
+           "the anchor")  # fmt: skip
+    return [a for a, v in zip(anchors, ok, strict=True) if v], [SnapWarning("anchor_hidden", tuple(bad), msg)]
 
 
 def _correspond_example(shot: Shot, k: int, anchors: list[Anchor], drawing: Drawing | None, camera: Camera,

@@ -553,8 +553,14 @@ class _InkState:
 
 @dataclass
 class _Lines:
+    """Visible line points as mesh points, their pixels where extracted, and the image offset of each from
+    its flat support (a refined silhouette lies on the smooth patch, off the flat face; held fixed while the
+    pose moves a little)."""
+
     vertex: np.ndarray
     bary: np.ndarray
+    xy: np.ndarray
+    offset: np.ndarray
 
 
 def _schedules(levels, outer, W: int, H: int) -> tuple[list[list[tuple[int, int]]], list[tuple[int, int]]]:
@@ -720,7 +726,10 @@ def fit_pose(
         cam_s = camera if s == 1 else camera.with_size(max(1, -(-W // s)), max(1, -(-H // s)))
         buf = rasterize(cam_s, V, faces)
         ch = extract_chains(cam_s, V, faces, buf, topology=topo, spacing_px=spacing_px, refine=None if s == 1 else 1)
-        return _Lines(ch.vertex, ch.bary)
+        offset = np.zeros((len(ch.vertex), 2))
+        if getattr(ch, "lift", None) is not None and len(ch.vertex):
+            offset = ch.xy - cam_s.project(np.einsum("pk,pkc->pc", ch.bary, V[ch.vertex]))[0]
+        return _Lines(ch.vertex, ch.bary, ch.xy * s, offset * s)
 
     def measure(xv: np.ndarray, ink: _InkState) -> tuple[float, float, float]:
         """Mean distance of the visible lines to the ink's centre line, the fraction of ink they explain, and
@@ -728,11 +737,7 @@ def fit_pose(
         ln = lines_at(xv, 1)
         if len(ln.vertex) < _MIN_LINE_POINTS:
             return np.inf, 0.0, np.inf
-        p = model.points(model.pose(xv), ln.vertex, ln.bary, need_jac=False)
-        xy, z = camera.project(p)
-        xy = xy[z > 0]
-        if len(xy) == 0:
-            return np.inf, 0.0, np.inf
+        xy = ln.xy  # visible lines are in front of the camera
         d_f, _ = ink.tree.query(xy)
         d_b, _ = cKDTree(xy).query(ink.points(1))
         return float(d_f.mean()), float(np.mean(d_b <= explain_px)), 0.5 * float(d_f.mean() + d_b.mean())
@@ -750,6 +755,7 @@ def fit_pose(
         p = model.points(G, allv, allb, need_jac=False)
         xy, z, Dp = model.project_jacobian(p)
         nl = len(ln.vertex)
+        xy[:nl] += ln.offset
         ok = z[:nl] > 0
         li = np.flatnonzero(ok)
         if len(li) < _MIN_LINE_POINTS:
