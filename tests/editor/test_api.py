@@ -307,10 +307,13 @@ def test_fit_pose_limited_to_a_chain_starts_from_the_present_pose(unposed_shot):
         assert c.post("/api/examples/30/pose", json={"op": "fit"}).status_code == 200
         fitted = json.loads(json.dumps(s.doc["examples"][0]["pose"]))
         foot = np.array(_joints_xy(c)["foot_L"])
+        on_drawing = _chamfer(s, 30)
         # knock the left leg out by hand, lengthen a bone of the other leg a little
-        c.post("/api/examples/30/pose", json={"op": "rotate", "joint": "thigh_L", "angles": {"view": -0.8}})
+        c.post("/api/examples/30/pose", json={"op": "rotate", "joint": "thigh_L", "angles": {"view": -1.0}})
         c.post("/api/examples/30/pose", json={"op": "length", "joint": "shin_R", "value": 1.02})
         assert np.linalg.norm(_joints_xy(c)["foot_L"] - foot) > 8
+        knocked = _chamfer(s, 30)
+        assert knocked > on_drawing + 0.1, (on_drawing, knocked)
         hand = json.loads(json.dumps(s.doc["examples"][0]["pose"]))
         r = c.post("/api/examples/30/pose", json={"op": "fit", "joint": "foot_L", "chain": 2})
         assert r.status_code == 200, r.text
@@ -321,7 +324,10 @@ def test_fit_pose_limited_to_a_chain_starts_from_the_present_pose(unposed_shot):
             if name not in chain:
                 assert pose["joints"][name] == off, name
         assert pose["root_offset"] == fitted["root_offset"]  # no root move for a chain
-        assert np.linalg.norm(_joints_xy(c)["foot_L"] - foot) < 3  # the leg is back on the drawing
+        # the leg is back on the drawing (a kick toward the camera is ambiguous in depth, so the foot may come
+        # back to a slightly different place than the whole-body fit put it: the lines are what must match)
+        back = _chamfer(s, 30)
+        assert back < knocked - 0.1 and back <= on_drawing + 0.1, (on_drawing, knocked, back)
         c.post("/api/undo")
         assert s.doc["examples"][0]["pose"] == hand
     s.close()
