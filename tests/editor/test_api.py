@@ -333,6 +333,57 @@ def test_fit_pose_limited_to_a_chain_starts_from_the_present_pose(unposed_shot):
     s.close()
 
 
+def test_automatic_correspondence_bends_the_preview_onto_the_drawing(unposed_shot):
+    """``anchors: "auto"`` in the editor: the preview matches the lines to the strokes with no anchors."""
+    from scipy.spatial import cKDTree
+
+    from drawover.editor.preview import preview_offsets
+    from drawover.io.drawing import load_drawing
+    from drawover.stylize.chamfer import segment_points, visible_line_segments
+
+    s = Session(unposed_shot)
+    with TestClient(create_app(s)) as c:
+        assert c.post("/api/examples/30/pose", json={"op": "fit"}).status_code == 200
+        none = c.get("/api/examples/30/preview.png").content
+        d = load_drawing(s.drawing_file(30), (W, H))
+        rows, cols = np.nonzero(d.skeleton)
+        ink = np.stack([cols + 0.5, rows + 0.5], axis=1)
+
+        def stylized_chamfer() -> float:  # the preview's frame: this example's change at its frame
+            ef = s._example_frame(30)
+            M = preview_offsets(s.camera, s.character, ef, s.shot.examples[0], s.correspondences(30), s.weights,
+                                s.weld, s.topology, s.shot.layers)  # fmt: skip
+            lines = segment_points(visible_line_segments(s.camera, ef.vertices + M, s.character.mesh.faces,
+                                                         weld=s.weld))  # fmt: skip
+            return 0.5 * (cKDTree(ink).query(lines)[0].mean() + cKDTree(lines).query(ink)[0].mean())
+
+        posed = stylized_chamfer()  # no anchors: the preview is the fitted pose
+        r = c.patch("/api/examples/30", json={"auto_anchors": True})
+        assert r.status_code == 200, r.text
+        assert s.doc["examples"][0]["anchors"] == "auto"
+        assert r.json()["shot"]["examples"][0]["anchors"] == "auto"
+        found = s.correspondences(30)
+        assert found.n_pairs >= 100 and np.all(found.anchor < 0)
+        auto = stylized_chamfer()
+        assert auto < 0.9 * posed, (posed, auto)  # measured 1.94 -> 1.67 px
+        assert c.get("/api/examples/30/preview.png").content != none
+        # saved as the shot format says, and read back
+        c.post("/api/save")
+        assert load_shot(unposed_shot).examples[0].anchors == "auto"
+        # an anchor takes over (anchors guide the match), and then "auto" is refused until they are gone
+        pts = _line_points(s, 30)
+        p = pts[len(pts) // 3]
+        add = c.post("/api/examples/30/anchors", json={"mesh_xy": p.tolist(), "xy": p.tolist()})
+        assert add.status_code == 200, add.text
+        assert isinstance(s.doc["examples"][0]["anchors"], list) and len(s.doc["examples"][0]["anchors"]) == 1
+        refused(c.patch("/api/examples/30", json={"auto_anchors": True}), 409, "anchor")
+        refused(c.patch("/api/examples/30", json={"auto_anchors": "yes"}), 422, "true or false")
+        c.delete("/api/examples/30/anchors/0")
+        assert c.patch("/api/examples/30", json={"auto_anchors": False}).status_code == 200
+        assert s.doc["examples"][0]["anchors"] == []
+    s.close()
+
+
 def test_fit_pose_that_cannot_fit_changes_nothing(unposed_shot):
     s = Session(unposed_shot)
     with TestClient(create_app(s)) as c:

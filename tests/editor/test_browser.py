@@ -214,6 +214,17 @@ def test_draw_over_workflow_in_chromium(server, out_dir, tmp_path):
         assert ex["after"] == 9, ex["after"]
         snap("range_dragged")
 
+        # 5b. automatic correspondence for this drawing: the box sets anchors "auto", the list says so
+        page.click("#auto-anchors")
+        status_has("matches the lines to the drawing itself")
+        ex = next(e for e in session.doc["examples"] if e["frame"] == F)
+        assert ex["anchors"] == "auto"
+        assert "automatic correspondence" in page.locator(f"[data-testid='example-{F}']").inner_text()
+        snap("auto_correspondence")
+        page.click("#auto-anchors")
+        status_has("no correspondences")
+        assert next(e for e in session.doc["examples"] if e["frame"] == F)["anchors"] == []
+
         # 6. anchor mode: four anchors by clicking, each snapping to a line and to the ink
         page.keyboard.press("3")
         status_has("Anchors:")

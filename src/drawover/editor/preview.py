@@ -25,6 +25,7 @@ from drawover.stylize.correspond import (
     anchor_mesh_points,
     chains_from_lines,
     correspond,
+    correspond_auto,
     interpolate_mesh_points,
 )
 from drawover.stylize.interpret import disparity_to_world
@@ -78,10 +79,13 @@ def example_correspondences(
     weld: np.ndarray,
     options: StylizeOptions = StylizeOptions(),  # noqa: B008 - frozen
     where: str = "anchors",
+    auto: bool = False,
 ) -> Correspondences:
     """Stage 2 for one example: snapped anchors and the pairs traced between them.
 
-    With no drawing (or no ink) the anchors are used as placed, as the pipeline does.
+    With no drawing (or no ink) the anchors are used as placed, as the pipeline does. With ``auto`` (the
+    example's ``anchors`` are ``"auto"``) and a drawing, the lines are matched to the strokes with no anchors
+    (:func:`~drawover.stylize.correspond.correspond_auto`), as the pipeline does.
 
     Raises
     ------
@@ -89,6 +93,8 @@ def example_correspondences(
         From :func:`~drawover.stylize.correspond.correspond`: an anchor with no ink near it, two anchors at
         one place, an anchor on a hidden part.
     """
+    if auto and drawing is not None:
+        return correspond_auto(frame.chains, drawing, options=options.correspond, where=where)
     if drawing is None or not anchors:
         vertex, bary = anchor_mesh_points(anchors)
         xy = np.array([a.xy for a in anchors], dtype=np.float64).reshape(-1, 2)

@@ -149,7 +149,11 @@ def create_app(session: Session) -> FastAPI:
     @app.patch("/api/examples/{frame}")
     async def patch_example(frame: int, request: Request) -> dict[str, Any]:
         body = await _read_json(request)
-        await run_in_threadpool(session.set_range, frame, body.get("before"), body.get("after"), body.get("gesture"))
+        if "auto_anchors" in body:
+            await run_in_threadpool(session.set_auto_anchors, frame, body["auto_anchors"])
+        if "before" in body or "after" in body:
+            await run_in_threadpool(session.set_range, frame, body.get("before"), body.get("after"),
+                                    body.get("gesture"))  # fmt: skip
         return state()
 
     @app.delete("/api/examples/{frame}")

@@ -415,6 +415,25 @@ class Session:
 
         self.edit(change, gesture, anchors_of=None)
 
+    def set_auto_anchors(self, frame: int, on: Any) -> None:
+        """Let drawover find the example's correspondences (``anchors: "auto"``), or go back to none.
+
+        Placed anchors always win over the automatic match (they guide it), so turning it on is refused while
+        the example has anchors; adding one turns it off.
+        """
+        k = self.example_index(frame)
+        if not isinstance(on, bool):
+            raise EditorError(422, f"auto_anchors = {on!r}: give true or false")
+        placed = self.doc["examples"][k].get("anchors", [])
+        if on and isinstance(placed, list) and placed:
+            raise EditorError(409, f"frame {frame} has {len(placed)} anchor(s), which guide the match already; "
+                                   "delete them to let drawover find the correspondences on its own")  # fmt: skip
+
+        def change(doc: dict[str, Any]) -> None:
+            doc["examples"][k]["anchors"] = "auto" if on else []
+
+        self.edit(change, anchors_of=None)
+
     # ------------------------------------------------------------------ drawings
 
     def set_drawing(self, frame: int, data: bytes, name: str | None = None) -> str:
@@ -1058,7 +1077,7 @@ class Session:
             if key in self._curve_cache:
                 return self._curve_cache.get_or(key, lambda: None)
             last = self._last_found.get(key[:1] + key[1:2] + key[3:])
-            if quick and last is not None:
+            if quick and last is not None and isinstance(last[0], list) and isinstance(e.get("anchors"), list):
                 old_anchors, previous = last
                 new_anchors = e.get("anchors") if isinstance(e.get("anchors"), list) else []
                 return carry_over(previous, old_anchors, anchors, new_anchors)
@@ -1068,7 +1087,7 @@ class Session:
             placed = copy.deepcopy(e.get("anchors"))
         # tracing takes a while: other requests (scrubbing, posing) go on meanwhile; the inputs are snapshots
         found = example_correspondences(self.camera, ef, anchors, drawing, self.topology, self.weld,
-                                        where=f"frame {frame}: anchors")  # fmt: skip
+                                        where=f"frame {frame}: anchors", auto=placed == "auto")  # fmt: skip
         with self.lock:
             self._curve_cache[key] = found
             while len(self._curve_cache) > self._curve_cache.size:

@@ -215,12 +215,12 @@ function renderExampleList() {
     li.dataset.frame = e.frame;
     li.dataset.testid = `example-${e.frame}`;
     if (e.frame === ui.selected) li.className = "selected";
-    const anchors = Array.isArray(e.anchors) ? e.anchors.length : e.anchors;
+    const anchors = Array.isArray(e.anchors) ? `${e.anchors.length} anchors` : "automatic correspondence";
     const drawing = e.has_drawing
       ? `${e.drawing.split("/").pop()}${e.pending_drawing ? " (not saved yet)" : ""}`
       : '<span class="warn">no drawing yet</span>';
     li.innerHTML = `<div><strong>Frame ${e.frame}</strong> · ease ${e.before} in / ${e.after} out</div>
-      <div class="sub">${drawing} · ${anchors} anchors${e.pairs_count ? ` · ${e.pairs_count} pairs` : ""}</div>`;
+      <div class="sub">${drawing} · ${anchors}${e.pairs_count ? ` · ${e.pairs_count} pairs` : ""}</div>`;
     li.addEventListener("click", () => select(e.frame, { jump: true }));
     ul.append(li);
   }
@@ -230,6 +230,9 @@ function renderExampleList() {
   if (ex) {
     $("#before").value = ex.before;
     $("#after").value = ex.after;
+    const placed = Array.isArray(ex.anchors) ? ex.anchors.length : 0;
+    $("#auto-anchors").checked = ex.anchors === "auto";
+    $("#auto-anchors").disabled = placed > 0;
     const stem = ui.state.name.replace(/\.json$/, "");
     $("#dl-frame").href = `/api/frame.png?frame=${ex.frame}&mode=edited&download=1&v=${ui.state.version}`;
     $("#dl-frame").download = `${stem}_frame_${String(ex.frame).padStart(4, "0")}.png`;
@@ -878,6 +881,17 @@ function wire() {
       if (ex) guarded(() => setRange(ex.frame, { [id]: Number(ev.target.value) }, null));
     });
   }
+  $("#auto-anchors").addEventListener("change", (ev) => {
+    const ex = selectedExample();
+    if (!ex) return;
+    guarded(async () => {
+      applyState(await send("PATCH", `/api/examples/${ex.frame}`, { auto_anchors: ev.target.checked }));
+      status(ev.target.checked
+        ? `Frame ${ex.frame}: drawover matches the lines to the drawing itself; place an anchor where it goes wrong.`
+        : `Frame ${ex.frame}: no correspondences; place anchors or turn the automatic match back on.`);
+      showFrame();
+    });
+  });
   $("#show-drawing").addEventListener("change", updateDrawingOverlay);
   $("#opacity").addEventListener("input", updateDrawingOverlay);
   for (const b of document.querySelectorAll(".mode")) b.addEventListener("click", () => setMode(b.dataset.mode));
