@@ -1,6 +1,7 @@
 """Rasteriser vs moderngl on an EGL headless context (Mesa llvmpipe): same mesh, same camera, same size.
 
-Ours: :func:`drawover.view.raster.rasterize` (depth + face id + perspective-correct barycentrics, numba).
+Ours: :func:`drawover.view.raster.rasterize` (depth + face id, and in the second row perspective-correct
+barycentrics, numba; the first row uses ``barycentrics=False``, as the peer draws no barycentrics there).
 Peer: a moderngl framebuffer with a 32-bit depth texture and an ``R32I`` attachment written with
 ``gl_PrimitiveID``; each repeat uploads the world vertices, clears, draws and reads back the depth and the
 face ids (``glFinish`` implied by the read). A second peer row adds an ``RGB32F`` barycentric attachment
@@ -121,9 +122,9 @@ def run(quick: bool) -> list[Row]:
     cam = look_at_camera([0.3, 0.4, 3.0], [0.0, 0.0, 0.0], yfov_deg=42.0, width=size, height=size)
     label = f"{len(f):,} triangles, {size}x{size}"
     rows: list[Row] = []
-    ours = lambda: rasterize(cam, v, f)  # noqa: E731
-    rb = ours()
+    rb = rasterize(cam, v, f)
     for bary in (False, True):
+        ours = lambda bary=bary: rasterize(cam, v, f, barycentrics=bary)  # noqa: E731 - like for like with GL
         name = f"fill+depth+face id, read-back ({label})" + (" + barycentrics" if bary else "")
         try:
             gl = GLRaster(cam, f, bary)
@@ -141,11 +142,7 @@ def run(quick: bool) -> list[Row]:
 
         row = timed_row(SECTION, name, a, b, r, peer_name=f"moderngl {moderngl.__version__}, EGL", target=TARGET)
         row.met = row.ratio <= 0.5
-        row.notes = f"GL: {gl.info}; " + (
-            f"same face id on {100 * agree:.2f}% of covered pixels; ours always computes barycentrics too"
-            if not bary
-            else f"same face id on {100 * agree:.2f}% of covered pixels"
-        )
+        row.notes = f"GL: {gl.info}; same face id on {100 * agree:.2f}% of covered pixels"
         row.extra = {"face_id_agreement": agree, "coverage": float(cov.mean())}
         gl.release()
         rows.append(row)

@@ -117,6 +117,12 @@ def test_depth_of_tilted_plane_is_analytic(ortho):
     np.testing.assert_allclose(rb.depth[m], truth[m], rtol=2e-5)
     assert np.all(np.isinf(rb.depth[~m]))
     np.testing.assert_allclose(rb.bary[m].sum(-1), 1.0, atol=1e-5)
+    # depth and face id alone (what visibility tests use): the same analytic depth, the same faces
+    lean = rasterize(cam, v, f, barycentrics=False)
+    assert lean.bary is None
+    np.testing.assert_array_equal(lean.face_id, rb.face_id)
+    np.testing.assert_allclose(lean.depth[m], truth[m], rtol=2e-5)
+    assert np.all(np.isinf(lean.depth[~m]))
 
 
 def test_barycentrics_are_perspective_correct():

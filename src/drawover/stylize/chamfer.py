@@ -241,4 +241,5 @@ def coverage_mask(camera: Camera, vertices_world: np.ndarray, faces: np.ndarray)
     """Pixels whose centre a posed mesh covers. ``-> (H, W) bool``."""
     from drawover.view.raster import rasterize
 
-    return rasterize(camera, np.asarray(vertices_world, dtype=np.float64), np.asarray(faces)).face_id >= 0
+    buf = rasterize(camera, np.asarray(vertices_world, dtype=np.float64), np.asarray(faces), barycentrics=False)
+    return buf.face_id >= 0

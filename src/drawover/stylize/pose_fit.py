@@ -724,7 +724,7 @@ def fit_pose(
         G = model.pose(xv)
         V = model.vertices(G)
         cam_s = camera if s == 1 else camera.with_size(max(1, -(-W // s)), max(1, -(-H // s)))
-        buf = rasterize(cam_s, V, faces)
+        buf = rasterize(cam_s, V, faces, barycentrics=False)
         ch = extract_chains(cam_s, V, faces, buf, topology=topo, spacing_px=spacing_px, refine=None if s == 1 else 1)
         offset = np.zeros((len(ch.vertex), 2))
         if getattr(ch, "lift", None) is not None and len(ch.vertex):

@@ -41,14 +41,15 @@ class RasterBuffers:
         Camera depth along the viewing axis (world units) of the nearest surface; ``+inf`` on background.
     face_id : (H, W) int32
         Index into ``faces`` of the nearest triangle; ``-1`` on background.
-    bary : (H, W, 3) float32
+    bary : (H, W, 3) float32 or None
         Perspective-correct barycentric weights of the triangle's three vertices (in ``faces`` order) at
-        the pixel centre; they sum to 1 on covered pixels and are 0 on background.
+        the pixel centre; they sum to 1 on covered pixels and are 0 on background. None when rasterised
+        with ``barycentrics=False``.
     """
 
     depth: np.ndarray
     face_id: np.ndarray
-    bary: np.ndarray
+    bary: np.ndarray | None
 
     @property
     def coverage(self) -> np.ndarray:
@@ -61,7 +62,9 @@ class RasterBuffers:
         return self.face_id.shape
 
 
-def rasterize(camera: Camera, vertices_world: np.ndarray, faces: np.ndarray) -> RasterBuffers:
+def rasterize(
+    camera: Camera, vertices_world: np.ndarray, faces: np.ndarray, barycentrics: bool = True
+) -> RasterBuffers:
     """Rasterise a triangle mesh with a z-buffer.
 
     Parameters
@@ -73,11 +76,13 @@ def rasterize(camera: Camera, vertices_world: np.ndarray, faces: np.ndarray) -> 
         Vertex positions in world space.
     faces : (F, 3) int
         Vertex indices of each triangle. Both windings are drawn.
+    barycentrics : bool
+        Also compute ``bary``; visibility tests (lines, anchors) need only depth and face id.
 
     Returns
     -------
     RasterBuffers
-        ``depth (H, W) float32``, ``face_id (H, W) int32`` and ``bary (H, W, 3) float32``.
+        ``depth (H, W) float32``, ``face_id (H, W) int32`` and ``bary (H, W, 3) float32`` (or None).
 
     Raises
     ------
@@ -112,6 +117,9 @@ def rasterize(camera: Camera, vertices_world: np.ndarray, faces: np.ndarray) -> 
     face_id = np.empty((H, W), np.int32)
     _raster(fx3, fy3, key3, bbox, face, depth, face_id, n_threads)
 
+    if not barycentrics:
+        _resolve_depth(depth, face_id, ortho)
+        return RasterBuffers(depth=depth, face_id=face_id, bary=None)
     coeff = _bary_planes(cam, f, intr, ortho)
     bary = np.empty((H, W, 3), np.float32)
     _resolve(depth, face_id, coeff, ortho, bary)
@@ -383,7 +391,6 @@ def _raster(fx3, fy3, key3, bbox, face, key, face_id, n_threads):
                     face_id[y, x] = -1
         for t in range(N):
             py0, py1 = bbox[t, 2], bbox[t, 3]
-            # first and last row of this triangle that this thread owns
             x0, x1, x2 = fx3[t, 0], fx3[t, 1], fx3[t, 2]
             y0, y1, y2 = fy3[t, 0], fy3[t, 1], fy3[t, 2]
             # inward edge normals (A, B) of edges v1->v2, v2->v0, v0->v1
@@ -403,51 +410,69 @@ def _raster(fx3, fy3, key3, bbox, face, key, face_id, n_threads):
             # edge values at column px0 of row py0; each row adds B * _SUB
             X = px0 * _SUB + _HALF
             Y = py0 * _SUB + _HALF
-            R0 = A0 * (X - x1) + B0 * (Y - y1) + b0
-            R1 = A1 * (X - x2) + B1 * (Y - y2) + b1
-            R2 = A2 * (X - x0) + B2 * (Y - y0) + b2
+            Q0 = A0 * (X - x1) + B0 * (Y - y1) + b0
+            Q1 = A1 * (X - x2) + B1 * (Y - y2) + b1
+            Q2 = A2 * (X - x0) + B2 * (Y - y0) + b2
             T0, T1, T2 = B0 * _SUB, B1 * _SUB, B2 * _SUB
-            R0 -= T0
-            R1 -= T1
-            R2 -= T2
             ft = face[t]
-            for y in range(py0, py1 + 1):
-                R0 += T0
-                R1 += T1
-                R2 += T2
-                if owner[y] != tid:
-                    continue
-                # columns px0 + i with S i + R >= 0 for all three edges
-                lo = np.int64(0)
-                hi = px1 - px0
-                if S0 > 0:
-                    lo = max(lo, _span_lo(R0, S0, iS0))
-                elif S0 < 0:
-                    hi = min(hi, _span_hi(R0, S0, iS0))
-                elif R0 < 0:
-                    continue
-                if S1 > 0:
-                    lo = max(lo, _span_lo(R1, S1, iS1))
-                elif S1 < 0:
-                    hi = min(hi, _span_hi(R1, S1, iS1))
-                elif R1 < 0:
-                    continue
-                if S2 > 0:
-                    lo = max(lo, _span_lo(R2, S2, iS2))
-                elif S2 < 0:
-                    hi = min(hi, _span_hi(R2, S2, iS2))
-                elif R2 < 0:
-                    continue
-                if lo > hi:
-                    continue
-                krow = kc + gy * (y + 0.5) + gx * (px0 + 0.5)
-                for i in range(lo, hi + 1):
-                    k = krow + gx * i
-                    x = px0 + i
-                    if k < key[y, x]:
-                        key[y, x] = k
-                        face_id[y, x] = ft
+            # visit only this thread's row groups of the triangle's rows
+            g0 = py0 // _ROW_GROUP
+            g = g0 + (tid - g0) % n_threads
+            while g * _ROW_GROUP <= py1:
+                ya = max(py0, g * _ROW_GROUP)
+                yb = min(py1, g * _ROW_GROUP + _ROW_GROUP - 1)
+                g += n_threads
+                dy = ya - py0
+                R0 = Q0 + dy * T0 - T0
+                R1 = Q1 + dy * T1 - T1
+                R2 = Q2 + dy * T2 - T2
+                for y in range(ya, yb + 1):
+                    R0 += T0
+                    R1 += T1
+                    R2 += T2
+                    # columns px0 + i with S i + R >= 0 for all three edges
+                    lo = np.int64(0)
+                    hi = px1 - px0
+                    if S0 > 0:
+                        lo = max(lo, _span_lo(R0, S0, iS0))
+                    elif S0 < 0:
+                        hi = min(hi, _span_hi(R0, S0, iS0))
+                    elif R0 < 0:
+                        continue
+                    if S1 > 0:
+                        lo = max(lo, _span_lo(R1, S1, iS1))
+                    elif S1 < 0:
+                        hi = min(hi, _span_hi(R1, S1, iS1))
+                    elif R1 < 0:
+                        continue
+                    if S2 > 0:
+                        lo = max(lo, _span_lo(R2, S2, iS2))
+                    elif S2 < 0:
+                        hi = min(hi, _span_hi(R2, S2, iS2))
+                    elif R2 < 0:
+                        continue
+                    if lo > hi:
+                        continue
+                    krow = kc + gy * (y + 0.5) + gx * (px0 + 0.5)
+                    for i in range(lo, hi + 1):
+                        k = krow + gx * i
+                        x = px0 + i
+                        if k < key[y, x]:
+                            key[y, x] = k
+                            face_id[y, x] = ft
     return
+
+
+@numba.njit(cache=True, parallel=True)
+def _resolve_depth(depth, face_id, ortho):
+    """Turn interpolation keys into depth (in place); background gets ``inf``."""
+    H, W = depth.shape
+    for y in numba.prange(H):
+        for x in range(W):
+            if face_id[y, x] < 0:
+                depth[y, x] = np.inf
+            elif not ortho:
+                depth[y, x] = -1.0 / depth[y, x]
 
 
 @numba.njit(cache=True, parallel=True)

@@ -271,7 +271,7 @@ def _fill_to_smooth_outline(camera: Camera, v: np.ndarray, chains: ChainSet, buf
     j = nxt[i]
     pts = np.concatenate([chains.weights(v), chains.world(v)])
     tris = np.concatenate([np.stack([i, j, P + i], axis=1), np.stack([j, P + j, P + i], axis=1)])
-    paint = (rasterize(camera, pts, tris).face_id >= 0) & (buffers.face_id < 0)
+    paint = (rasterize(camera, pts, tris, barycentrics=False).face_id >= 0) & (buffers.face_id < 0)
     if not paint.any():
         return base
     from scipy.spatial import cKDTree
