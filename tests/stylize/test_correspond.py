@@ -149,6 +149,41 @@ def test_dense_pairs_follow_the_known_warp(scene, out_dir):
     write_png(out_dir / "correspondence.png", img)
 
 
+def test_correspondence_image_shows_placed_anchors_and_given_pairs():
+    """Anchors used as placed (no snapping) and pairs given by another program appear in the picture."""
+    from drawover.stylize.correspond import Correspondences
+
+    H, W = 120, 160
+    rgb = np.full((H, W, 3), 255, np.uint8)
+    rgb[60, 20:140] = 0  # one stroke
+    ink, th = ink_from_rgba(rgb)
+    drawing = Drawing(Path("d.png"), np.dstack([rgb, np.full((H, W), 255, np.uint8)]), ink, ink >= 0.5,
+                      skeletonize(ink >= 0.5), th, (W, H))  # fmt: skip
+    n = 2
+    corr = Correspondences(np.zeros((n, 3), np.int64), np.tile([1.0, 0, 0], (n, 1)),
+                           np.array([[30.0, 75.0], [130.0, 75.0]]), np.array([[30.0, 105.0], [130.0, 105.0]]),
+                           np.full(n, -1, np.int64), np.arange(n, dtype=np.int64))  # fmt: skip
+    plain = correspondence_image(np.full((H, W, 3), 255, np.uint8), drawing, corr, "t")
+    given = (np.array([[80.0, 110.0]]), np.array([[80.0, 70.0]]))  # below the legend
+    img = correspondence_image(np.full((H, W, 3), 255, np.uint8), drawing, corr, "t", given=given)
+    s = 2  # drawn at twice the size
+
+    def near(im, xy, rgb, tol=40):
+        x, y = int(xy[0] * s), int(xy[1] * s)
+        patch = im[y - 3 : y + 4, x - 3 : x + 4].reshape(-1, 3).astype(int)
+        return np.any(np.abs(patch - np.asarray(rgb)).max(axis=1) < tol)
+
+    orange, green = (237, 115, 13), (13, 166, 64)
+    for m_xy, d_xy in zip(corr.mesh_xy, corr.xy, strict=True):
+        assert near(plain, m_xy, orange) and near(plain, d_xy, green)  # both ends of each placed anchor
+    def purplish(im, xy):  # the tick is drawn half-transparent: judge the hue
+        x, y = int(xy[0] * s), int(xy[1] * s)
+        p = im[y - 3 : y + 4, x - 3 : x + 4].reshape(-1, 3).astype(int)
+        return np.any((p[:, 0] - p[:, 1] > 40) & (p[:, 2] - p[:, 1] > 60))
+
+    assert purplish(img, (80.0, 90.0)) and not purplish(plain, (80.0, 90.0))  # the given pair's tick
+
+
 def test_anchor_on_a_hidden_point_is_an_error(scene):
     cam, V = scene["cam"], scene["V"]
     depth = cam.project(V)[1]

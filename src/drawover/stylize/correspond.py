@@ -1990,16 +1990,20 @@ _MESH_RGB = (0.93, 0.45, 0.05)  # orange: the character's lines
 _TRACE_RGB = (0.05, 0.65, 0.25)  # green: the traced ink
 _INK_RGB = (0.10, 0.16, 0.55)  # dark blue: the drawing
 _BAD_RGB = (0.85, 0.05, 0.10)
+_GIVEN_RGB = (0.55, 0.15, 0.70)  # purple: pairs given by another program
 
 
-def correspondence_image(rendering: np.ndarray, drawing: Drawing, corr: Correspondences, title: str = "") -> np.ndarray:
+def correspondence_image(rendering: np.ndarray, drawing: Drawing, corr: Correspondences, title: str = "",
+                         given: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:  # fmt: skip
     """A picture of the correspondences for the animator. ``-> (H, W, 3) uint8``.
 
     The rendering is shown light, the drawing's ink dark blue over it; every matched curve is drawn on
     both sides (orange: the character's line, green: the ink it was matched to; red: a curve that was
     traced but not used), with thin grey ticks joining some of the pairs; each anchor is a numbered dot
     on both sides (orange on the rendering, green on the drawing) joined by a line, red if it has a
-    warning. Regions of an automatic match that are unsure (``SnapWarning("unsure")``) are red boxes.
+    warning; anchors used as placed (no drawing to snap to) are the same dots. Regions of an automatic match
+    that are unsure (``SnapWarning("unsure")``) are red boxes. Dense pairs given by another program
+    (``given``) are purple ticks from the mesh point to its drawing position.
 
     Parameters
     ----------
@@ -2009,6 +2013,8 @@ def correspondence_image(rendering: np.ndarray, drawing: Drawing, corr: Correspo
     corr : Correspondences
     title : str
         Written in the legend (e.g. ``"frame 30"``).
+    given : ((Q, 2), (Q, 2)) float, optional
+        The example's given pairs: mesh points at te and drawing positions, pixels.
     """
     from PIL import Image, ImageDraw, ImageFont
 
@@ -2035,6 +2041,12 @@ def correspondence_image(rendering: np.ndarray, drawing: Drawing, corr: Correspo
     rows = np.flatnonzero(corr.curve >= 0)
     for k in rows[::3]:
         d.line(S([corr.mesh_xy[k], corr.xy[k]]), fill=(90, 90, 90, 150), width=1)
+    n_given = 0 if given is None else len(given[0])
+    if n_given:
+        g_mesh, g_xy = np.asarray(given[0], np.float64), np.asarray(given[1], np.float64)
+        for k in range(0, n_given, max(1, n_given // 400)):  # at most ~400 ticks: legible
+            d.line(S([g_mesh[k], g_xy[k]]), fill=rgb(_GIVEN_RGB, 170), width=max(1, scale))
+            d.point(S([g_xy[k]]), fill=rgb(_GIVEN_RGB, 255))
     for c in corr.curves:
         d.line(S(c.mesh_curve), fill=rgb(_MESH_RGB, 230), width=int(1.5 * scale))
         if c.used:
@@ -2051,13 +2063,16 @@ def correspondence_image(rendering: np.ndarray, drawing: Drawing, corr: Correspo
                     outline=rgb(_BAD_RGB, 230), width=2 * scale)  # fmt: skip
     warned = {i for w in corr.warnings if w.kind == "no_line_near" for i in w.anchors}
     rad = 3.5 * scale
-    for a in corr.anchors:
-        (mx, my), (xx, xy_) = a.mesh_xy * scale, a.xy * scale
+    snapped = {a.index for a in corr.anchors}
+    placed = [(int(i), corr.mesh_xy[r], corr.xy[r]) for r, i in enumerate(corr.anchor) if i >= 0 and i not in snapped]
+    dots = [(a.index, a.mesh_xy, a.xy) for a in corr.anchors] + placed
+    for index, m_xy, d_xy in dots:
+        (mx, my), (xx, xy_) = np.asarray(m_xy) * scale, np.asarray(d_xy) * scale
         d.line([(mx, my), (xx, xy_)], fill=(20, 20, 20, 220), width=max(1, scale))
-        col_m = _BAD_RGB if a.index in warned else _MESH_RGB
+        col_m = _BAD_RGB if index in warned else _MESH_RGB
         d.ellipse([mx - rad, my - rad, mx + rad, my + rad], fill=rgb(col_m), outline=(0, 0, 0, 255))
         d.ellipse([xx - rad, xy_ - rad, xx + rad, xy_ + rad], fill=rgb(_TRACE_RGB), outline=(0, 0, 0, 255))
-        d.text((xx + rad + 1, xy_ - rad - 2 * scale), str(a.index), font=font, fill=(0, 0, 0, 255),
+        d.text((xx + rad + 1, xy_ - rad - 2 * scale), str(index), font=font, fill=(0, 0, 0, 255),
                stroke_width=2, stroke_fill=(255, 255, 255, 255))  # fmt: skip
     used = sum(c.used for c in corr.curves)
     legend = [
@@ -2066,6 +2081,8 @@ def correspondence_image(rendering: np.ndarray, drawing: Drawing, corr: Correspo
         (_INK_RGB, "drawing's ink"),
         (_TRACE_RGB, f"traced ink: {used} curves, {corr.n_pairs} pairs"),
     ]
+    if n_given:
+        legend.append((_GIVEN_RGB, f"given pairs: {n_given} (used as given)"))
     if any(not c.used for c in corr.curves):
         legend.append((_BAD_RGB, "traced but not used (see report)"))
     if unsure:

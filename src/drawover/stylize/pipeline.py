@@ -122,12 +122,17 @@ class ExampleCorrespondence:
     drawing : Drawing or None
         None where the drawing is missing or empty (anchors used as placed).
     correspondences : Correspondences
+    pairs_mesh_xy, pairs_xy : (Q, 2) float64
+        The example's given dense ``pairs`` (made by another program, used as given): where their mesh points
+        are at te and their drawing positions, pixels.
     """
 
     frame: int
     rendering: np.ndarray
     drawing: Drawing | None
     correspondences: Correspondences
+    pairs_mesh_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    pairs_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -381,10 +386,11 @@ def stylize(
                 found = _correspond_example(shot, k, anchors, traced_drawing, camera, V_te, mesh.faces, fr, topology,
                                             weld, options.correspond)  # fmt: skip
             found = dataclasses.replace(found, warnings=tuple(draw_warnings) + found.warnings)
-            seen[k] = ExampleCorrespondence(int(ex.frame), fr.image, drawing, found)
             pv, pb = anchor_mesh_points(list(ex.pairs))
             points = (np.concatenate([found.vertex, pv]), np.concatenate([found.bary, pb]))
             r = camera.project(mesh_points(points, V_te))[0]
+            given_xy = np.array([c.xy for c in ex.pairs], dtype=np.float64).reshape(-1, 2)
+            seen[k] = ExampleCorrespondence(int(ex.frame), fr.image, drawing, found, r[len(found):].copy(), given_xy)
             # a line point is where its line was drawn (a refined silhouette lies on the smooth patch, off its
             # support on the flat face): the warp moves that position, and the offset travels with the point
             lift_xy = np.zeros_like(r)

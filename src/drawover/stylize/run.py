@@ -154,6 +154,7 @@ def write_correspondence_images(result: StylizeResult, out_dir: str | Path) -> t
         if ec is None or ec.drawing is None:
             continue
         path = out / f"correspondence_f{ec.frame:04d}.png"
-        write_png(path, correspondence_image(ec.rendering, ec.drawing, ec.correspondences, f"frame {ec.frame}"))
+        write_png(path, correspondence_image(ec.rendering, ec.drawing, ec.correspondences, f"frame {ec.frame}",
+                                             given=(ec.pairs_mesh_xy, ec.pairs_xy)))  # fmt: skip
         paths.append(path)
     return tuple(paths)
