@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from drawover.errors import DrawoverError
@@ -178,29 +179,54 @@ def render_buffers(
     else:
         lines = face_pair()
         cov = draw_lines(lines, (H, W), width)
-    c = cov[..., None]
     ink = np.asarray(style.line_color, np.float32).reshape(3)
+    bg = np.zeros(4, np.float32) if style.background is None else np.asarray(style.background, np.float32).reshape(4)
     if style.lines_only:
-        rgba = np.ones((H, W, 4), np.float32)
-        rgba[..., :3] = 1.0 - c * (1.0 - ink)
+        base = np.zeros((1, 1, 4), np.float32)  # not read
     else:
         normals = vertex_normals(v, f, weld=weld) if normals_world is None else normals_world
         base = shade(buffers, camera, v, f, colors, normals, bands=style.bands)
         if getattr(chains, "lift", None) is not None:
             base = _fill_to_smooth_outline(camera, v, chains, buffers, base)
-        a_s = base[..., 3:4]
-        alpha = c + (1.0 - c) * a_s
-        premul = c * ink + (1.0 - c) * a_s * base[..., :3]
-        if style.background is not None:
-            bg = np.asarray(style.background, np.float32).reshape(4)
-            premul = premul + (1.0 - alpha) * bg[3] * bg[:3]
-            alpha = alpha + (1.0 - alpha) * bg[3]
-        rgb = np.divide(premul, alpha, out=np.zeros_like(premul), where=alpha > 0)
-        rgba = np.concatenate([rgb, alpha], axis=-1)
-    image = np.round(np.clip(rgba, 0.0, 1.0) * 255.0).astype(np.uint8)
+    image = np.empty((H, W, 4), np.uint8)
+    _composite(np.ascontiguousarray(base, np.float32), np.ascontiguousarray(cov, np.float32), ink, bg,
+               bool(style.lines_only), image)  # fmt: skip
     return FrameRender(
         image=image, buffers=buffers, line_coverage=cov, chains=chains, _lines=lines, _lines_fn=face_pair
     )
+
+
+@numba.njit(cache=True, parallel=True)
+def _composite(base, cov, ink, bg, lines_only, out):  # pragma: no cover - compiled
+    """Lines over the shaded fill over the background, straight alpha, in one pass. ``-> out (H, W, 4) uint8``.
+
+    ``base (H, W, 4)`` straight-alpha fill, ``cov (H, W)`` line coverage, ``ink (3,)``, ``bg (4,)`` straight
+    alpha (alpha 0: none), all float32 and computed in float32 as the array expressions would be. With
+    ``c = cov``: ``α = c + (1 - c) α_fill``, premultiplied colour ``c ink + (1 - c) α_fill rgb_fill``, then
+    the background under both; colour divided by α again. ``lines_only``: ink on opaque white.
+    """
+    H, W = cov.shape
+    one, zero, full = np.float32(1.0), np.float32(0.0), np.float32(255.0)
+    for y in numba.prange(H):
+        for x in range(W):
+            c = cov[y, x]
+            if lines_only:
+                for k in range(3):
+                    v = one - c * (one - ink[k])
+                    out[y, x, k] = np.uint8(np.rint(min(max(v, zero), one) * full))
+                out[y, x, 3] = 255
+                continue
+            a_s = base[y, x, 3]
+            alpha = c + (one - c) * a_s
+            keep = (one - alpha) * bg[3]
+            a_out = alpha + keep
+            for k in range(3):
+                pm = c * ink[k] + (one - c) * a_s * base[y, x, k]
+                if bg[3] > zero:
+                    pm = pm + keep * bg[k]
+                v = pm / a_out if a_out > zero else zero
+                out[y, x, k] = np.uint8(np.rint(min(max(v, zero), one) * full))
+            out[y, x, 3] = np.uint8(np.rint(min(max(a_out, zero), one) * full))
 
 
 def _outline_gaps(camera, v, f, buffers, topo, cov, chains: ChainSet | None = None, width: float = 1.0) -> np.ndarray:
