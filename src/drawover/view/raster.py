@@ -228,6 +228,18 @@ def _span_lo(R: np.int64, S: np.int64, inv_S: float) -> np.int64:
 
 
 @numba.njit(cache=True, inline="always")
+def _clip_span(lo: np.int64, hi: np.int64, R: np.int64, S: np.int64, inv_S: float) -> tuple[np.int64, np.int64]:
+    """Narrow the column span ``lo..hi`` to the ``i`` with ``S i + R >= 0`` (empty: ``lo > hi``)."""
+    if S > 0:
+        return max(lo, _span_lo(R, S, inv_S)), hi
+    if S < 0:
+        return lo, min(hi, _span_hi(R, S, inv_S))
+    if R < 0:
+        return np.int64(1), np.int64(0)
+    return lo, hi
+
+
+@numba.njit(cache=True, inline="always")
 def _span_hi(R: np.int64, S: np.int64, inv_S: float) -> np.int64:
     """Largest ``i`` with ``S i + R >= 0`` for ``S < 0``."""
     i = np.int64(np.floor(-R * inv_S))
@@ -431,26 +443,9 @@ def _raster(fx3, fy3, key3, bbox, face, key, face_id, n_threads):
                     R1 += T1
                     R2 += T2
                     # columns px0 + i with S i + R >= 0 for all three edges
-                    lo = np.int64(0)
-                    hi = px1 - px0
-                    if S0 > 0:
-                        lo = max(lo, _span_lo(R0, S0, iS0))
-                    elif S0 < 0:
-                        hi = min(hi, _span_hi(R0, S0, iS0))
-                    elif R0 < 0:
-                        continue
-                    if S1 > 0:
-                        lo = max(lo, _span_lo(R1, S1, iS1))
-                    elif S1 < 0:
-                        hi = min(hi, _span_hi(R1, S1, iS1))
-                    elif R1 < 0:
-                        continue
-                    if S2 > 0:
-                        lo = max(lo, _span_lo(R2, S2, iS2))
-                    elif S2 < 0:
-                        hi = min(hi, _span_hi(R2, S2, iS2))
-                    elif R2 < 0:
-                        continue
+                    lo, hi = _clip_span(np.int64(0), px1 - px0, R0, S0, iS0)
+                    lo, hi = _clip_span(lo, hi, R1, S1, iS1)
+                    lo, hi = _clip_span(lo, hi, R2, S2, iS2)
                     if lo > hi:
                         continue
                     krow = kc + gy * (y + 0.5) + gx * (px0 + 0.5)
