@@ -70,13 +70,13 @@ CASES = {
 }  # fmt: skip
 
 
-# Where the automatic path misses today (issue 7 stays open for it). The Fox with 4 anchors ends at 1.58 px
-# (limit 1.5; 1.41 px without the anchors): the fitted pose lies on the drawing's outline (1.6-2.0 px, the true
+# Where the automatic path misses today (issue 7 stays open for it). The Fox with 4 anchors ends at 1.53-1.58 px
+# (limit 1.5; 1.41-1.44 px without the anchors): the fitted pose lies on the drawing's outline (1.6-2.0 px, the true
 # pose 2.0 px, as it absorbs part of the bulge), but some short inner silhouettes and creases of the true pose do
 # not appear at the fitted one, and a warp can move lines, not make them; the anchors, which the pose fit meets as
 # hard residuals, pull it a little further that way. Not strict, so a fixed case shows as XPASS.
 POSE_FIT_MISSES = {
-    ("Fox", "4 anchors"): "inner lines of the true pose missing at the fitted pose (1.58 px measured)",
+    ("Fox", "4 anchors"): "inner lines of the true pose missing at the fitted pose (1.53-1.58 px measured)",
 }
 
 
