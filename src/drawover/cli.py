@@ -172,10 +172,17 @@ def cmd_stylize(args: argparse.Namespace) -> int:
     if res.preview is not None:
         print(f"wrote {len(res.frames)} frames to {args.out / 'frames'} and {res.preview}")
     for rep in res.result.reports:
+        if rep.auto_anchors:
+            unsure = sum(1 for w in rep.warnings if w.get("kind") == "unsure")
+            found = f"automatic correspondence ({rep.traced_pairs} pairs, {unsure} unsure region(s))"
+        else:
+            found = f"{rep.anchors} anchors, {rep.pairs} pairs"
         print(
-            f"  example at frame {rep.frame}: {rep.anchors} anchors, {rep.pairs} pairs, residual "
+            f"  example at frame {rep.frame}: {found}, residual "
             f"{rep.residual_px_mean:.2f} px mean / {rep.residual_px_max:.2f} px max, {rep.foldovers} fold-overs"
         )
+        if rep.pose_fit is not None:
+            print(f"    pose fitted to the drawing: {rep.pose_fit['message']} (the pose is in report.json)")
     print(f"wrote {res.report}")
     return 0
 

@@ -86,8 +86,11 @@ class ExampleReport:
     """Diagnostics of one example at its own frame.
 
     ``anchors`` and ``pairs`` count the shot's anchors and given pairs; ``traced_pairs`` the dense pairs
-    traced between anchors; ``curves`` has one entry per traced curve (pairs, fit to the ink);
-    ``anchor_snaps`` where each anchor snapped to; ``warnings`` what the user should look at.
+    traced between anchors (or found with ``anchors: "auto"``, then ``auto_anchors``); ``curves`` has one
+    entry per traced curve (pairs, fit to the ink); ``anchor_snaps`` where each anchor snapped to;
+    ``warnings`` what the user should look at. ``pose_fit`` (``pose: "auto"``): what the fit reached, and the
+    fitted pose in the shot's ``pose`` form (``{"joints": {name: {"rotvec": ...}}, "root_offset": ...}``), so
+    it can be pasted into the shot and edited by hand.
     """
 
     frame: int
@@ -102,6 +105,8 @@ class ExampleReport:
     curves: tuple = ()
     anchor_snaps: tuple = ()
     warnings: tuple = ()
+    auto_anchors: bool = False
+    pose_fit: dict | None = None
 
     def as_dict(self) -> dict:
         d = {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -170,13 +175,19 @@ class StylizeResult:
     correspondences: tuple[ExampleCorrespondence, ...] = ()
 
 
-def edited_clip(shot: Shot, character: Character, clip: Clip) -> Clip:
-    """Stage 1 for a shot: the clip with every example's pose edit eased in and out."""
+def edited_clip(shot: Shot, character: Character, clip: Clip, fits: dict | None = None) -> Clip:
+    """Stage 1 for a shot: the clip with every example's pose edit eased in and out.
+
+    ``fits``, when given, receives the :class:`~drawover.stylize.pose_fit.PoseFit` of every ``pose: "auto"``
+    example by example index.
+    """
     edits = []
     for k, ex in enumerate(shot.examples):
         if ex.pose == "auto":
-            off = _fit_auto_pose(shot, k, ex, character, clip, edits)
-            edits.append(MotionEdit(ex.frame, ex.before, ex.after, off))
+            fit = _fit_auto_pose(shot, k, ex, character, clip, edits)
+            if fits is not None:
+                fits[k] = fit
+            edits.append(MotionEdit(ex.frame, ex.before, ex.after, fit.offset))
             continue
         off = pose_offset(
             character.skeleton, clip, ex.frame, ex.pose.joints, ex.pose.root_offset, f"examples[{k}].pose"
@@ -187,7 +198,7 @@ def edited_clip(shot: Shot, character: Character, clip: Clip) -> Clip:
 
 
 def _fit_auto_pose(shot: Shot, k: int, ex: Example, character: Character, clip: Clip, edits: list):
-    """``pose: "auto"``: fit the example's pose offset to its drawing (and anchors).
+    """``pose: "auto"``: fit the example's pose offset to its drawing (and anchors). Returns the ``PoseFit``.
 
     The fit starts from ``clip`` with ``edits`` (those of the examples before this one) applied; the camera is
     the shot's, resolved on the unedited ``clip`` as :func:`stylize` gets it. Raises :class:`SolverError` with the
@@ -211,7 +222,22 @@ def _fit_auto_pose(shot: Shot, k: int, ex: Example, character: Character, clip: 
     fit = fit_pose(character, base, int(ex.frame), camera, drawing, anchors=anchors)
     if not fit.converged:
         raise SolverError(f"{where}: {fit.message}")
-    return fit.offset
+    return fit
+
+
+def _pose_fit_report(fit) -> dict | None:
+    """report.json's ``pose_fit`` entry of a :class:`~drawover.stylize.pose_fit.PoseFit` (None: no fit)."""
+    if fit is None:
+        return None
+    r = lambda a: [round(float(x), 6) for x in np.asarray(a).ravel()]  # noqa: E731
+    return {
+        "message": fit.message,
+        "residual_px_before": round(float(fit.residual_px_before), 3),
+        "residual_px_after": round(float(fit.residual_px_after), 3),
+        "seconds": round(float(fit.seconds), 3),
+        "pose": {"joints": {name: {"rotvec": r(v)} for name, v in fit.joints.items()},
+                 "root_offset": r(fit.root_offset)},
+    }  # fmt: skip
 
 
 def shown_vertices(character: Character, T_world_node: np.ndarray, bind: np.ndarray) -> np.ndarray:
@@ -327,7 +353,8 @@ def stylize(
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     say("motion edit")
-    edited = edited_clip(shot, character, clip)
+    fits: dict = {}
+    edited = edited_clip(shot, character, clip, fits)
     timings["motion_edit"] = time.perf_counter() - t0
 
     mesh = character.mesh
@@ -434,6 +461,8 @@ def stylize(
                 curves=tuple(summary["curves"]),
                 anchor_snaps=tuple(summary["anchor_snaps"]),
                 warnings=tuple(summary["warnings"]),
+                auto_anchors=auto,
+                pose_fit=_pose_fit_report(fits.get(k)),
             )
     if overlapping:  # report what each example frame finally shows, with every example applied
         reports = [_final_report(character, camera, G_te[k], base_bind[k], offsets, alpha[ex.frame], ex, rep,
