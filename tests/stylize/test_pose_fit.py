@@ -266,6 +266,8 @@ def test_sparse_normal_equations_match_finite_differences(assets):
         V = pose_clip(c, apply_motion_edits(clip, [MotionEdit(5, 0, 0, model.offset(xv))]), [5])[0]
         return np.einsum("nk,nkc->nc", bary, V[vid])
 
+    # the compiled skinning of mesh points the solver's cost uses, against the pipeline's own
+    np.testing.assert_allclose(model.points(model.pose(x), vid, bary, need_jac=False), world(x), atol=1e-9)
     h = 1e-6
     dp = np.stack([(world(x + h * e) - world(x - h * e)) / (2 * h) for e in np.eye(len(x))], axis=-1)  # (N, 3, n)
     J = np.einsum("nc,nca->na", g, dp)

@@ -253,11 +253,16 @@ class PoseModel:
         """
         vertex = np.asarray(vertex, dtype=np.int64)
         bary = np.asarray(bary, dtype=np.float64)
+        if not need_jac:
+            mesh = self.mesh
+            out = np.empty((len(vertex), 3))
+            _skinned_points(np.ascontiguousarray(vertex), np.ascontiguousarray(bary),
+                            np.ascontiguousarray(mesh.bone_index, np.int64),
+                            np.ascontiguousarray(mesh.bone_weight, np.float64),
+                            np.ascontiguousarray(G[mesh.bone_node] @ mesh.inverse_bind), self.bind, out)  # fmt: skip
+            return out
         uniq, inv = np.unique(vertex.reshape(-1), return_inverse=True)
         inv = inv.reshape(vertex.shape)
-        if not need_jac:
-            pos = self._positions(G, uniq)
-            return np.einsum("nk,nka->na", bary, pos[inv])
         pos, Pj, wr = self._vertex_terms(G, uniq, None)
         p = np.einsum("nk,nka->na", bary, pos[inv])
         P = np.einsum("nk,nkja->nja", bary, Pj[inv])  # (N, K, 3)
@@ -266,13 +271,6 @@ class PoseModel:
         Q = np.einsum("jab,njb->nja", np.linalg.inv(A), P) if self.K else np.zeros((len(p), 0, 3))
         return p, Q, A, w_root
 
-    def _positions(self, G: np.ndarray, verts: np.ndarray) -> np.ndarray:
-        mesh = self.mesh
-        Mb = G[mesh.bone_node] @ mesh.inverse_bind
-        bi, bw = mesh.bone_index[verts], mesh.bone_weight[verts]
-        M = Mb[bi]
-        pb = np.einsum("ukab,ub->uka", M[..., :3, :3], self.bind[verts]) + M[..., :3, 3]
-        return np.einsum("uk,uka->ua", bw, pb)
 
     def project_jacobian(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Pixels, depth and ``∂xy/∂p`` of world points with the full camera. ``-> (N,2), (N,), (N,2,3)``."""
@@ -366,6 +364,33 @@ class PoseModel:
         N = len(p)
         rows = self.row_jacobian(x, Dp.reshape(2 * N, 3), np.repeat(Q, 2, axis=0), A, np.repeat(wr, 2))
         return xy, z, rows.reshape(N, 2, -1)
+
+
+@numba.njit(cache=True)
+def _skinned_points(vertex, bary, bi, bw, Mb, bind, out):  # pragma: no cover - compiled
+    """``out[n] = Σ_c bary[n, c] Σ_k bw[v, k] Mb[bi[v, k]] · (bind[v], 1)`` with ``v = vertex[n, c]``."""
+    nk = bi.shape[1]
+    for n in range(vertex.shape[0]):
+        x = 0.0
+        y = 0.0
+        z = 0.0
+        for c in range(3):
+            bc = bary[n, c]
+            if bc == 0.0:
+                continue
+            vi = vertex[n, c]
+            x0, x1, x2 = bind[vi, 0], bind[vi, 1], bind[vi, 2]
+            for k in range(nk):
+                wt = bw[vi, k] * bc
+                if wt == 0.0:
+                    continue
+                m = Mb[bi[vi, k]]
+                x += wt * (m[0, 0] * x0 + m[0, 1] * x1 + m[0, 2] * x2 + m[0, 3])
+                y += wt * (m[1, 0] * x0 + m[1, 1] * x1 + m[1, 2] * x2 + m[1, 3])
+                z += wt * (m[2, 0] * x0 + m[2, 1] * x1 + m[2, 2] * x2 + m[2, 3])
+        out[n, 0] = x
+        out[n, 1] = y
+        out[n, 2] = z
 
 
 @numba.njit(cache=True)
