@@ -221,7 +221,8 @@ def test_edited_clip_fits_auto_pose_and_raises_when_it_cannot(creature, tmp_path
 
 
 def test_analytic_jacobian_matches_finite_differences(assets):
-    """The Jacobian of FK + skinning + projection against central differences, on CesiumMan's lines."""
+    """The solver's normal equations for pixel residuals (FK + skinning + projection, summed sparsely) against
+    ``JᵀWJ`` and ``JᵀWr`` of central differences of the projected pixels, on CesiumMan's joints."""
     c = load_character(assets / "CesiumMan/CesiumMan.glb")
     clip = c.clip(0, 24)
     cam = clip_camera(c, clip, "auto", W, H)
@@ -237,12 +238,16 @@ def test_analytic_jacobian_matches_finite_differences(assets):
         V = pose_clip(c, apply_motion_edits(clip, [MotionEdit(10, 0, 0, model.offset(xv))]), [10])[0]
         return cam.project(np.einsum("nk,nkc->nc", bary, V[vid]))[0]
 
-    xy, _, J = model.image_jacobian(x, vid, bary)
+    G = model.pose(x)
+    xy, _, Dp = model.project_jacobian(model.points(G, vid, bary))
     np.testing.assert_allclose(xy, project(x), atol=1e-9)
     h = 1e-6
     fd = np.stack([(project(x + h * e) - project(x - h * e)) / (2 * h) for e in np.eye(len(x))], axis=-1)
-    scale = np.abs(fd).max()
-    np.testing.assert_allclose(J, fd, atol=1e-5 * scale, rtol=1e-5)
+    J = fd.reshape(-1, len(x))  # rows: x then y pixel of each point
+    w, r = rng.random(len(J)), rng.normal(size=len(J))
+    Hm, b = model.normal_equations(x, G, np.repeat(vid, 2, axis=0), np.repeat(bary, 2, axis=0), Dp.reshape(-1, 3), w, r)
+    np.testing.assert_allclose(Hm, (J * w[:, None]).T @ J, atol=1e-5 * np.abs(Hm).max())
+    np.testing.assert_allclose(b, J.T @ (w * r), atol=1e-5 * np.abs(b).max())
 
 
 def test_sparse_normal_equations_match_finite_differences(assets):
@@ -267,7 +272,7 @@ def test_sparse_normal_equations_match_finite_differences(assets):
         return np.einsum("nk,nkc->nc", bary, V[vid])
 
     # the compiled skinning of mesh points the solver's cost uses, against the pipeline's own
-    np.testing.assert_allclose(model.points(model.pose(x), vid, bary, need_jac=False), world(x), atol=1e-9)
+    np.testing.assert_allclose(model.points(model.pose(x), vid, bary), world(x), atol=1e-9)
     h = 1e-6
     dp = np.stack([(world(x + h * e) - world(x - h * e)) / (2 * h) for e in np.eye(len(x))], axis=-1)  # (N, 3, n)
     J = np.einsum("nc,nca->na", g, dp)

@@ -164,7 +164,9 @@ class PoseModel:
         self.rot0 = clip.rotation[f].copy()
         self.tra0 = clip.translation[f].copy()
         self.sca0 = clip.scale[f].copy()
-        self.bind = morphed_positions(mesh, clip.morph_weights[f : f + 1])[0]
+        self.bind = np.ascontiguousarray(morphed_positions(mesh, clip.morph_weights[f : f + 1])[0])
+        self._bi = np.ascontiguousarray(mesh.bone_index, np.int64)
+        self._bw = np.ascontiguousarray(mesh.bone_weight, np.float64)
         self.js = np.asarray(joints, dtype=np.int64).reshape(-1)
         self.K = len(self.js)
         self.root = bool(root)
@@ -182,10 +184,9 @@ class PoseModel:
             if p >= 0:
                 desc[:, n] |= desc[:, p]
                 rdesc[n] |= rdesc[p]
-        self.bone_desc = desc[:, mesh.bone_node]  # (K, B)
         self.bone_root = rdesc[mesh.bone_node]  # (B,)
         # for each bone, the fitted joints it hangs below (CSR), for the sparse normal equations
-        bj, jj = np.nonzero(self.bone_desc.T)
+        bj, jj = np.nonzero(desc[:, mesh.bone_node].T)
         self.anc_start = np.concatenate([[0], np.cumsum(np.bincount(bj, minlength=len(mesh.bone_node)))])
         self.anc_joint = jj.astype(np.int64)
         G0 = forward_kinematics(sk, clip.frames(f))[0]
@@ -230,47 +231,15 @@ class PoseModel:
         return off
 
     # ---- points and Jacobian ------------------------------------------------------------------------
-    def _vertex_terms(self, G: np.ndarray, verts: np.ndarray, v_rot: np.ndarray):
-        """Per vertex: position, ``P_j`` (subtree-weighted offsets from each joint) and root weight."""
-        mesh = self.mesh
-        Mb = G[mesh.bone_node] @ mesh.inverse_bind  # (B, 4, 4)
-        bi = mesh.bone_index[verts]  # (U, k)
-        bw = mesh.bone_weight[verts]
-        xh = self.bind[verts]
-        M = Mb[bi]  # (U, k, 4, 4)
-        pb = np.einsum("ukab,ub->uka", M[..., :3, :3], xh) + M[..., :3, 3]  # (U, k, 3)
-        pos = np.einsum("uk,uka->ua", bw, pb)
-        wm = bw[:, :, None] * self.bone_desc.T[bi]  # (U, k, K)
-        o = G[self.js, :3, 3]  # (K, 3)
-        Pj = np.einsum("ukj,uka->uja", wm, pb) - wm.sum(axis=1)[:, :, None] * o[None]
-        wr = np.einsum("uk,uk->u", bw, self.bone_root[bi].astype(np.float64))
-        return pos, Pj, wr
+    def points(self, G: np.ndarray, vertex: np.ndarray, bary: np.ndarray) -> np.ndarray:
+        """Mesh points ``Σ bary · skinned vertex`` at world transforms ``G``. ``(N, 3), (N, 3) -> (N, 3)``."""
+        out = np.empty((len(vertex), 3))
+        _skinned_points(np.ascontiguousarray(vertex, np.int64), np.ascontiguousarray(bary, np.float64), self._bi,
+                        self._bw, self._skin_matrices(G), self.bind, out)  # fmt: skip
+        return out
 
-    def points(self, G: np.ndarray, vertex: np.ndarray, bary: np.ndarray, need_jac: bool = True):
-        """Mesh points at world transforms ``G``, and what their Jacobian needs.
-
-        Returns ``p (N, 3)`` and, with ``need_jac``, ``Q (N, K, 3)``, ``A (K, 3, 3)``, ``w_root (N,)``.
-        """
-        vertex = np.asarray(vertex, dtype=np.int64)
-        bary = np.asarray(bary, dtype=np.float64)
-        if not need_jac:
-            mesh = self.mesh
-            out = np.empty((len(vertex), 3))
-            _skinned_points(np.ascontiguousarray(vertex), np.ascontiguousarray(bary),
-                            np.ascontiguousarray(mesh.bone_index, np.int64),
-                            np.ascontiguousarray(mesh.bone_weight, np.float64),
-                            np.ascontiguousarray(G[mesh.bone_node] @ mesh.inverse_bind), self.bind, out)  # fmt: skip
-            return out
-        uniq, inv = np.unique(vertex.reshape(-1), return_inverse=True)
-        inv = inv.reshape(vertex.shape)
-        pos, Pj, wr = self._vertex_terms(G, uniq, None)
-        p = np.einsum("nk,nka->na", bary, pos[inv])
-        P = np.einsum("nk,nkja->nja", bary, Pj[inv])  # (N, K, 3)
-        w_root = np.einsum("nk,nk->n", bary, wr[inv])
-        A = G[self.js, :3, :3] / self.sca0[self.js][:, None, :]  # world frame without the joint's own scale
-        Q = np.einsum("jab,njb->nja", np.linalg.inv(A), P) if self.K else np.zeros((len(p), 0, 3))
-        return p, Q, A, w_root
-
+    def _skin_matrices(self, G: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(G[self.mesh.bone_node] @ self.mesh.inverse_bind)
 
     def project_jacobian(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Pixels, depth and ``∂xy/∂p`` of world points with the full camera. ``-> (N,2), (N,), (N,2,3)``."""
@@ -294,32 +263,15 @@ class PoseModel:
         xy = np.stack([cam.cx + cam.fx * X, cam.cy - cam.fy * Y], axis=1)
         return xy, z, np.einsum("nab,bc->nac", D, R)
 
-    def row_jacobian(
-        self, x: np.ndarray, g: np.ndarray, Q: np.ndarray, A: np.ndarray, w_root: np.ndarray
-    ) -> np.ndarray:
-        """Jacobian rows of residuals with world gradients ``g (N, 3)`` at the points ``Q``/``w_root`` describe.
-
-        ``∂r/∂v_j = (Q_j × A_jᵀ g) J_r(v_j)`` and ``∂r/∂r_root = w_root g``. ``-> (N, n_params)``.
-        """
-        v, _ = self.split(x)
-        N = len(g)
-        out = np.zeros((N, self.n_params))
-        if self.K:
-            Ag = np.einsum("jba,nb->nja", A, g)  # A_j^T g
-            du = np.cross(Q, Ag)  # (N, K, 3)
-            out[:, : 3 * self.K] = np.einsum("nja,jab->njb", du, _right_jacobian(v)).reshape(N, -1)
-        if self.root:
-            out[:, 3 * self.K :] = w_root[:, None] * g
-        return out
-
     def normal_equations(
         self, x: np.ndarray, G: np.ndarray, vertex: np.ndarray, bary: np.ndarray, g: np.ndarray, w: np.ndarray,
         r: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         """``Jᵀ diag(w) J`` and ``Jᵀ diag(w) r`` for residuals ``r`` with world gradients ``g`` at mesh points.
 
-        The same rows as :meth:`row_jacobian`, but each point only touches the joints its bones hang below,
-        so the sums cost ``O(N · (3a + 3)²)`` for ``a`` such joints instead of ``O(N · n_params²)``.
+        Row ``n`` is ``∂r_n/∂v_j = (Q_j × A_jᵀ g_n) J_r(v_j)`` and ``∂r_n/∂r_root = w_root g_n`` (module notes);
+        each point only touches the joints its bones hang below, so the sums cost ``O(N · (3a + 3)²)`` for
+        ``a`` such joints instead of ``O(N · n_params²)``.
 
         Parameters
         ----------
@@ -338,9 +290,7 @@ class PoseModel:
         H : (n_params, n_params) float64
         b : (n_params,) float64
         """
-        mesh = self.mesh
         v, _ = self.split(x)
-        Mb = np.ascontiguousarray(G[mesh.bone_node] @ mesh.inverse_bind)
         A = np.ascontiguousarray(G[self.js, :3, :3] / self.sca0[self.js][:, None, :])
         Ainv = np.ascontiguousarray(np.linalg.inv(A)) if self.K else A
         Jr = np.ascontiguousarray(_right_jacobian(v))
@@ -348,22 +298,19 @@ class PoseModel:
         H = np.zeros((self.n_params, self.n_params))
         b = np.zeros(self.n_params)
         _normal_equations_kernel(
-            np.ascontiguousarray(vertex, np.int64), np.ascontiguousarray(bary, np.float64),
-            np.ascontiguousarray(mesh.bone_index, np.int64), np.ascontiguousarray(mesh.bone_weight, np.float64),
-            Mb, np.ascontiguousarray(self.bind), self.anc_start, self.anc_joint, self.bone_root, o, A, Ainv, Jr,
+            np.ascontiguousarray(vertex, np.int64), np.ascontiguousarray(bary, np.float64), self._bi, self._bw,
+            self._skin_matrices(G), self.bind, self.anc_start, self.anc_joint, self.bone_root, o, A, Ainv, Jr,
             np.ascontiguousarray(g, np.float64), np.ascontiguousarray(w, np.float64),
             np.ascontiguousarray(r, np.float64), self.root, H, b,
         )  # fmt: skip
         return H, b
 
-    def image_jacobian(self, x: np.ndarray, vertex: np.ndarray, bary: np.ndarray):
-        """Pixels of mesh points and their Jacobian ``∂xy/∂x``. ``-> xy (N, 2), depth (N,), J (N, 2, n)``."""
-        G = self.pose(x)
-        p, Q, A, wr = self.points(G, vertex, bary)
-        xy, z, Dp = self.project_jacobian(p)
-        N = len(p)
-        rows = self.row_jacobian(x, Dp.reshape(2 * N, 3), np.repeat(Q, 2, axis=0), A, np.repeat(wr, 2))
-        return xy, z, rows.reshape(N, 2, -1)
+
+@numba.njit(cache=True, inline="always")
+def _affine(m, x0, x1, x2):
+    """``m[:3, :3] · x + m[:3, 3]`` for a 4×4 matrix, as three scalars."""
+    return (m[0, 0] * x0 + m[0, 1] * x1 + m[0, 2] * x2 + m[0, 3], m[1, 0] * x0 + m[1, 1] * x1 + m[1, 2] * x2 + m[1, 3],
+            m[2, 0] * x0 + m[2, 1] * x1 + m[2, 2] * x2 + m[2, 3])  # fmt: skip
 
 
 @numba.njit(cache=True)
@@ -384,10 +331,10 @@ def _skinned_points(vertex, bary, bi, bw, Mb, bind, out):  # pragma: no cover - 
                 wt = bw[vi, k] * bc
                 if wt == 0.0:
                     continue
-                m = Mb[bi[vi, k]]
-                x += wt * (m[0, 0] * x0 + m[0, 1] * x1 + m[0, 2] * x2 + m[0, 3])
-                y += wt * (m[1, 0] * x0 + m[1, 1] * x1 + m[1, 2] * x2 + m[1, 3])
-                z += wt * (m[2, 0] * x0 + m[2, 1] * x1 + m[2, 2] * x2 + m[2, 3])
+                p0, p1, p2 = _affine(Mb[bi[vi, k]], x0, x1, x2)
+                x += wt * p0
+                y += wt * p1
+                z += wt * p2
         out[n, 0] = x
         out[n, 1] = y
         out[n, 2] = z
@@ -419,10 +366,7 @@ def _normal_equations_kernel(vertex, bary, bi, bw, Mb, bind, anc_start, anc_join
                 if wt == 0.0:
                     continue
                 bb = bi[vi, k]
-                m = Mb[bb]
-                p0 = m[0, 0] * x0 + m[0, 1] * x1 + m[0, 2] * x2 + m[0, 3]
-                p1 = m[1, 0] * x0 + m[1, 1] * x1 + m[1, 2] * x2 + m[1, 3]
-                p2 = m[2, 0] * x0 + m[2, 1] * x1 + m[2, 2] * x2 + m[2, 3]
+                p0, p1, p2 = _affine(Mb[bb], x0, x1, x2)
                 for q in range(anc_start[bb], anc_start[bb + 1]):
                     j = anc_joint[q]
                     act[j] = True
@@ -777,7 +721,7 @@ def fit_pose(
         G = model.pose(xv)
         allv = np.concatenate([ln.vertex, av]) if n_anchor else ln.vertex
         allb = np.concatenate([ln.bary, ab]) if n_anchor else ln.bary
-        p = model.points(G, allv, allb, need_jac=False)
+        p = model.points(G, allv, allb)
         xy, z, Dp = model.project_jacobian(p)
         nl = len(ln.vertex)
         xy[:nl] += ln.offset
