@@ -135,6 +135,15 @@ def chains_from_lines(lines: LineSet, camera: Camera, vertices_world: np.ndarray
                       starts, closed, kinds.astype(np.int8))  # fmt: skip
 
 
+@numba.njit(cache=True, inline="always")
+def _next_unused(off, adj, used, node):
+    """The first edge at ``node`` (CSR ``off``/``adj``) not yet walked, or -1."""
+    for kk in range(off[node], off[node + 1]):
+        if not used[adj[kk]]:
+            return adj[kk]
+    return -1
+
+
 @numba.njit(cache=True)
 def _walk_chains(n_nodes, ea, eb):
     """Maximal paths (between nodes of degree != 2) and cycles of an undirected graph.
@@ -170,11 +179,7 @@ def _walk_chains(n_nodes, ea, eb):
                 cur = nxt
                 if deg[cur] != 2:
                     break
-                e = -1
-                for kk in range(off[cur], off[cur + 1]):
-                    if not used[adj[kk]]:
-                        e = adj[kk]
-                        break
+                e = _next_unused(off, adj, used, cur)
                 if e < 0:
                     break
             closed[c] = False
@@ -197,11 +202,7 @@ def _walk_chains(n_nodes, ea, eb):
             order[n] = nxt
             n += 1
             cur = nxt
-            e = -1
-            for kk in range(off[cur], off[cur + 1]):
-                if not used[adj[kk]]:
-                    e = adj[kk]
-                    break
+            e = _next_unused(off, adj, used, cur)
             if e < 0:
                 break
         closed[c] = True
