@@ -26,10 +26,10 @@ from drawover.geometry.mesh import weld_by_position
 from drawover.io.drawing import load_drawing
 from drawover.stylize.chamfer import chamfer
 from drawover.stylize.correspond import correspond_auto
-from drawover.stylize.pipeline import _line_chains
 from drawover.view.lines import line_topology
 from drawover.view.render import RenderStyle, render_buffers
 from drawover.view.sequence import clip_camera
+from drawover.view.silhouettes import extract_chains
 
 W, H, FRAME, RUNS = 640, 480, 30, 5
 TARGET_S = 1.0
@@ -59,7 +59,7 @@ def main() -> None:
         t_chain, t_read, t_auto = [], [], []
         for run in range(RUNS + 1):
             t0 = time.perf_counter()
-            chains = _line_chains(cam, V_te, mesh.faces, fr, topo, weld)
+            chains = extract_chains(cam, V_te, mesh.faces, fr.buffers, topology=topo)
             t1 = time.perf_counter()
             drawing = load_drawing(png, (W, H))
             t2 = time.perf_counter()

@@ -23,7 +23,6 @@ from drawover.rig.character import Character
 from drawover.stylize.correspond import (
     Correspondences,
     anchor_mesh_points,
-    chains_from_lines,
     correspond,
     correspond_auto,
     interpolate_mesh_points,
@@ -35,7 +34,7 @@ from drawover.view.camera import Camera
 from drawover.view.lines import LineSet, LineTopology
 from drawover.view.raster import RasterBuffers
 
-__all__ = ["ExampleFrame", "carry_over", "example_correspondences", "line_chains", "preview_offsets"]
+__all__ = ["ExampleFrame", "carry_over", "example_correspondences", "preview_offsets"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,16 +57,6 @@ class ExampleFrame:
     buffers: RasterBuffers
     lines: LineSet
     chains: object
-
-
-def line_chains(camera: Camera, vertices: np.ndarray, faces: np.ndarray, buffers: RasterBuffers, lines: LineSet,
-                topology: LineTopology):  # fmt: skip
-    """The visible line chains the pipeline uses at an example frame (smooth silhouettes where available)."""
-    try:
-        from drawover.view.silhouettes import extract_chains
-    except ImportError:  # pragma: no cover - the pipeline's own fallback
-        return chains_from_lines(lines, camera, vertices)
-    return extract_chains(camera, vertices, faces, buffers, topology=topology)
 
 
 def example_correspondences(

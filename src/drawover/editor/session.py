@@ -68,8 +68,9 @@ from drawover.stylize.pipeline import StylizeResult, edited_clip, mesh_points, s
 from drawover.view.camera import Camera
 from drawover.view.lines import line_topology
 from drawover.view.render import RenderStyle, render_buffers
+from drawover.view.silhouettes import extract_chains
 
-from .preview import ExampleFrame, carry_over, example_correspondences, line_chains, preview_offsets
+from .preview import ExampleFrame, carry_over, example_correspondences, preview_offsets
 from .snap import InkMap, load_ink, snap_to_chains
 
 __all__ = ["EditorError", "Session", "MAX_UPLOAD_BYTES"]
@@ -909,7 +910,7 @@ class Session:
             V = pose_clip(self.character, self.edited(), [frame])[0]
             fr = render_buffers(self.camera, V, mesh.faces, mesh.colors, RenderStyle(lines_only=True),
                                 weld=self.weld, topology=self.topology)  # fmt: skip
-            chains = line_chains(self.camera, V, mesh.faces, fr.buffers, fr.lines, self.topology)
+            chains = extract_chains(self.camera, V, mesh.faces, fr.buffers, topology=self.topology)
             return ExampleFrame(V, fr.buffers, fr.lines, chains)
 
         return self._example_frames.get_or((frame, self._pose_key()), make)

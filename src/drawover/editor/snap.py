@@ -2,7 +2,7 @@
 drawing snaps to the ink.
 
 A thin adapter over the library: the line points are the visible chains the correspondence stage uses
-(:func:`drawover.view.silhouettes.extract_chains`, see :func:`drawover.editor.preview.line_chains`), and
+(:func:`drawover.view.silhouettes.extract_chains`, as the pipeline extracts them), and
 the ink is :func:`drawover.io.drawing.load_drawing`'s stroke mask and centre lines. What is added here is
 only the nearest-point look-up and the step from a chain point (a barycentric point of a triangle) to
 what a shot file stores (a vertex, or a point ``t`` along a triangle edge).

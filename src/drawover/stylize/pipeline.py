@@ -32,7 +32,6 @@ from drawover.stylize.correspond import (
     SnapWarning,
     anchor_mesh_points,
     anchors_visible,
-    chains_from_lines,
     correspond,
     correspond_auto,
     interpolate_mesh_points,
@@ -44,6 +43,7 @@ from drawover.stylize.propagate import bind_space_offsets
 from drawover.view.camera import Camera
 from drawover.view.lines import LineSet, line_topology
 from drawover.view.render import FrameRender, RenderStyle, render_buffers
+from drawover.view.silhouettes import extract_chains
 
 
 @dataclass(frozen=True)
@@ -400,7 +400,7 @@ def stylize(
             # an example that brings its own dense pairs is not traced: they are the correspondence
             traced_drawing = drawing if not ex.pairs else None
             if auto and traced_drawing is not None:  # anchors "auto": match the lines to the strokes, no anchors
-                chains = _line_chains(camera, V_te, mesh.faces, fr, topology, weld)
+                chains = extract_chains(camera, V_te, mesh.faces, fr.buffers, topology=topology)
                 found = correspond_auto(chains, traced_drawing, options=options.correspond,
                                         where=f"{shot.path}: examples[{k}].anchors")  # fmt: skip
             elif auto and not ex.pairs:
@@ -518,15 +518,6 @@ def _example_drawing(shot: Shot, k: int, ex: Example, size: tuple[int, int]) -> 
     return drawing, []
 
 
-def _line_chains(camera: Camera, V_te: np.ndarray, faces: np.ndarray, fr: FrameRender, topology, weld):
-    """Visible line chains at te: ``drawover.view.silhouettes`` where available, else the face-pair lines."""
-    try:
-        from drawover.view.silhouettes import extract_chains
-    except ImportError:
-        return chains_from_lines(fr.lines, camera, V_te)
-    return extract_chains(camera, V_te, faces, fr.buffers, topology=topology)
-
-
 def _visible_anchors(shot: Shot, k: int, anchors: list[Anchor], camera: Camera, V_te: np.ndarray,
                      fr: FrameRender) -> tuple[list[Anchor], list[SnapWarning]]:  # fmt: skip
     """``pose: "auto"``: the anchors visible at the fitted pose, and one warning naming those that are not.
@@ -555,7 +546,7 @@ def _correspond_example(shot: Shot, k: int, anchors: list[Anchor], drawing: Draw
         n = len(anchors)
         return Correspondences(vertex, bary, xy, camera.project(interpolate_mesh_points(vertex, bary, V_te))[0],
                                np.full(n, -1, np.int64), np.arange(n, dtype=np.int64))  # fmt: skip
-    chains = _line_chains(camera, V_te, faces, fr, topology, weld)
+    chains = extract_chains(camera, V_te, faces, fr.buffers, topology=topology)
     return correspond(anchors, chains, drawing, camera, V_te, fr.buffers, topology=topology, weld=weld,
                       options=options, where=f"{shot.path}: examples[{k}].anchors")  # fmt: skip
 
