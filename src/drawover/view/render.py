@@ -157,7 +157,7 @@ def render_buffers(
             raise DrawoverError(f"render: normals_world must have shape {v.shape}, got {normals_world.shape}")
     if weld is None and (topology is None or not style.lines_only):
         weld = weld_by_position(v)
-    buffers = rasterize(camera, v, f)
+    buffers = rasterize(camera, v, f, barycentrics=not style.lines_only)  # only the cel shading reads them
     H, W = buffers.shape
     topo = line_topology(v, f, weld) if topology is None else topology
     width = auto_line_width(W, H) if style.line_width_px is None else style.line_width_px
