@@ -70,22 +70,6 @@ CASES = {
 }  # fmt: skip
 
 
-# Where the automatic path misses today (issue 7 stays open for it). The Fox with 4 anchors ends at 1.53-1.58 px
-# (limit 1.5; 1.41-1.44 px without the anchors): the fitted pose lies on the drawing's outline (1.6-2.0 px, the true
-# pose 2.0 px, as it absorbs part of the bulge), but some short inner silhouettes and creases of the true pose do
-# not appear at the fitted one, and a warp can move lines, not make them; the anchors, which the pose fit meets as
-# hard residuals, pull it a little further that way. Not strict, so a fixed case shows as XPASS.
-POSE_FIT_MISSES = {
-    ("Fox", "4 anchors"): "inner lines of the true pose missing at the fitted pose (1.53-1.58 px measured)",
-}
-
-
-def _known_miss(request, s, condition: str) -> None:
-    why = POSE_FIT_MISSES.get((s.name, condition))
-    if why:
-        request.applymarker(pytest.mark.xfail(reason=why, strict=False))
-
-
 @dataclasses.dataclass
 class Setup:
     name: str
@@ -132,9 +116,8 @@ def _run(s: Setup, anchors):
     return res, posed, final, seconds
 
 
-def test_fully_automatic_lands_within_2_px(setup, request):
+def test_fully_automatic_lands_within_2_px(setup):
     s = setup
-    _known_miss(request, s, "auto")
     unedited = _frame_chamfer(s, pose_clip(s.character, s.clip, [s.te])[0])
     res, posed, final, seconds = _run(s, "auto")
     rep = res.reports[0]
@@ -147,9 +130,8 @@ def test_fully_automatic_lands_within_2_px(setup, request):
     assert final <= AUTO_PX, f"{s.name}: auto pose + auto anchors: chamfer {final:.3f} px (fitted pose {posed:.2f})"
 
 
-def test_four_anchors_bring_it_within_1_5_px(setup, request):
+def test_four_anchors_bring_it_within_1_5_px(setup):
     s = setup
-    _known_miss(request, s, "4 anchors")
     anchors = drawing_anchors(s.character, s.case, s.drawing, 4)
     assert len(anchors) == 4
     res, posed, final, seconds = _run(s, tuple(anchors))

@@ -26,8 +26,11 @@ pulled by broad, smooth distances first and refined on sharp ones last. Residual
 full-resolution pixels, projected with the full camera. Which coarse level leads to the right basin depends on
 the pose (a limb swung far out needs a very coarse view; a body whose parts overlap is better served by a finer
 one), so three coarse schedules run from the unedited pose — 1/8 then 1/4, 1/4 alone, 1/2 alone, for a
-320×240 image — and the one whose visible lines have the smallest symmetric chamfer to the ink goes on through
-the finer levels to full size. The scales are of a 320×240 picture: at 640×480 each is doubled and the tail
+320×240 image. The two whose visible lines have the smallest symmetric chamfer to the ink (the second only
+when within ``carry_ratio`` of the first) go on through the finer levels to full size, and the one closer to the
+ink there is kept: a coarse view cannot tell two near basins apart (measured on the Fox with four anchors, the
+start that led at 1/2 size ended 3.60 px from the ink and the runner-up 3.18 px, 1.74 against 1.25 px from the
+true lines). The scales are of a 320×240 picture: at 640×480 each is doubled and the tail
 runs 1/4, 1/2, 1 (the basin is a share of the picture, not a number of pixels; measured, absolute scales lost
 the Fox's head and the Knight's arm at 640×480 that they found at 320×240).
 
@@ -574,6 +577,8 @@ def fit_pose(
     start: Mapping[str, Sequence[float]] | None = None,
     check_mirror: bool = True,
     mirror_ratio: float = 0.9,
+    carry: int = 2,
+    carry_ratio: float = 1.5,
 ) -> PoseFit:
     """Fit joint rotation offsets (and a root offset) so that R(te)'s visible lines lie on the drawing's ink.
 
@@ -622,6 +627,10 @@ def fit_pose(
         Least fraction of the ink's centre line within ``2 robust_px`` of the fitted lines.
     start : mapping of joint name to rotation vector, optional
         Starting offsets (default none).
+    carry : int
+        How many of the best coarse starts are refined to full size (the best at full size is kept).
+    carry_ratio : float
+        A start beyond the first is refined only when its coarse chamfer is within this factor of the best's.
     check_mirror : bool
         Also fit the drawing mirrored left to right (a second fit, short of full resolution); when that fits
         clearly better (symmetric chamfer below ``mirror_ratio`` times the drawing's own at the same stage), the
@@ -815,33 +824,42 @@ def fit_pose(
     starts, tail = _schedules(levels, outer, W, H)
 
     def solve(ink: _InkState, finish: bool):
-        """Fit to ``ink``: every coarse start, the best by symmetric chamfer, then the finer levels.
+        """Fit to ``ink``: every coarse start, the ``carry`` best by symmetric chamfer through the finer levels,
+        the best of those at the end.
 
-        Returns the parameters, the symmetric chamfer before the finest level, steps and history. Without
+        Returns the parameters, the symmetric chamfer before the finest level, :func:`measure` at the end (with
+        ``finish``), steps and history. Without
         ``finish`` (enough to compare two drawings) only the second coarse start (1/4) runs and the finest
         level is skipped.
         """
-        n_steps, history, best = 0, [], None
+        n_steps, history, found = 0, [], []
         for plan in starts if finish else [starts[min(1, len(starts) - 1)]]:
             xc, k, hist, mu_c = descend(x, plan, 1e-2, ink)
             n_steps += k
             history += hist
             score = measure(xc, ink)[2] if len(starts) > 1 and finish else 0.0
-            if best is None or score < best[0]:
-                best = (score, xc, mu_c)
-        _, xs, mu = best
-        xs, k, hist, mu = descend(xs, tail[:-1], mu, ink)
-        n_steps += k
-        history += hist
-        half = measure(xs, ink)[2] if check_mirror else np.nan
-        if finish:
-            xs, k, hist, _ = descend(xs, tail[-1:], mu, ink)
+            found.append((score, xc, mu_c))
+        found.sort(key=lambda f: f[0])
+        best = None
+        for score, xc, mu_c in found[: max(1, int(carry))]:
+            if best is not None and not score <= carry_ratio * found[0][0]:
+                break
+            xc, k, hist, mu_c = descend(xc, tail[:-1], mu_c, ink)
             n_steps += k
             history += hist
-        return xs, half, n_steps, history
+            half_c = measure(xc, ink)[2] if check_mirror else np.nan
+            end = (np.nan, np.nan, half_c)
+            if finish:
+                xc, k, hist, _ = descend(xc, tail[-1:], mu_c, ink)
+                n_steps += k
+                history += hist
+                end = measure(xc, ink)
+            if best is None or end[2] < best[0][2]:
+                best = (end, xc, half_c)
+        end, xs, half = best
+        return xs, half, end, n_steps, history
 
-    x, half, n_steps, history = solve(ink, True)
-    after, explained, _ = measure(x, ink)
+    x, half, (after, explained, _), n_steps, history = solve(ink, True)
     v, r = model.split(x)
     names = sk.names
     fitted = {names[j]: v[i].copy() for i, j in enumerate(model.js) if np.any(np.abs(v[i]) > 1e-9)}
@@ -872,7 +890,7 @@ def fit_pose(
         # the fit from one start, short of the finest level, to the drawing mirrored left to right; compared at the same
         # stage, a clearly better match means the drawing is flipped (a near-symmetric character can otherwise
         # bend into a mirrored drawing)
-        _, alt, k, _ = solve(_InkState.of(mask[:, ::-1].copy(), skel[:, ::-1].copy()), False)
+        _, alt, _, k, _ = solve(_InkState.of(mask[:, ::-1].copy(), skel[:, ::-1].copy()), False)
         n_steps += k
         if alt < mirror_ratio * half:
             msg = (f"could not fit the pose to the drawing: it matches the character better mirrored left to right "
