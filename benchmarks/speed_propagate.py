@@ -128,7 +128,7 @@ def run(quick: bool) -> list[Row]:
 
     def ours():
         for fr in chunks:
-            out[fr[0] : fr[-1] + 1] = stylized_vertices(character, result, fr)
+            stylized_vertices(character, result, fr, out=out[fr[0] : fr[-1] + 1])
 
     def plain():
         for fr in chunks:

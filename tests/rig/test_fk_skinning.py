@@ -71,3 +71,34 @@ def test_rest_pose_returns_bind_mesh_and_morphs_apply_before_skinning():
     V = skin_vertices(m2, forward_kinematics(sk, bent), bent.morph_weights)[0]
     # the delta (0, 0.5, 0) in bind space is rotated by the elbow: it becomes (-0.5, 0, 0)
     np.testing.assert_allclose(V[1], [1.0 - 0.5, 1.0, 0], atol=1e-12)
+
+
+def test_offsets_weighted_per_frame_are_skinned_into_a_given_array():
+    """``skin_positions(..., offsets, alpha, out=)`` against the textbook sum over influences, frame by frame."""
+    import pytest
+
+    from drawover.rig.skinning import skin_positions, skinning_matrices
+
+    sk, mesh = _chain()
+    rng = np.random.default_rng(3)
+    T = 5
+    q = np.stack([np.tile([0, 0, 0, 1.0], (T, 1)), rotvec_to_quat(rng.normal(0, 0.8, (T, 3)))], 1)
+    clip = Clip("wave", 24, 0, q, np.broadcast_to(sk.rest_translation, (T, 2, 3)).copy(), np.ones((T, 2, 3)),
+                np.zeros((T, 1)))  # fmt: skip
+    G = forward_kinematics(sk, clip)
+    offsets = rng.normal(0, 0.2, (2, 3, 3))
+    alpha = rng.uniform(0, 1, (T, 2))
+    M = skinning_matrices(mesh, G)
+    truth = np.zeros((T, 3, 3))
+    for t in range(T):
+        for v in range(3):
+            p = np.append(mesh.positions[v] + alpha[t] @ offsets[:, v], 1.0)
+            for b, w in zip(mesh.bone_index[v], mesh.bone_weight[v], strict=True):
+                truth[t, v] += w * (M[t, b] @ p)[:3]
+    baked = np.full((T + 2, 3, 3), np.nan)
+    got = skin_positions(mesh, G, mesh.positions, offsets, alpha, out=baked[1 : T + 1])
+    assert np.shares_memory(got, baked)
+    np.testing.assert_allclose(baked[1 : T + 1], truth, atol=1e-12)
+    assert np.isnan(baked[0]).all() and np.isnan(baked[-1]).all()  # nothing written outside the slice
+    with pytest.raises(ValueError, match="out must be"):
+        skin_positions(mesh, G, mesh.positions, offsets, alpha, out=np.zeros((T, 3, 3), np.float32))

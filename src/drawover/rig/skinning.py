@@ -60,6 +60,7 @@ def skin_positions(
     positions: np.ndarray,
     offsets: np.ndarray | None = None,
     alpha: np.ndarray | None = None,
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """Linear blend skinning of explicit bind-space positions, optionally plus weighted offsets.
 
@@ -77,10 +78,14 @@ def skin_positions(
         Bind-space offsets.
     alpha : (T, K) float, optional
         Their weight at each frame (required with ``offsets``).
+    out : (T, V, 3) float64, optional
+        Where to write the result (C-contiguous rows, e.g. a slice of frames of a baked array), so that
+        baking many frames writes each vertex once instead of filling a temporary and copying it.
 
     Returns
     -------
     (T, V, 3) float64
+        ``out`` when given.
     """
     M = np.ascontiguousarray(skinning_matrices(mesh, np.asarray(T_world_node, dtype=np.float64)))
     p = np.asarray(positions, dtype=np.float64)
@@ -95,47 +100,58 @@ def skin_positions(
         a = np.ascontiguousarray(alpha, dtype=np.float64)
         if d.shape[1:] != (mesh.n_vertices, 3) or a.shape != (M.shape[0], d.shape[0]):
             raise ValueError(f"offsets (K, V, 3) and alpha (T, K) do not match: {d.shape}, {a.shape}")
-    out = np.empty((M.shape[0], mesh.n_vertices, 3))
+    shape = (M.shape[0], mesh.n_vertices, 3)
+    if out is None:
+        out = np.empty(shape)
+    elif out.shape != shape or out.dtype != np.float64 or not out.flags.c_contiguous:
+        raise ValueError(f"out must be a C-contiguous float64 array of shape {shape}, got {out.dtype} {out.shape}")
     _lbs_kernel(M, np.ascontiguousarray(mesh.bone_index), np.ascontiguousarray(mesh.bone_weight, np.float64), p, d, a,
                 out)  # fmt: skip
     return out
 
 
-@numba.njit(cache=True, parallel=True)
+_LBS_BLOCK = 512  # vertices per task: their weights, indices and bind positions stay in cache over the frames
+
+
+@numba.njit(cache=True, parallel=True, fastmath={"contract"})  # fused multiply-adds; NaN/inf kept
 def _lbs_kernel(M, idx, w, P, D, A, out):  # pragma: no cover - compiled
     """``out[t, v] = sum_k w[v, k] M[t, idx[v, k]] @ (P[t or 0, v] + sum_e A[t, e] D[e, v], 1)``.
 
-    No blended matrix and no per-frame bind array is ever stored.
+    No blended matrix and no per-frame bind array is ever stored. Tasks are blocks of vertices, each run
+    over every frame, so a vertex's inputs are read from memory once per call, not once per frame.
     """
     T, V = out.shape[0], out.shape[1]
     K = idx.shape[1]
     E = D.shape[0]
     one_pose = P.shape[0] == 1
-    for i in numba.prange(T * V):
-        t = i // V
-        v = i - t * V
-        q = P[0, v] if one_pose else P[t, v]
-        px, py, pz = q[0], q[1], q[2]
-        for e in range(E):
-            a = A[t, e]
-            if a != 0.0:
-                px += a * D[e, v, 0]
-                py += a * D[e, v, 1]
-                pz += a * D[e, v, 2]
-        x = 0.0
-        y = 0.0
-        z = 0.0
-        for k in range(K):
-            wk = w[v, k]
-            if wk == 0.0:
-                continue
-            m = M[t, idx[v, k]]
-            x += wk * (m[0, 0] * px + m[0, 1] * py + m[0, 2] * pz + m[0, 3])
-            y += wk * (m[1, 0] * px + m[1, 1] * py + m[1, 2] * pz + m[1, 3])
-            z += wk * (m[2, 0] * px + m[2, 1] * py + m[2, 2] * pz + m[2, 3])
-        out[t, v, 0] = x
-        out[t, v, 1] = y
-        out[t, v, 2] = z
+    n_blocks = (V + _LBS_BLOCK - 1) // _LBS_BLOCK
+    for blk in numba.prange(n_blocks):
+        v0 = blk * _LBS_BLOCK
+        v1 = min(V, v0 + _LBS_BLOCK)
+        for t in range(T):
+            pt = 0 if one_pose else t
+            for v in range(v0, v1):
+                px, py, pz = P[pt, v, 0], P[pt, v, 1], P[pt, v, 2]
+                for e in range(E):
+                    a = A[t, e]
+                    if a != 0.0:
+                        px += a * D[e, v, 0]
+                        py += a * D[e, v, 1]
+                        pz += a * D[e, v, 2]
+                x = 0.0
+                y = 0.0
+                z = 0.0
+                for k in range(K):
+                    wk = w[v, k]
+                    if wk == 0.0:
+                        continue
+                    m = M[t, idx[v, k]]
+                    x += wk * (m[0, 0] * px + m[0, 1] * py + m[0, 2] * pz + m[0, 3])
+                    y += wk * (m[1, 0] * px + m[1, 1] * py + m[1, 2] * pz + m[1, 3])
+                    z += wk * (m[2, 0] * px + m[2, 1] * py + m[2, 2] * pz + m[2, 3])
+                out[t, v, 0] = x
+                out[t, v, 1] = y
+                out[t, v, 2] = z
 
 
 def skin_normals(mesh: SkinnedMesh, T_world_node: np.ndarray, normals: np.ndarray) -> np.ndarray:

@@ -551,14 +551,17 @@ def _correspond_example(shot: Shot, k: int, anchors: list[Anchor], drawing: Draw
                       options=options, where=f"{shot.path}: examples[{k}].anchors")  # fmt: skip
 
 
-def stylized_vertices(character: Character, result: StylizeResult, frames: np.ndarray) -> np.ndarray:
+def stylized_vertices(character: Character, result: StylizeResult, frames: np.ndarray,
+                      out: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
     """World vertices of the stylized animation at clip ``frames``. ``(T',) -> (T', V, 3)``.
 
     Linear blend skinning of ``v_hat + morphs + sum_k alpha_k(t) d_k`` with the edited clip — exactly
-    what the exported glTF shows.
+    what the exported glTF shows. ``out`` (``(T', V, 3)`` float64, C-contiguous), when given, receives the
+    result: baking a long clip chunk by chunk into one array then writes every vertex once.
     """
     frames = np.asarray(frames, dtype=np.int64)
     sub = result.clip.frames(frames)
     G = forward_kinematics(character.skeleton, sub)
     mesh = character.mesh
-    return skin_positions(mesh, G, morphed_positions(mesh, sub.morph_weights), result.offsets, result.alpha[frames])
+    return skin_positions(mesh, G, morphed_positions(mesh, sub.morph_weights), result.offsets, result.alpha[frames],
+                          out=out)  # fmt: skip
