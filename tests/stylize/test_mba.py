@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from drawover.stylize.mba import (
     INJECTIVE_FRACTION,
     FFDLevel,
+    FFDWarp,
     ba_pass,
     fit_injective_ffd,
     fit_summed_mba,
@@ -97,6 +98,26 @@ def test_level_displacement_matches_formula_and_is_identity_outside():
     pts = np.concatenate([rng.uniform([-20, 0], [40, 40], (40, 2)), [[-12.0, 7.0], [17.999, 30.99], [100, 100]]])
     want = np.array([ref_displacement(level, x, y) for x, y in pts])
     np.testing.assert_allclose(level.displacement(pts), want, atol=1e-12)
+
+
+def test_composed_warp_moves_each_point_through_every_level_in_turn():
+    """``FFDWarp.apply`` (compiled) against the textbook composition of :func:`ref_displacement`."""
+    rng = np.random.default_rng(8)
+    levels = (
+        FFDLevel(np.array([-30.0, -20.0]), 32.0, rng.normal(0, 5, (6, 8, 2))),
+        FFDLevel(np.array([4.0, -6.0]), 8.0, rng.normal(0, 1.5, (12, 15, 2))),
+        FFDLevel(np.array([10.0, 10.0]), 4.0, rng.normal(0, 0.8, (9, 11, 2))),
+    )
+    warp = FFDWarp(levels)
+    pts = np.concatenate([rng.uniform(-40, 160, (80, 2)), [[10.0, 10.0], [500.0, -500.0]]])
+    want = []
+    for x, y in pts:
+        q = np.array([x, y])
+        for level in levels:
+            q = q + ref_displacement(level, *q)
+        want.append(q)
+    np.testing.assert_allclose(warp.apply(pts), np.array(want), atol=1e-12)
+    np.testing.assert_array_equal(FFDWarp(()).apply(pts), pts)
 
 
 def test_jacobian_matches_finite_differences():

@@ -36,6 +36,7 @@ flattened lattice indices); the only Python loops run over levels and repeats.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numba
 import numpy as np
@@ -196,15 +197,18 @@ class FFDWarp:
 
     def apply(self, points: np.ndarray) -> np.ndarray:
         """Warp ``points`` (M, 2) pixels → (M, 2) float64 pixels."""
-        pts = _as_points(points, "points").copy()
-        if self.composed:
-            for level in self.levels:
-                pts += level.displacement(pts)
-            return pts
+        pts = _as_points(points, "points")
+        if self.composed:  # one compiled pass per point through every level
+            return self._packed.apply(pts, np.zeros(len(pts), np.int64))
+        pts = pts.copy()
         out = pts.copy()
         for level in self.levels:
             out += level.displacement(pts)
         return out
+
+    @cached_property
+    def _packed(self) -> PackedLevels:
+        return PackedLevels.of_levels(self.levels)
 
     def jacobian(self, points: np.ndarray) -> np.ndarray:
         """Analytic Jacobian ``∂W/∂p`` at ``points`` (M, 2): ``(M, 2, 2)``, ``J[m, c, d] = ∂W_c / ∂x_d``.
@@ -245,26 +249,65 @@ def _as_points(a: np.ndarray, name: str) -> np.ndarray:
     return arr
 
 
-def _ba_controls(st: _Stencil, disp: np.ndarray, rho: np.ndarray, n_controls: int) -> np.ndarray:
-    """One BA pass: flat control displacements ``(n_controls, 2)`` fitting ``disp`` (N, 2) at the stencils.
+def _ba_controls(points, disp, rho, group, origin, cells, base, spacing: float, n_controls: int) -> np.ndarray:
+    """One BA pass: flat control displacements ``(n_controls, 2)`` fitting ``disp`` (N, 2) at ``points``.
 
-    Each point proposes ``phi = w z / Σ w²`` to its 16 controls; each control takes
-    ``Σ rho w² phi / Σ rho w²`` over the points that reach it, 0 where none does.
+    Point ``m`` lies on group ``group[m]``'s lattice (``origin`` (G, 2), ``cells`` (G, 2) as ``(ny, nx)``,
+    controls from flat offset ``base`` (G,)). Each point proposes ``phi = w z / Σ w²`` to its 16 controls;
+    each control takes ``Σ rho w² phi / Σ rho w²`` over the points that reach it, 0 where none does.
     """
-    w = st.weights()  # (N, 16)
-    w2 = w * w
-    norm = w2.sum(axis=1)  # Σ_ab w_ab², ≥ 1/64 for every point inside the lattice
-    live = st.inside & (rho > 0)
-    den_w = np.where(live, rho, 0.0)[:, None] * w2  # rho w²
-    # rho w² phi = rho w² (w z / Σw²) = rho w³ z / Σw²
-    num_w = den_w * w / np.where(live, norm, 1.0)[:, None]
-    idx = st.index.ravel()
-    den = np.bincount(idx, den_w.ravel(), minlength=n_controls)
-    num_x = np.bincount(idx, (num_w * disp[:, 0:1]).ravel(), minlength=n_controls)
-    num_y = np.bincount(idx, (num_w * disp[:, 1:2]).ravel(), minlength=n_controls)
-    touched = den > 0.0
-    safe = np.where(touched, den, 1.0)
-    return np.stack([np.where(touched, num_x / safe, 0.0), np.where(touched, num_y / safe, 0.0)], axis=-1)
+    return _ba_kernel(
+        np.ascontiguousarray(points, dtype=np.float64), np.ascontiguousarray(disp, dtype=np.float64),
+        np.ascontiguousarray(rho, dtype=np.float64), np.ascontiguousarray(group, dtype=np.int64),
+        np.ascontiguousarray(origin, dtype=np.float64), np.ascontiguousarray(cells, dtype=np.int64),
+        np.ascontiguousarray(base, dtype=np.int64), float(spacing), int(n_controls),
+    )  # fmt: skip
+
+
+@numba.njit(cache=True)
+def _ba_kernel(points, disp, rho, group, origin, cells, base, h, n_controls):  # pragma: no cover - compiled
+    """The accumulation of :func:`_ba_controls`, one point at a time (a scatter: serial)."""
+    num = np.zeros((n_controls, 2))
+    den = np.zeros(n_controls)
+    w = np.empty(16)
+    for m in range(points.shape[0]):
+        r = rho[m]
+        if not r > 0.0:
+            continue
+        g = group[m]
+        ny = cells[g, 0]
+        nx = cells[g, 1]
+        ux = (points[m, 0] - origin[g, 0]) / h
+        uy = (points[m, 1] - origin[g, 1]) / h
+        fx = np.floor(ux)
+        fy = np.floor(uy)
+        if fx < 0 or fx >= nx or fy < 0 or fy >= ny:
+            continue
+        bx = _bspline(ux - fx)
+        by = _bspline(uy - fy)
+        norm = 0.0
+        for a in range(4):
+            for k in range(4):
+                wk = by[a] * bx[k]
+                w[4 * a + k] = wk
+                norm += wk * wk
+        zx = disp[m, 0] / norm
+        zy = disp[m, 1] / norm
+        row0 = base[g] + int(fy) * (nx + 3) + int(fx)
+        for a in range(4):
+            row = row0 + a * (nx + 3)
+            for k in range(4):
+                wk = w[4 * a + k]
+                rw2 = r * wk * wk
+                den[row + k] += rw2
+                num[row + k, 0] += rw2 * wk * zx
+                num[row + k, 1] += rw2 * wk * zy
+    out = np.zeros((n_controls, 2))
+    for i in range(n_controls):
+        if den[i] > 0.0:
+            out[i, 0] = num[i, 0] / den[i]
+            out[i, 1] = num[i, 1] / den[i]
+    return out
 
 
 def ba_pass(
@@ -297,8 +340,9 @@ def ba_pass(
     z = _as_points(disp, "disp")
     rho = np.ones(len(pts)) if weights is None else np.asarray(weights, dtype=np.float64)
     ny, nx = int(cells[0]), int(cells[1])
-    st = _stencil(pts, np.asarray(origin, dtype=np.float64), float(spacing), ny, nx)
-    return _ba_controls(st, z, rho, (ny + 3) * (nx + 3)).reshape(ny + 3, nx + 3, 2)
+    one = np.zeros(len(pts), np.int64)
+    ctrl = _ba_controls(pts, z, rho, one, np.reshape(origin, (1, 2)), [[ny, nx]], [0], spacing, (ny + 3) * (nx + 3))
+    return ctrl.reshape(ny + 3, nx + 3, 2)
 
 
 @dataclass(frozen=True)
@@ -393,11 +437,11 @@ def _fit_composed_batched(
         for _ in range(finest_repeats if finest else max_repeats):
             res = tgt - cur
             err = np.zeros(n_groups)
-            np.maximum.at(err, group[counted], np.abs(res[counted]).max(axis=1))
+            np.maximum.at(err, group[counted], _abs_max(res[counted]))
             active = started & redo & (err > tolerance)
             if not active.any():
                 break
-            sel = active[group]
+            sel = active[group] if not active.all() else slice(None)  # (a slice: no copies of every point)
             p, g = cur[sel], group[sel]
             starts = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
             gid = g[starts]
@@ -410,16 +454,20 @@ def _fit_composed_batched(
             cells = np.zeros((n_groups, 2), np.int64)
             base = np.zeros(n_groups, np.int64)
             origin[gid], cells[gid], base[gid] = lo, n_xy[:, ::-1], bases
-            st = _stencil(p, origin[g], h, cells[g, 0], cells[g, 1], base[g])
-            ctrl = _ba_controls(st, res[sel], rho[sel], int(sizes.sum()))
+            ctrl = _ba_controls(p, res[sel], rho[sel], g, origin, cells, base, h, int(sizes.sum()))
             over = np.zeros(n_groups, bool)
-            over[gid] = np.maximum.reduceat(np.abs(ctrl).max(axis=1), bases) > cap
+            over[gid] = np.maximum.reduceat(_abs_max(ctrl), bases) > cap
             np.clip(ctrl, -cap, cap, out=ctrl)
-            cur[sel] += _gather_eval(st, ctrl)
+            cur[sel] = _compose_kernel(p, g, np.array([h]), origin[None], cells[None], base[None], ctrl)
             ctrl.setflags(write=False)
             stacks.append(_LevelStack(h, origin, cells, base, ctrl, active.copy()))
             redo = np.ones(n_groups, bool) if finest else over
     return stacks
+
+
+def _abs_max(a: np.ndarray) -> np.ndarray:
+    """``max(|a_x|, |a_y|)`` of (N, 2) rows (a reduction over a length-2 axis is slow in numpy)."""
+    return np.maximum(np.abs(a[:, 0]), np.abs(a[:, 1]))
 
 
 def _stacks_to_warp(stacks: list[_LevelStack], g: int) -> FFDWarp:
@@ -512,6 +560,18 @@ class PackedLevels:
             cells,
             np.stack([s.base + off for s, off in zip(stacks, offsets, strict=True)]),
             np.concatenate([s.control for s in stacks]),
+        )
+
+    @classmethod
+    def of_levels(cls, levels: tuple[FFDLevel, ...]) -> PackedLevels:
+        """One warp's levels as group 0."""
+        n = [lv.control.shape[0] * lv.control.shape[1] for lv in levels]
+        return cls(
+            np.array([lv.spacing for lv in levels], dtype=np.float64),
+            np.array([[lv.origin] for lv in levels], dtype=np.float64).reshape(-1, 1, 2),
+            np.array([[lv.cells] for lv in levels], dtype=np.int64).reshape(-1, 1, 2),
+            np.concatenate([[0], np.cumsum(n)[:-1]]).astype(np.int64).reshape(-1, 1),
+            np.concatenate([lv.control.reshape(-1, 2) for lv in levels]) if levels else np.zeros((0, 2)),
         )
 
     def apply(self, points: np.ndarray, group: np.ndarray) -> np.ndarray:
@@ -647,7 +707,8 @@ def fit_summed_mba(
         lo = pts.min(axis=0) - 3.0 * h
         nx, ny = (int(n) for n in np.maximum(np.ceil((pts.max(axis=0) + 3.0 * h - lo) / h), 1))
         st = _stencil(pts, lo, h, ny, nx)
-        ctrl = _ba_controls(st, tgt - cur, rho, (ny + 3) * (nx + 3))
+        ctrl = _ba_controls(pts, tgt - cur, rho, np.zeros(len(pts), np.int64), lo[None], [[ny, nx]], [0], h,
+                            (ny + 3) * (nx + 3))  # fmt: skip
         cur += _gather_eval(st, ctrl)
         ctrl.setflags(write=False)
         levels.append(FFDLevel(lo, h, ctrl.reshape(ny + 3, nx + 3, 2)))
