@@ -107,22 +107,19 @@ def rasterize(
         key3 = np.concatenate([key3[keep], ckey])
         bbox = np.concatenate([bbox[keep], cbbox])
         face = np.concatenate([keep.astype(np.int32), cface])
-    else:
-        keep = np.flatnonzero(valid)
-        fx3, fy3, key3, bbox = fx3[keep], fy3[keep], key3[keep], bbox[keep]
-        face = keep.astype(np.int32)
+    else:  # records stay in face order; those that cover nothing are skipped (face -1), not copied out
+        face = np.where(valid, np.arange(len(valid), dtype=np.int32), np.int32(-1))
 
     n_threads = numba.get_num_threads()
-    depth = np.empty((H, W), np.float32)  # holds the interpolation key until _resolve
+    depth = np.empty((H, W), np.float32)  # the interpolation key while drawing, the depth at the end
     face_id = np.empty((H, W), np.int32)
-    _raster(fx3, fy3, key3, bbox, face, depth, face_id, n_threads)
+    _raster(fx3, fy3, key3, bbox, face, depth, face_id, n_threads, ortho)
 
     if not barycentrics:
-        _resolve_depth(depth, face_id, ortho)
         return RasterBuffers(depth=depth, face_id=face_id, bary=None)
     coeff = _bary_planes(cam, f, intr, ortho)
     bary = np.empty((H, W, 3), np.float32)
-    _resolve(depth, face_id, coeff, ortho, bary)
+    _resolve_bary(face_id, coeff, bary)
     return RasterBuffers(depth=depth, face_id=face_id, bary=bary)
 
 
@@ -251,15 +248,15 @@ def _span_hi(R: np.int64, S: np.int64, inv_S: float) -> np.int64:
 
 
 @numba.njit(cache=True)
-def _emit(xs, ys, ks, W, H, fx3, fy3, key3, bbox, i) -> bool:
-    """Snap, orient and bound one screen triangle into record ``i``; False if it covers nothing."""
-    x0, y0, x1, y1, x2, y2 = _snap(xs[0]), _snap(ys[0]), _snap(xs[1]), _snap(ys[1]), _snap(xs[2]), _snap(ys[2])
-    k0, k1, k2 = ks[0], ks[1], ks[2]
+def _emit(sx0, sy0, k0, sx1, sy1, k1, sx2, sy2, k2, W, H, fx3, fy3, key3, bbox, i) -> bool:
+    """Snap, orient and bound one screen triangle (corners ``(sx, sy)`` with keys ``k``) into record ``i``;
+    False if it covers nothing."""
+    x0, y0, x1, y1, x2, y2 = _snap(sx0), _snap(sy0), _snap(sx1), _snap(sy1), _snap(sx2), _snap(sy2)
     area = (x1 - x0) * (y2 - y0) - (y1 - y0) * (x2 - x0)
     if area == 0:
         return False
     # the depth plane comes from the unsnapped positions, so snapping moves edges, never depths
-    ex1, ey1, ex2, ey2 = xs[1] - xs[0], ys[1] - ys[0], xs[2] - xs[0], ys[2] - ys[0]
+    ex1, ey1, ex2, ey2 = sx1 - sx0, sy1 - sy0, sx2 - sx0, sy2 - sy0
     det = ex1 * ey2 - ey1 * ex2
     if det == 0.0:
         return False
@@ -281,7 +278,7 @@ def _emit(xs, ys, ks, W, H, fx3, fy3, key3, bbox, i) -> bool:
     fx3[i, 0], fx3[i, 1], fx3[i, 2] = x0, x1, x2
     fy3[i, 0], fy3[i, 1], fy3[i, 2] = y0, y1, y2
     # key plane: k(x, y) = k0 + gx (x - xs[0]) + gy (y - ys[0]) in pixels
-    key3[i, 0], key3[i, 1], key3[i, 2] = k0 - gx * xs[0] - gy * ys[0], gx, gy
+    key3[i, 0], key3[i, 1], key3[i, 2] = k0 - gx * sx0 - gy * sy0, gx, gy
     bbox[i, 0], bbox[i, 1], bbox[i, 2], bbox[i, 3] = px0, px1, py0, py1
     return True
 
@@ -298,25 +295,20 @@ def _setup(cam, faces, intr, ortho, W, H):
     needs_clip = np.zeros(F, np.bool_)
     znear, zfar = intr[4], intr[5]
     for t in numba.prange(F):
-        xs = np.empty(3)
-        ys = np.empty(3)
-        ks = np.empty(3)
-        inside = True
-        for j in range(3):
-            vi = faces[t, j]
-            z = cam[vi, 2]
-            if not (znear < z < zfar):
-                inside = False
-                break
-            x, y, k = _project(cam[vi, 0], cam[vi, 1], z, intr, ortho)
-            if not (-_GUARD <= x <= W + _GUARD and -_GUARD <= y <= H + _GUARD):
-                inside = False
-                break
-            xs[j], ys[j], ks[j] = x, y, k
-        if not inside:
+        a, b, c = faces[t, 0], faces[t, 1], faces[t, 2]
+        za, zb, zc = cam[a, 2], cam[b, 2], cam[c, 2]
+        if not (znear < za < zfar and znear < zb < zfar and znear < zc < zfar):
             needs_clip[t] = True
             continue
-        valid[t] = _emit(xs, ys, ks, W, H, fx3, fy3, key3, bbox, t)
+        x0, y0, k0 = _project(cam[a, 0], cam[a, 1], za, intr, ortho)
+        x1, y1, k1 = _project(cam[b, 0], cam[b, 1], zb, intr, ortho)
+        x2, y2, k2 = _project(cam[c, 0], cam[c, 1], zc, intr, ortho)
+        gx, gy = W + _GUARD, H + _GUARD  # (written out per corner so that a NaN fails too)
+        if not (-_GUARD <= x0 <= gx and -_GUARD <= x1 <= gx and -_GUARD <= x2 <= gx and -_GUARD <= y0 <= gy
+                and -_GUARD <= y1 <= gy and -_GUARD <= y2 <= gy):  # fmt: skip
+            needs_clip[t] = True
+            continue
+        valid[t] = _emit(x0, y0, k0, x1, y1, k1, x2, y2, k2, W, H, fx3, fy3, key3, bbox, t)
     return fx3, fy3, key3, bbox, valid, needs_clip
 
 
@@ -331,9 +323,6 @@ def _setup_clipped(cam, faces, ids, planes, intr, ortho, W, H):
     face = np.empty(n_max, np.int32)
     poly = np.empty((12, 3))
     tmp = np.empty((12, 3))
-    xs = np.empty(3)
-    ys = np.empty(3)
-    ks = np.empty(3)
     px = np.empty(12)
     py = np.empty(12)
     pk = np.empty(12)
@@ -378,18 +367,17 @@ def _setup_clipped(cam, faces, ids, planes, intr, ortho, W, H):
         if not ok:
             continue
         for j in range(1, n - 1):
-            xs[0], ys[0], ks[0] = px[0], py[0], pk[0]
-            xs[1], ys[1], ks[1] = px[j], py[j], pk[j]
-            xs[2], ys[2], ks[2] = px[j + 1], py[j + 1], pk[j + 1]
-            if _emit(xs, ys, ks, W, H, fx3, fy3, key3, bbox, n_out):
+            if _emit(px[0], py[0], pk[0], px[j], py[j], pk[j], px[j + 1], py[j + 1], pk[j + 1], W, H, fx3, fy3, key3,
+                     bbox, n_out):  # fmt: skip
                 face[n_out] = t
                 n_out += 1
     return fx3[:n_out], fy3[:n_out], key3[:n_out], bbox[:n_out], face[:n_out]
 
 
 @numba.njit(cache=True, parallel=True)
-def _raster(fx3, fy3, key3, bbox, face, key, face_id, n_threads):
-    """Scan-convert every record; thread ``tid`` owns the row groups ``g`` with ``g % n_threads == tid``."""
+def _raster(fx3, fy3, key3, bbox, face, key, face_id, n_threads, ortho):
+    """Scan-convert every record (``face < 0``: none); thread ``tid`` owns the row groups ``g`` with
+    ``g % n_threads == tid``. ``key`` holds the interpolation key while drawing and the depth at the end."""
     H, W = key.shape
     N = fx3.shape[0]
     owner = np.empty(H, np.int64)
@@ -402,7 +390,15 @@ def _raster(fx3, fy3, key3, bbox, face, key, face_id, n_threads):
                     key[y, x] = np.inf
                     face_id[y, x] = -1
         for t in range(N):
+            ft = face[t]
+            if ft < 0:
+                continue
             py0, py1 = bbox[t, 2], bbox[t, 3]
+            # this thread's first row group of the triangle's rows; none: the other threads draw it
+            g0 = py0 // _ROW_GROUP
+            g = g0 + (tid - g0) % n_threads
+            if g * _ROW_GROUP > py1:
+                continue
             x0, x1, x2 = fx3[t, 0], fx3[t, 1], fx3[t, 2]
             y0, y1, y2 = fy3[t, 0], fy3[t, 1], fy3[t, 2]
             # inward edge normals (A, B) of edges v1->v2, v2->v0, v0->v1
@@ -426,10 +422,7 @@ def _raster(fx3, fy3, key3, bbox, face, key, face_id, n_threads):
             Q1 = A1 * (X - x2) + B1 * (Y - y2) + b1
             Q2 = A2 * (X - x0) + B2 * (Y - y0) + b2
             T0, T1, T2 = B0 * _SUB, B1 * _SUB, B2 * _SUB
-            ft = face[t]
             # visit only this thread's row groups of the triangle's rows
-            g0 = py0 // _ROW_GROUP
-            g = g0 + (tid - g0) % n_threads
             while g * _ROW_GROUP <= py1:
                 ya = max(py0, g * _ROW_GROUP)
                 yb = min(py1, g * _ROW_GROUP + _ROW_GROUP - 1)
@@ -455,37 +448,29 @@ def _raster(fx3, fy3, key3, bbox, face, key, face_id, n_threads):
                         if k < key[y, x]:
                             key[y, x] = k
                             face_id[y, x] = ft
+        # keys to depth on this thread's own rows (the background keeps inf)
+        if not ortho:
+            for y in range(H):
+                if owner[y] == tid:
+                    for x in range(W):
+                        if face_id[y, x] >= 0:
+                            key[y, x] = -1.0 / key[y, x]
     return
 
 
 @numba.njit(cache=True, parallel=True)
-def _resolve_depth(depth, face_id, ortho):
-    """Turn interpolation keys into depth (in place); background gets ``inf``."""
-    H, W = depth.shape
-    for y in numba.prange(H):
-        for x in range(W):
-            if face_id[y, x] < 0:
-                depth[y, x] = np.inf
-            elif not ortho:
-                depth[y, x] = -1.0 / depth[y, x]
-
-
-@numba.njit(cache=True, parallel=True)
-def _resolve(depth, face_id, coeff, ortho, bary):
-    """Turn interpolation keys into depth (in place) and compute barycentrics of the face at each pixel."""
-    H, W = depth.shape
+def _resolve_bary(face_id, coeff, bary):
+    """Barycentrics of the face seen at each pixel centre (0 on background)."""
+    H, W = face_id.shape
     for y in numba.prange(H):
         yc = y + 0.5
         for x in range(W):
             f = face_id[y, x]
             if f < 0:
-                depth[y, x] = np.inf
                 bary[y, x, 0] = 0.0
                 bary[y, x, 1] = 0.0
                 bary[y, x, 2] = 0.0
                 continue
-            if not ortho:
-                depth[y, x] = -1.0 / depth[y, x]
             xc = x + 0.5
             b0 = coeff[f, 0, 0] * xc + coeff[f, 0, 1] * yc + coeff[f, 0, 2]
             b1 = coeff[f, 1, 0] * xc + coeff[f, 1, 1] * yc + coeff[f, 1, 2]
