@@ -7,7 +7,7 @@ clip with random smooth joint rotations. The output is the stylized world vertic
 preallocated array.
 
 * ours: :func:`drawover.stylize.pipeline.stylized_vertices` per chunk (FK, skinning matrices, per-vertex
-  blend over the 4 influences, morph + offsets, apply).
+  blend over the 4 influences, morph + offsets, apply), written in place (``out=``).
 * plain numpy: FK (drawover's), then ``einsum`` on *dense* (V, J) weights (BLAS matmul) for the blended
   matrices, then ``einsum`` to apply them to ``v_hat + alpha(t) d``.
 * bandwidth: ``np.copyto`` of an array of the output's size into another, in the same chunks. The fraction
@@ -119,10 +119,11 @@ def numpy_bake(character, result, frames, W_dense):
 
 def run(quick: bool) -> list[Row]:
     V, J, T = (5_000, 20, 100) if quick else (50_000, 60, 1_000)
-    repeats = 3 if quick else 2
+    repeats = 3
     character, result = synthetic_rig(V, J, T)
     W_dense = character.mesh.dense_weights()
-    out = np.empty((T, V, 3))
+    out = np.zeros((T, V, 3))
+    out.fill(1.0)  # touched before timing: whichever ran first would otherwise pay for mapping 1.2 GB
     src = np.random.default_rng(1).random((T, V, 3))
     chunks = [np.arange(a, min(a + CHUNK, T)) for a in range(0, T, CHUNK)]
 

@@ -275,16 +275,10 @@ def _ba_kernel(points, disp, rho, group, origin, cells, base, h, n_controls):  #
         if not r > 0.0:
             continue
         g = group[m]
-        ny = cells[g, 0]
         nx = cells[g, 1]
-        ux = (points[m, 0] - origin[g, 0]) / h
-        uy = (points[m, 1] - origin[g, 1]) / h
-        fx = np.floor(ux)
-        fy = np.floor(uy)
-        if fx < 0 or fx >= nx or fy < 0 or fy >= ny:
+        row0, bx, by = _locate(points[m, 0], points[m, 1], origin[g, 0], origin[g, 1], h, cells[g, 0], nx, base[g])
+        if row0 < 0:
             continue
-        bx = _bspline(ux - fx)
-        by = _bspline(uy - fy)
         norm = 0.0
         for a in range(4):
             for k in range(4):
@@ -293,7 +287,6 @@ def _ba_kernel(points, disp, rho, group, origin, cells, base, h, n_controls):  #
                 norm += wk * wk
         zx = disp[m, 0] / norm
         zy = disp[m, 1] / norm
-        row0 = base[g] + int(fy) * (nx + 3) + int(fx)
         for a in range(4):
             row = row0 + a * (nx + 3)
             for k in range(4):
@@ -483,6 +476,20 @@ def _bspline(s: float) -> tuple[float, float, float, float]:  # pragma: no cover
     return t * t * t / 6.0, (3.0 * s3 - 6.0 * s2 + 4.0) / 6.0, (-3.0 * s3 + 3.0 * s2 + 3.0 * s + 1.0) / 6.0, s3 / 6.0
 
 
+@numba.njit(cache=True, inline="always")
+def _locate(x, y, ox, oy, h, ny, nx, base):  # pragma: no cover - compiled
+    """A point on a lattice (corner ``(ox, oy)``, spacing ``h``, ``ny x nx`` cells, controls from ``base``):
+    the flat index of its stencil's first control and the x and y basis values; index -1 outside."""
+    ux = (x - ox) / h
+    uy = (y - oy) / h
+    fx = np.floor(ux)
+    fy = np.floor(uy)
+    if fx < 0 or fx >= nx or fy < 0 or fy >= ny:
+        z = (0.0, 0.0, 0.0, 0.0)
+        return np.int64(-1), z, z
+    return np.int64(base + int(fy) * (nx + 3) + int(fx)), _bspline(ux - fx), _bspline(uy - fy)
+
+
 @numba.njit(cache=True, parallel=True)
 def _compose_kernel(
     points: np.ndarray,
@@ -509,16 +516,9 @@ def _compose_kernel(
             nx = cells[lv, g, 1]
             if ny == 0:
                 continue
-            h = spacing[lv]
-            ux = (x - origin[lv, g, 0]) / h
-            uy = (y - origin[lv, g, 1]) / h
-            fx = np.floor(ux)
-            fy = np.floor(uy)
-            if fx < 0 or fx >= nx or fy < 0 or fy >= ny:
+            row0, bx, by = _locate(x, y, origin[lv, g, 0], origin[lv, g, 1], spacing[lv], ny, nx, base[lv, g])
+            if row0 < 0:
                 continue
-            bx = _bspline(ux - fx)
-            by = _bspline(uy - fy)
-            row0 = base[lv, g] + int(fy) * (nx + 3) + int(fx)
             dx = 0.0
             dy = 0.0
             for a in range(4):
