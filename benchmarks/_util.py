@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import importlib
 import os
@@ -94,6 +95,28 @@ def timed_row(section: str, name: str, ours_ms, peer_ms=None, ratio=None, **kw) 
         row.peer, row.peer_spread = float(np.median(peer_ms)), spread(peer_ms)
         row.ratio, row.ratio_spread = float(np.median(ratio)), spread(ratio)
     return row
+
+
+def stats(ms, decimals: int = 1, count: bool = False) -> str:
+    """``median / min / max`` of ``ms`` (milliseconds) as the ``bench_*.py`` scripts print them, ``decimals``
+    places; ``count``: ``(n=...)`` after them."""
+    a = np.asarray(ms)
+    f = f"7.{decimals}f"
+    text = f"median {np.median(a):{f}} ms   min {a.min():{f}}   max {a.max():{f}}"
+    return text + f"   (n={len(a)})" if count else text
+
+
+def creature_clip_camera(width: int, height: int):
+    """``(character, clip, camera)``: the demo creature with the dance as its clip 0, that clip at 24 fps and
+    the clip's automatic camera at ``width`` x ``height``."""
+    from drawover.demo.creature import build_creature
+    from drawover.demo.dance import dance_animation
+    from drawover.view.sequence import clip_camera
+
+    c = build_creature()
+    c = dataclasses.replace(c, animations=(dance_animation(c.skeleton),))
+    clip = c.clip(0, 24)
+    return c, clip, clip_camera(c, clip, "auto", width, height)
 
 
 def have(module: str) -> bool:

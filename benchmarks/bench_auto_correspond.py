@@ -12,15 +12,15 @@ drawing's true centrelines. Not a test.
 
 from __future__ import annotations
 
-import dataclasses
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from drawover.demo.creature import build_creature
-from drawover.demo.dance import dance_animation
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: make `benchmarks` importable
+from benchmarks._util import creature_clip_camera, stats
 from drawover.demo.ground_truth import case_drawing, case_frames, make_case
 from drawover.geometry.mesh import weld_by_position
 from drawover.io.drawing import load_drawing
@@ -28,24 +28,15 @@ from drawover.stylize.chamfer import chamfer
 from drawover.stylize.correspond import correspond_auto
 from drawover.view.lines import line_topology
 from drawover.view.render import RenderStyle, render_buffers
-from drawover.view.sequence import clip_camera
 from drawover.view.silhouettes import extract_chains
 
 W, H, FRAME, RUNS = 640, 480, 30, 5
 TARGET_S = 1.0
 
 
-def _stats(ms: list[float]) -> str:
-    a = np.asarray(ms)
-    return f"median {np.median(a):7.1f} ms   min {a.min():7.1f}   max {a.max():7.1f}"
-
-
 def main() -> None:
     """Build the case, time the stages, print the table."""
-    c = build_creature()
-    c = dataclasses.replace(c, animations=(dance_animation(c.skeleton),))
-    clip = c.clip(0, 24)
-    cam = clip_camera(c, clip, "auto", W, H)
+    c, clip, cam = creature_clip_camera(W, H)
     joints = {"antenna1_L": (0.0, 0.0, 0.5), "antenna2_R": (0.0, 0.0, -0.4), "thigh_L": (0.6, 0.0, 0.2)}
     case = make_case(c, clip, cam, FRAME, 8, 10, joints)
     d = case_drawing(c, case, seed=7)
@@ -73,9 +64,9 @@ def main() -> None:
     med = float(np.median(t_auto)) / 1e3
     print(f"auto correspondence, demo creature {W}x{H}, {len(chains.xy)} line points, {corr.n_pairs} pairs "
           f"(mean {off:.2f} px from the drawn lines), {len(corr.warnings)} warning(s)")  # fmt: skip
-    print(f"  line chains          {_stats(t_chain)}")
-    print(f"  read drawing         {_stats(t_read)}")
-    print(f"  correspond_auto      {_stats(t_auto)}   target <= {1e3 * TARGET_S:.0f} ms: "
+    print(f"  line chains          {stats(t_chain)}")
+    print(f"  read drawing         {stats(t_read)}")
+    print(f"  correspond_auto      {stats(t_auto)}   target <= {1e3 * TARGET_S:.0f} ms: "
           f"{'ok' if med <= TARGET_S else 'OVER'}")  # fmt: skip
 
 

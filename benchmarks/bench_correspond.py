@@ -11,15 +11,15 @@ ink. Prints median / min / max milliseconds and the pairs' accuracy. Not a test.
 
 from __future__ import annotations
 
-import dataclasses
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 from skimage.morphology import skeletonize
 
-from drawover.demo.creature import build_creature
-from drawover.demo.dance import dance_animation
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: make `benchmarks` importable
+from benchmarks._util import creature_clip_camera, stats
 from drawover.geometry.mesh import weld_by_position
 from drawover.io.drawing import Drawing, ink_from_rgba
 from drawover.io.shot import Anchor
@@ -27,7 +27,6 @@ from drawover.rig.skinning import pose_clip
 from drawover.stylize.correspond import chains_from_lines, correspond
 from drawover.view.lines import draw_lines, line_topology
 from drawover.view.render import RenderStyle, render_buffers
-from drawover.view.sequence import clip_camera
 
 W, H, FRAME, N_ANCHORS, RUNS = 640, 480, 30, 10, 10
 
@@ -39,16 +38,8 @@ def warp(p: np.ndarray) -> np.ndarray:
     return p + 10.0 * g[:, None] * d / 120.0 + np.stack([6 * np.sin(p[:, 1] / 90), 4 * np.cos(p[:, 0] / 110)], 1)
 
 
-def _stats(ms: list[float]) -> str:
-    a = np.asarray(ms)
-    return f"median {np.median(a):7.1f} ms   min {a.min():7.1f}   max {a.max():7.1f}"
-
-
 def main() -> None:
-    c = build_creature()
-    c = dataclasses.replace(c, animations=(dance_animation(c.skeleton),))
-    clip = c.clip(0, 24)
-    cam = clip_camera(c, clip, "auto", W, H)
+    c, clip, cam = creature_clip_camera(W, H)
     V = pose_clip(c, clip, [FRAME])[0]
     weld = weld_by_position(c.mesh.positions)
     topo = line_topology(c.mesh.positions, c.mesh.faces, weld)
@@ -92,9 +83,9 @@ def main() -> None:
     err = np.linalg.norm(corr.xy - warp(corr.mesh_xy), axis=1)[corr.curve >= 0]
     print(f"creature frame {FRAME}, {W}x{H}, {len(fr.lines)} line segments, {chains.n_chains} chains, "
           f"{N_ANCHORS} anchors -> {sum(c.used for c in corr.curves)} curves, {corr.n_pairs} pairs")  # fmt: skip
-    print(f"dense pairs (correspond)   {_stats(t_corr)}   (target <= 100 ms)")
-    print(f"chains (face-pair stand-in){_stats(t_chain)}")
-    print(f"ink + skeleton             {_stats(t_ink)}")
+    print(f"dense pairs (correspond)   {stats(t_corr)}   (target <= 100 ms)")
+    print(f"chains (face-pair stand-in){stats(t_chain)}")
+    print(f"ink + skeleton             {stats(t_ink)}")
     print(f"pair error vs the known warp: mean {err.mean():.2f} px, median {np.median(err):.2f}, max {err.max():.2f}")
 
 

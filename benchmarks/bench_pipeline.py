@@ -16,28 +16,20 @@ import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
-from drawover.demo.creature import build_creature
-from drawover.demo.dance import dance_animation
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: make `benchmarks` importable
+from benchmarks._util import creature_clip_camera, stats
 from drawover.demo.ground_truth import make_case
 from drawover.rig.fk import forward_kinematics
 from drawover.stylize.layered_warp import fit_layers
 from drawover.stylize.pipeline import mesh_points, shown_vertices, stylize
-from drawover.view.sequence import clip_camera
-
-
-def _stats(ms: list[float]) -> str:
-    a = np.asarray(ms)
-    return f"median {np.median(a):7.2f} ms   min {a.min():7.2f}   max {a.max():7.2f}   (n={len(a)})"
 
 
 def main() -> None:
-    c = build_creature()
-    c = dataclasses.replace(c, animations=(dance_animation(c.skeleton),))
-    clip = c.clip(0, 24)
-    cam = clip_camera(c, clip, "auto", 640, 480)
+    c, clip, cam = creature_clip_camera(640, 480)
     joints = {"antenna1_L": (0.0, 0.0, 0.5), "thigh_L": (0.6, 0.0, 0.2)}
     case = make_case(c, clip, cam, 30, 8, 10, joints, n_anchors=0)
     ex = case.shot.examples[0]
@@ -68,7 +60,7 @@ def main() -> None:
         t0 = time.perf_counter()
         warp_once()
         ms.append(1e3 * (time.perf_counter() - t0))
-    print(f"warp of one example (fit all layers + all vertices): {_stats(ms)}   target <= 30 ms median")
+    print(f"warp of one example (fit all layers + all vertices): {stats(ms, 2, count=True)}   target <= 30 ms median")
 
     stylize(case.shot, c, clip, cam)
     ms = []
@@ -76,7 +68,7 @@ def main() -> None:
         t0 = time.perf_counter()
         stylize(case.shot, c, clip, cam)
         ms.append(1e3 * (time.perf_counter() - t0))
-    print(f"stylize() for that example (stages 1, 3-6):      {_stats(ms)}")
+    print(f"stylize() for that example (stages 1, 3-6):      {stats(ms, 2, count=True)}")
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()

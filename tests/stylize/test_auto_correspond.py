@@ -19,66 +19,40 @@ import json
 import numpy as np
 import pytest
 
-from drawover.demo.creature import build_creature
-from drawover.demo.dance import dance_animation
-from drawover.demo.ground_truth import anchored_shot, case_drawing, case_frames, drawing_anchors, make_case
+from drawover.demo.ground_truth import anchored_shot, case_frames, drawing_anchors
 from drawover.geometry.mesh import weld_by_position
 from drawover.io.images import write_png
-from drawover.io.load import load_character
 from drawover.stylize.chamfer import chamfer, segment_points, visible_line_segments
 from drawover.stylize.correspond import SnapWarning, correspondence_image
 from drawover.stylize.pipeline import stylize, stylized_vertices
-from drawover.view.sequence import clip_camera
+from tests.stylize._gt_cases import CREATURE_JOINTS, CaseSetup, asset, dancing_creature, draw_case
 
 AUTO_PX = 2.0
 ANCHORED_PX = 1.5
 LEG = ("thigh_R", "shin_R", "foot_R")
 
 
-def _creature(assets):
-    c = build_creature()
-    c = dataclasses.replace(c, animations=(dance_animation(c.skeleton),))
-    joints = {"antenna1_L": (0.0, 0.0, 0.5), "antenna2_R": (0.0, 0.0, -0.4), "thigh_L": (0.6, 0.0, 0.2)}
-    return c, 0, joints, 30
-
-
-def _asset(rel, clip, joints):
-    """A shared asset's case: ``(character, clip, true pose offset, example frame: the middle)``."""
-    return lambda assets: (load_character(assets / rel), clip, joints, None)
-
-
+# name: (loader, clip, example frame (None: the middle), true pose offset)
 CASES = {
-    "creature": _creature,
-    "CesiumMan": _asset("CesiumMan/CesiumMan.glb", 0, {"Skeleton_arm_joint_L__4_": (0.0, 0.3, 0.4)}),
-    "Fox": _asset("Fox/Fox.glb", 0, {"b_LeftUpperArm_09": (0.4, 0.0, -0.2), "b_Tail02_013": (0.0, 0.3, 0.3)}),
-    "Knight": _asset("Quaternius_Knight/KnightCharacter.glb", "HumanArmature|Walking", {"UpperArm.L": (0.0, 0.3, 0.4)}),
-    "PlatformerCharacter": _asset("Quaternius_PlatformerCharacter/Character.glb", "CharacterArmature|Walk",
-                                  {"UpperArm.L": (0.0, 0.3, 0.4)}),
+    "creature": (dancing_creature, 0, 30, CREATURE_JOINTS),
+    "CesiumMan": (asset("CesiumMan/CesiumMan.glb"), 0, None, {"Skeleton_arm_joint_L__4_": (0.0, 0.3, 0.4)}),
+    "Fox": (asset("Fox/Fox.glb"), 0, None,
+            {"b_LeftUpperArm_09": (0.4, 0.0, -0.2), "b_Tail02_013": (0.0, 0.3, 0.3)}),
+    "Knight": (asset("Quaternius_Knight/KnightCharacter.glb"), "HumanArmature|Walking", None,
+               {"UpperArm.L": (0.0, 0.3, 0.4)}),
+    "PlatformerCharacter": (asset("Quaternius_PlatformerCharacter/Character.glb"), "CharacterArmature|Walk",
+                            None, {"UpperArm.L": (0.0, 0.3, 0.4)}),
 }  # fmt: skip
 
 
 @dataclasses.dataclass
-class Setup:
-    name: str
-    character: object
-    clip: object
-    camera: object
-    case: object
-    drawing: object
-    png: object
-    te: int
+class Setup(CaseSetup):
     folder: object
 
 
 def _build(name, assets, folder) -> Setup:
-    c, clip_id, joints, te = CASES[name](assets)
-    clip = c.clip(clip_id, 24)
-    te = clip.n_frames // 2 if te is None else te
-    cam = clip_camera(c, clip, "auto", 640, 480)
-    case = make_case(c, clip, cam, te, 8, 10, joints)
-    d = case_drawing(c, case, seed=7)
-    files = d.write(folder, f"f{te:04d}")
-    return Setup(name, c, clip, cam, case, d, files["png"], te, folder)
+    load, clip_id, te, joints = CASES[name]
+    return draw_case(Setup, name, load(assets), clip_id, te, joints, folder, folder=folder)
 
 
 @pytest.fixture(scope="module", params=sorted(CASES))

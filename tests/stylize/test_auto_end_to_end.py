@@ -21,15 +21,13 @@ import time
 import numpy as np
 import pytest
 
-from drawover.demo.creature import build_creature
-from drawover.demo.dance import dance_animation
-from drawover.demo.ground_truth import anchored_shot, case_drawing, drawing_anchors, make_case
+from drawover.demo.ground_truth import anchored_shot, drawing_anchors, make_case
 from drawover.geometry.mesh import weld_by_position
-from drawover.io.load import load_character
 from drawover.rig.skinning import pose_clip
 from drawover.stylize.chamfer import chamfer, segment_points, visible_line_segments
 from drawover.stylize.pipeline import stylize, stylized_vertices
 from drawover.view.sequence import clip_camera
+from tests.stylize._gt_cases import CaseSetup, asset, dancing_creature, draw_case
 
 W, H = 640, 480
 AUTO_PX = 2.0
@@ -40,46 +38,29 @@ def _deg(x, y, z):
     return tuple(float(np.radians(a)) for a in (x, y, z))
 
 
-def _creature(assets):
-    c = build_creature()
-    return dataclasses.replace(c, animations=(dance_animation(c.skeleton),))
-
-
-def _asset(rel):
-    return lambda assets: load_character(assets / rel)
-
-
 # name: (loader, clip, example frame (None: the middle), true pose offset)
 CASES = {
-    "creature": (_creature, 0, 30, {
+    "creature": (dancing_creature, 0, 30, {
         "hips": _deg(-10, -25, 12), "neck": _deg(12, 8, -25), "upper_arm_L": _deg(-30, -8, 0),
         "forearm_L": _deg(0, 18, -26), "thigh_R": _deg(20, 0, 22), "antenna2_R": _deg(-12, 14, 8)}),
-    "CesiumMan": (_asset("CesiumMan/CesiumMan.glb"), 0, None, {
+    "CesiumMan": (asset("CesiumMan/CesiumMan.glb"), 0, None, {
         "Skeleton_torso_joint_2": _deg(0, 20, 12), "Skeleton_arm_joint_L__4_": _deg(0, 20, 25),
         "Skeleton_arm_joint_R__2_": _deg(-25, 0, 15), "leg_joint_L_2": _deg(28, 0, 10),
         "leg_joint_R_2": _deg(-20, 10, 0), "Skeleton_neck_joint_2": _deg(10, 20, 0)}),
-    "Fox": (_asset("Fox/Fox.glb"), 0, None, {
+    "Fox": (asset("Fox/Fox.glb"), 0, None, {
         "b_Neck_04": _deg(0, 20, 18), "b_Tail02_013": _deg(0, 25, 20), "b_LeftUpperArm_09": _deg(25, 0, -15),
         "b_RightLeg01_019": _deg(-20, 15, 0), "b_Spine02_03": _deg(0, 12, 10)}),
-    "Knight": (_asset("Quaternius_Knight/KnightCharacter.glb"), "HumanArmature|Walking", None, {
+    "Knight": (asset("Quaternius_Knight/KnightCharacter.glb"), "HumanArmature|Walking", None, {
         "UpperArm.L": _deg(20, 0, 25), "LowerArm.R": _deg(0, 30, -10), "UpperLeg.L": _deg(-25, 0, 10),
         "Neck": _deg(15, 15, 0), "Abdomen": _deg(0, 20, 10), "LowerLeg.R": _deg(30, 0, 0)}),
-    "PlatformerCharacter": (_asset("Quaternius_PlatformerCharacter/Character.glb"), "CharacterArmature|Walk", None, {
+    "PlatformerCharacter": (asset("Quaternius_PlatformerCharacter/Character.glb"), "CharacterArmature|Walk", None, {
         "UpperArm.R": _deg(20, 0, -25), "LowerArm.L": _deg(0, 25, 15), "UpperLeg.R": _deg(-25, 0, 10),
         "Head": _deg(12, 20, 0), "Torso": _deg(0, 18, 10), "Ear1.L": _deg(0, 10, 25)}),
 }  # fmt: skip
 
 
 @dataclasses.dataclass
-class Setup:
-    name: str
-    character: object
-    clip: object
-    camera: object
-    case: object
-    drawing: object
-    png: object
-    te: int
+class Setup(CaseSetup):
     weld: np.ndarray
 
 
@@ -90,13 +71,8 @@ def setup(request, tmp_path_factory) -> Setup:
     c = load(None if name == "creature" else request.getfixturevalue("assets"))
     for n in joints:
         assert n in c.skeleton.names, f"{name}: no joint {n}"
-    clip = c.clip(clip_id, 24)
-    te = clip.n_frames // 2 if te is None else te
-    cam = clip_camera(c, clip, "auto", W, H)
-    case = make_case(c, clip, cam, te, 8, 10, joints)
-    d = case_drawing(c, case, seed=7)
-    png = d.write(tmp_path_factory.mktemp(f"auto_e2e_{name}"), f"f{te:04d}")["png"]
-    return Setup(name, c, clip, cam, case, d, png, te, weld_by_position(c.mesh.positions))
+    folder = tmp_path_factory.mktemp(f"auto_e2e_{name}")
+    return draw_case(Setup, name, c, clip_id, te, joints, folder, (W, H), weld=weld_by_position(c.mesh.positions))
 
 
 def _frame_chamfer(s: Setup, V: np.ndarray) -> float:
@@ -148,7 +124,7 @@ def test_anchors_hidden_at_the_fitted_pose_are_left_out_with_a_warning():
     from drawover.stylize.pipeline import _visible_anchors
     from drawover.view.render import RenderStyle, render_buffers
 
-    c = _creature(None)
+    c = dancing_creature()
     clip = c.clip(0, 24)
     cam = clip_camera(c, clip, "auto", 320, 240)
     case = make_case(c, clip, cam, 30, 4, 4, {}, field=lambda p: np.zeros_like(p), n_anchors=3)

@@ -28,18 +28,8 @@ import pytest
 
 correspond_mod = pytest.importorskip("drawover.stylize.correspond")
 
-from drawover.demo.creature import build_creature  # noqa: E402
-from drawover.demo.dance import dance_animation  # noqa: E402
-from drawover.demo.ground_truth import (  # noqa: E402
-    anchored_shot,
-    case_drawing,
-    case_frames,
-    drawing_anchors,
-    make_case,
-    write_case,
-)
+from drawover.demo.ground_truth import anchored_shot, case_frames, drawing_anchors, write_case  # noqa: E402
 from drawover.geometry.mesh import weld_by_position  # noqa: E402
-from drawover.io.load import load_character  # noqa: E402
 from drawover.stylize.chamfer import (  # noqa: E402
     chamfer,
     coverage_mask,
@@ -49,7 +39,7 @@ from drawover.stylize.chamfer import (  # noqa: E402
     visible_line_segments,
 )
 from drawover.stylize.pipeline import stylize, stylized_vertices  # noqa: E402
-from drawover.view.sequence import clip_camera  # noqa: E402
+from tests.stylize._gt_cases import CREATURE_JOINTS, CaseSetup, asset, dancing_creature, draw_case  # noqa: E402
 
 VARIANTS = ("png", "rgba", "scan", "svg")
 PAIR_MEAN_PX = 1.5
@@ -57,38 +47,17 @@ CHAMFER_PX = 1.5
 MORE_ANCHORS_SLACK_PX = 0.2
 
 
-def _creature(assets):
-    c = build_creature()
-    c = dataclasses.replace(c, animations=(dance_animation(c.skeleton),))
-    joints = {"antenna1_L": (0.0, 0.0, 0.5), "antenna2_R": (0.0, 0.0, -0.4), "thigh_L": (0.6, 0.0, 0.2)}
-    return c, joints, 30
-
-
-def _asset(rel, joint_names, rotvec):
-    def make(assets):
-        return load_character(assets / rel), {n: rotvec for n in joint_names}, None
-
-    return make
-
-
+# name: (loader, example frame (None: the middle), true pose offset); clip 0
 CASES = {
-    "creature": _creature,
-    "CesiumMan": _asset("CesiumMan/CesiumMan.glb", ["Skeleton_arm_joint_L__4_"], (0.0, 0.3, 0.4)),
-    "Fox": _asset("Fox/Fox.glb", ["b_Tail02_013", "b_Neck_04"], (0.0, 0.25, 0.2)),
+    "creature": (dancing_creature, 30, CREATURE_JOINTS),
+    "CesiumMan": (asset("CesiumMan/CesiumMan.glb"), None, {"Skeleton_arm_joint_L__4_": (0.0, 0.3, 0.4)}),
+    "Fox": (asset("Fox/Fox.glb"), None, {"b_Tail02_013": (0.0, 0.25, 0.2), "b_Neck_04": (0.0, 0.25, 0.2)}),
 }
 
 
 @dataclasses.dataclass
-class Setup:
-    name: str
-    character: object
-    clip: object
-    camera: object
-    case: object
-    drawing: object
-    files: dict
-    anchors: tuple
-    te: int
+class Setup(CaseSetup):
+    anchors: tuple = ()
     runs: dict = dataclasses.field(default_factory=dict)
 
 
@@ -96,16 +65,11 @@ class Setup:
 def setup(request, tmp_path_factory):
     name = request.param
     assets = None if name == "creature" else request.getfixturevalue("assets")
-    c, joints, te = CASES[name](assets)
-    clip = c.clip(0, 24)
-    te = clip.n_frames // 2 if te is None else te
-    cam = clip_camera(c, clip, "auto", 640, 480)
-    case = make_case(c, clip, cam, te, 8, 10, joints)
-    d = case_drawing(c, case, seed=7)
-    files = d.write(tmp_path_factory.mktemp(f"drawing_{name}"), f"f{te:04d}")
-    anchors = drawing_anchors(c, case, d, 10)
-    assert len(anchors) == 10, f"{name}: only {len(anchors)} anchor candidates on the lines and the ink"
-    return Setup(name, c, clip, cam, case, d, files, anchors, te)
+    load, te, joints = CASES[name]
+    s = draw_case(Setup, name, load(assets), 0, te, joints, tmp_path_factory.mktemp(f"drawing_{name}"))
+    s.anchors = drawing_anchors(s.character, s.case, s.drawing, 10)
+    assert len(s.anchors) == 10, f"{name}: only {len(s.anchors)} anchor candidates on the lines and the ink"
+    return s
 
 
 def _run(s: Setup, variant: str, n: int) -> dict:
