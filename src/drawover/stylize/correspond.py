@@ -301,9 +301,9 @@ class CorrespondOptions:
         a pair takes the ink point nearest to it rather than the arc-length one (see :func:`_pair_positions`);
         0 pairs by arc length only.
     refine_radius_px : tuple of float
-        Refinement (:func:`snap_lines_to_ink`, run by the pipeline between warp fits): one snapping pass per
-        entry, each searching the ink this far around the warped lines (shrinking). Empty: no refinement,
-        the traced pairs are used as they are.
+        Refinement of the traced pairs (:func:`refine_correspondences`): one snapping pass per entry, each
+        searching the ink this far around the warped lines (coarse to fine). Empty: no refinement, the traced
+        pairs are used as they are.
     snap_angle_deg : float
         A warped line point only snaps to ink whose stroke direction is within this angle of the line's.
     snap_min_coherence : float
@@ -318,8 +318,9 @@ class CorrespondOptions:
         (interior strokes) are not snapped to.
     refine_spacing_px : float
         Lattice spacing of the smooth field the refinement fits (:func:`refine_correspondences`).
-    refine_bending : float
-        Weight of its bending energy, relative to the data.
+    refine_bending : tuple of float
+        Weight of its bending energy, relative to the data: in the first fit (to the anchors and traced pairs)
+        and after each snapping pass but the last (stiff first; the last entry repeats).
     refine_anchor_weight : float
         Weight of each anchor in that fit, relative to one snapped line point (the anchors win).
     auto_radius_px : tuple of float
@@ -358,14 +359,14 @@ class CorrespondOptions:
     max_deviation_px: tuple[float, float] = (4.0, 0.03)
     smooth_px: float = 3.0
     closest_px: float = 6.0
-    refine_radius_px: tuple[float, ...] = (6.0, 4.0, 3.0)
+    refine_radius_px: tuple[float, ...] = (12.0, 8.0, 5.0, 3.0)
     snap_angle_deg: float = 35.0
     snap_min_coherence: float = 0.5
     snap_beyond_px: float = 1.0
     snap_ambiguity: float = 0.5
     snap_blob_fraction: float = 0.3
     refine_spacing_px: float = 16.0
-    refine_bending: float = 1.0
+    refine_bending: tuple[float, ...] = (30.0, 10.0, 3.0)
     refine_anchor_weight: float = 20.0
     auto_radius_px: tuple[float, ...] = (12.0, 8.0, 5.0, 3.0)
     auto_bending: tuple[float, ...] = (30.0, 10.0, 3.0)
@@ -1675,9 +1676,14 @@ def refine_correspondences(
     position across the stroke is trusted (point-to-line: arc-length pairing slides along long curves).
     Each pass pushes every visible line point through the field, snaps it to the ink's centre line
     (:func:`snap_lines_to_ink`'s tests, within a radius that shrinks from pass to pass:
-    ``options.refine_radius_px``) and refits the field to the anchors and the snapped points, again
-    point-to-line. The result pairs every snapped line point (thinned to ``options.spacing_px``) with the
-    foot of its perpendicular on the ink's centre line.
+    ``options.refine_radius_px``, 12 to 3 px) and refits the field to the anchors and the snapped points,
+    again point-to-line, with Cauchy weights and a bending weight that relaxes from pass to pass
+    (``options.refine_bending``) — the schedule of :func:`correspond_auto`, held by the anchors. The wide
+    first radius matters where the anchors are few and the curves between them were rejected: the field
+    from a handful of anchors can leave a part of the drawing 10–20 px from its line (measured on a
+    RiggedFigure case with 4 anchors, where radii 6, 4, 3 px left the head and an arm unmatched, 2.3 px mean
+    chamfer against 0.8 px now). The result pairs every snapped line point (thinned to
+    ``options.spacing_px``) with the foot of its perpendicular on the ink's centre line.
 
     Parameters
     ----------
@@ -1704,23 +1710,16 @@ def refine_correspondences(
         else np.ones(len(arow), bool)
     )
     a_xy, a_d = corr.mesh_xy[arow], corr.xy[arow] - corr.mesh_xy[arow]
-    field = _SmoothField(np.concatenate([cxy, a_xy]), options.refine_spacing_px, options.refine_bending)
+    bend = tuple(options.refine_bending) or (1.0,)
+    field = _SmoothField(np.concatenate([cxy, a_xy]), options.refine_spacing_px, bend[0])
     dense = corr.curve >= 0
     l_xy, x = corr.mesh_xy[dense], corr.xy[dense]
     _, q = centres.tree.query(x, k=1)
     t = centres.tangent[q]
     l_n = np.stack([-t[:, 1], t[:, 0]], axis=1)
     field.fit(a_xy, a_d, options.refine_anchor_weight, l_xy, l_n, np.einsum("pc,pc->p", l_n, x - l_xy))
-    anchor_xy = corr.mesh_xy[arow[on]]
-    snap = None
-    for it, radius in enumerate(options.refine_radius_px):
-        w = cxy + field(cxy)
-        snap = _snap_points(chains, w, centres, float(radius), anchor_xy, options)
-        if it == len(options.refine_radius_px) - 1:
-            break
-        m = np.flatnonzero(snap.has)
-        field.fit(a_xy, a_d, options.refine_anchor_weight, cxy[m], snap.normal[m],
-                  np.einsum("pc,pc->p", snap.normal[m], snap.target[m] - cxy[m]))  # fmt: skip
+    anchors = (a_xy, a_d, options.refine_anchor_weight, corr.mesh_xy[arow[on]])
+    snap = _snap_coarse_to_fine(chains, cxy, cxy, field, centres, options.refine_radius_px, bend, anchors, options)
     return _snapped_correspondences(corr, _subset(corr, corr.anchor >= 0), chains, snap, options)
 
 
@@ -1740,6 +1739,39 @@ def _subset(corr: Correspondences, rows: np.ndarray) -> Correspondences:
 # --------------------------------------------------------------------------------------------------
 # Automatic correspondence (anchors: "auto")
 # --------------------------------------------------------------------------------------------------
+
+
+def _snap_coarse_to_fine(chains: ChainLike, cxy: np.ndarray, base: np.ndarray, field: _SmoothField,
+                         centres: InkCentres, radii, bend, anchors, options: CorrespondOptions) -> _Snap:
+    """Snap the lines to the ink through a smooth field refitted between passes; the last pass's snap.
+
+    Each pass moves every line point ``cxy`` (P, 2) to ``base + field(cxy)``, snaps it (:func:`_snap_points`)
+    within the pass's radius (``radii``, coarse to fine) and, but after the last, refits the field
+    point-to-line to the snapped points with Cauchy weights (``options.auto_robust_px``, two IRLS rounds) and
+    the bending weight ``bend[pass]`` (stiff first, so wrong snaps at the coarse radii do not bend it).
+    ``anchors`` is None or ``(a_xy, a_d, weight, snap_xy)``: positions, displacements and weight of the
+    anchors held in every fit, and where they are on the lines (their points snap where they were placed).
+    """
+    a_xy, a_d, a_w, anchor_xy = anchors if anchors is not None else (np.zeros((0, 2)), np.zeros((0, 2)), 0.0,
+                                                                     np.zeros((0, 2)))  # fmt: skip
+    sigma = float(options.auto_robust_px)
+    snap = None
+    for it, radius in enumerate(radii):
+        snap = _snap_points(chains, base + field(cxy), centres, float(radius), anchor_xy, options)
+        if it == len(radii) - 1:
+            break
+        m = np.flatnonzero(snap.has)
+        if len(m) < 3 and not len(a_xy):
+            continue
+        nrm = snap.normal[m]
+        rhs = np.einsum("pc,pc->p", nrm, snap.target[m] - base[m])
+        field.bending = float(bend[min(it, len(bend) - 1)])
+        wt = np.ones(len(m))
+        for _ in range(2):  # IRLS: fit, reweight the residuals (Cauchy), refit
+            field.fit(a_xy, a_d, a_w, cxy[m], nrm, rhs, wt)
+            res = np.einsum("pc,pc->p", nrm, field(cxy[m])) - rhs
+            wt = 1.0 / (1.0 + (res / sigma) ** 2)
+    return snap
 
 
 def correspond_auto(
@@ -1796,30 +1828,11 @@ def correspond_auto(
         what = "no visible lines" if P == 0 else "no ink"
         return _empty_correspondences([SnapWarning("unsure", (), f"{where} = 'auto': {what}; nothing matched")])
     radii = tuple(float(r) for r in options.auto_radius_px) or (3.0,)
-    bend = tuple(options.auto_bending) or (options.refine_bending,)
+    bend = tuple(options.auto_bending) or tuple(options.refine_bending) or (1.0,)
     sR, t = _global_similarity(cxy, centres, options.auto_global_steps, radii[0])
     base = cxy @ sR.T + t
     field = _SmoothField(cxy, options.refine_spacing_px, bend[0])
-    none = np.zeros((0, 2))
-    snap = None
-    sigma = float(options.auto_robust_px)
-    for it, radius in enumerate(radii):
-        w = base + field(cxy)
-        snap = _snap_points(chains, w, centres, radius, none, options)
-        if it == len(radii) - 1:
-            break
-        m = np.flatnonzero(snap.has)
-        if len(m) < 3:
-            continue
-        nrm = snap.normal[m]
-        rhs = np.einsum("pc,pc->p", nrm, snap.target[m] - base[m])
-        field.bending = float(bend[min(it, len(bend) - 1)])
-        wt = np.ones(len(m))
-        for _ in range(2):  # IRLS: fit, reweight the residuals (Cauchy), refit
-            field.fit(none, none, 0.0, cxy[m], nrm, rhs, wt)
-            res = np.einsum("pc,pc->p", nrm, field(cxy[m])) - rhs
-            wt = 1.0 / (1.0 + (res / sigma) ** 2)
-    assert snap is not None
+    snap = _snap_coarse_to_fine(chains, cxy, base, field, centres, radii, bend, None, options)
     w = base + field(cxy)
     empty = _empty_correspondences()
     out = _snapped_correspondences(empty, empty, chains, snap, options)
