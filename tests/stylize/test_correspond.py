@@ -322,3 +322,67 @@ def test_snapping_skips_gaps_and_interior_strokes(scene):
     assert np.min(np.linalg.norm(xy - [c0 + 0.5, r0 + 0.5], axis=1)) > 8.0  # nothing on the hatch
     err = np.linalg.norm(corr.xy - warp(corr.mesh_xy), axis=1)[corr.curve >= 0]
     assert err.mean() <= 0.6
+
+
+def test_smooth_field_fit_is_the_regularised_least_squares_solution():
+    """``_SmoothField.fit`` (banded normal equations summed in compiled code) against the same problem built
+    densely here from the B-spline and bending formulas and solved with numpy."""
+    from drawover.stylize.correspond import _SmoothField
+
+    rng = np.random.default_rng(5)
+    pts = rng.uniform([3.0, 5.0], [97.0, 61.0], (60, 2))
+    h, bending = 16.0, 3.0
+    field = _SmoothField(pts, h, bending)
+    a_xy, a_d = pts[:4], rng.normal(0, 4, (4, 2))
+    l_xy = pts[4:]
+    th = rng.uniform(0, np.pi, len(l_xy))
+    l_n = np.stack([np.cos(th), np.sin(th)], 1)
+    l_b, l_w = rng.normal(0, 2, len(l_xy)), rng.uniform(0.3, 1.0, len(l_xy))
+    field.fit(a_xy, a_d, 20.0, l_xy, l_n, l_b, l_w)
+
+    nx, ny, lo = field.nx, field.ny, field.lo
+    n = nx * ny
+
+    def row(p):  # the 16 lattice weights of a point, cubic uniform B-spline
+        u = (p - lo) / h
+        i0 = np.floor(u).astype(int)
+        t = u - i0
+        B = lambda s: np.array([(1 - s) ** 3, 3 * s**3 - 6 * s**2 + 4, -3 * s**3 + 3 * s**2 + 3 * s + 1, s**3]) / 6  # noqa: E731
+        r = np.zeros(n)
+        for a, by in enumerate(B(t[1])):
+            for b, bx in enumerate(B(t[0])):
+                r[(i0[1] + a) * nx + i0[0] + b] += by * bx
+        return r
+
+    A, b, w = [], [], []
+    for p, d in zip(a_xy, a_d, strict=True):
+        for c in range(2):
+            r = np.zeros(2 * n)
+            r[c * n : (c + 1) * n] = row(p)
+            A.append(r), b.append(d[c]), w.append(20.0)
+    for p, nrm, bb, ww in zip(l_xy, l_n, l_b, l_w, strict=True):
+        A.append(np.concatenate([nrm[0] * row(p), nrm[1] * row(p)])), b.append(bb), w.append(ww)
+    A, b, w = np.array(A), np.array(b), np.array(w)
+    # bending: squared second differences along x and y and sqrt(2) x the mixed first differences
+    ops = []
+    for iy in range(ny):
+        for ix in range(nx - 2):
+            r = np.zeros(n)
+            r[iy * nx + ix], r[iy * nx + ix + 1], r[iy * nx + ix + 2] = 1, -2, 1
+            ops.append(r)
+    for iy in range(ny - 2):
+        for ix in range(nx):
+            r = np.zeros(n)
+            r[iy * nx + ix], r[(iy + 1) * nx + ix], r[(iy + 2) * nx + ix] = 1, -2, 1
+            ops.append(r)
+    for iy in range(ny - 1):
+        for ix in range(nx - 1):
+            r = np.zeros(n)
+            r[iy * nx + ix], r[iy * nx + ix + 1], r[(iy + 1) * nx + ix], r[(iy + 1) * nx + ix + 1] = 1, -1, -1, 1
+            ops.append(np.sqrt(2.0) * r)
+    Rop = np.array(ops)
+    R = Rop.T @ Rop
+    scale = w.sum() / n
+    M = A.T @ (w[:, None] * A) + bending * scale * np.kron(np.eye(2), R) + 1e-6 * scale * np.eye(2 * n)
+    want = np.linalg.solve(M, A.T @ (w * b)).reshape(2, n)
+    np.testing.assert_allclose(field.coef, want, rtol=1e-7, atol=1e-9)

@@ -1596,72 +1596,82 @@ class _SmoothField:
         return np.stack([(wts * self.coef[0][idx]).sum(axis=1), (wts * self.coef[1][idx]).sum(axis=1)], axis=1)
 
     def fit(self, a_xy, a_d, a_w: float, l_xy, l_n, l_b, l_w=None) -> None:
-        """Fit to full constraints ``D(a_xy) = a_d`` (weight ``a_w``) and line constraints ``l_n . D(l_xy) = l_b``."""
-        from scipy import sparse
+        """Fit to full constraints ``D(a_xy) = a_d`` (weight ``a_w``) and line constraints ``l_n . D(l_xy) = l_b``.
 
-        n = self.n
-        rows, cols, vals, rhs, wrow = [], [], [], [], []
-        m = 0
-        if len(a_xy):
-            idx, wts = self.basis(a_xy)
-            k = len(a_xy)
-            for c in range(2):  # x rows then y rows
-                rows.append(np.repeat(m + np.arange(k), 16))
-                cols.append((idx + c * n).reshape(-1))
-                vals.append(wts.reshape(-1))
-                rhs.append(a_d[:, c])
-                wrow.append(np.full(k, a_w))
-                m += k
-        if len(l_xy):
-            idx, wts = self.basis(l_xy)
-            k = len(l_xy)
-            for c in range(2):
-                rows.append(np.repeat(m + np.arange(k), 16))
-                cols.append((idx + c * n).reshape(-1))
-                vals.append((wts * l_n[:, c : c + 1]).reshape(-1))
-            rhs.append(l_b)
-            wrow.append(np.ones(k) if l_w is None else l_w)
-            m += k
-        if m == 0:
+        The normal equations are summed straight into the banded (upper) storage of a banded Cholesky solve
+        (:func:`_accumulate_banded`): the unknowns, node by node with their two components, run along the
+        lattice's shorter side, so every control couples only with those at most three nodes away.
+        """
+        from scipy.linalg import solveh_banded
+
+        k_a, k_l = len(a_xy), len(l_xy)
+        if k_a == 0 and k_l == 0:
             self.coef[:] = 0.0
             return
-        A = sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(m, 2 * n))
-        wr = np.concatenate(wrow)
-        b = np.concatenate(rhs)
-        Aw = A.T.multiply(wr[None, :]).tocsr()
-        scale = max(float(wr.sum()) / max(n, 1), 1e-6)
-        reg = sparse.block_diag([self.R, self.R]) * (self.bending * scale) + sparse.identity(2 * n) * (1e-6 * scale)
-        self.coef = _solve_lattice((Aw @ A + reg).tocoo(), Aw @ b, self.nx, self.ny).reshape(2, n)
+        perm, u = self._order()
+        ab = np.zeros((u + 1, 2 * self.n))
+        rhs = np.zeros(2 * self.n)
+        wsum = 0.0
+        if k_a:
+            idx, wts = self.basis(a_xy)
+            # one row per anchor and component: the controls of that component, the weights of the basis
+            rows = np.concatenate([2 * perm[idx], 2 * perm[idx] + 1])
+            vals = np.concatenate([wts, wts])
+            _accumulate_banded(ab, rhs, u, rows, vals, np.full(2 * k_a, float(a_w)),
+                               np.concatenate([a_d[:, 0], a_d[:, 1]]).astype(np.float64))  # fmt: skip
+            wsum += 2 * k_a * float(a_w)
+        if k_l:
+            idx, wts = self.basis(l_xy)
+            lw = np.ones(k_l) if l_w is None else np.asarray(l_w, dtype=np.float64)
+            rows = np.concatenate([2 * perm[idx], 2 * perm[idx] + 1], axis=1)
+            vals = np.concatenate([wts * l_n[:, 0:1], wts * l_n[:, 1:2]], axis=1)
+            _accumulate_banded(ab, rhs, u, rows, vals, lw, np.asarray(l_b, dtype=np.float64))
+            wsum += float(lw.sum())
+        scale = max(wsum / max(self.n, 1), 1e-6)
+        ab += self._bending_band() * (self.bending * scale)
+        ab[u] += 1e-6 * scale
+        sol = solveh_banded(ab, rhs, check_finite=False)
+        self.coef = np.stack([sol[2 * perm], sol[2 * perm + 1]])
+
+    def _order(self) -> tuple[np.ndarray, int]:
+        """Each lattice node's place along the shorter side ``(n,)``, and the band's half width."""
+        if not hasattr(self, "_perm"):
+            node = np.arange(self.n)
+            iy, ix = node // self.nx, node % self.nx
+            self._perm = ix * self.ny + iy if self.nx > self.ny else node
+            self._u = 2 * (3 * min(self.nx, self.ny) + 3) + 1
+        return self._perm, self._u
+
+    def _bending_band(self) -> np.ndarray:
+        """The bending energy of both components in the banded storage of :meth:`fit` (computed once)."""
+        if not hasattr(self, "_rband"):
+            perm, u = self._order()
+            R = self.R.tocoo()
+            ab = np.zeros((u + 1, 2 * self.n))
+            for c in range(2):
+                i, j = 2 * perm[R.row] + c, 2 * perm[R.col] + c
+                up = i <= j
+                ab[u + i[up] - j[up], j[up]] = R.data[up]  # R is summed (no duplicate entries)
+            self._rband = ab
+        return self._rband
 
 
-def _solve_lattice(M, rhs: np.ndarray, nx: int, ny: int) -> np.ndarray:
-    """Solve the symmetric positive definite system ``M u = rhs`` of a 2-component field on an ``nx x ny`` lattice.
-
-    ``M`` (COO) couples lattice nodes at most 3 apart in each direction (cubic B-spline supports), so with
-    the unknowns ordered node by node (two components each) along the lattice's shorter side it is banded,
-    and a banded Cholesky solve (LAPACK ``pbsv``) is several times faster than a general sparse LU.
-    """
-    from scipy.linalg import solveh_banded
-
-    n = nx * ny
-
-    def order(k: np.ndarray) -> np.ndarray:
-        c, node = k // n, k % n
-        iy, ix = node // nx, node % nx
-        fast_node = ix * ny + iy if nx > ny else node
-        return 2 * fast_node + c
-
-    fast = min(nx, ny)
-    u = 2 * (3 * fast + 3) + 1
-    i, j = order(M.row), order(M.col)
-    up = i <= j
-    ab = np.zeros((u + 1, 2 * n))
-    ab[u + i[up] - j[up], j[up]] = M.data[up]  # M is summed (no duplicate entries)
-    perm_rhs = np.zeros(2 * n)
-    k = np.arange(2 * n)
-    perm_rhs[order(k)] = rhs
-    sol = solveh_banded(ab, perm_rhs, check_finite=False)
-    return sol[order(k)]
+@numba.njit(cache=True)
+def _accumulate_banded(ab, rhs, u, rows, vals, w, b):  # pragma: no cover - compiled
+    """Add ``Σ_r w_r a_r a_rᵀ`` and ``Σ_r w_r b_r a_r`` for sparse rows ``a_r`` (unknowns ``rows[r]``, values
+    ``vals[r]``) to the upper band ``ab`` (LAPACK layout: ``ab[u + i - j, j] = M[i, j]``, ``i ≤ j``) and ``rhs``."""
+    for r in range(rows.shape[0]):
+        wr = w[r]
+        if wr == 0.0:
+            continue
+        for e in range(rows.shape[1]):
+            i = rows[r, e]
+            vi = wr * vals[r, e]
+            rhs[i] += vi * b[r]
+            for f in range(rows.shape[1]):
+                j = rows[r, f]
+                if i <= j:
+                    ab[u + i - j, j] += vi * vals[r, f]
 
 
 def refine_correspondences(
