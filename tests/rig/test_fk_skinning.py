@@ -102,3 +102,30 @@ def test_offsets_weighted_per_frame_are_skinned_into_a_given_array():
     assert np.isnan(baked[0]).all() and np.isnan(baked[-1]).all()  # nothing written outside the slice
     with pytest.raises(ValueError, match="out must be"):
         skin_positions(mesh, G, mesh.positions, offsets, alpha, out=np.zeros((T, 3, 3), np.float32))
+
+
+def test_many_vertices_and_frames_match_the_dense_blend():
+    """Past one task's block of vertices and with more tasks than frames: against numpy's dense blend."""
+    import dataclasses
+
+    from drawover.rig.skinning import skin_positions, skinning_matrices
+
+    sk, mesh = _chain()
+    rng = np.random.default_rng(11)
+    V, T = 1300, 7
+    w = rng.uniform(0.0, 1.0, (V, 2))
+    w[::5, 1] = 0.0  # some one-bone vertices
+    big = dataclasses.replace(mesh, positions=rng.normal(0, 1, (V, 3)), normals=None, faces=np.zeros((0, 3), np.int64),
+                              colors=np.ones((V, 4)), bone_index=np.tile([0, 1], (V, 1)),
+                              bone_weight=w / w.sum(1, keepdims=True), morph_positions=np.zeros((1, V, 3)))  # fmt: skip
+    q = np.stack([rotvec_to_quat(rng.normal(0, 0.5, (T, 3))), rotvec_to_quat(rng.normal(0, 0.8, (T, 3)))], 1)
+    clip = Clip("wave", 24, 0, q, np.broadcast_to(sk.rest_translation, (T, 2, 3)).copy(), np.ones((T, 2, 3)),
+                np.zeros((T, 1)))  # fmt: skip
+    G = forward_kinematics(sk, clip)
+    offsets = rng.normal(0, 0.1, (1, V, 3))
+    alpha = rng.uniform(0, 1, (T, 1))
+    M = skinning_matrices(big, G)
+    S = np.einsum("vb,tbij->tvij", big.bone_weight, M[:, big.bone_index[0]])  # bones 0 and 1 for every vertex
+    p = big.positions[None] + alpha[:, :, None] * offsets
+    want = np.einsum("tvij,tvj->tvi", S[..., :3, :3], p) + S[..., :3, 3]
+    np.testing.assert_allclose(skin_positions(big, G, big.positions, offsets, alpha), want, atol=1e-12)

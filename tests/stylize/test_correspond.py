@@ -324,13 +324,15 @@ def test_snapping_skips_gaps_and_interior_strokes(scene):
     assert err.mean() <= 0.6
 
 
-def test_smooth_field_fit_is_the_regularised_least_squares_solution():
+@pytest.mark.parametrize("extent", [(97.0, 61.0), (61.0, 97.0)], ids=["wide", "tall"])
+def test_smooth_field_fit_is_the_regularised_least_squares_solution(extent):
     """``_SmoothField.fit`` (banded normal equations summed in compiled code) against the same problem built
-    densely here from the B-spline and bending formulas and solved with numpy."""
+    densely here from the B-spline and bending formulas and solved with numpy; wide and tall lattices (the
+    unknowns are ordered along the shorter side)."""
     from drawover.stylize.correspond import _SmoothField
 
     rng = np.random.default_rng(5)
-    pts = rng.uniform([3.0, 5.0], [97.0, 61.0], (60, 2))
+    pts = rng.uniform([3.0, 5.0], extent, (60, 2))
     h, bending = 16.0, 3.0
     field = _SmoothField(pts, h, bending)
     a_xy, a_d = pts[:4], rng.normal(0, 4, (4, 2))

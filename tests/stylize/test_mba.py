@@ -282,3 +282,39 @@ def test_warped_grid_keeps_its_orientation():
         return (u[..., 0] - o[..., 0]) * (v[..., 1] - o[..., 1]) - (u[..., 1] - o[..., 1]) * (v[..., 0] - o[..., 0])
 
     assert cross(a, b, c).min() > 0 and cross(d, c, b).min() > 0
+
+
+def test_one_pass_over_two_groups_is_two_passes_over_one():
+    """The batched BA scatter (each group on its own lattice) against :func:`ba_pass` run per group."""
+    from drawover.stylize.mba import _ba_controls
+
+    rng = np.random.default_rng(12)
+    pa, pb = rng.uniform(0, 50, (40, 2)), rng.uniform(100, 170, (55, 2))
+    da, db = rng.normal(0, 2, pa.shape), rng.normal(0, 2, pb.shape)
+    wa, wb = rng.uniform(0.1, 1, 40), rng.uniform(0.1, 1, 55)
+    origin = np.array([[-10.0, -8.0], [95.0, 96.0]])
+    cells = np.array([[8, 9], [11, 10]])  # (ny, nx)
+    sizes = (cells[:, 0] + 3) * (cells[:, 1] + 3)
+    base = np.array([0, sizes[0]])
+    got = _ba_controls(np.concatenate([pa, pb]), np.concatenate([da, db]), np.concatenate([wa, wb]),
+                       np.repeat([0, 1], [40, 55]), origin, cells, base, 8.0, int(sizes.sum()))  # fmt: skip
+    want_a = ba_pass(pa, da, wa, origin[0], 8.0, tuple(cells[0]))
+    want_b = ba_pass(pb, db, wb, origin[1], 8.0, tuple(cells[1]))
+    np.testing.assert_allclose(got[: sizes[0]], want_a.reshape(-1, 2), atol=1e-12)
+    np.testing.assert_allclose(got[sizes[0] :], want_b.reshape(-1, 2), atol=1e-12)
+    with pytest.raises(ValueError, match="same length"):
+        ba_pass(pa, da, wa[:3], origin[0], 8.0, tuple(cells[0]))
+
+
+def test_a_nan_point_is_outside_every_lattice():
+    """NaN data do not touch the controls the other points fit, and a NaN coordinate is left as it is."""
+    rng = np.random.default_rng(13)
+    p = rng.uniform(0, 60, (50, 2))
+    d = rng.normal(0, 2, p.shape)
+    clean = ba_pass(p, d, None, np.array([-8.0, -8.0]), 8.0, (9, 9))
+    dirty = ba_pass(np.concatenate([p, [[np.nan, np.nan], [1.0, np.nan]]]), np.concatenate([d, [[5.0, 5.0]] * 2]),
+                    None, np.array([-8.0, -8.0]), 8.0, (9, 9))  # fmt: skip
+    np.testing.assert_array_equal(dirty, clean)
+    warp = fit_injective_ffd(p, p + d)
+    out = warp.apply(np.array([[1.0, np.nan], [30.0, 30.0]]))
+    assert out[0, 0] == 1.0 and np.isnan(out[0, 1]) and np.all(np.isfinite(out[1]))

@@ -103,10 +103,15 @@ def skin_positions(
     shape = (M.shape[0], mesh.n_vertices, 3)
     if out is None:
         out = np.empty(shape)
-    elif out.shape != shape or out.dtype != np.float64 or not out.flags.c_contiguous:
-        raise ValueError(f"out must be a C-contiguous float64 array of shape {shape}, got {out.dtype} {out.shape}")
+    elif out.shape != shape or out.dtype != np.float64 or not out.flags.c_contiguous or not out.flags.writeable:
+        raise ValueError(f"out must be a writeable, C-contiguous float64 array of shape {shape}, got {out.dtype} "
+                         f"{out.shape}{'' if out.flags.c_contiguous else ', not contiguous'}"
+                         f"{'' if out.flags.writeable else ', read-only'}")  # fmt: skip
+    # tasks: blocks of vertices x runs of frames, enough of them to keep every thread busy on small meshes
+    n_blocks = -(-mesh.n_vertices // _LBS_BLOCK)
+    runs = max(1, min(shape[0], -(-4 * numba.get_num_threads() // max(n_blocks, 1))))
     _lbs_kernel(M, np.ascontiguousarray(mesh.bone_index), np.ascontiguousarray(mesh.bone_weight, np.float64), p, d, a,
-                out)  # fmt: skip
+                out, -(-shape[0] // runs))  # fmt: skip
     return out
 
 
@@ -114,21 +119,24 @@ _LBS_BLOCK = 512  # vertices per task: their weights, indices and bind positions
 
 
 @numba.njit(cache=True, parallel=True, fastmath={"contract"})  # fused multiply-adds; NaN/inf kept
-def _lbs_kernel(M, idx, w, P, D, A, out):  # pragma: no cover - compiled
+def _lbs_kernel(M, idx, w, P, D, A, out, frames_per_task):  # pragma: no cover - compiled
     """``out[t, v] = sum_k w[v, k] M[t, idx[v, k]] @ (P[t or 0, v] + sum_e A[t, e] D[e, v], 1)``.
 
-    No blended matrix and no per-frame bind array is ever stored. Tasks are blocks of vertices, each run
-    over every frame, so a vertex's inputs are read from memory once per call, not once per frame.
+    No blended matrix and no per-frame bind array is ever stored. A task is a block of vertices over a run
+    of ``frames_per_task`` frames, so a vertex's inputs are read from memory once per run, not once per frame.
     """
     T, V = out.shape[0], out.shape[1]
     K = idx.shape[1]
     E = D.shape[0]
     one_pose = P.shape[0] == 1
     n_blocks = (V + _LBS_BLOCK - 1) // _LBS_BLOCK
-    for blk in numba.prange(n_blocks):
+    n_runs = (T + frames_per_task - 1) // frames_per_task
+    for task in numba.prange(n_blocks * n_runs):
+        blk = task % n_blocks
         v0 = blk * _LBS_BLOCK
         v1 = min(V, v0 + _LBS_BLOCK)
-        for t in range(T):
+        t0 = (task // n_blocks) * frames_per_task
+        for t in range(t0, min(T, t0 + frames_per_task)):
             pt = 0 if one_pose else t
             for v in range(v0, v1):
                 px, py, pz = P[pt, v, 0], P[pt, v, 1], P[pt, v, 2]

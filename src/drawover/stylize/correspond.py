@@ -318,9 +318,10 @@ class CorrespondOptions:
         (interior strokes) are not snapped to.
     refine_spacing_px : float
         Lattice spacing of the smooth field the refinement fits (:func:`refine_correspondences`).
-    refine_bending : tuple of float
-        Weight of its bending energy, relative to the data: in the first fit (to the anchors and traced pairs)
-        and after each snapping pass but the last (stiff first; the last entry repeats).
+    refine_bending : tuple of float (or one float)
+        Weight of its bending energy, relative to the data: the first entry in the first fit (to the anchors
+        and traced pairs) and in the fit after the first snapping pass, then one entry per pass (stiff first;
+        the last entry serves any passes beyond).
     refine_anchor_weight : float
         Weight of each anchor in that fit, relative to one snapped line point (the anchors win).
     auto_radius_px : tuple of float
@@ -332,7 +333,8 @@ class CorrespondOptions:
     auto_global_steps : int
         Robust ICP steps of the global similarity alignment of the lines to the ink centre line (0: none).
     auto_robust_px : float
-        Scale of the Cauchy weights of every auto fit (global and field): residuals beyond it count less.
+        Scale of the Cauchy weights of every auto fit (global and field) and of the refinement's field fits:
+        residuals beyond it count less.
     unsure_run_px : float
         A run of a line this long (arc length, pixels) with no ink support, or with two strokes competing
         for it, is reported as an ``"unsure"`` region (:class:`SnapWarning`).
@@ -1720,7 +1722,7 @@ def refine_correspondences(
         else np.ones(len(arow), bool)
     )
     a_xy, a_d = corr.mesh_xy[arow], corr.xy[arow] - corr.mesh_xy[arow]
-    bend = tuple(options.refine_bending) or (1.0,)
+    bend = _weights(options.refine_bending)
     field = _SmoothField(np.concatenate([cxy, a_xy]), options.refine_spacing_px, bend[0])
     dense = corr.curve >= 0
     l_xy, x = corr.mesh_xy[dense], corr.xy[dense]
@@ -1749,6 +1751,11 @@ def _subset(corr: Correspondences, rows: np.ndarray) -> Correspondences:
 # --------------------------------------------------------------------------------------------------
 # Automatic correspondence (anchors: "auto")
 # --------------------------------------------------------------------------------------------------
+
+
+def _weights(w) -> tuple[float, ...]:
+    """A bending schedule as a tuple (a single number is a schedule of one; empty: ``(1.0,)``)."""
+    return tuple(float(v) for v in np.atleast_1d(np.asarray(w, dtype=np.float64))) or (1.0,)
 
 
 def _snap_coarse_to_fine(chains: ChainLike, cxy: np.ndarray, base: np.ndarray, field: _SmoothField,
@@ -1838,7 +1845,7 @@ def correspond_auto(
         what = "no visible lines" if P == 0 else "no ink"
         return _empty_correspondences([SnapWarning("unsure", (), f"{where} = 'auto': {what}; nothing matched")])
     radii = tuple(float(r) for r in options.auto_radius_px) or (3.0,)
-    bend = tuple(options.auto_bending) or tuple(options.refine_bending) or (1.0,)
+    bend = _weights(options.auto_bending)
     sR, t = _global_similarity(cxy, centres, options.auto_global_steps, radii[0])
     base = cxy @ sR.T + t
     field = _SmoothField(cxy, options.refine_spacing_px, bend[0])

@@ -29,8 +29,9 @@ uniform cubic B-spline functions", Graphical Models 62, 2000; the bound Lee et a
 is looser), so each level has a positive Jacobian determinant everywhere, is the identity outside a bounded
 set and is therefore a bijection of the plane; so is their composition.
 
-Everything is float64, in pixels. The per-point work is vectorised (``np.bincount`` accumulation on
-flattened lattice indices); the only Python loops run over levels and repeats.
+Everything is float64, in pixels. The per-point work is compiled (one scatter of each point's 16 stencil
+weights into flat lattice sums per pass; one pass through every level per point to evaluate); the only
+Python loops run over levels and repeats.
 """
 
 from __future__ import annotations
@@ -200,7 +201,6 @@ class FFDWarp:
         pts = _as_points(points, "points")
         if self.composed:  # one compiled pass per point through every level
             return self._packed.apply(pts, np.zeros(len(pts), np.int64))
-        pts = pts.copy()
         out = pts.copy()
         for level in self.levels:
             out += level.displacement(pts)
@@ -239,7 +239,7 @@ IDENTITY = FFDWarp(())
 
 # ---------------------------------------------------------------------------------------------------------
 # Fitting. The batched core fits G independent warps at once (one per bone in the layered warp) on one
-# lattice per level: group g's controls live at flat offset g * C, so one bincount serves every group.
+# lattice per level: group g's controls live at their own flat offset, so one scatter serves every group.
 
 
 def _as_points(a: np.ndarray, name: str) -> np.ndarray:
@@ -256,6 +256,12 @@ def _ba_controls(points, disp, rho, group, origin, cells, base, spacing: float, 
     controls from flat offset ``base`` (G,)). Each point proposes ``phi = w z / Σ w²`` to its 16 controls;
     each control takes ``Σ rho w² phi / Σ rho w²`` over the points that reach it, 0 where none does.
     """
+    n = len(points)
+    if not (len(disp) == len(rho) == len(group) == n):
+        raise ValueError(f"points ({n}), disp ({len(disp)}), weights ({len(rho)}) and groups ({len(group)}) "
+                         "must have the same length")  # fmt: skip
+    if n and (np.min(group) < 0 or np.max(group) >= len(origin)):
+        raise ValueError(f"group indices must lie in 0..{len(origin) - 1}")
     return _ba_kernel(
         np.ascontiguousarray(points, dtype=np.float64), np.ascontiguousarray(disp, dtype=np.float64),
         np.ascontiguousarray(rho, dtype=np.float64), np.ascontiguousarray(group, dtype=np.int64),
@@ -413,7 +419,7 @@ def _fit_composed_batched(
     then repeats (at most ``max_repeats`` passes in all) while the clamp bit and the group's largest
     residual exceeds ``tolerance``; at the finest spacing, repeats (at most ``finest_repeats`` passes) while
     the residual exceeds ``tolerance``. Each pass is one BA pass on every active group's own lattice (its
-    current points' bounding box plus ``3 h``), all accumulated by one set of bincounts.
+    current points' bounding box plus ``3 h``), all accumulated by one compiled scatter.
     """
     stacks: list[_LevelStack] = []
     if len(points) == 0:
@@ -484,7 +490,7 @@ def _locate(x, y, ox, oy, h, ny, nx, base):  # pragma: no cover - compiled
     uy = (y - oy) / h
     fx = np.floor(ux)
     fy = np.floor(uy)
-    if fx < 0 or fx >= nx or fy < 0 or fy >= ny:
+    if not (0 <= fx < nx and 0 <= fy < ny):  # (so written, a NaN is outside too)
         z = (0.0, 0.0, 0.0, 0.0)
         return np.int64(-1), z, z
     return np.int64(base + int(fy) * (nx + 3) + int(fx)), _bspline(ux - fx), _bspline(uy - fy)
@@ -570,7 +576,7 @@ class PackedLevels:
             np.array([lv.spacing for lv in levels], dtype=np.float64),
             np.array([[lv.origin] for lv in levels], dtype=np.float64).reshape(-1, 1, 2),
             np.array([[lv.cells] for lv in levels], dtype=np.int64).reshape(-1, 1, 2),
-            np.concatenate([[0], np.cumsum(n)[:-1]]).astype(np.int64).reshape(-1, 1),
+            np.cumsum([0, *n])[:-1].astype(np.int64).reshape(-1, 1),
             np.concatenate([lv.control.reshape(-1, 2) for lv in levels]) if levels else np.zeros((0, 2)),
         )
 

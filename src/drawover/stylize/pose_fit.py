@@ -539,7 +539,7 @@ def _schedules(levels, outer, W: int, H: int) -> tuple[list[list[tuple[int, int]
     """Coarse-to-fine plans as ``(starts, tail)``: alternative coarse prefixes and the shared finer levels.
 
     Each is a list of ``(scale, outer iterations)``. The default, for a 320×240 image, tries three coarse starts
-    (from 1/8 then 1/4, from 1/4, from 1/2), keeps the one whose lines lie best on the ink, and refines it at
+    (from 1/8 then 1/4, from 1/4, from 1/2), and the fit refines the two whose lines lie best on the ink at
     1/2 and full size; for larger images every coarse scale is multiplied by the nearest power of two of the
     size ratio (so the basin is the same share of the picture) and the tail gains the levels in between.
     """
@@ -605,7 +605,7 @@ def fit_pose(
         Tikhonov weight toward no change, in px² of mean line distance per rad² of each joint's offset.
     levels : sequence of int, optional
         Image down-scaling factors, coarse to fine, ending at 1 (one schedule). Default: three coarse starts
-        (see the module notes), the best of which goes on to full size.
+        (see the module notes), the best two of which go on to full size.
     anchor_weight : float
         Weight of each anchor's squared pixel error against the mean-normalised line terms.
     ink_weight : float
@@ -825,12 +825,13 @@ def fit_pose(
 
     def solve(ink: _InkState, finish: bool):
         """Fit to ``ink``: every coarse start, the ``carry`` best by symmetric chamfer through the finer levels,
-        the best of those at the end.
+        the best of those at the end (one that passes the acceptance test before one that does not, then the
+        smaller symmetric chamfer).
 
         Returns the parameters, the symmetric chamfer before the finest level, :func:`measure` at the end (with
-        ``finish``), steps and history. Without
-        ``finish`` (enough to compare two drawings) only the second coarse start (1/4) runs and the finest
-        level is skipped.
+        ``finish``), the steps taken in all, and the history of the coarse starts and of the kept refinement.
+        Without ``finish`` (enough to compare two drawings) only the second coarse start (1/4) runs and the
+        finest level is skipped.
         """
         n_steps, history, found = 0, [], []
         for plan in starts if finish else [starts[min(1, len(starts) - 1)]]:
@@ -846,17 +847,18 @@ def fit_pose(
                 break
             xc, k, hist, mu_c = descend(xc, tail[:-1], mu_c, ink)
             n_steps += k
-            history += hist
             half_c = measure(xc, ink)[2] if check_mirror else np.nan
             end = (np.nan, np.nan, half_c)
             if finish:
-                xc, k, hist, _ = descend(xc, tail[-1:], mu_c, ink)
+                xc, k, hist_f, _ = descend(xc, tail[-1:], mu_c, ink)
                 n_steps += k
-                history += hist
+                hist = hist + hist_f
                 end = measure(xc, ink)
-            if best is None or end[2] < best[0][2]:
-                best = (end, xc, half_c)
-        end, xs, half = best
+            rank = (not (end[0] <= fail and end[1] >= min_explained) if finish else False, end[2])
+            if best is None or rank < best[0]:
+                best = (rank, end, xc, half_c, hist)
+        _, end, xs, half, hist = best
+        history += hist
         return xs, half, end, n_steps, history
 
     x, half, (after, explained, _), n_steps, history = solve(ink, True)
