@@ -143,9 +143,10 @@ def _quality_md(q: dict) -> list[str]:
             "chamfer of the drawing with nothing given but the drawing, within 1.5 px with 4 anchors. Chamfer at te "
             f"(median): auto pose {_fmt_px(auto['auto pose']['chamfer_te'])} px (dense pairs), auto anchors "
             f"{_fmt_px(auto['auto anchors']['chamfer_te'])} px (true pose), both {_fmt_px(full['chamfer_te'])} px, "
-            f"auto pose + 4 anchors {_fmt_px(four['chamfer_te'])} px; the pose fit refused "
+            f"auto pose + 4 anchors {_fmt_px(four['chamfer_te'])} px (true pose and the same 4 anchors: "
+            f"{_fmt_px(auto['4 anchors on the drawing']['chamfer_te'])} px); the pose fit refused "
             + ", ".join(f"{auto[k]['refused']} of {auto[k]['n'] + auto[k]['refused']} ({k})"
-                        for k in AUTO_CONDITIONS if k != "auto anchors")
+                        for k in AUTO_CONDITIONS if k.startswith("auto pose"))
             + f"; median time per stylize {_fmt(full.get('seconds'))} s (auto pose + auto anchors). Per case below."
         )  # fmt: skip
     lines += [

@@ -29,7 +29,10 @@ The automatic rows (issue 7) get an actual drawing of the true frame: :func:`~dr
 * *auto anchors*: the true pose edit, ``anchors: "auto"`` on the drawing, no pairs;
 * *auto pose + auto anchors*: the whole automatic path, nothing given but the drawing;
 * *auto pose + 4 anchors*: ``pose: "auto"`` and 4 anchors an animator would click on the drawing
-  (:func:`~drawover.demo.ground_truth.drawing_anchors`), no pairs.
+  (:func:`~drawover.demo.ground_truth.drawing_anchors`), no pairs;
+* *4 anchors on the drawing*: the true pose edit and those 4 anchors, no pairs: the anchored path as an
+  animator meets it (lines traced between the anchors and snapped to the drawing), where the *4 anchors*
+  row above has no drawing to trace and uses the anchors alone.
 
 They run on the ``auto`` camera's cases only (ten cases: five characters, two frames each) to keep the section's
 time reasonable: each pose fit at 640x480 takes seconds. Where the pipeline refuses (the pose fit's ``SolverError``:
@@ -336,6 +339,8 @@ def auto_conditions(character, case, pairs, seed: int, metrics: Metrics, frames,
             "auto pose + auto anchors": shot_with(pairs=(), anchors="auto", pose="auto", drawing=png),
             "auto pose + 4 anchors": shot_with(pairs=(), anchors=drawing_anchors(character, case, drawing, 4),
                                                pose="auto", drawing=png),
+            "4 anchors on the drawing": shot_with(pairs=(), anchors=drawing_anchors(character, case, drawing, 4),
+                                                  drawing=png),
         }  # fmt: skip
         for cond, shot in shots.items():
             t0 = time.perf_counter()
@@ -380,7 +385,8 @@ def run(quick: bool, log=print) -> dict:
 
 
 CONDITIONS = ("multi-layer", "single-layer", "no motion edit", "T^R = (T^-1)^T", "4 anchors", "8 anchors", "16 anchors")
-AUTO_CONDITIONS = ("auto pose", "auto anchors", "auto pose + auto anchors", "auto pose + 4 anchors")
+AUTO_CONDITIONS = ("auto pose", "auto anchors", "auto pose + auto anchors", "auto pose + 4 anchors",
+                   "4 anchors on the drawing")
 METRICS = ("vertex_te", "vertex_range", "chamfer_te", "chamfer_range", "iou_te", "iou_range", "foldovers")
 
 

@@ -62,6 +62,7 @@ def test_quick_benchmarks_give_a_number_on_every_row(tmp_path):
         "auto anchors",
         "auto pose + auto anchors",
         "auto pose + 4 anchors",
+        "4 anchors on the drawing",
     }
     for name, c in conds.items():
         for k in ("vertex_te", "vertex_range", "chamfer_te", "chamfer_range", "iou_te", "iou_range"):
