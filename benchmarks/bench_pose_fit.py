@@ -7,7 +7,8 @@ drawing (:func:`drawover.demo.ground_truth.case_drawing`, written as a PNG and r
 
 Then a robustness sweep the tests do not cover: for each of the demo creature, CesiumMan, the Fox and the two
 Quaternius characters, five random cases (seeded) of six joints turned 20–35° about random axes, drawn the same
-way at 320x240. A joint is a candidate when its subtree carries 3–60 % of the skin weight (visible, not the
+way at 320x240 and again at 640x480 (the size of the issue's timing case: the drawing's wobble is then a
+smaller share of a limb, and the coarse levels see more of it). A joint is a candidate when its subtree carries 3–60 % of the skin weight (visible, not the
 whole body). Reported per case: the chamfer of the unedited pose, of the fitted pose and of the true pose, the
 reduction from the unedited pose (issue 7 asks ≥ 70 %), and the share of the reachable reduction
 ``(before - fitted) / (before - true)``. A case where even the true pose is not 70 % below the unedited one
@@ -41,7 +42,7 @@ ASSETS = Path(__file__).resolve().parents[1].parent / "shared" / "assets"
 SWEEP = {"creature": None, "CesiumMan": "CesiumMan/CesiumMan.glb", "Fox": "Fox/Fox.glb",
          "Knight": "Quaternius_Knight/KnightCharacter.glb",
          "PlatformerCharacter": "Quaternius_PlatformerCharacter/Character.glb"}  # fmt: skip
-SWEEP_SIZE, SWEEP_SEEDS = (320, 240), 5
+SWEEP_SIZES, SWEEP_SEEDS = ((320, 240), (640, 480)), 5
 JOINTS_DEG = {"hips": (-10, -25, 12), "neck": (12, 8, -25), "upper_arm_L": (-30, -8, 0), "forearm_L": (0, 18, -26),
               "thigh_R": (20, 0, 22), "antenna2_R": (-12, 14, 8)}  # fmt: skip
 
@@ -95,8 +96,7 @@ def _candidates(c) -> list[int]:
     return [int(j) for j in sk.joint_indices if 0.03 <= share[j] <= 0.6]
 
 
-def sweep() -> None:
-    w, h = SWEEP_SIZE
+def sweep(w: int, h: int) -> None:
     counted, reached, shown = [], [], 0
     print(f"\nrobustness sweep, {w}x{h}, {SWEEP_SEEDS} random cases per character (6 joints, 20-35 deg):")
     print("  character            seed  unedited  fitted   true  reduction  of reachable  time")
@@ -152,4 +152,5 @@ def sweep() -> None:
 
 if __name__ == "__main__":
     main()
-    sweep()
+    for size in SWEEP_SIZES:
+        sweep(*size)

@@ -162,6 +162,7 @@ class PoseModel:
                  root: bool = True) -> None:  # fmt: skip
         sk, mesh = character.skeleton, character.mesh
         self.character, self.camera = character, camera
+        self._T_camera_world = camera.T_camera_world  # inverted once, not per evaluation
         self.skeleton, self.mesh = sk, mesh
         f = int(frame)
         self.rot0 = clip.rotation[f].copy()
@@ -247,7 +248,7 @@ class PoseModel:
     def project_jacobian(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Pixels, depth and ``∂xy/∂p`` of world points with the full camera. ``-> (N,2), (N,), (N,2,3)``."""
         cam = self.camera
-        T = cam.T_camera_world
+        T = self._T_camera_world
         R = T[:3, :3]
         pc = np.einsum("ab,nb->na", R, p) + T[:3, 3]
         z = -pc[:, 2]
@@ -535,6 +536,28 @@ class _Lines:
     offset: np.ndarray
 
 
+@dataclass(frozen=True, eq=False)
+class _Eval:
+    """One evaluation of the fit's cost: the pose and projected points it was taken at, the residuals and their
+    robust weights. An accepted LM step's evaluation gives the next normal equations without recomputing it."""
+
+    cost: float
+    x: np.ndarray
+    G: np.ndarray
+    allv: np.ndarray
+    allb: np.ndarray
+    xy: np.ndarray
+    Dp: np.ndarray
+    li: np.ndarray
+    d: np.ndarray
+    gd: np.ndarray
+    w_f: np.ndarray
+    dist_b: np.ndarray
+    m: np.ndarray
+    w_b: np.ndarray
+    a_res: np.ndarray
+
+
 def _schedules(levels, outer, W: int, H: int) -> tuple[list[list[tuple[int, int]]], list[tuple[int, int]]]:
     """Coarse-to-fine plans as ``(starts, tail)``: alternative coarse prefixes and the shared finer levels.
 
@@ -725,8 +748,9 @@ def fit_pose(
     if not np.isfinite(before):
         return failed("could not fit the pose: no visible lines of the character at this frame")
 
-    def evaluate(xv, ln: _Lines, dmap: _DistanceMap, ink_xy: np.ndarray, c: float, need_jac: bool, lam):
-        """Robust cost, and with ``need_jac`` the normal equations (H, g)."""
+    def evaluate(xv, ln: _Lines, dmap: _DistanceMap, ink_xy: np.ndarray, c: float, lam) -> _Eval | None:
+        """Robust cost at ``xv`` with the line points ``ln`` held, and what :func:`normal` needs (None when
+        too few line points are in front of the camera)."""
         G = model.pose(xv)
         allv = np.concatenate([ln.vertex, av]) if n_anchor else ln.vertex
         allb = np.concatenate([ln.bary, ab]) if n_anchor else ln.bary
@@ -734,37 +758,38 @@ def fit_pose(
         xy, z, Dp = model.project_jacobian(p)
         nl = len(ln.vertex)
         xy[:nl] += ln.offset
-        ok = z[:nl] > 0
-        li = np.flatnonzero(ok)
+        li = np.flatnonzero(z[:nl] > 0)
         if len(li) < _MIN_LINE_POINTS:
-            return np.inf, None, None
+            return None
         d, gd = dmap.sample(xy[li])
         rho_f, w_f = _cauchy(d, c)
         cost = rho_f.mean()
         # ink -> nearest line point
-        tree = cKDTree(xy[li])
-        dist_b, nb = tree.query(ink_xy)
+        dist_b, nb = cKDTree(xy[li]).query(ink_xy)
         rho_b, w_b = _cauchy(dist_b, c)
         cost += ink_weight * rho_b.mean()
         a_res = xy[nl:] - axy if n_anchor else np.zeros((0, 2))
         cost += anchor_weight * float(np.sum(a_res**2))
         cost += 0.5 * float(np.sum(lam * xv * xv))
-        if not need_jac:
-            return cost, None, None
+        return _Eval(float(cost), xv, G, allv, allb, xy, Dp, li, d, gd, w_f, dist_b, li[nb], w_b, a_res)
+
+    def normal(e: _Eval, ink_xy: np.ndarray, lam) -> tuple[np.ndarray, np.ndarray]:
+        """The normal equations ``(H, g)`` of the robust cost at an evaluation, its IRLS weights held."""
         # one residual per row: line -> ink (r = d, pixel gradient ∇d), ink -> its nearest line point
         # (r = distance, gradient the unit vector), and each anchor's x and y
-        m = li[nb]
-        u = (xy[m] - ink_xy) / np.maximum(dist_b, 1e-9)[:, None]
+        nl, li, m = len(e.xy) - n_anchor, e.li, e.m
+        u = (e.xy[m] - ink_xy) / np.maximum(e.dist_b, 1e-9)[:, None]
         ia = np.repeat(np.arange(nl, nl + n_anchor), 2)
         rows = np.concatenate([li, m, ia])
-        g = np.concatenate([np.einsum("na,nab->nb", gd, Dp[li]), np.einsum("na,nab->nb", u, Dp[m]),
-                            Dp[nl:].reshape(-1, 3)])  # fmt: skip
-        w = np.concatenate([w_f / len(li), ink_weight * w_b / len(ink_xy), np.full(2 * n_anchor, 2.0 * anchor_weight)])
-        r = np.concatenate([d, dist_b, a_res.reshape(-1)])
-        Hm, gv = model.normal_equations(xv, G, allv[rows], allb[rows], g, w, r)
+        g = np.concatenate([np.einsum("na,nab->nb", e.gd, e.Dp[li]), np.einsum("na,nab->nb", u, e.Dp[m]),
+                            e.Dp[nl:].reshape(-1, 3)])  # fmt: skip
+        w = np.concatenate([e.w_f / len(li), ink_weight * e.w_b / len(ink_xy),
+                            np.full(2 * n_anchor, 2.0 * anchor_weight)])  # fmt: skip
+        r = np.concatenate([e.d, e.dist_b, e.a_res.reshape(-1)])
+        Hm, gv = model.normal_equations(e.x, e.G, e.allv[rows], e.allb[rows], g, w, r)
         Hm += np.diag(lam)
-        gv += lam * xv
-        return cost, Hm, gv
+        gv += lam * e.x
+        return Hm, gv
 
     def clamp(xv: np.ndarray) -> np.ndarray:
         if model.K == 0:
@@ -789,11 +814,12 @@ def fit_pose(
                 ln = lines_at(xv, s, max(1.0, _FIT_SPACING_PX / s))
                 if len(ln.vertex) < _MIN_LINE_POINTS:
                     break
-                cost, Hm, gv = evaluate(xv, ln, dmap, ink_xy, c, True, lam)
-                if Hm is None:
+                ev = evaluate(xv, ln, dmap, ink_xy, c, lam)
+                if ev is None:
                     break
-                start_cost = cost
+                start_cost = cost = ev.cost
                 for _ in range(int(steps)):
+                    Hm, gv = normal(ev, ink_xy, lam)
                     D = np.diag(Hm).copy()
                     accepted = False
                     for _ in range(6):
@@ -802,19 +828,15 @@ def fit_pose(
                         except np.linalg.LinAlgError:
                             mu *= 10.0
                             continue
-                        x_new = clamp(xv + delta)
-                        c_new, _, _ = evaluate(x_new, ln, dmap, ink_xy, c, False, lam)
+                        ev_new = evaluate(clamp(xv + delta), ln, dmap, ink_xy, c, lam)
                         n_steps += 1
-                        if c_new < cost:
-                            xv = x_new
+                        if ev_new is not None and ev_new.cost < cost:
+                            ev, xv, cost = ev_new, ev_new.x, ev_new.cost
                             mu = max(mu / 3.0, 1e-7)
                             accepted = True
                             break
                         mu *= 4.0
                     if not accepted:
-                        break
-                    cost, Hm, gv = evaluate(xv, ln, dmap, ink_xy, c, True, lam)
-                    if Hm is None:
                         break
                 hist.append((s, start_cost, cost))
                 if start_cost - cost < 1e-4 * max(start_cost, 1e-9):
