@@ -6,13 +6,17 @@ drawing (:func:`drawover.demo.ground_truth.case_drawing`, written as a PNG and r
 ≤ 2 s), median over 5 runs after a warm-up, and prints the chamfer before and after.
 
 Then a robustness sweep the tests do not cover: for each of the demo creature, CesiumMan, the Fox and the two
-Quaternius characters, five random cases (seeded) of six joints turned 20–35° about random axes, drawn the same
-way at 320x240 and again at 640x480 (the size of the issue's timing case: the drawing's wobble is then a
-smaller share of a limb, and the coarse levels see more of it). A joint is a candidate when its subtree carries 3–60 % of the skin weight (visible, not the
-whole body). Reported per case: the chamfer of the unedited pose, of the fitted pose and of the true pose, the
-reduction from the unedited pose (issue 7 asks ≥ 70 %), and the share of the reachable reduction
-``(before - fitted) / (before - true)``. A case where even the true pose is not 70 % below the unedited one
-cannot pass (the drawing's own wobble is most of what is left), so it is listed but not counted.
+Quaternius characters, five random cases (seeded) of six joints turned 20–35° about random axes, drawn the same way
+at 320x240 and again at 640x480 (the size of the issue's timing case: the drawing's wobble is then a smaller share
+of a limb, and the coarse levels see more of it). A joint is a candidate when its subtree carries 3–60 % of the skin
+weight (visible, not the whole body). Reported per case: the chamfer of the unedited pose, of the fitted pose and of
+the true pose, the reduction from the unedited pose (issue 7 asks ≥ 70 %), and the share of the reachable reduction
+``(before - fitted) / (before - true)``. A case where even the true pose is not 70 % below the unedited one cannot
+pass (the drawing's own wobble is most of what is left), so it is listed but not counted. A counted case short of
+70 % is fitted again with corrective anchors, as an animator would add them
+(:func:`~drawover.demo.ground_truth.corrective_anchors`: a vertex on the visible lines, at its true ink, where the
+fitted pose is furthest off, then the next on another part), one more at a time up to four, and the number that
+reaches 70 % is printed.
 Not a test.
 """
 
@@ -27,7 +31,7 @@ import numpy as np
 
 from drawover.demo.creature import build_creature
 from drawover.demo.dance import dance_animation
-from drawover.demo.ground_truth import case_drawing, make_case
+from drawover.demo.ground_truth import case_drawing, corrective_anchors, make_case
 from drawover.geometry.mesh import weld_by_position
 from drawover.io.drawing import load_drawing
 from drawover.io.load import load_character
@@ -43,6 +47,7 @@ SWEEP = {"creature": None, "CesiumMan": "CesiumMan/CesiumMan.glb", "Fox": "Fox/F
          "Knight": "Quaternius_Knight/KnightCharacter.glb",
          "PlatformerCharacter": "Quaternius_PlatformerCharacter/Character.glb"}  # fmt: skip
 SWEEP_SIZES, SWEEP_SEEDS = ((320, 240), (640, 480)), 5
+MAX_CORRECTIVE = 4
 JOINTS_DEG = {"hips": (-10, -25, 12), "neck": (12, 8, -25), "upper_arm_L": (-30, -8, 0), "forearm_L": (0, 18, -26),
               "thigh_R": (20, 0, 22), "antenna2_R": (-12, 14, 8)}  # fmt: skip
 
@@ -97,7 +102,7 @@ def _candidates(c) -> list[int]:
 
 
 def sweep(w: int, h: int) -> None:
-    counted, reached, shown = [], [], 0
+    counted, reached, shown, rescued = [], [], 0, []
     print(f"\nrobustness sweep, {w}x{h}, {SWEEP_SEEDS} random cases per character (6 joints, 20-35 deg):")
     print("  character            seed  unedited  fitted   true  reduction  of reachable  time")
     with tempfile.TemporaryDirectory() as tmp:
@@ -140,6 +145,17 @@ def sweep(w: int, h: int) -> None:
                 reached.append(reach)
                 note = "" if ok else "  (not counted: the true pose is not 70 % below the unedited one)"
                 refused = "" if fit.converged else "  refused: " + fit.message[:60]
+                if ok and red < 0.7:  # what an animator would do: anchor the part the fit left furthest off
+                    V_fit = pose_clip(c, apply_motion_edits(clip, [MotionEdit(te, 0, 0, off)]), [te])[0]
+                    for n_anchor in range(1, MAX_CORRECTIVE + 1):
+                        anchors = corrective_anchors(c, case, syn, V_fit, n_anchor)
+                        fit_a = fit_pose(c, clip, te, cam, drawing, anchors=anchors)
+                        off_a = fit_a.offset if fit_a.converged else fit_a.attempted
+                        red_a = 1 - cham(apply_motion_edits(clip, [MotionEdit(te, 0, 0, off_a)])) / before
+                        if red_a >= 0.7:
+                            break
+                    rescued.append(n_anchor if red_a >= 0.7 else None)
+                    note += f"  with {n_anchor} corrective anchor(s): {100 * red_a:.0f} %"
                 print(f"  {name:20s} {seed:4d}  {before:6.2f}  {after:6.2f}  {true:5.2f}  {100 * red:7.0f} %"
                       f"  {100 * reach:10.0f} %  {dt:4.2f} s{note}{refused}")  # fmt: skip
     r = np.asarray(counted)
@@ -148,6 +164,10 @@ def sweep(w: int, h: int) -> None:
               f"(median {100 * np.median(r):.0f} %, worst {100 * r.min():.0f} %); {shown - len(r)} not counted; "
               f"share of the reachable reduction over all {shown}: median {100 * np.median(reached):.0f} %, "
               f"{np.sum(np.asarray(reached) >= 0.9)} at 90 % or more")
+    if rescued:
+        got = [k for k in rescued if k is not None]
+        print(f"  of the {len(rescued)} counted case(s) short of 70 %, {len(got)} reach it with corrective anchors "
+              f"(anchors needed: {', '.join(str(k) for k in got) or 'none'}; at most {MAX_CORRECTIVE} tried)")
 
 
 if __name__ == "__main__":

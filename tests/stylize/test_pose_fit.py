@@ -18,7 +18,7 @@ import pytest
 
 from drawover.demo.creature import build_creature
 from drawover.demo.dance import dance_animation
-from drawover.demo.ground_truth import case_drawing, make_case
+from drawover.demo.ground_truth import case_drawing, corrective_anchors, make_case
 from drawover.errors import SolverError
 from drawover.geometry.mesh import weld_by_position
 from drawover.io.drawing import load_drawing
@@ -172,6 +172,49 @@ def test_fit_recovers_the_drawn_pose(case, fits):
     assert fit.residual_px_after < fit.residual_px_before
     angles = np.degrees([np.linalg.norm(v) for v in fit.joints.values()])
     assert angles.max() <= 60.0 + 1e-6
+
+
+# CesiumMan with the right arm swung out and both legs bent (the benchmark sweep's "CesiumMan, seed 0"): from the
+# unedited pose the fit at 640x480 leaves the arm across the body, a basin it cannot see out of
+ARM_OUT = {
+    "leg_joint_R_2": (0.225, 0.226, 0.239),
+    "leg_joint_L_2": (0.483, -0.132, 0.010),
+    "leg_joint_L_1": (-0.417, 0.102, -0.215),
+    "Skeleton_arm_joint_R": (0.129, -0.526, -0.270),
+    "Skeleton_arm_joint_R__2_": (-0.077, -0.229, 0.503),
+    "Skeleton_arm_joint_L__4_": (0.369, -0.087, 0.058),
+}
+
+
+def test_one_anchor_on_the_part_the_fit_missed_brings_it_back(assets, tmp_path):
+    """What the issue means by "anchors only correct what the automatic step got wrong": one anchor, clicked on
+    the drawing where the fitted pose is furthest off (:func:`~drawover.demo.ground_truth.corrective_anchors`),
+    and the fit from the unedited pose again reaches the 70 % reduction, the anchor within 3 px of its click."""
+    w, h = 640, 480
+    c = load_character(assets / "CesiumMan/CesiumMan.glb")
+    clip = c.clip(0, 24)
+    te = clip.n_frames // 2
+    cam = clip_camera(c, clip, "auto", w, h)
+    truth = make_case(c, clip, cam, te, 0, 0, ARM_OUT, field=lambda p: np.zeros_like(p))
+    syn = case_drawing(c, truth, seed=5)
+    drawing = load_drawing(syn.write(tmp_path, "truth")["png"], (w, h))
+    case = Case("CesiumMan arm out", c, clip, cam, te, ARM_OUT, truth, drawing, syn, tmp_path)
+
+    def fitted(fit):
+        return apply_motion_edits(clip, [MotionEdit(te, 0, 0, fit.offset)])
+
+    before = _chamfer(case, clip)
+    alone = fit_pose(c, clip, te, cam, drawing)
+    anchors = corrective_anchors(c, truth, syn, pose_clip(c, fitted(alone), [te])[0], 1)
+    assert len(anchors) == 1
+    fit = fit_pose(c, clip, te, cam, drawing, anchors=anchors)
+    assert fit.converged, fit.message
+    after = _chamfer(case, fitted(fit))
+    print(f"chamfer unedited {before:.2f} px, fitted alone {_chamfer(case, fitted(alone)):.2f} px, with the anchor "
+          f"{after:.2f} px, true pose {_chamfer(case, truth.edited):.2f} px")  # fmt: skip
+    assert after <= (1.0 - REDUCTION) * before
+    xy = cam.project(pose_clip(c, fitted(fit), [te])[0][[anchors[0].vertex]])[0][0]
+    assert np.linalg.norm(xy - np.asarray(anchors[0].xy)) <= 3.0
 
 
 def test_mirrored_drawing_is_refused(mirror_case):

@@ -261,6 +261,45 @@ def true_drawing_xy(character: Character, case: GroundTruthCase, drawing, points
     return drawing.drawn_xy(case.camera.project(mesh_points(list(points), V_true))[0])
 
 
+def _clickable(character: Character, case: GroundTruthCase, drawing, on_line_px: float,
+               on_ink_px: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """The vertices :func:`drawing_anchors` may choose: ``(vertex (K,), drawn xy (K, 2), xy at te (K, 2))``."""
+    from scipy.spatial import cKDTree
+
+    from drawover.stylize.chamfer import segment_points
+
+    V_te, V_true = case_frames(character, case)
+    cam, mesh = case.camera, character.mesh
+    fr = render_buffers(cam, V_te, mesh.faces, mesh.colors, RenderStyle(lines_only=True),
+                        weld=weld_by_position(mesh.positions))  # fmt: skip
+    chains = getattr(fr, "chains", None)
+    if chains is not None:
+        vid = np.unique(chains.vertex[chains.bary > 1e-9])
+        seg = chains.segments()
+    else:
+        vid = np.unique(fr.lines.edge)
+        seg = fr.lines.segments
+    inked = np.flatnonzero(drawing.inked)
+    if len(vid) == 0 or len(seg) == 0 or len(inked) == 0:
+        return np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros((0, 2))
+    xy_now, z_now = cam.project(V_te[vid])
+    d_line, _ = cKDTree(segment_points(seg, 0.1)).query(xy_now)
+    ok = (d_line <= on_line_px) & (z_now > 0)
+    vid, xy_now = vid[ok], xy_now[ok]
+    xy_true, z_true = cam.project(V_true[vid])
+    xy_draw = drawing.drawn_xy(xy_true)
+    dist, k = cKDTree(drawing.xy[inked]).query(xy_draw)
+    near = inked[k]
+    s_xy, s_z = cam.project(drawing.mesh_points(V_true)[near])
+    same = (np.linalg.norm(s_xy - xy_true, axis=1) <= on_ink_px) & (np.abs(s_z - z_true) <= 0.01 * case.height)
+    ok = (dist <= on_ink_px) & same
+    return vid[ok], xy_draw[ok], xy_now[ok]
+
+
+def _anchors_at(vid: np.ndarray, xy: np.ndarray, chosen) -> tuple[Anchor, ...]:
+    return tuple(Anchor(vertex=int(vid[k]), edge=None, t=0.0, xy=(float(xy[k, 0]), float(xy[k, 1]))) for k in chosen)
+
+
 def drawing_anchors(
     character: Character, case: GroundTruthCase, drawing, n: int, on_line_px: float = 0.5, on_ink_px: float = 0.75
 ) -> tuple[Anchor, ...]:
@@ -279,41 +318,46 @@ def drawing_anchors(
     tuple of Anchor
         Vertex anchors with their true drawing positions.
     """
-    from scipy.spatial import cKDTree
-
-    from drawover.stylize.chamfer import segment_points
-
-    V_te, V_true = case_frames(character, case)
-    cam, mesh = case.camera, character.mesh
-    fr = render_buffers(cam, V_te, mesh.faces, mesh.colors, RenderStyle(lines_only=True),
-                        weld=weld_by_position(mesh.positions))  # fmt: skip
-    chains = getattr(fr, "chains", None)
-    if chains is not None:
-        vid = np.unique(chains.vertex[chains.bary > 1e-9])
-        seg = chains.segments()
-    else:
-        vid = np.unique(fr.lines.edge)
-        seg = fr.lines.segments
-    inked = np.flatnonzero(drawing.inked)
-    if len(vid) == 0 or n <= 0 or len(seg) == 0 or len(inked) == 0:
+    vid, xy_draw, xy_now = _clickable(character, case, drawing, on_line_px, on_ink_px)
+    if len(vid) == 0 or n <= 0:
         return ()
-    xy_now, z_now = cam.project(V_te[vid])
-    d_line, _ = cKDTree(segment_points(seg, 0.1)).query(xy_now)
-    ok = (d_line <= on_line_px) & (z_now > 0)
-    vid, xy_now = vid[ok], xy_now[ok]
-    xy_true, z_true = cam.project(V_true[vid])
-    xy_draw = drawing.drawn_xy(xy_true)
-    dist, k = cKDTree(drawing.xy[inked]).query(xy_draw)
-    near = inked[k]
-    s_xy, s_z = cam.project(drawing.mesh_points(V_true)[near])
-    same = (np.linalg.norm(s_xy - xy_true, axis=1) <= on_ink_px) & (np.abs(s_z - z_true) <= 0.01 * case.height)
-    ok = (dist <= on_ink_px) & same
-    vid, xy_draw, xy_now = vid[ok], xy_draw[ok], xy_now[ok]
-    if len(vid) == 0:
+    return _anchors_at(vid, xy_draw, farthest_point_order(xy_now, n))
+
+
+def corrective_anchors(
+    character: Character, case: GroundTruthCase, drawing, V_fit: np.ndarray, n: int, apart: float = 0.15,
+    on_line_px: float = 0.5, on_ink_px: float = 0.75
+) -> tuple[Anchor, ...]:  # fmt: skip
+    """``n`` anchors an animator would add where an automatic pose fit went wrong.
+
+    Among the vertices :func:`drawing_anchors` may choose (on the visible lines at te, at their true ink), the one
+    that the fitted pose ``V_fit`` shows farthest from where the drawing has it, then the next farthest at least
+    ``apart`` of the image diagonal from those already chosen (a second anchor goes on another part), and so on.
+
+    Parameters
+    ----------
+    V_fit : (V, 3) float
+        World vertices of the fitted pose at te.
+
+    Returns
+    -------
+    tuple of Anchor
+        Vertex anchors with their true drawing positions, the worst-placed part first.
+    """
+    vid, xy_draw, _ = _clickable(character, case, drawing, on_line_px, on_ink_px)
+    if len(vid) == 0 or n <= 0:
         return ()
-    chosen = farthest_point_order(xy_now, n)
-    return tuple(Anchor(vertex=int(vid[k]), edge=None, t=0.0, xy=(float(xy_draw[k, 0]), float(xy_draw[k, 1])))
-                 for k in chosen)  # fmt: skip
+    cam = case.camera
+    err = np.linalg.norm(cam.project(V_fit[vid])[0] - xy_draw, axis=1)
+    near = apart * float(np.hypot(cam.width, cam.height))
+    chosen: list[int] = []
+    for _ in range(min(n, len(vid))):
+        k = int(np.argmax(err))
+        if err[k] < 0:
+            break
+        chosen.append(k)
+        err[np.linalg.norm(xy_draw - xy_draw[k], axis=1) < near] = -1.0
+    return _anchors_at(vid, xy_draw, chosen)
 
 
 def anchored_shot(case: GroundTruthCase, drawing_path: Path, anchors) -> Shot:
