@@ -186,10 +186,9 @@ ARM_OUT = {
 }
 
 
-def test_one_anchor_on_the_part_the_fit_missed_brings_it_back(assets, tmp_path):
-    """What the issue means by "anchors only correct what the automatic step got wrong": one anchor, clicked on
-    the drawing where the fitted pose is furthest off (:func:`~drawover.demo.ground_truth.corrective_anchors`),
-    and the fit from the unedited pose again reaches the 70 % reduction, the anchor within 3 px of its click."""
+@pytest.fixture(scope="module")
+def arm_out(assets, tmp_path_factory) -> Case:
+    """:data:`ARM_OUT` drawn at 640x480."""
     w, h = 640, 480
     c = load_character(assets / "CesiumMan/CesiumMan.glb")
     clip = c.clip(0, 24)
@@ -197,14 +196,36 @@ def test_one_anchor_on_the_part_the_fit_missed_brings_it_back(assets, tmp_path):
     cam = clip_camera(c, clip, "auto", w, h)
     truth = make_case(c, clip, cam, te, 0, 0, ARM_OUT, field=lambda p: np.zeros_like(p))
     syn = case_drawing(c, truth, seed=5)
-    drawing = load_drawing(syn.write(tmp_path, "truth")["png"], (w, h))
-    case = Case("CesiumMan arm out", c, clip, cam, te, ARM_OUT, truth, drawing, syn, tmp_path)
+    folder = tmp_path_factory.mktemp("arm_out")
+    drawing = load_drawing(syn.write(folder, "truth")["png"], (w, h))
+    return Case("CesiumMan arm out", c, clip, cam, te, ARM_OUT, truth, drawing, syn, folder)
+
+
+def test_mirrored_drawing_of_a_hard_pose_is_refused(arm_out):
+    """The mirror check fits the mirrored drawing from the unedited pose, not from the fit to the drawing as given
+    (which held it in the drawn pose's basin: this mirrored drawing was accepted), and compares at full size."""
+    case = arm_out
+    path = case.folder / "mirrored.png"
+    write_png(path, case.synthetic.rgb[:, ::-1].copy())
+    fit = fit_pose(case.character, case.clip, case.te, case.camera, load_drawing(path, (640, 480)))
+    assert not fit.converged, f"a mirrored drawing was fitted: {fit.message}"
+    assert "mirrored" in fit.message and "px" in fit.message
+
+
+def test_one_anchor_on_the_part_the_fit_missed_brings_it_back(arm_out):
+    """What the issue means by "anchors only correct what the automatic step got wrong": one anchor, clicked on
+    the drawing where the fitted pose is furthest off (:func:`~drawover.demo.ground_truth.corrective_anchors`),
+    and the fit from the unedited pose again reaches the 70 % reduction, the anchor within 3 px of its click."""
+    case = arm_out
+    c, clip, te, cam, truth, syn, drawing = case.character, case.clip, case.te, case.camera, case.truth, \
+        case.synthetic, case.drawing  # fmt: skip
 
     def fitted(fit):
         return apply_motion_edits(clip, [MotionEdit(te, 0, 0, fit.offset)])
 
     before = _chamfer(case, clip)
     alone = fit_pose(c, clip, te, cam, drawing)
+    assert alone.converged, alone.message  # the drawing as given is not taken for a mirrored one
     anchors = corrective_anchors(c, truth, syn, pose_clip(c, fitted(alone), [te])[0], 1)
     assert len(anchors) == 1
     fit = fit_pose(c, clip, te, cam, drawing, anchors=anchors)

@@ -61,14 +61,17 @@ only moves with the joints above its bones, so the normal equations ``JᵀWJ`` a
 compiled pass that touches, per residual, only those joints' columns (:meth:`PoseModel.normal_equations`):
 about ten times faster than the dense products for a 26-joint character.
 
-**Failing safely.** The result's residual is the mean distance from the visible lines of the fitted pose to
-the ink's centre line. Above ``fail_px`` (default 0.6 % of the image diagonal, about 4.8 px at 640×480), or
-when the lines explain less than ``min_explained`` of the ink, the fit reports ``converged=False`` with a
-"could not fit" message naming the residual; so does a drawing without ink. A drawing of something else ends
-there instead of in a contorted pose (the angle clamp bounds what the solver may try). A near-symmetric
-character can bend into a drawing mirrored left to right, so the fit from the second start, short of full
-resolution, is also run on the mirrored drawing; if that matches clearly better (symmetric chamfer below
-``mirror_ratio`` times the drawing's own at the same stage) the drawing is refused as flipped.
+**Failing safely.** The result's residual is the mean distance from the visible lines of the fitted pose to the
+ink's centre line. Above ``fail_px`` (default 0.6 % of the image diagonal, about 4.8 px at 640×480), or when the
+lines explain less than ``min_explained`` of the ink, the fit reports ``converged=False`` with a "could not fit"
+message naming the residual; so does a drawing without ink. A drawing of something else ends there instead of in a
+contorted pose (the angle clamp bounds what the solver may try). A near-symmetric character can bend into a drawing
+mirrored left to right, so the mirrored drawing is fitted too, from the unedited pose, from the second coarse start
+alone and with at most ``mirror_outer`` outer iterations a finer level, but to full size; when its residual is
+clearly lower (below ``mirror_ratio`` times the drawing's own) the drawing is refused as flipped. Compared at full
+size because half way the hatching and the last pixels of a limb still decide: compared there, a mirrored drawing of
+CesiumMan could score as well as the right one. At full size the two residuals were at least 1.3× apart, either way
+round, on all 50 cases of the benchmark's sweep (25 at 320×240, 25 at 640×480).
 """
 
 from __future__ import annotations
@@ -600,6 +603,7 @@ def fit_pose(
     start: Mapping[str, Sequence[float]] | None = None,
     check_mirror: bool = True,
     mirror_ratio: float = 0.9,
+    mirror_outer: int = 2,
     carry: int = 2,
     carry_ratio: float = 1.5,
 ) -> PoseFit:
@@ -655,10 +659,13 @@ def fit_pose(
     carry_ratio : float
         A start beyond the first is refined only when its coarse chamfer is within this factor of the best's.
     check_mirror : bool
-        Also fit the drawing mirrored left to right (a second fit, short of full resolution); when that fits
-        clearly better (symmetric chamfer below ``mirror_ratio`` times the drawing's own at the same stage), the
+        Also fit the drawing mirrored left to right (a second fit from the unedited pose, one coarse start, to
+        full size); when that fits clearly better (residual below ``mirror_ratio`` times the drawing's own), the
         drawing is taken for a mirrored one and refused.
     mirror_ratio : float
+    mirror_outer : int
+        Outer iterations per finer level of the mirrored fit (at most; it only needs to be near its end to
+        compare).
 
     Returns
     -------
@@ -678,6 +685,7 @@ def fit_pose(
     for name, rv in (start or {}).items():
         i = int(np.flatnonzero(model.js == sk.index(name))[0])
         x[3 * i : 3 * i + 3] = rv
+    x0 = x.copy()  # where every start begins, the mirrored drawing's fit too (not the fit to the drawing)
     H, W = camera.height, camera.width
     diag = float(np.hypot(W, H))
     fail = 0.006 * diag if fail_px is None else float(fail_px)
@@ -844,46 +852,40 @@ def fit_pose(
         return xv, n_steps, hist, mu
 
     starts, tail = _schedules(levels, outer, W, H)
+    mirror_tail = [(s, min(int(n_outer), int(mirror_outer))) for s, n_outer in tail]
 
-    def solve(ink: _InkState, finish: bool):
-        """Fit to ``ink``: every coarse start, the ``carry`` best by symmetric chamfer through the finer levels,
-        the best of those at the end (one that passes the acceptance test before one that does not, then the
-        smaller symmetric chamfer).
+    def solve(ink: _InkState, one_start: bool = False):
+        """Fit to ``ink``: every coarse start (or, with ``one_start``, the second alone and ``mirror_outer``
+        iterations a level after it), the ``carry`` best by symmetric chamfer through the finer levels to full
+        size, the best of those at the end (one that passes the acceptance test before one that does not, then
+        the smaller symmetric chamfer).
 
-        Returns the parameters, the symmetric chamfer before the finest level, :func:`measure` at the end (with
-        ``finish``), the steps taken in all, and the history of the coarse starts and of the kept refinement.
-        Without ``finish`` (enough to compare two drawings) only the second coarse start (1/4) runs and the
-        finest level is skipped.
+        Returns the parameters, :func:`measure` at the end, the steps taken in all, and the history of the coarse
+        starts and of the kept refinement.
         """
         n_steps, history, found = 0, [], []
-        for plan in starts if finish else [starts[min(1, len(starts) - 1)]]:
-            xc, k, hist, mu_c = descend(x, plan, 1e-2, ink)
+        for plan in [starts[min(1, len(starts) - 1)]] if one_start else starts:
+            xc, k, hist, mu_c = descend(x0, plan, 1e-2, ink)
             n_steps += k
             history += hist
-            score = measure(xc, ink)[2] if len(starts) > 1 and finish else 0.0
+            score = measure(xc, ink)[2] if len(starts) > 1 and not one_start else 0.0
             found.append((score, xc, mu_c))
         found.sort(key=lambda f: f[0])
         best = None
         for score, xc, mu_c in found[: max(1, int(carry))]:
             if best is not None and not score <= carry_ratio * found[0][0]:
                 break
-            xc, k, hist, mu_c = descend(xc, tail[:-1], mu_c, ink)
+            xc, k, hist, _ = descend(xc, mirror_tail if one_start else tail, mu_c, ink)
             n_steps += k
-            half_c = measure(xc, ink)[2] if check_mirror else np.nan
-            end = (np.nan, np.nan, half_c)
-            if finish:
-                xc, k, hist_f, _ = descend(xc, tail[-1:], mu_c, ink)
-                n_steps += k
-                hist = hist + hist_f
-                end = measure(xc, ink)
-            rank = (not (end[0] <= fail and end[1] >= min_explained) if finish else False, end[2])
+            end = measure(xc, ink)
+            rank = (not (end[0] <= fail and end[1] >= min_explained), end[2])
             if best is None or rank < best[0]:
-                best = (rank, end, xc, half_c, hist)
-        _, end, xs, half, hist = best
+                best = (rank, end, xc, hist)
+        _, end, xs, hist = best
         history += hist
-        return xs, half, end, n_steps, history
+        return xs, end, n_steps, history
 
-    x, half, (after, explained, _), n_steps, history = solve(ink, True)
+    x, (after, explained, _), n_steps, history = solve(ink)
     v, r = model.split(x)
     names = sk.names
     fitted = {names[j]: v[i].copy() for i, j in enumerate(model.js) if np.any(np.abs(v[i]) > 1e-9)}
@@ -911,14 +913,13 @@ def fit_pose(
             attempted=model.offset(x),
         )
     if check_mirror:
-        # the fit from one start, short of the finest level, to the drawing mirrored left to right; compared at the same
-        # stage, a clearly better match means the drawing is flipped (a near-symmetric character can otherwise
-        # bend into a mirrored drawing)
-        _, alt, _, k, _ = solve(_InkState.of(mask[:, ::-1].copy(), skel[:, ::-1].copy()), False)
+        # the drawing mirrored left to right, fitted from the unedited pose to full size (one coarse start): a
+        # clearly better match means the drawing is flipped (a near-symmetric character can otherwise bend into it)
+        _, (alt, _, _), k, _ = solve(_InkState.of(mask[:, ::-1].copy(), skel[:, ::-1].copy()), one_start=True)
         n_steps += k
-        if alt < mirror_ratio * half:
+        if alt < mirror_ratio * after:
             msg = (f"could not fit the pose to the drawing: it matches the character better mirrored left to right "
-                   f"(residual {alt:.2f} px mirrored, {half:.2f} px as drawn); check that the drawing is "
+                   f"(residual {alt:.2f} px mirrored, {after:.2f} px as drawn); check that the drawing is "
                    "not flipped")  # fmt: skip
             return PoseFit(zero.offset, {}, np.zeros(3), before, after, False, msg, n_steps,
                            time.perf_counter() - t_start, tuple(history), attempted=model.offset(x))  # fmt: skip
