@@ -16,7 +16,8 @@ pass (the drawing's own wobble is most of what is left), so it is listed but not
 70 % is fitted again with corrective anchors, as an animator would add them
 (:func:`~drawover.demo.ground_truth.corrective_anchors`: a vertex on the visible lines, at its true ink, where the
 fitted pose is furthest off, then the next on another part), one more at a time up to four, and the number that
-reaches 70 % is printed.
+reaches 70 % is printed. Each drawing is also mirrored left to right and fitted: the fit must refuse it (issue 7's
+fail-safe).
 Not a test.
 """
 
@@ -34,6 +35,7 @@ from drawover.demo.dance import dance_animation
 from drawover.demo.ground_truth import case_drawing, corrective_anchors, make_case
 from drawover.geometry.mesh import weld_by_position
 from drawover.io.drawing import load_drawing
+from drawover.io.images import write_png
 from drawover.io.load import load_character
 from drawover.rig.skinning import pose_clip
 from drawover.stylize.chamfer import chamfer, segment_points, visible_line_segments
@@ -102,7 +104,7 @@ def _candidates(c) -> list[int]:
 
 
 def sweep(w: int, h: int) -> None:
-    counted, reached, shown, rescued = [], [], 0, []
+    counted, reached, shown, rescued, flipped = [], [], 0, [], []
     print(f"\nrobustness sweep, {w}x{h}, {SWEEP_SEEDS} random cases per character (6 joints, 20-35 deg):")
     print("  character            seed  unedited  fitted   true  reduction  of reachable  time")
     with tempfile.TemporaryDirectory() as tmp:
@@ -145,6 +147,12 @@ def sweep(w: int, h: int) -> None:
                 reached.append(reach)
                 note = "" if ok else "  (not counted: the true pose is not 70 % below the unedited one)"
                 refused = "" if fit.converged else "  refused: " + fit.message[:60]
+                mirrored = Path(tmp) / f"{name}{seed}_mirrored.png"
+                write_png(mirrored, syn.rgb[:, ::-1].copy())
+                fit_m = fit_pose(c, clip, te, cam, load_drawing(mirrored, (w, h)))
+                flipped.append(not fit_m.converged)
+                if fit_m.converged:
+                    note += "  MIRRORED DRAWING ACCEPTED"
                 if ok and red < 0.7:  # what an animator would do: anchor the part the fit left furthest off
                     V_fit = pose_clip(c, apply_motion_edits(clip, [MotionEdit(te, 0, 0, off)]), [te])[0]
                     for n_anchor in range(1, MAX_CORRECTIVE + 1):
@@ -164,6 +172,7 @@ def sweep(w: int, h: int) -> None:
               f"(median {100 * np.median(r):.0f} %, worst {100 * r.min():.0f} %); {shown - len(r)} not counted; "
               f"share of the reachable reduction over all {shown}: median {100 * np.median(reached):.0f} %, "
               f"{np.sum(np.asarray(reached) >= 0.9)} at 90 % or more")
+    print(f"  the same drawings mirrored left to right: {sum(flipped)} of {len(flipped)} refused")
     if rescued:
         got = [k for k in rescued if k is not None]
         print(f"  of the {len(rescued)} counted case(s) short of 70 %, {len(got)} reach it with corrective anchors "
