@@ -2,12 +2,15 @@
 
 Writes ``RESULTS.md`` and ``results.json`` into ``--out`` (default: this folder). ``--quick`` runs everything
 at tiny sizes (a smoke test: about a minute or two); the full run is what RESULTS.md is committed from.
+``--only`` reruns the sections named and merges them into the ``results.json`` already in ``--out`` (same
+``--quick``), the other sections kept as they were; RESULTS.md then says which sections were rerun, and when.
 """
 
 from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import importlib
 import json
 import math
 import os
@@ -252,6 +255,9 @@ def write_markdown(res: dict, path: Path) -> None:
         "EGL needs Mesa: `apt-get install libegl1 libgl1-mesa-dri libegl-mesa0`). Raw numbers: "
         "[results.json](results.json). Method and cases: the docstrings of `benchmarks/*.py`.",
         "",
+        *[f"Rerun since with `--only {' '.join(u['sections'])}` on {u['date']} (those sections' figures are from "
+          f"then; load average at the end {u['loadavg_end']})." for u in res.get("reruns", [])],
+        *([""] if res.get("reruns") else []),
         "## Machine",
         "",
         f"- CPU: {m['cpu']}, {m['cores']} cores ({m['usable_cores']} usable, numba threads {m['numba_threads']}), "
@@ -281,6 +287,37 @@ def write_markdown(res: dict, path: Path) -> None:
                 L += ["", "```", s["output"].rstrip(), "```"]
             L.append("")
     path.write_text("\n".join(L).rstrip() + "\n")
+
+
+def _merge_into_previous(path: Path, new: dict, runners: dict) -> dict:
+    """``new`` (a run of some sections) merged into the results at ``path``, when there are any of the same kind.
+
+    Rows of the rerun speed sections are replaced (by their ``SECTION`` title, so a section that failed as a
+    whole is replaced too), quality and scripts replaced when rerun; the rest, the machine facts and the date
+    stay the previous run's, and ``reruns`` records what was rerun and when.
+    """
+    if not path.is_file():
+        return new
+    old = json.loads(path.read_text())
+    if old.get("quick") != new["quick"]:
+        return new
+    titles = {name for name in runners} | {
+        importlib.import_module(f"benchmarks.{mod}").SECTION for name, mod in _SPEED_MODULES.items() if name in runners
+    }  # fmt: skip
+    merged = dict(old)
+    kept = [r for r in old.get("rows", []) if r["section"] not in titles]
+    merged["rows"] = sorted(kept + new["rows"], key=lambda r: r["section"])  # stable: the table's order
+    for key in ("quality", "scripts"):
+        if key in new:
+            merged[key] = new[key]
+    merged.setdefault("section_seconds", {}).update(new.get("section_seconds", {}))
+    merged["reruns"] = [*old.get("reruns", []), {"date": new["date"], "sections": new["sections"],
+                                                 "loadavg_end": new["loadavg_end"]}]  # fmt: skip
+    return merged
+
+
+_SPEED_MODULES = {"raster": "speed_raster", "warp": "speed_warp", "propagate": "speed_propagate",
+                  "lines": "speed_lines", "end_to_end": "end_to_end"}  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -324,27 +361,8 @@ def main(argv: list[str] | None = None) -> int:
         "rows": [],
         "sections": sections,
     }
-    runners = {}
-    if "raster" in sections:
-        from benchmarks import speed_raster
-
-        runners["raster"] = speed_raster.run
-    if "warp" in sections:
-        from benchmarks import speed_warp
-
-        runners["warp"] = speed_warp.run
-    if "propagate" in sections:
-        from benchmarks import speed_propagate
-
-        runners["propagate"] = speed_propagate.run
-    if "lines" in sections:
-        from benchmarks import speed_lines
-
-        runners["lines"] = speed_lines.run
-    if "end_to_end" in sections:
-        from benchmarks import end_to_end
-
-        runners["end_to_end"] = end_to_end.run
+    runners = {name: importlib.import_module(f"benchmarks.{mod}").run for name, mod in _SPEED_MODULES.items()
+               if name in sections}  # fmt: skip
     for name, fn in runners.items():
         t1 = time.perf_counter()
         print(f"[{time.perf_counter() - t0:6.0f} s] {name} ...", flush=True)
@@ -375,9 +393,12 @@ def main(argv: list[str] | None = None) -> int:
         res.setdefault("section_seconds", {})["scripts"] = time.perf_counter() - t1
     res["seconds"] = time.perf_counter() - t0
     res["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]
+    took = res["seconds"]
+    if args.only:
+        res = _merge_into_previous(args.out / "results.json", res, runners)
     (args.out / "results.json").write_text(json.dumps(res, indent=1, default=float) + "\n")
     write_markdown(res, args.out / "RESULTS.md")
-    print(f"wrote {args.out / 'RESULTS.md'} and {args.out / 'results.json'} in {res['seconds']:.0f} s")
+    print(f"wrote {args.out / 'RESULTS.md'} and {args.out / 'results.json'} in {took:.0f} s")
     return 0
 
 

@@ -68,3 +68,29 @@ def test_quick_benchmarks_give_a_number_on_every_row(tmp_path):
         for k in ("vertex_te", "vertex_range", "chamfer_te", "chamfer_range", "iou_te", "iou_range"):
             assert _number(c[k]), f"{name}: {k} = {c[k]}"
         assert 0.0 <= c["iou_te"] <= 1.0
+
+
+def test_only_merges_the_rerun_sections_into_the_previous_results(tmp_path):
+    """``--only warp`` replaces the warp rows of the results already there and keeps every other section's."""
+    sys.path.insert(0, str(ROOT))
+    from benchmarks.__main__ import _merge_into_previous
+
+    def row(section, name, value):
+        return {"section": section, "name": name, "value": value}
+
+    old = {"quick": False, "date": "then", "rows": [row("1. rasteriser", "fill", 1.0), row("2. warp layer", "200", 2.0),
+                                                     row("2. warp layer", "2,000", 3.0)],
+           "quality": {"q": 1}, "machine": {"cpu": "old"}}  # fmt: skip
+    path = tmp_path / "results.json"
+    path.write_text(json.dumps(old))
+    new = {"quick": False, "date": "now", "rows": [row("2. warp layer", "200", 9.0)], "sections": ["warp"],
+           "loadavg_end": [1.0, 1.0, 1.0], "machine": {"cpu": "new"}}  # fmt: skip
+    merged = _merge_into_previous(path, new, {"warp": None})
+    assert [(r["section"], r["name"], r["value"]) for r in merged["rows"]] == [
+        ("1. rasteriser", "fill", 1.0),
+        ("2. warp layer", "200", 9.0),
+    ]
+    assert merged["quality"] == {"q": 1} and merged["date"] == "then" and merged["machine"] == {"cpu": "old"}
+    assert merged["reruns"] == [{"date": "now", "sections": ["warp"], "loadavg_end": [1.0, 1.0, 1.0]}]
+    # a quick run is never merged into a full one
+    assert _merge_into_previous(path, {**new, "quick": True}, {"warp": None})["rows"] == new["rows"]
