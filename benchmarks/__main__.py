@@ -94,8 +94,6 @@ def _quality_md(q: dict) -> list[str]:
             f"{c['foldovers_total']:,}; {c['cases_with_foldovers']} | {c['n']}{refused} |"
         )
     lines.append("")
-    if q.get("date"):
-        lines += [f"Quality section regenerated on {q['date']} (`python -m benchmarks --only quality`).", ""]
     lines.append("Medians over the cases (fold-overs: summed). Claims, checked on the same cases:")
     lines.append("")
     ml = s["conditions"].get("multi-layer")
@@ -257,7 +255,7 @@ def write_markdown(res: dict, path: Path) -> None:
         "",
         *[f"Rerun since with `--only {' '.join(u['sections'])}` on {u['date']} (those sections' figures are from "
           f"then; load average at the end {u['loadavg_end']})." for u in res.get("reruns", [])],
-        *([""] if res.get("reruns") else []),
+        *([""] if res.get("reruns") else []),  # fmt: skip
         "## Machine",
         "",
         f"- CPU: {m['cpu']}, {m['cores']} cores ({m['usable_cores']} usable, numba threads {m['numba_threads']}), "
@@ -305,8 +303,14 @@ def _merge_into_previous(path: Path, new: dict, runners: dict) -> dict:
         importlib.import_module(f"benchmarks.{mod}").SECTION for name, mod in _SPEED_MODULES.items() if name in runners
     }  # fmt: skip
     merged = dict(old)
-    kept = [r for r in old.get("rows", []) if r["section"] not in titles]
-    merged["rows"] = sorted(kept + new["rows"], key=lambda r: r["section"])  # stable: the table's order
+    rows, placed = [], False
+    for r in old.get("rows", []):  # the new rows where the old ones of their sections were, the table's order
+        if r["section"] not in titles:
+            rows.append(r)
+        elif not placed:
+            rows += new["rows"]
+            placed = True
+    merged["rows"] = rows if placed else rows + new["rows"]
     for key in ("quality", "scripts"):
         if key in new:
             merged[key] = new[key]

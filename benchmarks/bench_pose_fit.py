@@ -104,7 +104,7 @@ def _candidates(c) -> list[int]:
 
 
 def sweep(w: int, h: int) -> None:
-    counted, reached, shown, rescued, flipped = [], [], 0, [], []
+    counted, reached, shown, rescued, flipped, other_refusal, ratio_drawn, ratio_flipped = [], [], 0, [], [], 0, [], []
     print(f"\nrobustness sweep, {w}x{h}, {SWEEP_SEEDS} random cases per character (6 joints, 20-35 deg):")
     print("  character            seed  unedited  fitted   true  reduction  of reachable  time")
     with tempfile.TemporaryDirectory() as tmp:
@@ -150,7 +150,10 @@ def sweep(w: int, h: int) -> None:
                 mirrored = Path(tmp) / f"{name}{seed}_mirrored.png"
                 write_png(mirrored, syn.rgb[:, ::-1].copy())
                 fit_m = fit_pose(c, clip, te, cam, load_drawing(mirrored, (w, h)))
-                flipped.append(not fit_m.converged)
+                flipped.append("mirrored" in fit_m.message)  # refused by the mirror check itself
+                other_refusal += int(not fit_m.converged and not flipped[-1])
+                ratio_drawn.append(fit.mirror_residual_px / fit.residual_px_after)
+                ratio_flipped.append(fit_m.mirror_residual_px / fit_m.residual_px_after)
                 if fit_m.converged:
                     note += "  MIRRORED DRAWING ACCEPTED"
                 if ok and red < 0.7:  # what an animator would do: anchor the part the fit left furthest off
@@ -172,7 +175,12 @@ def sweep(w: int, h: int) -> None:
               f"(median {100 * np.median(r):.0f} %, worst {100 * r.min():.0f} %); {shown - len(r)} not counted; "
               f"share of the reachable reduction over all {shown}: median {100 * np.median(reached):.0f} %, "
               f"{np.sum(np.asarray(reached) >= 0.9)} at 90 % or more")
-    print(f"  the same drawings mirrored left to right: {sum(flipped)} of {len(flipped)} refused")
+    rd, rf = np.asarray(ratio_drawn), np.asarray(ratio_flipped)
+    print(f"  the same drawings mirrored left to right: {sum(flipped)} of {len(flipped)} refused as mirrored, "
+          f"{other_refusal} refused otherwise (a residual too high to be a fit: the mirror check does not run), "
+          f"{len(flipped) - sum(flipped) - other_refusal} accepted; residual of the fit to the mirror image / "
+          f"residual of the fit: at least {np.nanmin(rd):.2f} on the drawings as drawn, at most {np.nanmax(rf):.2f} on "
+          f"the mirrored ones that reached the check (refused below 0.9)")  # fmt: skip
     if rescued:
         got = [k for k in rescued if k is not None]
         print(f"  of the {len(rescued)} counted case(s) short of 70 %, {len(got)} reach it with corrective anchors "

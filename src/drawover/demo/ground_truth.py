@@ -330,8 +330,9 @@ def corrective_anchors(
 ) -> tuple[Anchor, ...]:  # fmt: skip
     """``n`` anchors an animator would add where an automatic pose fit went wrong.
 
-    Among the vertices :func:`drawing_anchors` may choose (on the visible lines at te, at their true ink), the one
-    that the fitted pose ``V_fit`` shows farthest from where the drawing has it, then the next farthest at least
+    Among the vertices :func:`drawing_anchors` may choose (on the visible lines at te, at their true ink) that are
+    also on the visible lines of the fitted pose ``V_fit`` (within ``on_line_px``: where the animator can grab
+    them), the one the fitted pose shows farthest from where the drawing has it, then the next farthest at least
     ``apart`` of the image diagonal from those already chosen (a second anchor goes on another part), and so on.
 
     Parameters
@@ -347,8 +348,20 @@ def corrective_anchors(
     vid, xy_draw, _ = _clickable(character, case, drawing, on_line_px, on_ink_px)
     if len(vid) == 0 or n <= 0:
         return ()
-    cam = case.camera
-    err = np.linalg.norm(cam.project(V_fit[vid])[0] - xy_draw, axis=1)
+    from scipy.spatial import cKDTree
+
+    from drawover.stylize.chamfer import segment_points, visible_line_segments
+
+    cam, mesh = case.camera, character.mesh
+    xy_fit, z_fit = cam.project(V_fit[vid])
+    err = np.linalg.norm(xy_fit - xy_draw, axis=1)
+    # the animator grabs the point on a line the fitted pose shows, and drags it to where it is drawn
+    seg = visible_line_segments(cam, V_fit, mesh.faces, weld=weld_by_position(mesh.positions))
+    shown = np.zeros(len(vid), bool)
+    if len(seg):
+        d_line, _ = cKDTree(segment_points(seg, 0.1)).query(xy_fit)
+        shown = (d_line <= on_line_px) & (z_fit > 0)
+    err[~(shown & np.isfinite(err))] = -1.0
     near = apart * float(np.hypot(cam.width, cam.height))
     chosen: list[int] = []
     for _ in range(min(n, len(vid))):
@@ -356,6 +369,7 @@ def corrective_anchors(
         if err[k] < 0:
             break
         chosen.append(k)
+        err[k] = -1.0
         err[np.linalg.norm(xy_draw - xy_draw[k], axis=1) < near] = -1.0
     return _anchors_at(vid, xy_draw, chosen)
 

@@ -127,6 +127,9 @@ class PoseFit:
         LM steps taken over all levels.
     seconds : float
         Wall time of the fit.
+    mirror_residual_px : float
+        The residual of the fit to the drawing mirrored left to right (``nan`` when it was not checked); the
+        drawing is refused as flipped when this is below ``mirror_ratio`` times ``residual_px_after``.
     """
 
     offset: PoseOffset
@@ -140,6 +143,7 @@ class PoseFit:
     seconds: float = 0.0
     history: tuple = field(default=(), repr=False)
     attempted: PoseOffset | None = field(default=None, repr=False)
+    mirror_residual_px: float = float("nan")
 
 
 class PoseModel:
@@ -685,7 +689,7 @@ def fit_pose(
     for name, rv in (start or {}).items():
         i = int(np.flatnonzero(model.js == sk.index(name))[0])
         x[3 * i : 3 * i + 3] = rv
-    x0 = x.copy()  # where every start begins, the mirrored drawing's fit too (not the fit to the drawing)
+    x0 = x.copy()  # where every start begins (not the fit to the drawing, which ``x`` becomes)
     H, W = camera.height, camera.width
     diag = float(np.hypot(W, H))
     fail = 0.006 * diag if fail_px is None else float(fail_px)
@@ -854,18 +858,19 @@ def fit_pose(
     starts, tail = _schedules(levels, outer, W, H)
     mirror_tail = [(s, min(int(n_outer), int(mirror_outer))) for s, n_outer in tail]
 
-    def solve(ink: _InkState, one_start: bool = False):
-        """Fit to ``ink``: every coarse start (or, with ``one_start``, the second alone and ``mirror_outer``
-        iterations a level after it), the ``carry`` best by symmetric chamfer through the finer levels to full
-        size, the best of those at the end (one that passes the acceptance test before one that does not, then
-        the smaller symmetric chamfer).
+    def solve(ink: _InkState, one_start: bool = False, x_start: np.ndarray | None = None):
+        """Fit to ``ink`` from ``x_start`` (default the fit's start): every coarse start (or, with ``one_start``, one
+        alone, the second of the default three, and ``mirror_outer`` iterations a level after it), the
+        ``carry`` best by symmetric chamfer through the finer levels to full size, the best of those at the
+        end (one that passes the acceptance test before one that does not, then the smaller symmetric
+        chamfer).
 
         Returns the parameters, :func:`measure` at the end, the steps taken in all, and the history of the coarse
         starts and of the kept refinement.
         """
         n_steps, history, found = 0, [], []
         for plan in [starts[min(1, len(starts) - 1)]] if one_start else starts:
-            xc, k, hist, mu_c = descend(x0, plan, 1e-2, ink)
+            xc, k, hist, mu_c = descend(x0 if x_start is None else x_start, plan, 1e-2, ink)
             n_steps += k
             history += hist
             score = measure(xc, ink)[2] if len(starts) > 1 and not one_start else 0.0
@@ -913,18 +918,22 @@ def fit_pose(
             attempted=model.offset(x),
         )
     if check_mirror:
-        # the drawing mirrored left to right, fitted from the unedited pose to full size (one coarse start): a
-        # clearly better match means the drawing is flipped (a near-symmetric character can otherwise bend into it)
-        _, (alt, _, _), k, _ = solve(_InkState.of(mask[:, ::-1].copy(), skel[:, ::-1].copy()), one_start=True)
+        # the drawing mirrored left to right, fitted from the unedited pose (not from ``start``, which may be near
+        # the drawn pose) to full size, one coarse start: a clearly better match that itself passes the acceptance
+        # test means the drawing is flipped (a near-symmetric character can otherwise bend into it)
+        flipped = _InkState.of(mask[:, ::-1].copy(), skel[:, ::-1].copy())
+        _, (alt, alt_explained, _), k, _ = solve(flipped, one_start=True, x_start=np.zeros(n))
         n_steps += k
-        if alt < mirror_ratio * after:
+        if alt < mirror_ratio * after and alt_explained >= min_explained:
             msg = (f"could not fit the pose to the drawing: it matches the character better mirrored left to right "
                    f"(residual {alt:.2f} px mirrored, {after:.2f} px as drawn); check that the drawing is "
                    "not flipped")  # fmt: skip
             return PoseFit(zero.offset, {}, np.zeros(3), before, after, False, msg, n_steps,
-                           time.perf_counter() - t_start, tuple(history), attempted=model.offset(x))  # fmt: skip
+                           time.perf_counter() - t_start, tuple(history), attempted=model.offset(x),
+                           mirror_residual_px=alt)  # fmt: skip
         seconds = time.perf_counter() - t_start
     msg = (f"fitted {len(fitted)} joint(s) in {n_steps} steps: residual {before:.2f} px -> {after:.2f} px, "
            f"{100 * explained:.0f} % of the ink explained"
            + (f" ({', '.join(big)})" if big else ""))  # fmt: skip
-    return PoseFit(model.offset(x), fitted, r.copy(), before, after, True, msg, n_steps, seconds, tuple(history))
+    return PoseFit(model.offset(x), fitted, r.copy(), before, after, True, msg, n_steps, seconds, tuple(history),
+                   mirror_residual_px=alt if check_mirror else float("nan"))  # fmt: skip
