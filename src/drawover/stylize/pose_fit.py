@@ -66,12 +66,13 @@ ink's centre line. Above ``fail_px`` (default 0.6 % of the image diagonal, about
 lines explain less than ``min_explained`` of the ink, the fit reports ``converged=False`` with a "could not fit"
 message naming the residual; so does a drawing without ink. A drawing of something else ends there instead of in a
 contorted pose (the angle clamp bounds what the solver may try). A near-symmetric character can bend into a drawing
-mirrored left to right, so the mirrored drawing is fitted too, from the unedited pose, from the second coarse start
-alone and with at most ``mirror_outer`` outer iterations a finer level, but to full size; when its residual is
-clearly lower (below ``mirror_ratio`` times the drawing's own) the drawing is refused as flipped. Compared at full
-size because half way the hatching and the last pixels of a limb still decide: compared there, a mirrored drawing of
-CesiumMan could score as well as the right one. At full size the two residuals were at least 1.3× apart, either way
-round, on all 50 cases of the benchmark's sweep (25 at 320×240, 25 at 640×480).
+mirrored left to right, so the mirrored drawing is fitted too, from the unedited pose (whatever ``start`` says),
+from the second coarse start alone and with at most ``mirror_outer`` outer iterations a finer level, but to full
+size; when its residual is clearly lower (below ``mirror_ratio`` times the drawing's own) and it passes the
+acceptance test itself, the drawing is refused as flipped. Compared at full size because half way the hatching and
+the last pixels of a limb still decide: compared there, a mirrored drawing of CesiumMan could score as well as the
+right one. On the benchmark's sweep (25 cases at 320×240, 25 at 640×480) the mirrored fit's residual over the fit's
+own was at least 1.32 on the drawings as drawn and at most 0.82 on the mirrored ones.
 """
 
 from __future__ import annotations
