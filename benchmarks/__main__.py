@@ -299,7 +299,7 @@ def _merge_into_previous(path: Path, new: dict, runners: dict) -> dict:
     old = json.loads(path.read_text())
     if old.get("quick") != new["quick"]:
         return new
-    titles = {name for name in runners} | {
+    titles = set(runners) | {
         importlib.import_module(f"benchmarks.{mod}").SECTION for name, mod in _SPEED_MODULES.items() if name in runners
     }  # fmt: skip
     merged = dict(old)

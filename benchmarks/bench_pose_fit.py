@@ -158,9 +158,9 @@ def sweep(w: int, h: int) -> None:
                     note += "  MIRRORED DRAWING ACCEPTED"
                 if ok and red < 0.7:  # what an animator would do: anchor the part the fit left furthest off
                     V_fit = pose_clip(c, apply_motion_edits(clip, [MotionEdit(te, 0, 0, off)]), [te])[0]
-                    for n_anchor in range(1, MAX_CORRECTIVE + 1):
-                        anchors = corrective_anchors(c, case, syn, V_fit, n_anchor)
-                        fit_a = fit_pose(c, clip, te, cam, drawing, anchors=anchors)
+                    worst_first = corrective_anchors(c, case, syn, V_fit, MAX_CORRECTIVE)  # the first k are k's set
+                    for n_anchor in range(1, len(worst_first) + 1):
+                        fit_a = fit_pose(c, clip, te, cam, drawing, anchors=worst_first[:n_anchor])
                         off_a = fit_a.offset if fit_a.converged else fit_a.attempted
                         red_a = 1 - cham(apply_motion_edits(clip, [MotionEdit(te, 0, 0, off_a)])) / before
                         if red_a >= 0.7:

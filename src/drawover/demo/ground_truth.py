@@ -266,8 +266,6 @@ def _clickable(character: Character, case: GroundTruthCase, drawing, on_line_px:
     """The vertices :func:`drawing_anchors` may choose: ``(vertex (K,), drawn xy (K, 2), xy at te (K, 2))``."""
     from scipy.spatial import cKDTree
 
-    from drawover.stylize.chamfer import segment_points
-
     V_te, V_true = case_frames(character, case)
     cam, mesh = case.camera, character.mesh
     fr = render_buffers(cam, V_te, mesh.faces, mesh.colors, RenderStyle(lines_only=True),
@@ -283,8 +281,7 @@ def _clickable(character: Character, case: GroundTruthCase, drawing, on_line_px:
     if len(vid) == 0 or len(seg) == 0 or len(inked) == 0:
         return np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros((0, 2))
     xy_now, z_now = cam.project(V_te[vid])
-    d_line, _ = cKDTree(segment_points(seg, 0.1)).query(xy_now)
-    ok = (d_line <= on_line_px) & (z_now > 0)
+    ok = _on_lines(seg, xy_now, z_now, on_line_px)
     vid, xy_now = vid[ok], xy_now[ok]
     xy_true, z_true = cam.project(V_true[vid])
     xy_draw = drawing.drawn_xy(xy_true)
@@ -294,6 +291,19 @@ def _clickable(character: Character, case: GroundTruthCase, drawing, on_line_px:
     same = (np.linalg.norm(s_xy - xy_true, axis=1) <= on_ink_px) & (np.abs(s_z - z_true) <= 0.01 * case.height)
     ok = (dist <= on_ink_px) & same
     return vid[ok], xy_draw[ok], xy_now[ok]
+
+
+def _on_lines(seg: np.ndarray, xy: np.ndarray, z: np.ndarray, on_line_px: float) -> np.ndarray:
+    """Which points ``xy (K, 2)`` (depth ``z``) lie in front of the camera within ``on_line_px`` of the line
+    segments ``seg (S, 2, 2)``. ``-> (K,) bool``"""
+    from scipy.spatial import cKDTree
+
+    from drawover.stylize.chamfer import segment_points
+
+    if len(seg) == 0:
+        return np.zeros(len(xy), bool)
+    d_line, _ = cKDTree(segment_points(seg, 0.1)).query(xy)
+    return (d_line <= on_line_px) & (z > 0)
 
 
 def _anchors_at(vid: np.ndarray, xy: np.ndarray, chosen) -> tuple[Anchor, ...]:
@@ -348,20 +358,14 @@ def corrective_anchors(
     vid, xy_draw, _ = _clickable(character, case, drawing, on_line_px, on_ink_px)
     if len(vid) == 0 or n <= 0:
         return ()
-    from scipy.spatial import cKDTree
-
-    from drawover.stylize.chamfer import segment_points, visible_line_segments
+    from drawover.stylize.chamfer import visible_line_segments
 
     cam, mesh = case.camera, character.mesh
     xy_fit, z_fit = cam.project(V_fit[vid])
     err = np.linalg.norm(xy_fit - xy_draw, axis=1)
     # the animator grabs the point on a line the fitted pose shows, and drags it to where it is drawn
     seg = visible_line_segments(cam, V_fit, mesh.faces, weld=weld_by_position(mesh.positions))
-    shown = np.zeros(len(vid), bool)
-    if len(seg):
-        d_line, _ = cKDTree(segment_points(seg, 0.1)).query(xy_fit)
-        shown = (d_line <= on_line_px) & (z_fit > 0)
-    err[~(shown & np.isfinite(err))] = -1.0
+    err[~(_on_lines(seg, xy_fit, z_fit, on_line_px) & np.isfinite(err))] = -1.0
     near = apart * float(np.hypot(cam.width, cam.height))
     chosen: list[int] = []
     for _ in range(min(n, len(vid))):

@@ -690,7 +690,6 @@ def fit_pose(
     for name, rv in (start or {}).items():
         i = int(np.flatnonzero(model.js == sk.index(name))[0])
         x[3 * i : 3 * i + 3] = rv
-    x0 = x.copy()  # where every start begins (not the fit to the drawing, which ``x`` becomes)
     H, W = camera.height, camera.width
     diag = float(np.hypot(W, H))
     fail = 0.006 * diag if fail_px is None else float(fail_px)
@@ -859,8 +858,8 @@ def fit_pose(
     starts, tail = _schedules(levels, outer, W, H)
     mirror_tail = [(s, min(int(n_outer), int(mirror_outer))) for s, n_outer in tail]
 
-    def solve(ink: _InkState, one_start: bool = False, x_start: np.ndarray | None = None):
-        """Fit to ``ink`` from ``x_start`` (default the fit's start): every coarse start (or, with ``one_start``, one
+    def solve(ink: _InkState, x_start: np.ndarray, one_start: bool = False):
+        """Fit to ``ink`` from ``x_start``: every coarse start (or, with ``one_start``, one
         alone, the second of the default three, and ``mirror_outer`` iterations a level after it), the
         ``carry`` best by symmetric chamfer through the finer levels to full size, the best of those at the
         end (one that passes the acceptance test before one that does not, then the smaller symmetric
@@ -871,7 +870,7 @@ def fit_pose(
         """
         n_steps, history, found = 0, [], []
         for plan in [starts[min(1, len(starts) - 1)]] if one_start else starts:
-            xc, k, hist, mu_c = descend(x0 if x_start is None else x_start, plan, 1e-2, ink)
+            xc, k, hist, mu_c = descend(x_start, plan, 1e-2, ink)
             n_steps += k
             history += hist
             score = measure(xc, ink)[2] if len(starts) > 1 and not one_start else 0.0
@@ -891,7 +890,7 @@ def fit_pose(
         history += hist
         return xs, end, n_steps, history
 
-    x, (after, explained, _), n_steps, history = solve(ink)
+    x, (after, explained, _), n_steps, history = solve(ink, x)
     v, r = model.split(x)
     names = sk.names
     fitted = {names[j]: v[i].copy() for i, j in enumerate(model.js) if np.any(np.abs(v[i]) > 1e-9)}
@@ -923,7 +922,7 @@ def fit_pose(
         # the drawn pose) to full size, one coarse start: a clearly better match that itself passes the acceptance
         # test means the drawing is flipped (a near-symmetric character can otherwise bend into it)
         flipped = _InkState.of(mask[:, ::-1].copy(), skel[:, ::-1].copy())
-        _, (alt, alt_explained, _), k, _ = solve(flipped, one_start=True, x_start=np.zeros(n))
+        _, (alt, alt_explained, _), k, _ = solve(flipped, np.zeros(n), one_start=True)
         n_steps += k
         if alt < mirror_ratio * after and alt_explained >= min_explained:
             msg = (f"could not fit the pose to the drawing: it matches the character better mirrored left to right "
