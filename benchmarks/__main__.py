@@ -20,9 +20,10 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-SECTIONS = ("raster", "warp", "propagate", "lines", "end_to_end", "quality", "scripts")
+SECTIONS = ("raster", "warp", "propagate", "lines", "end_to_end", "quality", "witness", "scripts")
 SCRIPTS = ("bench_raster.py", "bench_warp.py", "bench_pipeline.py", "bench_lines.py", "bench_correspond.py")
-# every other benchmarks/bench_*.py that appears is run too, after these
+# every other benchmarks/bench_*.py that appears is run too, after these, but for those that are sections of their own
+SECTION_SCRIPTS = ("bench_witness.py",)
 
 
 def _fmt(x, digits: int = 3) -> str:
@@ -220,7 +221,7 @@ def _auto_cases_md(cases: list[dict]) -> list[str]:
 
 def _scripts(quick: bool) -> list[dict]:
     out = []
-    extra = sorted(p.name for p in HERE.glob("bench_*.py") if p.name not in SCRIPTS)
+    extra = sorted(p.name for p in HERE.glob("bench_*.py") if p.name not in SCRIPTS + SECTION_SCRIPTS)
     for name in (*SCRIPTS, *extra):
         path = HERE / name
         if not path.is_file():
@@ -277,6 +278,11 @@ def write_markdown(res: dict, path: Path) -> None:
     ]
     if res.get("quality"):
         L += ["", "## Quality: the paper's experiments on ground-truth cases", ""] + _quality_md(res["quality"])
+    if res.get("witness"):
+        from benchmarks.bench_witness import markdown
+
+        L += ["", "## Right in 3D, not only in the drawing (issue 12): witness camera and the eased range", ""]
+        L += markdown(res["witness"])
     if res.get("scripts"):
         L += ["", "## Per-module scripts (`benchmarks/bench_*.py`, output as printed)", ""]
         for s in res["scripts"]:
@@ -291,7 +297,7 @@ def _merge_into_previous(path: Path, new: dict, runners: dict) -> dict:
     """``new`` (a run of some sections) merged into the results at ``path``, when there are any of the same kind.
 
     Rows of the rerun speed sections are replaced (by their ``SECTION`` title, so a section that failed as a
-    whole is replaced too), quality and scripts replaced when rerun; the rest, the machine facts and the date
+    whole is replaced too), quality, witness and scripts replaced when rerun; the rest, the machine facts and the date
     stay the previous run's, and ``reruns`` records what was rerun and when.
     """
     if not path.is_file():
@@ -311,7 +317,7 @@ def _merge_into_previous(path: Path, new: dict, runners: dict) -> dict:
             rows += new["rows"]
             placed = True
     merged["rows"] = rows if placed else rows + new["rows"]
-    for key in ("quality", "scripts"):
+    for key in ("quality", "witness", "scripts"):
         if key in new:
             merged[key] = new[key]
     merged.setdefault("section_seconds", {}).update(new.get("section_seconds", {}))
@@ -344,6 +350,10 @@ def main(argv: list[str] | None = None) -> int:
         res = json.loads(args.from_json.read_text())
         if res.get("quality"):
             res["quality"]["summary"] = summarize(res["quality"]["cases"])
+        if res.get("witness"):
+            from benchmarks import bench_witness
+
+            res["witness"]["summary"] = bench_witness.summarize(res["witness"]["cases"], res["witness"]["modes"])
         args.out.mkdir(parents=True, exist_ok=True)
         if args.out.resolve() != args.from_json.resolve().parent:
             (args.out / "results.json").write_text(json.dumps(res, indent=1, default=float) + "\n")
@@ -390,6 +400,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[{time.perf_counter() - t0:6.0f} s] quality ...", flush=True)
         res["quality"] = quality.run(args.quick)
         res.setdefault("section_seconds", {})["quality"] = time.perf_counter() - t1
+    if "witness" in sections:
+        from benchmarks import bench_witness
+
+        t1 = time.perf_counter()
+        print(f"[{time.perf_counter() - t0:6.0f} s] witness ...", flush=True)
+        res["witness"] = bench_witness.run(args.quick)
+        res.setdefault("section_seconds", {})["witness"] = time.perf_counter() - t1
     if "scripts" in sections:
         t1 = time.perf_counter()
         print(f"[{time.perf_counter() - t0:6.0f} s] scripts ...", flush=True)

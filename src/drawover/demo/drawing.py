@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -114,6 +114,14 @@ class DrawingStyle:
         How many groups of interior strokes (hatching or short curves) to try to place inside the body.
     extra_clearance_px : float
         Every point of an interior stroke's ink stays at least this far from every true line.
+    stray_strokes : int
+        How many stray strokes to try to place: short strokes outside the body, near its outline, that no line
+        of the character explains (a slip of the pen). Their ink keeps ``extra_clearance_px`` from every true
+        line too. They are neither lines (left out of :meth:`SyntheticDrawing.line_points`) nor interior strokes
+        (:attr:`SyntheticDrawing.stray_xy`, not ``extra_xy``). Default 0: none, and the drawing is exactly as
+        without the option.
+    stray_length_px : (2,) float
+        Range of the stray strokes' lengths, pixels.
     ink_rgb : (3,) float in [0, 1]
         Ink colour of the white-paper and SVG variants.
     layer_rgb : (3,) float in [0, 1]
@@ -127,6 +135,8 @@ class DrawingStyle:
     gap_fraction: float = 0.10
     extra_strokes: int = 10
     extra_clearance_px: float = 8.0
+    stray_strokes: int = 0
+    stray_length_px: tuple[float, float] = (12.0, 30.0)
     ink_rgb: tuple[float, float, float] = (0.08, 0.08, 0.16)
     layer_rgb: tuple[float, float, float] = (0.45, 0.12, 0.10)
 
@@ -186,6 +196,10 @@ class SyntheticDrawing:
         How many ``<path>`` elements ``svg`` has.
     wobble_px, wobble_wavelength_px : float
     seed : int
+    stray_xy : (K, 2) float64
+        Centreline of the stray strokes (``DrawingStyle.stray_strokes``: outside the body, belonging to no line).
+    stray_width : (K,) float64
+    stray_stroke : (K,) int64
     """
 
     shape: tuple[int, int]
@@ -212,6 +226,9 @@ class SyntheticDrawing:
     wobble_px: float
     wobble_wavelength_px: float
     seed: int
+    stray_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    stray_width: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    stray_stroke: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
     @property
     def n_strokes(self) -> int:
@@ -326,8 +343,11 @@ def synthetic_drawing(
     ex_xy, ex_w, ex_id = _extra_strokes(rng, fr.buffers.face_id >= 0, true_xy, style)
     ex_xy = ex_xy + bounded_wobble(ex_xy, style.wobble_px, style.wobble_wavelength_px, seed)
 
-    pts = np.concatenate([xy[inked], ex_xy])
-    rad = 0.5 * np.concatenate([width[inked], ex_w])
+    # stray strokes: outside the body, near it; their own random stream, so none leaves the rest as it was
+    st_xy, st_w, st_id = _stray_strokes(np.random.default_rng((seed, 1)), fr.buffers.face_id >= 0, true_xy, style)
+
+    pts = np.concatenate([xy[inked], ex_xy, st_xy])
+    rad = 0.5 * np.concatenate([width[inked], ex_w, st_w])
     cov = _disc_coverage(pts, rad, (H, W))
 
     ink = np.asarray(style.ink_rgb, dtype=np.float64)
@@ -344,9 +364,10 @@ def synthetic_drawing(
 
     with Image.open(BytesIO(scan_jpeg)) as im:
         scan = np.asarray(im.convert("RGB"))
-    svg, n_paths = _svg(
-        (H, W), [(xy, width, stroke, inked, "outline"), (ex_xy, ex_w, ex_id, np.ones(len(ex_xy), bool), "extra")], ink
-    )
+    groups = [(xy, width, stroke, inked, "outline"), (ex_xy, ex_w, ex_id, np.ones(len(ex_xy), bool), "extra")]
+    if len(st_xy):
+        groups.append((st_xy, st_w, st_id, np.ones(len(st_xy), bool), "stray"))
+    svg, n_paths = _svg((H, W), groups, ink)
     return SyntheticDrawing(
         shape=(H, W),
         xy=xy,
@@ -372,6 +393,9 @@ def synthetic_drawing(
         wobble_px=float(style.wobble_px),
         wobble_wavelength_px=float(style.wobble_wavelength_px),
         seed=int(seed),
+        stray_xy=st_xy,
+        stray_width=st_w,
+        stray_stroke=st_id,
     )
 
 
@@ -554,17 +578,11 @@ def _extra_strokes(rng, inside: np.ndarray, line_xy: np.ndarray, style: DrawingS
 
     Returns centreline samples ``(M, 2)``, widths ``(M,)`` and stroke ids ``(M,)``.
     """
-    from scipy.ndimage import distance_transform_edt
-
     H, W = inside.shape
     empty = (np.zeros((0, 2)), np.zeros(0), np.zeros(0, np.int64))
     if style.extra_strokes <= 0 or not inside.any():
         return empty
-    on_line = np.zeros((H, W), bool)
-    if len(line_xy):
-        px = np.clip(np.floor(line_xy).astype(np.int64), [0, 0], [W - 1, H - 1])
-        on_line[px[:, 1], px[:, 0]] = True
-    dist = distance_transform_edt(~on_line)  # pixels to the nearest line pixel
+    dist = _line_distance(line_xy, (H, W))
     # a pixel's distance is within ~0.71 px of the distance of any point in it to the nearest line point
     margin = style.extra_clearance_px + style.wobble_px + 1.0
     max_w = 3.0
@@ -606,6 +624,65 @@ def _extra_strokes(rng, inside: np.ndarray, line_xy: np.ndarray, style: DrawingS
             ids.append(np.full(len(g), n_id, np.int64))
             n_id += 1
         n_groups += 1
+    if not xs:
+        return empty
+    return np.concatenate(xs), np.concatenate(ws), np.concatenate(ids)
+
+
+def _line_distance(line_xy: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Pixels from each pixel centre to the nearest pixel holding a line sample ``line_xy (N, 2)``. ``-> (H, W)``.
+
+    A pixel's value is within ~0.71 px of the distance of any point in it to the nearest line point.
+    """
+    from scipy.ndimage import distance_transform_edt
+
+    H, W = shape
+    on_line = np.zeros((H, W), bool)
+    if len(line_xy):
+        px = np.clip(np.floor(line_xy).astype(np.int64), [0, 0], [W - 1, H - 1])
+        on_line[px[:, 1], px[:, 0]] = True
+    return distance_transform_edt(~on_line)
+
+
+def _stray_strokes(rng, inside: np.ndarray, line_xy: np.ndarray, style: DrawingStyle, near_px: float = 30.0):
+    """``style.stray_strokes`` short strokes outside the body that no line explains, each near the outline.
+
+    Each is a gentle arc (or nearly straight) of a length in ``style.stray_length_px`` centred within ``near_px``
+    beyond the clearance of the nearest true line (where a tracer looking for the outline could take it); all of
+    its ink lies inside the image, off the body's coverage and ``extra_clearance_px`` (plus the wobble) from
+    every true line. Placements that break this are redrawn (up to 20 tries a stroke; a stroke that finds no
+    place is left out). Returns centreline samples ``(K, 2)``, widths ``(K,)`` and stroke ids ``(K,)``.
+    """
+    H, W = inside.shape
+    empty = (np.zeros((0, 2)), np.zeros(0), np.zeros(0, np.int64))
+    if style.stray_strokes <= 0 or len(line_xy) == 0:
+        return empty
+    dist = _line_distance(line_xy, (H, W))
+    max_w = 3.0
+    margin = style.extra_clearance_px + style.wobble_px + 1.0 + 0.5 * max_w
+    cand = np.flatnonzero((~inside & (dist >= margin + 2.0) & (dist <= margin + near_px)).reshape(-1))
+    if len(cand) == 0:
+        return empty
+    lo, hi = style.stray_length_px
+    xs, ws, ids = [], [], []
+    for _attempt in range(20 * style.stray_strokes):
+        if len(xs) >= style.stray_strokes:
+            break
+        c = cand[rng.integers(len(cand))]
+        centre = np.array([c % W + 0.5, c // W + 0.5])
+        length = rng.uniform(lo, hi)
+        theta = rng.uniform(0, 2 * np.pi)
+        r = length * rng.uniform(1.0, 6.0)  # radius of the arc: from a clear hook to nearly straight
+        a = theta + (np.arange(0.0, length + 1e-9, SAMPLE_PX) - 0.5 * length) / r
+        pts = centre + r * (np.stack([np.sin(a), -np.cos(a)], axis=1) - [np.sin(theta), -np.cos(theta)])
+        q = np.floor(pts).astype(np.int64)
+        if np.any((q < 0) | (q >= [W, H])):
+            continue
+        if np.any(inside[q[:, 1], q[:, 0]]) or np.min(dist[q[:, 1], q[:, 0]]) < margin:
+            continue
+        xs.append(pts)
+        ws.append(np.full(len(pts), rng.uniform(1.5, max_w)))
+        ids.append(np.full(len(pts), len(ids), np.int64))
     if not xs:
         return empty
     return np.concatenate(xs), np.concatenate(ws), np.concatenate(ids)

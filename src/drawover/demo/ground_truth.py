@@ -12,6 +12,7 @@ Tests, the demo and the quality table all build their cases here.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,6 +54,9 @@ class GroundTruthCase:
         True image position of every vertex at the example frame.
     height : float
         Character height (world units) at the example frame, for relative errors.
+    original : Clip or None
+        The clip the case was made from (the unedited motion), for the "do nothing" baseline of
+        :func:`range_errors`; None for a case built without it.
     """
 
     shot: Shot
@@ -63,6 +67,7 @@ class GroundTruthCase:
     pairs_xy_true: np.ndarray
     target_xy: np.ndarray
     height: float
+    original: Clip | None = None
 
 
 def bulge_field(centre_xy: np.ndarray, radius_px: float, amplitude_px: float, shear_px: float = 0.0):
@@ -96,6 +101,7 @@ def make_case(
     pairs_on: str = "lines",
     n_anchors: int = 16,
     shot_path: Path = Path("ground_truth.shot.json"),
+    root_offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> GroundTruthCase:
     """Build a ground-truth case.
 
@@ -116,9 +122,14 @@ def make_case(
     pairs_on : {"lines", "vertices"}
         ``"lines"``: points anywhere on the lines (on a coarse mesh their truth, interpolated along a long
         edge, is not a smooth image field); ``"vertices"``: snapped to the nearer end vertex of each edge.
+    root_offset : (3,) float
+        World-space offset of the root joint at the example frame (world units; the shot's
+        ``pose.root_offset``), eased in and out with the joint offsets. Default: none.
     """
     mesh = character.mesh
-    pose = PoseEdit(joints={n: JointOffset(rotvec=tuple(float(x) for x in v)) for n, v in joints.items()})
+    root = tuple(float(x) for x in np.asarray(root_offset, dtype=np.float64).reshape(3))
+    pose = PoseEdit(joints={n: JointOffset(rotvec=tuple(float(x) for x in v)) for n, v in joints.items()},
+                    root_offset=root)  # fmt: skip
     n_frames = clip.n_frames
     example = Example(frame=frame, drawing=shot_path.parent / "truth.png", before=before, after=after, pose=pose)
     shot = Shot(
@@ -193,6 +204,7 @@ def make_case(
         pairs_xy_true=np.array([q.xy for q in pairs]).reshape(-1, 2),
         target_xy=camera.project(V_te + M)[0],
         height=height,
+        original=clip,
     )
 
 
@@ -433,3 +445,306 @@ def write_case(
     shot = Shot(**{**shot.__dict__, "path": shot_path.resolve(), "character_path": Path(char_path).resolve()})
     save_shot(shot, shot_path)
     return shot_path
+
+
+# --------------------------------------------------------------------------------------------------
+# Judging a result in 3D: a witness camera, errors over the eased range, the unedited motion beside
+# --------------------------------------------------------------------------------------------------
+
+
+def witness_camera(camera: Camera, points: np.ndarray, angle_deg: float = 75.0, margin: float = 0.05) -> Camera:
+    """The drawing's camera turned about the vertical axis through the character: a second view to judge depth.
+
+    The camera orbits the vertical (+Y) line through the centre of ``points`` (the middle of their bounding box)
+    by ``angle_deg``, counter-clockwise seen from above (a right-handed turn about +Y). Its image size,
+    intrinsics and elevation stay, and the centre keeps its pixel. When ``points`` are the character's vertices
+    and some would fall outside the image (or within ``margin`` of the half-size of its border), the turned
+    camera then backs off along its own viewing axis until every one is inside; its intrinsics stay, so the
+    character is seen a little smaller.
+
+    Parameters
+    ----------
+    camera : Camera
+        The drawing's camera.
+    points : (3,) or (..., N, 3) float
+        The character's centre, or its vertices (e.g. every pose of the eased range), world units.
+    angle_deg : float
+        The turn in degrees (the issue judges from 60–90° away). It is the angle between the horizontal parts
+        of the two viewing directions; with the camera's elevation ``e`` the directions themselves are
+        ``arccos(cos²e cos a + sin²e)`` apart.
+    margin : float
+        Share of each half-size kept free at the image border, in [0, 1).
+
+    Returns
+    -------
+    Camera
+
+    Raises
+    ------
+    ValueError
+        On a non-finite angle, a margin outside [0, 1), ``points`` not of shape (3,) or (..., 3) or without a
+        finite point, or an orthographic camera whose turned view cannot hold the points (backing off does
+        not shrink an orthographic view).
+    """
+    P = np.asarray(points, dtype=np.float64)
+    if P.ndim == 0 or P.shape[-1] != 3:
+        raise ValueError(f"witness_camera: points must have shape (3,) or (..., 3), got {P.shape}")
+    if not np.isfinite(angle_deg):
+        raise ValueError(f"witness_camera: angle_deg must be finite, got {angle_deg}")
+    if not 0.0 <= margin < 1.0:
+        raise ValueError(f"witness_camera: margin must be in [0, 1), got {margin}")
+    P = P.reshape(-1, 3)
+    P = P[np.all(np.isfinite(P), axis=1)]
+    if len(P) == 0:
+        raise ValueError("witness_camera: points has no finite point")
+    centre = 0.5 * (P.min(axis=0) + P.max(axis=0))
+    a = np.radians(float(angle_deg))
+    R = np.eye(4)
+    R[[0, 0, 2, 2], [0, 2, 0, 2]] = [np.cos(a), np.sin(a), -np.sin(a), np.cos(a)]
+    T, T_inv = np.eye(4), np.eye(4)
+    T[:3, 3], T_inv[:3, 3] = centre, -centre
+    turned = dataclasses.replace(camera, T_world_camera=T @ R @ T_inv @ camera.T_world_camera)
+    back = _back_off(turned, P, margin)
+    if back <= 0.0:
+        return turned
+    M = turned.T_world_camera.copy()
+    M[:3, 3] += back * M[:3, 2]  # the camera's +Z is its back
+    return dataclasses.replace(turned, T_world_camera=M)
+
+
+def _back_off(camera: Camera, P: np.ndarray, margin: float) -> float:
+    """How far ``camera`` must move back along its axis for every point ``P (N, 3)`` to lie in its image, at
+    least ``margin`` of the half-size from the border, and in front of ``znear``. ``-> float`` (world units, >= 0)."""
+    pc = camera.to_camera(P)
+    x, y, depth = pc[:, 0], pc[:, 1], -pc[:, 2]
+    W, H = camera.width, camera.height
+    room_x = np.where(x >= 0, W - camera.cx, camera.cx) - 0.5 * margin * W  # pixels from the principal point
+    room_y = np.where(y >= 0, camera.cy, H - camera.cy) - 0.5 * margin * H  # image y grows downwards
+    if np.any(room_x <= 0) or np.any(room_y <= 0):
+        raise ValueError(f"witness_camera: margin {margin} leaves no room beside the principal point")
+    if camera.orthographic:
+        if np.any(camera.fx * np.abs(x) > room_x) or np.any(camera.fy * np.abs(y) > room_y):
+            raise ValueError("witness_camera: the turned orthographic view does not hold the points; "
+                             "give a camera with a larger view (smaller fx, fy)")  # fmt: skip
+        return max(0.0, float(np.max(camera.znear - depth)))
+    need = np.maximum.reduce([camera.fx * np.abs(x) / room_x, camera.fy * np.abs(y) / room_y,
+                              np.full_like(depth, 2.0 * camera.znear)])  # fmt: skip
+    return max(0.0, float(np.max(need - depth)))
+
+
+def range_frames(case: GroundTruthCase, step: int = 1) -> np.ndarray:
+    """Frames of the case's eased range, ``te - before .. te + after`` every ``step``, te always included.
+    ``-> (T',) int64`` clip frames, ascending."""
+    if int(step) != step or step < 1:
+        raise ValueError(f"range_frames: step must be a positive whole number, got {step}")
+    ex = case.shot.examples[0]
+    lo, hi = max(0, ex.frame - ex.before), min(case.edited.n_frames - 1, ex.frame + ex.after)
+    return np.unique(np.r_[np.arange(lo, hi + 1, int(step)), ex.frame]).astype(np.int64)
+
+
+@dataclass(frozen=True)
+class RangeErrors:
+    """How far a result is from a case's truth: in 3D over the eased range, from a witness camera, in the drawing.
+
+    Attributes
+    ----------
+    vertex_range : float
+        Mean over the frames of the mean vertex distance ``|v - v_true|`` (all vertices), as a fraction of the
+        case's height.
+    vertex_te : float
+        The same at the example frame te.
+    witness_range : float
+        Mean over the frames of the mean symmetric chamfer distance (pixels) between the visible lines of the
+        result and those of the truth, both seen from the witness camera (:mod:`drawover.stylize.chamfer`).
+    witness_te : float
+        The same at te.
+    chamfer_te : float
+        Mean symmetric chamfer distance (pixels) at te, from the drawing's camera, between the result's visible
+        lines and the drawing's lines (its true stroke centrelines,
+        :meth:`~drawover.demo.drawing.SyntheticDrawing.line_points`; the truth's visible lines when no drawing
+        was given).
+    unedited : RangeErrors or None
+        The same numbers for the unedited motion (the case's original clip: no edit, no warp); None on the
+        unedited motion's own errors.
+    """
+
+    vertex_range: float
+    vertex_te: float
+    witness_range: float
+    witness_te: float
+    chamfer_te: float
+    unedited: RangeErrors | None = None
+
+    METRICS = ("vertex_range", "vertex_te", "witness_range", "witness_te", "chamfer_te")
+
+    def ratio(self, metric: str) -> float:
+        """``metric`` (one of :attr:`METRICS`) over the unedited motion's: below 1 is closer to the truth than
+        doing nothing. NaN without a baseline or when both are 0; inf when only the baseline is 0."""
+        if metric not in self.METRICS:
+            raise ValueError(f"RangeErrors.ratio: metric must be one of {self.METRICS}, got {metric!r}")
+        if self.unedited is None:
+            return float("nan")
+        a, b = float(getattr(self, metric)), float(getattr(self.unedited, metric))
+        if b == 0.0:
+            return float("nan") if a == 0.0 else float("inf")
+        return a / b
+
+    def as_dict(self) -> dict:
+        """The numbers, each metric's ratio (``<metric>_ratio``) and the unedited motion's (``"unedited"``)."""
+        d: dict = {m: float(getattr(self, m)) for m in self.METRICS}
+        if self.unedited is not None:
+            d.update({f"{m}_ratio": self.ratio(m) for m in self.METRICS})
+            d["unedited"] = self.unedited.as_dict()
+        return d
+
+
+@dataclass(frozen=True, eq=False)
+class RangeTruth:
+    """A case's truth as :func:`range_errors` compares with it: computed once, reused for every result.
+
+    Attributes
+    ----------
+    frames : (T',) int64
+        Clip frames compared (te among them).
+    te_index : int
+        Position of te in ``frames``.
+    witness : Camera
+    drawing_camera : Camera
+    vertices : (T', V, 3) float64
+        The true stylized vertices (:func:`truth_vertices`).
+    witness_lines : tuple of (N_i, 2) float64
+        Samples of the truth's visible lines seen from the witness, one array per frame.
+    drawing_lines : (M, 2) float64
+        The lines the result is compared with at te from the drawing's camera.
+    height : float
+    weld : (V,) int64
+        :func:`~drawover.geometry.mesh.weld_by_position` of the bind mesh (as the renderer's lines use it).
+    drawing : SyntheticDrawing or None
+        The drawing ``drawing_lines`` come from.
+    unedited : RangeErrors
+        The unedited motion's errors against this truth.
+    """
+
+    frames: np.ndarray
+    te_index: int
+    witness: Camera
+    drawing_camera: Camera
+    vertices: np.ndarray
+    witness_lines: tuple
+    drawing_lines: np.ndarray
+    height: float
+    weld: np.ndarray
+    drawing: object
+    unedited: RangeErrors
+
+
+def range_truth(character: Character, case: GroundTruthCase, frames: np.ndarray | None, witness: Camera,
+                drawing=None) -> RangeTruth:  # fmt: skip
+    """The truth of ``case`` at ``frames`` and the unedited motion's errors, for :func:`range_errors`.
+
+    Parameters
+    ----------
+    character : Character
+    case : GroundTruthCase
+        Made by :func:`make_case` (it must carry its ``original`` clip).
+    frames : (T',) int or None
+        Clip frames to compare, te among them; None: every frame of the eased range (:func:`range_frames`).
+    witness : Camera
+        E.g. :func:`witness_camera` of the case's camera.
+    drawing : SyntheticDrawing, optional
+        The case's drawing (:func:`case_drawing`): the result at te is compared with its lines from the drawing's
+        camera; without it, with the truth's visible lines.
+
+    Returns
+    -------
+    RangeTruth
+    """
+    from drawover.rig.skinning import pose_clip
+    from drawover.stylize.chamfer import segment_points, visible_line_segments
+
+    if case.original is None:
+        raise ValueError("range_truth: the case carries no original clip (make it with make_case)")
+    frames = range_frames(case) if frames is None else np.asarray(frames, dtype=np.int64).reshape(-1)
+    te = case.shot.examples[0].frame
+    if len(frames) == 0 or frames.min() < 0 or frames.max() >= case.edited.n_frames:
+        raise ValueError(f"range_truth: frames must be clip frames in [0, {case.edited.n_frames}), got {frames}")
+    if te not in frames:
+        raise ValueError(f"range_truth: frames must include the example frame {te}")
+    weld = weld_by_position(character.mesh.positions)
+    V_true = truth_vertices(character, case, frames)
+    faces = character.mesh.faces
+    lines = tuple(segment_points(visible_line_segments(witness, V, faces, weld=weld)) for V in V_true)
+    k = int(np.flatnonzero(frames == te)[0])
+    if drawing is None:
+        drawn = segment_points(visible_line_segments(case.camera, V_true[k], faces, weld=weld))
+    else:
+        drawn = np.asarray(drawing.line_points(), dtype=np.float64)
+    truth = RangeTruth(frames, k, witness, case.camera, V_true, lines, drawn, case.height, weld, drawing,
+                       RangeErrors(*(np.nan,) * 5))  # fmt: skip
+    unedited = _errors(character, truth, pose_clip(character, case.original, frames))
+    return dataclasses.replace(truth, unedited=unedited)
+
+
+def range_errors(
+    character: Character,
+    result_or_vertices,
+    case: GroundTruthCase,
+    frames: np.ndarray | None = None,
+    witness: Camera | None = None,
+    *,
+    drawing=None,
+    truth: RangeTruth | None = None,
+) -> RangeErrors:
+    """A result's errors against the case's truth over the eased range, with the unedited motion's beside.
+
+    Parameters
+    ----------
+    character : Character
+    result_or_vertices : StylizeResult or (T', V, 3) float
+        The pipeline's result (its stylized vertices at ``frames`` are taken, exactly what the exported glTF
+        shows), or world vertices at ``frames``.
+    case : GroundTruthCase
+    frames : (T',) int or None
+        As for :func:`range_truth`; may be left out when ``truth`` is given.
+    witness : Camera or None
+        The witness camera; may be left out when ``truth`` is given.
+    drawing : SyntheticDrawing, optional
+        As for :func:`range_truth`.
+    truth : RangeTruth, optional
+        :func:`range_truth` of the same case, made once and reused for many results; ``frames``, ``witness`` and
+        ``drawing``, where given, must be its own.
+
+    Returns
+    -------
+    RangeErrors
+        With the unedited motion's errors as ``unedited``, so ``ratio(...)`` is the result over doing nothing.
+    """
+    if truth is None:
+        if witness is None:
+            raise ValueError("range_errors: give the witness camera (or a RangeTruth)")
+        truth = range_truth(character, case, frames, witness, drawing)
+    elif ((frames is not None and not np.array_equal(np.asarray(frames).reshape(-1), truth.frames))
+          or (witness is not None and witness is not truth.witness)
+          or (drawing is not None and drawing is not truth.drawing)):  # fmt: skip
+        raise ValueError("range_errors: frames, witness and drawing must be those the RangeTruth was made with")
+    if hasattr(result_or_vertices, "offsets") and hasattr(result_or_vertices, "clip"):
+        V = stylized_vertices(character, result_or_vertices, truth.frames)
+    else:
+        V = np.asarray(result_or_vertices, dtype=np.float64)
+    if V.shape != truth.vertices.shape:
+        raise ValueError(f"range_errors: vertices must have shape {truth.vertices.shape} (frames, V, 3), "
+                         f"got {V.shape}")  # fmt: skip
+    return dataclasses.replace(_errors(character, truth, V), unedited=truth.unedited)
+
+
+def _errors(character: Character, truth: RangeTruth, V: np.ndarray) -> RangeErrors:
+    """The five numbers of :class:`RangeErrors` for vertices ``V (T', V, 3)`` at ``truth.frames`` (no baseline)."""
+    from drawover.stylize.chamfer import chamfer, segment_points, visible_line_segments
+
+    faces, weld, k = character.mesh.faces, truth.weld, truth.te_index
+    vert = np.linalg.norm(V - truth.vertices, axis=2).mean(axis=1) / truth.height  # (T',)
+    wit = np.array([chamfer(segment_points(visible_line_segments(truth.witness, v, faces, weld=weld)), ref).symmetric
+                    for v, ref in zip(V, truth.witness_lines, strict=True)])  # fmt: skip
+    at_te = segment_points(visible_line_segments(truth.drawing_camera, V[k], faces, weld=weld))
+    return RangeErrors(float(vert.mean()), float(vert[k]), float(wit.mean()), float(wit[k]),
+                       float(chamfer(at_te, truth.drawing_lines).symmetric))  # fmt: skip

@@ -225,10 +225,13 @@ class PoseModel:
             np.ascontiguousarray(r, np.float64), self.root, H, b,
         )  # fmt: skip
         if self.root and not np.array_equal(self.root_basis, np.eye(3)):
-            P = np.zeros((n3, self.n_params))
-            P[: 3 * self.K, : 3 * self.K] = np.eye(3 * self.K)
-            P[3 * self.K :, 3 * self.K :] = self.root_basis
-            H, b = P.T @ H @ P, P.T @ b
+            m, B = 3 * self.K, self.root_basis  # x_world_root = B x_root: map the root's rows and columns by B
+            out = np.empty((self.n_params, self.n_params))
+            out[:m, :m] = H[:m, :m]
+            out[:m, m:] = np.einsum("ia,ak->ik", H[:m, m:], B)
+            out[m:, :m] = out[:m, m:].T
+            out[m:, m:] = np.einsum("ak,ab,bl->kl", B, H[m:, m:], B)
+            H, b = out, np.concatenate([b[:m], B.T @ b[m:]])
         return H, b
 
 

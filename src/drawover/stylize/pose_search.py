@@ -112,9 +112,14 @@ def _fibonacci_sphere(n: int) -> np.ndarray:
 
 
 def direction_search(model, x: np.ndarray, vertex_node: np.ndarray, edt: np.ndarray, stroke_xy: np.ndarray, *,
-                     n_limbs: int = 3, step_deg: float = 15.0, cap_px: float = 40.0, max_points: int = 300,
+                     step_deg: float = 15.0, cap_px: float = 40.0, cell_px: float = 8.0, max_points: int = 300,
                      max_share: float = 0.4, min_vertices: int = 20) -> list[tuple[int, np.ndarray, float]]:  # fmt: skip
-    """Starts for a stroke no line explains: ``[(k, x', score)]``, one per limb tried, best score first.
+    """Starts for a stroke no line explains: ``[(k, x', score)]``, one per limb, best score first.
+
+    Every limb (a fitted joint with at least ``min_vertices`` and at most ``max_share`` of the vertices below it) is
+    swung through the trial directions; its score is the mean capped distance from its projected vertices to the
+    ink plus ``cap_px`` times the share of the stroke (on a grid of ``cell_px`` cells) that no projected vertex of
+    the limb comes within a cell of.
 
     Parameters
     ----------
@@ -127,28 +132,25 @@ def direction_search(model, x: np.ndarray, vertex_node: np.ndarray, edt: np.ndar
         Distance (px) to the ink's centre line.
     stroke_xy : (S, 2) float
         The unexplained stroke's centre-line pixels.
-    n_limbs : int
-        How many limbs, nearest the stroke by their joint's projection, to swing.
     step_deg : float
         Spacing of the trial directions.
     cap_px : float
         Distances are capped here (a robust score).
     """
-    from scipy.spatial import cKDTree
-
     G, V, member, o, cen = limb_geometry(model, x, vertex_node)
     count = member.sum(axis=1)
     cam = model.camera
-    o_xy, o_z = cam.project(o)
-    stroke_tree = cKDTree(stroke_xy)
-    dist, _ = stroke_tree.query(o_xy)
-    ok = (count >= min_vertices) & (count <= max_share * len(V)) & (o_z > 0)
-    limbs = [int(k) for k in np.argsort(dist) if ok[k]][: int(n_limbs)]
+    H, W = edt.shape
+    gh, gw = int(np.ceil(H / cell_px)), int(np.ceil(W / cell_px))
+    cells = np.unique(np.clip((stroke_xy // cell_px).astype(np.int64), 0, [gw - 1, gh - 1]), axis=0)
+    if len(cells) == 0:
+        return []
     n_dir = max(8, int(round(4.0 * np.pi / np.radians(step_deg) ** 2)))
     dirs = _fibonacci_sphere(n_dir)
-    H, W = edt.shape
+    D = len(dirs)
+    ok = (count >= min_vertices) & (count <= max_share * len(V))
     out = []
-    for k in limbs:  # a few limbs; the directions and points are vectorised
+    for k in np.flatnonzero(ok):  # limbs (joints); directions and points are vectorised
         pts = V[member[k]]
         pts = pts[:: max(1, len(pts) // max_points)]
         d0 = cen[k] - o[k]
@@ -156,13 +158,20 @@ def direction_search(model, x: np.ndarray, vertex_node: np.ndarray, edt: np.ndar
         R = _rotation_between(np.broadcast_to(d0, dirs.shape).copy(), dirs)  # (D, 3, 3)
         P = o[k] + np.einsum("dab,nb->dna", R, pts - o[k])  # (D, N, 3)
         xy, z = cam.project(P.reshape(-1, 3))
-        xy = xy.reshape(len(dirs), -1, 2)
+        xy, z = xy.reshape(D, -1, 2), z.reshape(D, -1)
+        inside = (xy[..., 0] >= 0) & (xy[..., 0] < W) & (xy[..., 1] >= 0) & (xy[..., 1] < H) & (z > 0)
         ij = np.clip(np.floor(xy[..., ::-1]).astype(np.int64), 0, [H - 1, W - 1])
-        on_ink = np.minimum(edt[ij[..., 0], ij[..., 1]], cap_px)
-        inside = (xy[..., 0] >= 0) & (xy[..., 0] < W) & (xy[..., 1] >= 0) & (xy[..., 1] < H)
-        on_ink = np.where(inside & (z.reshape(len(dirs), -1) > 0), on_ink, cap_px).mean(axis=1)
-        cover = np.array([np.minimum(cKDTree(p).query(stroke_xy)[0], cap_px).mean() for p in xy])  # per direction
-        score = on_ink + cover
+        on_ink = np.where(inside, np.minimum(edt[ij[..., 0], ij[..., 1]], cap_px), cap_px).mean(axis=1)
+        grid = np.zeros((D, gh + 2, gw + 2), bool)  # limb cells, one cell of margin for the 3x3 growth
+        g = np.clip((xy // cell_px).astype(np.int64), -1, [gw, gh]) + 1
+        dd = np.broadcast_to(np.arange(D)[:, None], inside.shape)
+        grid[dd[inside], g[..., 1][inside], g[..., 0][inside]] = True
+        near = np.zeros_like(grid)
+        for a in (-1, 0, 1):  # 3x3 growth by shifts
+            for b in (-1, 0, 1):
+                near[:, 1:-1, 1:-1] |= grid[:, 1 + a : gh + 1 + a, 1 + b : gw + 1 + b]
+        missed = 1.0 - near[:, cells[:, 1] + 1, cells[:, 0] + 1].mean(axis=1)
+        score = on_ink + cap_px * missed
         b = int(np.argmin(score))
-        out.append((k, turn_limb(model, x, G, k, R[b]), float(score[b])))
+        out.append((int(k), turn_limb(model, x, G, int(k), R[b]), float(score[b])))
     return sorted(out, key=lambda t: t[2])
