@@ -202,7 +202,9 @@ def _fit_auto_pose(shot: Shot, k: int, ex: Example, character: Character, clip: 
 
     The fit starts from ``clip`` with ``edits`` (those of the examples before this one) applied; the camera is
     the shot's, resolved on the unedited ``clip`` as :func:`stylize` gets it. Raises :class:`SolverError` with the
-    fit's "could not fit" message (naming the residual) rather than returning a doubtful pose.
+    fit's "could not fit" message (naming the residual), or its "partly fitted" message (naming each drawn stroke
+    the fitted pose leaves unexplained, or part it moved off the ink, and where), rather than returning a doubtful
+    pose.
     """
     from drawover.errors import SolverError
     from drawover.io.shot import resolve_camera
@@ -222,6 +224,8 @@ def _fit_auto_pose(shot: Shot, k: int, ex: Example, character: Character, clip: 
     fit = fit_pose(character, base, int(ex.frame), camera, drawing, anchors=anchors)
     if not fit.converged:
         raise SolverError(f"{where}: {fit.message}")
+    if fit.partial:
+        raise SolverError(f"{where}: could not fit the whole pose: {fit.message}")
     return fit
 
 
@@ -237,6 +241,9 @@ def _pose_fit_report(fit) -> dict | None:
         "seconds": round(float(fit.seconds), 3),
         "pose": {"joints": {name: {"rotvec": r(v)} for name, v in fit.joints.items()},
                  "root_offset": r(fit.root_offset)},
+        "prior_cost": round(float(fit.prior_cost), 4),
+        "flags": [f.as_dict() for f in fit.flags],
+        "alternatives": [a.as_dict() for a in fit.alternatives],
     }  # fmt: skip
 
 

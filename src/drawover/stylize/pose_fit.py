@@ -178,7 +178,8 @@ class PoseFit:
     mirror_residual_px : float
         The residual of the fit to the drawing mirrored left to right (``nan`` when it was not checked).
     flags : tuple of PartFlag
-        Parts the drawing does not support (:mod:`~.pose_parts`); a fit with flags is "partly fitted".
+        Parts the drawing does not support (:mod:`~.pose_parts`); with any but stray ink the fit is "partly fitted"
+        (:attr:`partial`).
     alternatives : tuple of PoseAlternative
         Depth-flipped poses that explain the drawing as well, nearest the capture first.
     prior_cost : float
@@ -200,6 +201,12 @@ class PoseFit:
     flags: tuple[PartFlag, ...] = ()
     alternatives: tuple[PoseAlternative, ...] = ()
     prior_cost: float = 0.0
+
+    @property
+    def partial(self) -> bool:
+        """A part of the drawing is not explained, or a part was moved with no ink under it (a flag other than
+        stray ink): the fit is "partly fitted" and the pipeline does not use it."""
+        return any(f.kind != "stray" for f in self.flags)
 
 
 @dataclass
@@ -452,13 +459,13 @@ def _flags(pb: _Problem, x: np.ndarray, m: Measure, skel: np.ndarray) -> list[Pa
     moved_px = np.bincount(pb.vertex_node, weights=moved, minlength=n) / np.maximum(count, 1)
     diag = float(np.hypot(cam.width, cam.height))
     return part_flags(model.skeleton.names, model.mesh, m, skel, _coverage(pb, x), moved_px,
-                      explain_px=2.0 * pb.explain_px, min_stroke_px=0.04 * diag)  # fmt: skip
+                      explain_px=2.0 * pb.explain_px, min_stroke_px=0.04 * diag, attach_px=0.03 * diag)  # fmt: skip
 
 
 def _search_limbs(pb: _Problem, x: np.ndarray, m: Measure, skel: np.ndarray) -> tuple[np.ndarray, Measure]:
     """For the largest stroke no line explains, swing the nearest limbs over the sphere and refit from the best
     direction; keep what lies closer to the drawing (module notes, 3)."""
-    flags = [f for f in _flags(pb, x, m, skel) if f.kind == "unexplained"]
+    flags = [f for f in _flags(pb, x, m, skel) if f.kind != "unsupported"]
     if not flags:
         return x, m
     f = flags[0]
@@ -519,12 +526,14 @@ def _fitted(pb: _Problem, x, m0: Measure, m: Measure, flags, alternatives, mirro
     fitted = {names[j]: v[i].copy() for i, j in enumerate(model.js) if np.any(np.abs(v[i]) > 1e-9)}
     big = [f"{names[j]} {np.degrees(np.linalg.norm(v[i])):.0f}°" for i, j in enumerate(model.js)
            if np.linalg.norm(v[i]) > np.radians(5)]  # fmt: skip
-    head = "partly fitted" if flags else "fitted"
+    blocking = [f for f in flags if f.kind != "stray"]
+    head = "partly fitted" if blocking else "fitted"
     msg = (f"{head} {len(fitted)} joint(s) in {pb.n_steps} steps: residual {m0.residual:.2f} px -> {m.residual:.2f} "
            f"px, {100 * m.explained:.0f} % of the ink explained" + (f" ({', '.join(big)})" if big else ""))  # fmt: skip
-    if flags:
-        msg += "; not explained: " + "; ".join(f.describe() for f in flags) + \
+    if blocking:
+        msg += "; not explained: " + "; ".join(f.describe() for f in blocking) + \
             " — place an anchor there or fit those joints by hand"  # fmt: skip
+    msg += "".join(f"; {f.describe()}" for f in flags if f.kind == "stray")
     if alternatives:
         msg += f"; {len(alternatives)} depth alternative(s) explain it as well"
     return PoseFit(model.offset(x), fitted, r.copy(), m0.residual, m.residual, True, msg, pb.n_steps,

@@ -9,7 +9,10 @@ mean distance from lines to ink. So the fitted pose's full-size measure (:class:
   show. Hatching and interior strokes lie inside the figure and do not count. They are grouped into connected
   strokes (8-connected after a dilation by ``join_px``, so a drawing's own small gaps do not split a stroke); a group
   with at least ``min_stroke_px`` of centre line (default 4 % of the image diagonal, 32 px at 640×480) is a flag,
-  named by the part whose visible line is nearest to it and placed by its bounding box.
+  named by the part whose visible line is nearest to it and placed by its bounding box. A stroke that comes within
+  ``attach_px`` (default 3 % of the diagonal) of ink on or inside the figure is a drawn shape the pose does not
+  show (*unexplained*: an arm the fit left folded away; a drawing's gaps often fall where a limb meets the body);
+  one that does not is *stray* ink (a note, a stray line off the figure), reported but not held against the fit.
 - **Unsupported parts.** Per part (the skin bone that weighs most on a line point's mesh vertices), the mean
   distance from its visible line points to the ink. A part whose lines are on average farther than ``unsupported_px``
   from any ink while the fit moved it at least ``moved_px`` in the image is a flag: the fit put it there with
@@ -34,8 +37,9 @@ class PartFlag:
 
     Attributes
     ----------
-    kind : {"unexplained", "unsupported"}
-        ``"unexplained"``: drawn ink outside the fitted figure that no line of the fitted pose explains;
+    kind : {"unexplained", "stray", "unsupported"}
+        ``"unexplained"``: drawn ink outside the fitted figure, touching it, that no line of the fitted pose explains;
+        ``"stray"``: such ink that does not come near the figure;
         ``"unsupported"``: a part the fit moved whose lines have no ink under them.
     part : str
         The joint (skin bone) nearest the stroke, or the part moved.
@@ -55,6 +59,9 @@ class PartFlag:
 
     def describe(self) -> str:
         x0, y0, x1, y1 = (int(round(v)) for v in self.region_px)
+        if self.kind == "stray":
+            return (f"a stray stroke (x {x0}-{x1}, y {y0}-{y1}, {self.length_px:.0f} px long) away from the figure "
+                    "was left out")  # fmt: skip
         if self.kind == "unexplained":
             return (f"a drawn stroke near {self.part} (x {x0}-{x1}, y {y0}-{y1}, {self.length_px:.0f} px long) is "
                     f"{self.distance_px:.0f} px from every line of the fitted pose")  # fmt: skip
@@ -95,6 +102,7 @@ def part_residuals(parts: np.ndarray, line_to_ink: np.ndarray, n_nodes: int) -> 
 def part_flags(
     names, mesh, measure, skeleton: np.ndarray, coverage: np.ndarray, moved_px: np.ndarray | None, *,
     explain_px: float, outside_px: float = 4.0, join_px: float = 6.0, min_stroke_px: float = 32.0,
+    attach_px: float = 24.0,
     unsupported_px: float = 8.0, min_moved_px: float = 10.0, min_points: int = 10,
 ) -> list[PartFlag]:  # fmt: skip
     """The flags of the module notes for a fitted pose.
@@ -113,7 +121,7 @@ def part_flags(
     moved_px : (n_nodes,) float, optional
         Per part, how far (pixels, mean) the fit moved its points in the image from the unedited pose; None: no
         "unsupported" flags.
-    explain_px, outside_px, join_px, min_stroke_px, unsupported_px, min_moved_px : float
+    explain_px, outside_px, join_px, min_stroke_px, attach_px, unsupported_px, min_moved_px : float
         Thresholds of the module notes (pixels).
     min_points : int
         Least line points a part needs to be judged unsupported.
@@ -123,7 +131,7 @@ def part_flags(
     list of PartFlag
         Largest strokes first, then parts.
     """
-    from scipy.ndimage import binary_dilation, label
+    from scipy.ndimage import binary_dilation, distance_transform_edt, label
     from scipy.spatial import cKDTree
 
     ln = measure.lines
@@ -143,12 +151,15 @@ def part_flags(
         lab, n = label(binary_dilation(img, iterations=max(1, int(round(join_px / 2)))), structure=np.ones((3, 3)))
         group = lab[ij[:, 0], ij[:, 1]]
         size = np.bincount(group, minlength=n + 1)  # centre-line pixels: about the stroke's length
+        # which strokes hang on the figure: within attach_px of ink on or inside it
+        attached = distance_transform_edt(~(skeleton & grown))[ij[:, 0], ij[:, 1]] <= attach_px
         for g in np.argsort(-size):  # strokes, not points
             if g == 0 or size[g] < min_stroke_px:
                 continue
             p = ink_xy[group == g]
             _, near = tree.query(p.mean(axis=0))
-            flags.append(PartFlag("unexplained", names[int(parts[near])], (*p.min(0), *p.max(0)),
+            kind = "unexplained" if attached[group == g].any() else "stray"
+            flags.append(PartFlag(kind, names[int(parts[near])], (*p.min(0), *p.max(0)),
                                   float(dist[group == g].mean()), float(size[g])))  # fmt: skip
     if moved_px is not None and len(parts):
         res, count = part_residuals(parts, measure.line_to_ink, len(names))
