@@ -71,7 +71,8 @@ class PosePrior:
         return PosePrior(self.matrix * float(factor), self.sigma_rad)
 
 
-def joint_second_moments(rotations_xyzw: Sequence[np.ndarray], frame_xyzw: np.ndarray, joints: np.ndarray) -> np.ndarray:
+def joint_second_moments(rotations_xyzw: Sequence[np.ndarray], frame_xyzw: np.ndarray,
+                         joints: np.ndarray) -> np.ndarray:  # fmt: skip
     """Second moment of the rotation from this frame's pose to every frame of some clips, per joint.
 
     Parameters

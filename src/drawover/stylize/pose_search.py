@@ -113,7 +113,8 @@ def _fibonacci_sphere(n: int) -> np.ndarray:
 
 def direction_search(model, x: np.ndarray, vertex_node: np.ndarray, edt: np.ndarray, stroke_xy: np.ndarray, *,
                      step_deg: float = 15.0, cap_px: float = 40.0, cell_px: float = 8.0, max_points: int = 300,
-                     max_share: float = 0.4, min_vertices: int = 20) -> list[tuple[int, np.ndarray, float]]:  # fmt: skip
+                     max_share: float = 0.4,
+                     min_vertices: int = 20) -> list[tuple[int, np.ndarray, float]]:  # fmt: skip
     """Starts for a stroke no line explains: ``[(k, x', score)]``, one per limb, best score first.
 
     Every limb (a fitted joint with at least ``min_vertices`` and at most ``max_share`` of the vertices below it) is
