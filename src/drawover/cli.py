@@ -77,7 +77,10 @@ def _add_fit_pose_parser(sub) -> None:
     f.add_argument("shot", type=Path, help="shot file (drawover.shot/1 JSON)")
     f.add_argument("--example", type=int, required=True, help="index K of the example (0 = the first)")
     f.add_argument("--joints", default=None, help="comma-separated joint names to fit (default: every skin joint)")
-    f.add_argument("--write", action="store_true", help="write the fitted offsets into the example's pose")
+    f.add_argument("--write", action="store_true",
+                   help="write the fitted offsets into the example's pose (not for a partly fitted pose)")  # fmt: skip
+    f.add_argument("--alternative", type=int, default=None, metavar="N",
+                   help="print (with --write: write) the fit's depth alternative N instead of the fit")  # fmt: skip
 
 
 def _add_edit_parser(sub) -> None:
@@ -208,10 +211,41 @@ def cmd_edit(args: argparse.Namespace) -> int:
 def cmd_fit_pose(args: argparse.Namespace) -> int:
     import dataclasses
 
-    import numpy as np
+    from drawover.errors import SolverError
+    from drawover.io.shot import save_shot
 
+    shot, k, fit = _fit_example(args)
+    ex = shot.examples[k]
+    print(f"examples[{k}] (frame {ex.frame}): {fit.message} [{fit.seconds:.2f} s]")
+    if not fit.converged:
+        raise SolverError(f"{args.shot}: examples[{k}]: {fit.message}")
+    _print_fit_choices(fit)
+    n = len(fit.alternatives)
+    if args.alternative is not None and not 0 <= args.alternative < n:
+        which = f"give one of 0..{n - 1}" if n else "leave --alternative out"
+        raise BadShotError(f"--alternative {args.alternative}: the fit found {n} depth alternative(s); {which}")
+    chosen = fit if args.alternative is None else fit.alternatives[args.alternative]
+    if args.alternative is not None:
+        print(f"alternative {args.alternative} ({_flip_label(chosen)}):")
+    _print_pose(chosen.joints, chosen.root_offset)
+    if fit.partial:
+        missing = "; ".join(f.describe() for f in fit.flags if f.kind != "stray")
+        raise SolverError(f"{args.shot}: examples[{k}]: partly fitted, not explained: {missing}; place an anchor "
+                          "there or pose those joints by hand (drawover edit)"
+                          + ("; nothing written" if args.write else ""))  # fmt: skip
+    if args.write:
+        examples = list(shot.examples)
+        examples[k] = dataclasses.replace(ex, pose=_pose_edit(chosen.joints, chosen.root_offset))
+        save_shot(dataclasses.replace(shot, examples=tuple(examples)), args.shot)
+        what = "the pose" if args.alternative is None else f"alternative {args.alternative}'s pose"
+        print(f"wrote {what} of examples[{k}] into {args.shot}")
+    return 0
+
+
+def _fit_example(args: argparse.Namespace):
+    """Open the shot and fit example ``args.example``'s pose to its drawing. Returns ``(shot, k, PoseFit)``."""
     from drawover.io.drawing import load_drawing
-    from drawover.io.shot import JointOffset, PoseEdit, open_shot, resolve_camera, save_shot
+    from drawover.io.shot import open_shot, resolve_camera
     from drawover.stylize.motion_edit import MotionEdit, apply_motion_edits, pose_offset
     from drawover.stylize.pose_fit import fit_pose
 
@@ -236,25 +270,38 @@ def cmd_fit_pose(args: argparse.Namespace) -> int:
     anchors = list(ex.anchors) if ex.anchors != "auto" else []
     fit = fit_pose(character, apply_motion_edits(clip, edits), ex.frame, camera, drawing, anchors=anchors,
                    joints=joints)  # fmt: skip
-    print(f"examples[{k}] (frame {ex.frame}): {fit.message} [{fit.seconds:.2f} s]")
-    if not fit.converged:
-        from drawover.errors import SolverError
+    return shot, k, fit
 
-        raise SolverError(f"{args.shot}: examples[{k}]: {fit.message}")
-    for name, rv in fit.joints.items():
+
+def _print_fit_choices(fit) -> None:
+    """One line per flag (the part and its image region) and per depth alternative of a ``PoseFit``."""
+    for f in fit.flags:
+        print(f"  {f.kind}: {f.describe()}")  # names the part and its image region
+    for i, a in enumerate(fit.alternatives):
+        print(f"  alternative {i}: {_flip_label(a)}, residual {a.residual_px:.2f} px, prior cost "
+              f"{a.prior_cost:.4f} (the fit's {fit.prior_cost:.4f}); --alternative {i} --write writes it")  # fmt: skip
+
+
+def _flip_label(alt) -> str:
+    """How a ``PoseAlternative`` differs from the fit: the joint flipped in depth, or the fit before a flip."""
+    return "the fit with no limb flipped" if alt.flipped.startswith("(") else f"{alt.flipped} flipped in depth"
+
+
+def _print_pose(joints, root_offset) -> None:
+    import numpy as np
+
+    for name, rv in joints.items():
         print(f"  {name}: rotvec [{rv[0]:.4f}, {rv[1]:.4f}, {rv[2]:.4f}] ({np.degrees(np.linalg.norm(rv)):.1f} deg)")
-    r = fit.root_offset
+    r = root_offset
     print(f"  root_offset [{r[0]:.5f}, {r[1]:.5f}, {r[2]:.5f}]")
-    if args.write:
-        pose = PoseEdit(
-            joints={n: JointOffset(rotvec=tuple(round(float(x), 6) for x in v)) for n, v in fit.joints.items()},
-            root_offset=tuple(round(float(x), 6) for x in r),
-        )
-        examples = list(shot.examples)
-        examples[k] = dataclasses.replace(ex, pose=pose)
-        save_shot(dataclasses.replace(shot, examples=tuple(examples)), args.shot)
-        print(f"wrote the pose of examples[{k}] into {args.shot}")
-    return 0
+
+
+def _pose_edit(joints, root_offset):
+    """A shot's ``PoseEdit`` of fitted rotation vectors and a root offset (rounded as a shot file keeps them)."""
+    from drawover.io.shot import JointOffset, PoseEdit
+
+    return PoseEdit(joints={n: JointOffset(rotvec=tuple(round(float(x), 6) for x in v)) for n, v in joints.items()},
+                    root_offset=tuple(round(float(x), 6) for x in root_offset))  # fmt: skip
 
 
 def cmd_demo(args: argparse.Namespace) -> int:

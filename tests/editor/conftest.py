@@ -52,3 +52,25 @@ def fixed_camera_shot(demo_shot) -> Path:
                       "yfov_deg": yfov, "width": cam.width, "height": cam.height}  # fmt: skip
     demo_shot.write_text(json.dumps(data))
     return demo_shot
+
+
+@pytest.fixture
+def partial_fit(monkeypatch):
+    """Pose fits answer a made-up partly fitted pose of the demo creature at once (``tests/_fake_fit.py``).
+
+    The left leg is fitted, a drawn stroke by the left arm is not explained and a stray one is left out; two
+    depth alternatives: the thigh flipped (and the character moved up a little), and the fit with no limb flipped.
+    Returns ``(fit, calls)``: the PoseFit and the keywords of each call.
+    """
+    from drawover.stylize.pose_parts import PartFlag
+    from tests._fake_fit import alternative, fake_pose_fit, patch_fit_pose
+
+    flags = [PartFlag("unexplained", "forearm_L", (196.0, 92.0, 238.0, 131.0), 14.2, 61.0),
+             PartFlag("stray", "head", (262.0, 14.0, 306.0, 34.0), 30.0, 44.0)]  # fmt: skip
+    alternatives = [alternative("thigh_L", {"thigh_L": (-0.4, 0.1, 0.0), "shin_L": (0.0, 0.0, 0.3)},
+                                root_offset=(0.0, 0.01, 0.0), residual_px=1.31, prior_cost=0.8),
+                    alternative("(the local fit)", {"thigh_L": (0.35, 0.0, 0.0)}, residual_px=1.25,
+                                prior_cost=0.9)]  # fmt: skip
+    fit = fake_pose_fit({"thigh_L": (0.4, 0.0, 0.0), "shin_L": (0.0, 0.0, 0.3)}, flags, alternatives,
+                        root_offset=(0.02, 0.0, 0.0))  # fmt: skip
+    return fit, patch_fit_pose(monkeypatch, fit)

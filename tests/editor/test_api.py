@@ -405,6 +405,81 @@ def test_fit_pose_that_cannot_fit_changes_nothing(unposed_shot):
     s.close()
 
 
+def test_partly_fitted_pose_is_applied_and_names_what_is_not_explained(unposed_shot, partial_fit):
+    fit, calls = partial_fit
+    s = Session(unposed_shot)
+    with TestClient(create_app(s)) as c:
+        c.post("/api/examples/30/pose", json={"op": "rotate", "joint": "thigh_L", "angles": {"view": 0.3}})
+        c.post("/api/examples/30/pose", json={"op": "length", "joint": "thigh_L", "value": 1.1})
+        hand = json.loads(json.dumps(s.doc["examples"][0]["pose"]))
+        r = c.post("/api/examples/30/pose", json={"op": "fit"})
+        assert r.status_code == 200, r.text
+        got = r.json()["fit"]
+        assert got["partial"] is True and got["message"].startswith("partly fitted")
+        assert got["flags"] == [f.as_dict() for f in fit.flags]
+        assert got["flags"][0]["kind"] == "unexplained" and got["flags"][0]["region_px"] == [196.0, 92.0, 238.0, 131.0]
+        assert got["alternatives"] == [
+            {"index": 0, "flipped": "thigh_L", "residual_px": 1.31, "prior_cost": 0.8},
+            {"index": 1, "flipped": "(the local fit)", "residual_px": 1.25, "prior_cost": 0.9},
+        ]
+        assert got["prior_cost"] == 0.5 and got["joints"] == 2
+        # the fit started from the hand-turned thigh; its result replaced that rotation, the bone length stayed
+        assert calls[0]["start"] == {"thigh_L": hand["joints"]["thigh_L"]["rotvec"]}
+        pose = s.doc["examples"][0]["pose"]
+        assert pose == r.json()["pose"]
+        assert pose["joints"]["thigh_L"] == {"rotvec": [0.4, 0.0, 0.0],
+                                             "translation": hand["joints"]["thigh_L"]["translation"]}  # fmt: skip
+        assert pose["joints"]["shin_L"] == {"rotvec": [0.0, 0.0, 0.3]}
+        assert pose["root_offset"] == pytest.approx([0.02, 0.0, 0.0])
+        # applied as one edit, so the animator sees it, and one undo takes it back
+        c.post("/api/undo")
+        assert s.doc["examples"][0]["pose"] == hand
+    s.close()
+
+
+def test_a_depth_alternative_of_the_fit_is_one_undoable_edit(unposed_shot, partial_fit):
+    fit, _ = partial_fit
+    s = Session(unposed_shot)
+    with TestClient(create_app(s)) as c:
+        refused(c.post("/api/examples/30/pose", json={"op": "alternative", "index": 0}), 409, "press fit pose")
+        c.post("/api/examples/30/pose", json={"op": "length", "joint": "shin_R", "value": 1.05})
+        assert c.post("/api/examples/30/pose", json={"op": "fit"}).status_code == 200
+        fitted = json.loads(json.dumps(s.doc["examples"][0]["pose"]))
+        img_fitted = c.get("/api/frame.png?frame=30").content
+        r = c.post("/api/examples/30/pose", json={"op": "alternative", "index": 0})
+        assert r.status_code == 200, r.text
+        assert r.json()["alternative"] == {"index": 0, "flipped": "thigh_L", "residual_px": 1.31, "prior_cost": 0.8}
+        pose = s.doc["examples"][0]["pose"]
+        assert pose == r.json()["pose"]
+        alt = fit.alternatives[0]
+        for name in ("thigh_L", "shin_L"):  # the alternative's rotation vectors replace the fitted ones
+            assert pose["joints"][name]["rotvec"] == pytest.approx(alt.joints[name].tolist())
+        assert pose["joints"]["shin_R"] == fitted["joints"]["shin_R"]  # what the fit did not turn stays
+        assert pose["root_offset"] == pytest.approx([0.0, 0.01, 0.0])  # added to the pose the fit started from
+        assert c.get("/api/frame.png?frame=30").content != img_fitted
+        # undo goes back to the fit; there its alternatives still apply (the other one, then the first again)
+        assert c.post("/api/undo").status_code == 200
+        assert s.doc["examples"][0]["pose"] == fitted
+        assert c.post("/api/examples/30/pose", json={"op": "alternative", "index": 1}).status_code == 200
+        assert s.doc["examples"][0]["pose"]["joints"]["thigh_L"]["rotvec"] == pytest.approx([0.35, 0.0, 0.0])
+        assert "shin_L" not in s.doc["examples"][0]["pose"]["joints"]  # the alternative leaves it unturned
+        assert c.post("/api/examples/30/pose", json={"op": "alternative", "index": 0}).status_code == 200
+        # bad indices change nothing
+        v = s.version
+        for bad in (2, -1, "0", True, None):
+            refused(c.post("/api/examples/30/pose", json={"op": "alternative", "index": bad}), 422,
+                    "found 2 depth alternative(s); give 0 to 1")  # fmt: skip
+        assert s.version == v
+        refused(c.post("/api/examples/31/pose", json={"op": "alternative", "index": 0}), 404, "no drawing at frame 31")
+        # an edit of the example makes them stale
+        c.post("/api/examples/30/pose", json={"op": "rotate", "joint": "foot_L", "angles": {"view": 0.2}})
+        edited = json.loads(json.dumps(s.doc["examples"][0]["pose"]))
+        refused(c.post("/api/examples/30/pose", json={"op": "alternative", "index": 0}), 409, "no longer apply")
+        refused(c.post("/api/examples/30/pose", json={"op": "alternative", "index": 0}), 409, "press fit pose")
+        assert s.doc["examples"][0]["pose"] == edited
+    s.close()
+
+
 # ----------------------------------------------------------------------------------------------- anchors
 
 

@@ -17,8 +17,11 @@ DELETE   ``/api/examples/{frame}``                    remove it
 GET      ``/api/examples/{frame}/drawing``            the drawing
 POST     ``/api/examples/{frame}/drawing``            multipart ``file`` (PNG/JPEG, <= 50 MB), ``name?``
 POST     ``/api/examples/{frame}/pose``               ``{op, ...}`` rotate / ik / root / length / scale / reset
-                                                      / fit (to the drawing; answers ``fit``: what it reached;
-                                                      a fit that does not converge is 422 and changes nothing)
+                                                      / fit (to the drawing; answers ``fit``: what it reached,
+                                                      ``partial``, ``flags``, ``alternatives``; a fit that does
+                                                      not converge is 422 and changes nothing) / alternative
+                                                      (``index``: apply that depth alternative of the last
+                                                      fit; 409 when stale, 422 a bad index)
 POST     ``/api/examples/{frame}/snap``               ``{xy, side=mesh|ink}`` where a click would snap
 GET      ``/api/examples/{frame}/anchors``            anchors with both ends in the image, and the matched
                                                       curves between them (``curves=0``: without)
@@ -193,12 +196,11 @@ def create_app(session: Session) -> FastAPI:
     @app.post("/api/examples/{frame}/pose")
     async def pose(frame: int, request: Request) -> dict[str, Any]:
         body = await _read_json(request)
-        fit = await run_in_threadpool(session.pose_op, frame, body)
+        extra = await run_in_threadpool(session.pose_op, frame, body)
         out = {"version": session.version, "dirty": session.dirty, "can_undo": bool(session.undo_stack),
                "can_redo": bool(session.redo_stack), "pose": session.doc["examples"][session.example_index(frame)]
                .get("pose")}  # fmt: skip
-        if fit is not None:
-            out["fit"] = fit
+        out.update(extra or {})
         return out
 
     # ---------------------------------------------------------------- anchors

@@ -16,7 +16,10 @@ carry totals, not increments.
 
 "Fit pose to drawing" (:meth:`Session.fit_pose`) runs :func:`~drawover.stylize.pose_fit.fit_pose` outside the
 lock on a snapshot of the example (its drawing, anchors and pose) and writes the result as one edit; a fit
-that does not converge changes nothing and its message goes back to the user.
+that does not converge changes nothing and its message goes back to the user. A partly fitted pose is written
+too, with the parts of the drawing it does not explain in its answer. The fit's depth alternatives (poses that
+explain the drawing as well, a limb toward rather than away from the camera) are kept per example frame until
+that example changes; :meth:`Session.apply_alternative` writes one as one edit.
 """
 
 from __future__ import annotations
@@ -147,6 +150,54 @@ def _strip_pairs(doc: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+@dataclasses.dataclass
+class _FitJob:
+    """What a pose fit at one frame starts from (taken under the session's lock, used outside it)."""
+
+    base_pose: dict[str, Any]  # the example's pose without the fitted joints' rotation vectors
+    fitted: frozenset[str]  # the joints the fit may turn
+    start: dict[str, list[float]]  # their present rotation vectors
+    base_clip: Clip
+    anchors: list
+    drawing: Any
+    snapshot: tuple  # :meth:`Session._fit_snapshot` when it started
+
+
+@dataclasses.dataclass
+class _FitChoice:
+    """The last pose fit at one frame, kept to apply its depth alternatives.
+
+    ``valid`` holds the :meth:`Session._fit_snapshot` keys of the states the fit or an alternative left; in any
+    other state the alternatives are stale.
+    """
+
+    base_pose: dict[str, Any]
+    fitted: frozenset[str]
+    root: bool
+    alternatives: tuple
+    valid: set = dataclasses.field(default_factory=set)
+
+    def pose(self, joints: dict[str, np.ndarray], root_offset: np.ndarray) -> dict[str, Any]:
+        """The example's pose for fitted rotation vectors ``joints`` and a fitted root offset (added to the base)."""
+        new_pose = copy.deepcopy(self.base_pose)
+        for name in self.fitted:
+            rv = joints.get(name)
+            if rv is None or not np.any(np.abs(rv) > 1e-6):
+                continue
+            new_pose["joints"].setdefault(name, {})["rotvec"] = _rounded(rv)
+        if self.root:
+            base = np.asarray(self.base_pose["root_offset"], dtype=np.float64)
+            new_pose["root_offset"] = _rounded(base + np.asarray(root_offset, dtype=np.float64))
+        new_pose["joints"] = dict(sorted(new_pose["joints"].items()))
+        return new_pose
+
+
+def _alternative_summary(index: int, alt) -> dict[str, Any]:
+    """What the client shows of a :class:`~drawover.stylize.pose_fit.PoseAlternative`."""
+    return {"index": index, "flipped": alt.flipped, "residual_px": round(float(alt.residual_px), 3),
+            "prior_cost": round(float(alt.prior_cost), 4)}  # fmt: skip
+
+
 class Session:
     """One shot open in the editor.
 
@@ -208,6 +259,7 @@ class Session:
         self._edge_keys: np.ndarray | None = None
         self._last_found: dict[tuple, tuple[list, Any]] = {}  # (frame, pose, drawing) -> the last full stage 2
         self.fitting: dict[str, Any] | None = None  # the pose fit in progress: {"frame", "started", "joints"}
+        self._fit_choices: dict[int, _FitChoice] = {}  # example frame -> its last fit, for its alternatives
         self.export = None  # set by the server (an ExportJob)
 
     # ------------------------------------------------------------------ basics
@@ -593,7 +645,7 @@ class Session:
                 })  # fmt: skip
             return {"frame": frame, "joints": out, "root": sk.names[self._root]}
 
-    def pose_op(self, frame: int, body: dict[str, Any]) -> None:
+    def pose_op(self, frame: int, body: dict[str, Any]) -> dict[str, Any] | None:
         """One pose edit of the example at ``frame``.
 
         ``body["op"]`` is one of
@@ -607,22 +659,28 @@ class Session:
         - ``reset``: ``joint`` (or none: the whole pose);
         - ``fit``: fit the pose to the drawing (see :meth:`fit_pose`): ``joints`` (a list of names, or ``"all"``,
           the default) or ``joint`` and ``chain`` (that joint and ``chain`` joints above it), ``root`` (also move
-          the whole character; default only when fitting all joints).
+          the whole character; default only when fitting all joints);
+        - ``alternative``: ``index``, apply that depth alternative of the last fit at this frame (see
+          :meth:`apply_alternative`).
 
         Returns
         -------
         dict or None
-            For ``fit``: what the fit reached (see :meth:`fit_pose`).
+            For ``fit``: ``{"fit": what the fit reached}`` (see :meth:`fit_pose`); for ``alternative``:
+            ``{"alternative": the one applied}``; else None.
         """
         k = self.example_index(frame)
         op = body.get("op")
         gesture = body.get("gesture")
         sk = self.character.skeleton
         if op == "fit":
-            return self.fit_pose(frame, joints=body.get("joints"), joint=body.get("joint"), chain=body.get("chain"),
-                                 root=body.get("root"))  # fmt: skip
+            return {"fit": self.fit_pose(frame, joints=body.get("joints"), joint=body.get("joint"),
+                                         chain=body.get("chain"), root=body.get("root"))}  # fmt: skip
+        if op == "alternative":
+            return {"alternative": self.apply_alternative(frame, body.get("index"))}
         if op not in ("rotate", "ik", "root", "length", "scale", "reset"):
-            raise EditorError(400, f"unknown pose operation {op!r}; use rotate, ik, root, length, scale, reset or fit")
+            raise EditorError(400, f"unknown pose operation {op!r}; use rotate, ik, root, length, scale, reset, fit "
+                                   "or alternative")  # fmt: skip
         j = None
         if op != "root" and (op != "reset" or body.get("joint") is not None):
             name = body.get("joint")
@@ -749,6 +807,10 @@ class Session:
         fitted start from their present rotations (the other examples' edits and this pose's lengths, scales
         and other joints stay as they are), and the fitted root offset is added to the present one. The fit
         runs outside the session's lock; edits made meanwhile to this example make its result stale (409).
+        A *partly fitted* pose (some drawn part not explained, or a part moved with no ink under it) is applied
+        too, so the animator sees what it did; the answer says so (``partial``, ``flags``). The fit's depth
+        alternatives are kept for this example until it changes: the ``alternative`` pose op applies one
+        (:meth:`apply_alternative`).
 
         Parameters
         ----------
@@ -764,7 +826,9 @@ class Session:
         Returns
         -------
         dict
-            ``{"message", "residual_px_before", "residual_px_after", "joints" (how many turned), "seconds"}``.
+            ``{"message", "residual_px_before", "residual_px_after", "joints" (how many turned), "seconds",
+            "prior_cost", "partial", "flags" (each :meth:`~drawover.stylize.pose_parts.PartFlag.as_dict`),
+            "alternatives" ([{"index", "flipped", "residual_px", "prior_cost"}])}``.
 
         Raises
         ------
@@ -779,70 +843,109 @@ class Session:
             root = names is None
         if not isinstance(root, bool):
             raise EditorError(422, f"root = {root!r}: give true or false")
-        with self.lock:
-            if self.fitting is not None:
-                raise EditorError(409, f"a pose fit at frame {self.fitting['frame']} is already running; wait for it")
-            k = self.example_index(frame)
-            if not self.drawing_file_exists(frame):
-                raise EditorError(409, f"frame {frame} has no drawing yet; load one first: the pose is fitted to it")
-            e = self.doc["examples"][k]
-            pose = e.get("pose")
-            pose = {"joints": {}, "root_offset": [0, 0, 0]} if not isinstance(pose, dict) else copy.deepcopy(pose)
-            pose.setdefault("joints", {})
-            pose.setdefault("root_offset", [0, 0, 0])
-            fitted = set(self.character.skeleton.names[j] for j in self.character.skeleton.joint_indices.tolist()) \
-                if names is None else set(names)  # fmt: skip
-            start: dict[str, list[float]] = {}
-            base_pose = copy.deepcopy(pose)
-            for name in fitted:
-                off = base_pose["joints"].get(name)
-                if off and "rotvec" in off:
-                    start[name] = list(off.pop("rotvec"))
-                    if not off:
-                        base_pose["joints"].pop(name)
-            base_doc = _copy_doc(self.doc)
-            base_doc["examples"][k]["pose"] = base_pose
-            base_clip = self.edited(base_doc)  # the fitted joints' rotations come back in through ``start``
-            ex = self.shot.examples[k]
-            anchors = list(ex.anchors) if ex.anchors != "auto" else []
-            drawing = self._drawing(frame)[1]
-            snapshot = self._fit_snapshot(frame)
-            self.fitting = {"frame": frame, "started": time.time(),
-                            "joints": "all" if names is None else len(names)}  # fmt: skip
+        job = self._fit_job(frame, names, root)
         try:
-            fit = fit_pose(self.character, base_clip, frame, self.camera, drawing, anchors=anchors, joints=names,
-                           root=root, start=start or None)  # fmt: skip
+            fit = fit_pose(self.character, job.base_clip, frame, self.camera, job.drawing, anchors=job.anchors,
+                           joints=names, root=root, start=job.start or None)  # fmt: skip
         finally:
             with self.lock:
                 self.fitting = None
         message = " ".join(fit.message.split())
         if not fit.converged:
             raise EditorError(422, message[:1].upper() + message[1:] + "; the pose is unchanged")
-        new_pose = copy.deepcopy(base_pose)
-        for name in fitted:
-            rv = fit.joints.get(name)
-            if rv is None or not np.any(np.abs(rv) > 1e-6):
-                continue
-            new_pose["joints"].setdefault(name, {})["rotvec"] = _rounded(rv)
-        if root:
-            new_pose["root_offset"] = _rounded(np.asarray(base_pose["root_offset"], dtype=np.float64) + fit.root_offset)
-        new_pose["joints"] = dict(sorted(new_pose["joints"].items()))
+        choice = _FitChoice(job.base_pose, job.fitted, root, tuple(fit.alternatives))
         with self.lock:
-            if self._fit_snapshot(frame) != snapshot:
+            if self._fit_snapshot(frame) != job.snapshot:
                 raise EditorError(409, f"the drawing frame {frame} changed while the pose was being fitted; "
                                        "press Fit pose again")  # fmt: skip
-
-            def change(doc: dict[str, Any]) -> None:
-                doc["examples"][self.example_index(frame, doc)]["pose"] = new_pose
-
-            self.edit(change, anchors_of=None)
+            self._set_pose(frame, choice.pose(fit.joints, fit.root_offset))
+            choice.valid.add(self._fit_snapshot(frame))
+            self._fit_choices[frame] = choice
         return {
             "message": message,
             "residual_px_before": round(float(fit.residual_px_before), 3),
             "residual_px_after": round(float(fit.residual_px_after), 3),
-            "joints": len([n for n in fitted if n in fit.joints]),
+            "joints": len([n for n in job.fitted if n in fit.joints]),
             "seconds": round(float(fit.seconds), 2),
+            "prior_cost": round(float(fit.prior_cost), 4),
+            "partial": bool(fit.partial),
+            "flags": [f.as_dict() for f in fit.flags],
+            "alternatives": [_alternative_summary(i, a) for i, a in enumerate(fit.alternatives)],
         }
+
+    def _fit_job(self, frame: int, names: list[str] | None, root: bool) -> _FitJob:
+        """Check that a fit at ``frame`` can start, snapshot what it needs and mark it running (under the lock)."""
+        with self.lock:
+            if self.fitting is not None:
+                raise EditorError(409, f"a pose fit at frame {self.fitting['frame']} is already running; wait for it")
+            k = self.example_index(frame)
+            if not self.drawing_file_exists(frame):
+                raise EditorError(409, f"frame {frame} has no drawing yet; load one first: the pose is fitted to it")
+            pose = self.doc["examples"][k].get("pose")
+            pose = {"joints": {}, "root_offset": [0, 0, 0]} if not isinstance(pose, dict) else copy.deepcopy(pose)
+            pose.setdefault("joints", {})
+            pose.setdefault("root_offset", [0, 0, 0])
+            sk = self.character.skeleton
+            fitted = frozenset(sk.names[j] for j in sk.joint_indices.tolist()) if names is None else frozenset(names)
+            start: dict[str, list[float]] = {}
+            for name in fitted:  # the fitted joints' rotations come back in through ``start``
+                off = pose["joints"].get(name)
+                if off and "rotvec" in off:
+                    start[name] = list(off.pop("rotvec"))
+                    if not off:
+                        pose["joints"].pop(name)
+            base_doc = _copy_doc(self.doc)
+            base_doc["examples"][k]["pose"] = pose
+            ex = self.shot.examples[k]
+            job = _FitJob(pose, fitted, start, self.edited(base_doc), list(ex.anchors) if ex.anchors != "auto" else [],
+                          self._drawing(frame)[1], self._fit_snapshot(frame))  # fmt: skip
+            self.fitting = {"frame": frame, "started": time.time(), "joints": "all" if names is None else len(names)}
+            return job
+
+    def _set_pose(self, frame: int, pose: dict[str, Any]) -> None:
+        """Replace the pose of the example at ``frame`` (one edit)."""
+
+        def change(doc: dict[str, Any]) -> None:
+            doc["examples"][self.example_index(frame, doc)]["pose"] = pose
+
+        self.edit(change, anchors_of=None)
+
+    def apply_alternative(self, frame: int, index: Any) -> dict[str, Any]:
+        """Apply depth alternative ``index`` of the last fit at ``frame`` (one undoable edit).
+
+        Its rotation vectors replace the fitted joints' ones and its root offset is added to the pose the fit
+        started from, as the fit's own pose was applied. The alternatives stay on offer while the example is as
+        the fit (or one of its alternatives) left it.
+
+        Returns
+        -------
+        dict
+            ``{"index", "flipped", "residual_px", "prior_cost"}`` of the alternative applied.
+
+        Raises
+        ------
+        EditorError
+            404 no example, 409 no fit at this frame or the example changed since (stale), 422 a bad ``index``.
+        """
+        with self.lock:
+            self.example_index(frame)
+            choice = self._fit_choices.get(frame)
+            if choice is None:
+                raise EditorError(409, f"frame {frame} has no pose fit to choose an alternative of; "
+                                       "press Fit pose to drawing first")  # fmt: skip
+            if self._fit_snapshot(frame) not in choice.valid:
+                del self._fit_choices[frame]
+                raise EditorError(409, f"the drawing frame {frame} changed since the pose was fitted, so its "
+                                       "alternatives no longer apply; press Fit pose to drawing again")  # fmt: skip
+            n = len(choice.alternatives)
+            if not isinstance(index, int) or isinstance(index, bool) or not 0 <= index < n:
+                which = f"give 0 to {n - 1}" if n else "it found none"
+                raise EditorError(422, f"index = {index!r}: the last fit at frame {frame} found {n} depth "
+                                       f"alternative(s); {which}")  # fmt: skip
+            alt = choice.alternatives[index]
+            self._set_pose(frame, choice.pose(alt.joints, alt.root_offset))
+            choice.valid.add(self._fit_snapshot(frame))
+        return _alternative_summary(index, alt)
 
     def _fit_snapshot(self, frame: int) -> tuple:
         """What a fit at ``frame`` depends on: every pose, this example's anchors and its drawing."""

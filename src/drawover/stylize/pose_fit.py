@@ -74,6 +74,8 @@ class PoseFitSettings:
         distance per rad² about an axis the clips turn the joint 0.35 rad about).
     root_depth : bool
         Let the root move in depth too (default: only in the image plane).
+    root_px : float
+        A root move of this many pixels (at the character's depth) costs as much as 1 px² of mean line distance.
     levels, outer : sequence of int, optional
         One explicit schedule (scales ending at 1, outer iterations per level) instead of the default starts.
     anchor_weight, ink_weight, robust_px, prior_growth, steps
@@ -100,6 +102,7 @@ class PoseFitSettings:
     max_angle: float = np.pi
     prior: float = 1.0
     root_depth: bool = False
+    root_px: float = 20.0
     levels: Sequence[int] | None = None
     outer: Sequence[int] | None = None
     anchor_weight: float = 1.0
@@ -360,14 +363,14 @@ def _problem(character, clip, frame, camera, ink, anchors, joints, root, st, pri
     T = camera.T_world_camera
     basis = np.eye(3) if st.root_depth else np.ascontiguousarray(T[:3, :2])  # camera right and up
     model = PoseModel(character, clip, frame, camera, js, root=root, root_basis=basis)
-    # the root's prior in pixels at the character's depth: 10 px of motion costs 1 px²
+    # the root's prior in pixels at the character's depth: root_px of motion costs 1 px²
     V0 = model.vertices(model.G0)
     depth0 = float(np.median(camera.project(V0[:: max(1, mesh.n_vertices // 500)])[1]))
     px_per_unit = camera.fx if camera.orthographic else camera.fx / max(depth0, 1e-9)
     if prior_clips is None:
         prior_clips = [clip] + [character.clip(i, clip.fps) for i in range(len(character.animations))]
     prior = range_prior([c.rotation for c in prior_clips], clip.rotation[int(frame)], sk.names, js, model.n_root,
-                        st.prior, (0.1 * px_per_unit) ** 2)  # fmt: skip
+                        st.prior, (px_per_unit / st.root_px) ** 2)  # fmt: skip
     objective = PoseObjective(model, ink, line_topology(mesh.positions, mesh.faces, weld_by_position(mesh.positions)),
                               prior.matrix, anchor_arrays(anchors), st.ink_weight, st.anchor_weight, st.robust_px,
                               st.prior_growth)  # fmt: skip

@@ -16,8 +16,9 @@ diagonal, one 3×3 block per fitted joint and one for the root:
   names too), each joint's per-axis range is raised to its partner's: a capture that swings only the left arm
   still says the right arm can swing. (Only the diagonal is merged: the two sides' local axes may be mirrored, and a
   variance does not see an axis's sign.)
-- **The root** moves in the image plane (:class:`~.pose_model.PoseModel`'s ``root_basis``) and costs ``(0.1 px)²``
-  per pixel of motion at the character's depth: it moves when the whole drawing is displaced, not to fine-tune.
+- **The root** moves in the image plane (:class:`~.pose_model.PoseModel`'s ``root_basis``); a move of ``root_px``
+  pixels at the character's depth (:class:`~.pose_fit.PoseFitSettings`, default 20) costs 1 px²: it moves when the
+  whole drawing is displaced, not to fine-tune.
 
 The same cost ranks a fit's alternatives (:mod:`~.pose_search`): of two poses with the same outline, the one nearer
 the capture costs less.
