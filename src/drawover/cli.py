@@ -283,8 +283,8 @@ def _print_fit_choices(fit) -> None:
 
 
 def _flip_label(alt) -> str:
-    """How a ``PoseAlternative`` differs from the fit: the joint flipped in depth, or the fit before a flip."""
-    return "the fit with no limb flipped" if alt.flipped.startswith("(") else f"{alt.flipped} flipped in depth"
+    """How a ``PoseAlternative`` differs from the fit: the joint flipped in depth, or the pose before the flip."""
+    return "the unflipped pose" if alt.flipped.startswith("(") else f"{alt.flipped} flipped in depth"
 
 
 def _print_pose(joints, root_offset) -> None:

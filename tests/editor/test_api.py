@@ -317,7 +317,7 @@ def test_fit_pose_limited_to_a_chain_starts_from_the_present_pose(unposed_shot):
         hand = json.loads(json.dumps(s.doc["examples"][0]["pose"]))
         r = c.post("/api/examples/30/pose", json={"op": "fit", "joint": "foot_L", "chain": 2})
         assert r.status_code == 200, r.text
-        assert r.json()["fit"]["joints"] == 3
+        assert 1 <= r.json()["fit"]["joints"] <= 3  # the least change: a joint of the chain may stay unturned
         pose = s.doc["examples"][0]["pose"]
         chain = {"foot_L", "shin_L", "thigh_L"}
         for name, off in hand["joints"].items():  # every joint outside the chain is left as it was

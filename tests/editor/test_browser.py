@@ -326,6 +326,60 @@ def test_draw_over_workflow_in_chromium(server, out_dir, tmp_path):
         _doc_images(shots, Path(os.environ["DRAWOVER_DOC_IMAGES"]))
 
 
+def test_partly_fitted_pose_warns_and_offers_its_alternatives(server, partial_fit, out_dir):
+    """A (made-up, ``partial_fit``) partly fitted pose: a warning, never "Fitted"; the flagged strokes boxed on the
+    picture; a button per depth alternative that applies it; Undo clears the marks."""
+    from playwright.sync_api import sync_playwright
+
+    session, base = server
+    fit, _ = partial_fit
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS, headless=True)
+        page = browser.new_page(viewport={"width": 1280, "height": 800})
+        errors: list[str] = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+
+        def status_has(text: str) -> None:
+            page.wait_for_function("t => document.querySelector('#status').textContent.includes(t)", arg=text,
+                                   timeout=30_000)  # fmt: skip
+
+        page.goto(base + "/")
+        page.wait_for_selector("body[data-ready='1']", timeout=60_000)
+        page.keyboard.press("2")  # pose mode at the first drawing frame, 30
+        page.wait_for_selector("[data-testid='joint-thigh_L']")
+        page.click("#fit-pose")
+        status_has("Partly fitted the pose at frame 30")
+        st = page.locator("#status")
+        assert st.get_attribute("class") == "warn" and "Fitted" not in st.inner_text()
+        assert "not explained: " + fit.flags[0].describe() in st.inner_text()
+        assert page.locator("[data-testid='flag-unexplained']").count() == 1
+        assert page.locator("[data-testid='flag-stray']").count() == 1
+        button = page.locator("[data-testid='alternative-0']")
+        assert button.is_visible() and button.inner_text() == "Try thigh_L flipped in depth (1.3 px)"
+        assert page.locator("[data-testid='alternative-1']").inner_text() == "Try the unflipped pose (1.3 px)"
+        page.wait_for_timeout(300)
+        page.screenshot(path=str(out_dir / "partial_fit.png"))
+        fitted = json.loads(json.dumps(session.doc["examples"][0]["pose"]))
+
+        button.click()
+        status_has("Applied thigh_L flipped in depth at frame 30")
+        assert st.get_attribute("class") == "warn" and "Still not explained" in st.inner_text()
+        pose = session.doc["examples"][0]["pose"]
+        assert pose["joints"]["thigh_L"]["rotvec"] == pytest.approx(fit.alternatives[0].joints["thigh_L"].tolist())
+        assert "active" in button.get_attribute("class")
+        assert page.locator("[data-testid='flag-unexplained']").count() == 1  # the marks stay for the alternative
+        page.screenshot(path=str(out_dir / "alternative_applied.png"))
+
+        page.keyboard.press("Control+z")  # back to the fit: an edit clears the marks and the buttons
+        status_has("Undone.")
+        assert session.doc["examples"][0]["pose"] == fitted
+        page.wait_for_function("() => !document.querySelector('#marks rect')")
+        assert page.locator("#fit-alternatives").is_hidden()
+        assert not errors, errors
+        browser.close()
+    print("screenshots:", out_dir / "partial_fit.png", out_dir / "alternative_applied.png")
+
+
 DOC_IMAGES = {"fitted": "editor-pose.png", "anchors": "editor-anchors.png", "preview": "editor-preview.png"}
 """Screenshot step -> the file name docs/editor.md shows it under."""
 

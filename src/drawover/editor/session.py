@@ -1310,8 +1310,11 @@ class Session:
                 return self._previews.get_or(key, lambda: b"")
             ef = self._example_frame(frame)
             layers = self.shot.layers
+            # the drawing the correspondences were found on: the warp's per-part guard measures against it
+            drawing = self._drawing(frame)[1] if self.drawing_file_exists(frame) and not ex.pairs else None
         found = self.correspondences(frame, quick=quick)  # outside the lock: see correspondences
-        M = preview_offsets(self.camera, self.character, ef, ex, found, self.weights, self.weld, self.topology, layers)
+        M = preview_offsets(self.camera, self.character, ef, ex, found, self.weights, self.weld, self.topology, layers,
+                            drawing=drawing)  # fmt: skip
         png = _encode_png_fast(self._draw(ef.vertices + M, "toon", scale, False, quick_lines=True))
         with self.lock:
             return self._previews.get_or(key, lambda: png)

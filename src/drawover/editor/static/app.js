@@ -20,6 +20,7 @@ const ui = {
   dragLowRes: false,
   beforeAfter: "after",
   frameToken: 0,
+  fitMarks: null, // after a fit: {frame, version, partial, flags, alternatives, active} (see drawFitMarks)
 };
 
 // ------------------------------------------------------------------------------------------ status
@@ -74,7 +75,9 @@ function applyState(s) {
   stage.dataset.w = s.image.width;
   stage.dataset.h = s.image.height;
   $("#overlay").setAttribute("viewBox", `0 0 ${s.image.width} ${s.image.height}`);
+  $("#marks").setAttribute("viewBox", `0 0 ${s.image.width} ${s.image.height}`);
   fitStage();
+  syncFitMarks();
   renderExampleList();
   timeline.set(a, b, examples().map((e) => ({ ...e })), ui.selected);
   timeline.setFrame(ui.frame);
@@ -194,6 +197,7 @@ async function setFrame(frame, opts = {}) {
   $("#add-frame").textContent = ui.frame;
   $("#add-example").disabled = !!exampleAt(ui.frame);
   timeline.setFrame(ui.frame);
+  syncFitMarks();
   if (exampleAt(ui.frame) && !ui.playing) select(ui.frame, { jump: false });
   await Promise.all([showFrame(opts), ui.playing ? null : refreshOverlay()]);
 }
@@ -491,15 +495,18 @@ function tool() {
   return document.querySelector('input[name="tool"]:checked').value;
 }
 
-async function poseOp(body, final) {
+// One pose edit; ``keepMarks``: the fit's marks stay (applying one of its alternatives), else the edit clears them.
+async function poseOp(body, final, keepMarks = false) {
   const ex = exampleAt(ui.frame);
   if (!ex) throw new ApiError(409, "Posing works at a drawing frame; add one here first.");
   const res = await send("POST", `/api/examples/${ex.frame}/pose`, body);
+  if (keepMarks && ui.fitMarks) ui.fitMarks.version = res.version;
   ui.state.version = res.version;
   ui.state.dirty = res.dirty;
   ui.state.can_undo = res.can_undo;
   ui.state.can_redo = res.can_redo;
   ex.pose = res.pose;
+  syncFitMarks();
   $("#dirty").hidden = !res.dirty;
   $("#undo").disabled = !res.can_undo;
   $("#redo").disabled = !res.can_redo;
@@ -538,6 +545,7 @@ async function fitPose() {
   fitting = true;
   $("#fit-pose").disabled = true;
   document.body.dataset.fitting = "1";
+  setFitMarks(null);
   const t0 = performance.now();
   const tick = () => status(`Fitting ${what} to the drawing… ${Math.round((performance.now() - t0) / 1000)} s`);
   tick();
@@ -545,10 +553,8 @@ async function fitPose() {
   try {
     const res = await poseOp(body, true);
     clearInterval(timer);
-    const f = res.fit;
-    status(`Fitted ${what} at frame ${ex.frame}: the lines are now ${f.residual_px_after.toFixed(1)} px from the ink ` +
-      `on average (were ${f.residual_px_before.toFixed(1)} px), ${f.joints} joint${f.joints === 1 ? "" : "s"} turned. ` +
-      "Undo puts the old pose back.", "ok");
+    setFitMarks({ frame: ex.frame, version: res.version, ...res.fit });
+    status(...fitStatus(res.fit, what, ex.frame));
     await refreshState();
   } catch (err) {
     clearInterval(timer);
@@ -558,6 +564,104 @@ async function fitPose() {
     $("#fit-pose").disabled = false;
     delete document.body.dataset.fitting;
   }
+}
+
+// What the status line says after a fit: "Fitted …" (ok), or "Partly fitted …" (a warning) naming what the pose
+// does not explain. Returns [text, kind].
+function fitStatus(f, what, frame) {
+  const n = f.alternatives.length;
+  const notes = (kinds) => f.flags.filter((x) => kinds.includes(x.kind)).map((x) => x.message).join("; ");
+  if (f.partial) {
+    const alts = n ? ` ${n} depth alternative${n === 1 ? "" : "s"} in the Pose panel.` : "";
+    return [`Partly fitted ${what} at frame ${frame}: not explained: ${notes(["unexplained", "unsupported"])} — place ` +
+      `an anchor there or fit those joints by hand (boxed on the picture). Lines ${f.residual_px_after.toFixed(1)} px ` +
+      `from the ink (were ${f.residual_px_before.toFixed(1)} px).${alts} Undo puts the old pose back.`, "warn"];
+  }
+  const stray = notes(["stray"]);
+  const alts = n ? ` ${n} other pose${n === 1 ? "" : "s"} match the drawing as well, differing in depth: try ` +
+    `${n === 1 ? "it" : "them"} in the Pose panel.` : "";
+  return [`Fitted ${what} at frame ${frame}: the lines are now ${f.residual_px_after.toFixed(1)} px from the ink on ` +
+    `average (were ${f.residual_px_before.toFixed(1)} px), ${f.joints} joint${f.joints === 1 ? "" : "s"} turned.` +
+    `${stray ? ` Note: ${stray}.` : ""}${alts} Undo puts the old pose back.`, "ok"];
+}
+
+// ------------------------------------------------------------------------------------------ fit marks
+// After a fit: a box around each part of the drawing it flags, and its depth alternatives as buttons. They belong
+// to the state the fit (or one of its alternatives) left: the next edit, undo or another frame clears them.
+
+function setFitMarks(marks) {
+  ui.fitMarks = marks ? { ...marks, active: null } : null;
+  syncFitMarks();
+  drawFitMarks();
+}
+
+function syncFitMarks() {
+  const m = ui.fitMarks;
+  if (m && (m.frame !== ui.frame || !ui.state || m.version !== ui.state.version)) setFitMarks(null);
+}
+
+function flipLabel(a) {
+  return a.flipped.startsWith("(") ? "the unflipped pose" : `${a.flipped} flipped in depth`;
+}
+
+function drawFitMarks() {
+  const svg = $("#marks");
+  svg.replaceChildren();
+  const m = ui.fitMarks;
+  $("#fit-alt-buttons").replaceChildren();
+  $("#fit-alternatives").hidden = !m || !m.alternatives.length;
+  if (!m) return;
+  const pad = 4;
+  for (const f of m.flags) {
+    const [x0, y0, x1, y1] = f.region_px;
+    const cls = f.kind === "stray" ? " stray" : "";
+    const r = { x: x0 - pad, y: y0 - pad, width: x1 - x0 + 2 * pad, height: y1 - y0 + 2 * pad, rx: 3 * px() };
+    el("rect", { ...r, class: "flag-halo", "stroke-width": 4.5 * px() }, svg);
+    const box = el("rect", { ...r, class: `flag-box${cls}`, "stroke-width": 2 * px() }, svg);
+    box.dataset.testid = `flag-${f.kind}`;
+    el("title", {}, box).textContent = f.message;
+    const above = y0 - pad > 16 * px();
+    const label = el("text", { x: x0 - pad, y: above ? y0 - pad - 4 * px() : y1 + pad + 13 * px(), class: `flag-label${cls}`,
+      "font-size": 12 * px(), "stroke-width": 3 * px() }, svg);
+    label.textContent = { stray: "stray ink, left out", unsupported: `${f.part}: no ink under it` }[f.kind] ||
+      `not explained (near ${f.part})`;
+  }
+  for (const a of m.alternatives) {
+    const b = document.createElement("button");
+    b.textContent = `Try ${flipLabel(a)} (${a.residual_px.toFixed(1)} px)`;
+    b.title = `Matches the drawing ${a.residual_px.toFixed(2)} px from the ink on average; prior cost ${a.prior_cost} ` +
+      "(how far from the captured motion; the fit is the nearest)";
+    b.dataset.testid = `alternative-${a.index}`;
+    b.classList.toggle("active", m.active === a.index);
+    b.addEventListener("click", () => tryAlternative(a));
+    $("#fit-alt-buttons").append(b);
+  }
+  if (m.alternatives.length) $("#fit-alternatives").scrollIntoView({ block: "nearest" });
+}
+
+// Apply one of the fit's depth alternatives (one undoable edit); the status says "applied" once the server has.
+async function tryAlternative(a) {
+  const m = ui.fitMarks;
+  if (!m || fitting) return;
+  const what = flipLabel(a);
+  status(`Trying ${what}…`);
+  try {
+    await poseOp({ op: "alternative", index: a.index }, true, true);
+  } catch (err) {
+    if (err instanceof ApiError && err.status === 409) setFitMarks(null); // the alternatives no longer apply
+    fail(err);
+    return;
+  }
+  m.active = a.index;
+  drawFitMarks();
+  const done = `Applied ${what} at frame ${m.frame} (lines ${a.residual_px.toFixed(1)} px from the ink).`;
+  const missing = m.flags.filter((x) => x.kind !== "stray").map((x) => x.message).join("; ");
+  if (m.partial) {
+    status(`${done} Still not explained: ${missing} — place an anchor there or fit those joints by hand. Undo goes back.`, "warn");
+  } else {
+    status(`${done} Undo goes back to the fit.`, "ok");
+  }
+  await guarded(refreshState);
 }
 
 const poseSender = new Coalescer((body, final) => guarded(() => poseOp(body, final)));
@@ -776,6 +880,7 @@ async function play(range) {
       ui.frame = f;
       $("#frame").value = f;
       timeline.setFrame(f);
+      syncFitMarks();
       const ok = await showImage(frameURL(f, { mode: showMode, scale: 0.5 }), `Frame ${f} · playing ${showMode === "stylized" ? "stylized" : ""}`);
       if (!ok) break;
     }
