@@ -51,7 +51,7 @@ from drawover.stylize.motion_edit import PoseOffset
 from drawover.stylize.pose_model import PoseModel
 from drawover.stylize.pose_objective import InkState, Measure, PoseObjective, anchor_arrays
 from drawover.stylize.pose_parts import PartFlag, part_flags, point_parts
-from drawover.stylize.pose_prior import range_prior
+from drawover.stylize.pose_prior import PosePrior, displacement_blocks, range_prior
 from drawover.stylize.pose_search import depth_flips, direction_search
 from drawover.stylize.pose_solver import coarse_to_fine, schedules
 from drawover.view.camera import Camera
@@ -74,6 +74,11 @@ class PoseFitSettings:
         distance per rad² about an axis the clips turn the joint 0.35 rad about).
     root_depth : bool
         Let the root move in depth too (default: only in the image plane).
+    displacement : float
+        ``k`` of the least-3D-change prior (:func:`~.pose_prior.displacement_blocks`): a mean vertex displacement
+        of 1 % of the character's height costs as much as ``k · 1 %`` of its height in pixels, squared.
+    prior_cap : float
+        The most one joint's prior may cost (px², :mod:`~.pose_objective`): large changes the ink demands stay possible.
     root_px : float
         A root move of this many pixels (at the character's depth) costs as much as 1 px² of mean line distance.
     levels, outer : sequence of int, optional
@@ -103,6 +108,8 @@ class PoseFitSettings:
     prior: float = 1.0
     root_depth: bool = False
     root_px: float = 20.0
+    prior_cap: float = 2.0
+    displacement: float = 0.1
     levels: Sequence[int] | None = None
     outer: Sequence[int] | None = None
     anchor_weight: float = 1.0
@@ -207,9 +214,10 @@ class PoseFit:
 
     @property
     def partial(self) -> bool:
-        """A part of the drawing is not explained, or a part was moved with no ink under it (a flag other than
-        stray ink): the fit is "partly fitted" and the pipeline does not use it."""
-        return any(f.kind != "stray" for f in self.flags)
+        """A drawn stroke touching the figure is not explained (an ``"unexplained"`` flag): the fit is "partly
+        fitted" and the pipeline does not use it. (A part moved with no ink under it that holding its joints could
+        not fix, ``"unsupported"``, and stray ink are reported but do not make a fit partial.)"""
+        return any(f.kind == "unexplained" for f in self.flags)
 
 
 @dataclass
@@ -327,6 +335,7 @@ def fit_pose(
     free = None
     if pb.accepts(m):
         x, m, free = _least_change(pb, x, m)
+        x, m, free = _hold_unsupported(pb, x, m, skel, free)
     alternatives: list = []
     if st.alternatives and pb.accepts(m):
         x, m, alternatives = _depth_candidates(pb, x, m, free)
@@ -371,13 +380,29 @@ def _problem(character, clip, frame, camera, ink, anchors, joints, root, st, pri
         prior_clips = [clip] + [character.clip(i, clip.fps) for i in range(len(character.animations))]
     prior = range_prior([c.rotation for c in prior_clips], clip.rotation[int(frame)], sk.names, js, model.n_root,
                         st.prior, (px_per_unit / st.root_px) ** 2)  # fmt: skip
+    if st.displacement > 0 and model.K:
+        xy = camera.project(V0)[0]
+        height = float(np.ptp(V0[:, 1])) or 1.0
+        h_px = float(np.ptp(xy[:, 1])) or 1.0
+        member = model.desc[:, mesh.bone_node[mesh.bone_index[np.arange(mesh.n_vertices),
+                                                              np.argmax(mesh.bone_weight, axis=1)]]]  # fmt: skip
+        B = displacement_blocks(model.G0, model.js, V0, member, height) * (st.displacement * h_px) ** 2
+        prior = PosePrior(prior.matrix + _block_diag(B, model.n_params), prior.sigma_rad)
     objective = PoseObjective(model, ink, line_topology(mesh.positions, mesh.faces, weld_by_position(mesh.positions)),
                               prior.matrix, anchor_arrays(anchors), st.ink_weight, st.anchor_weight, st.robust_px,
-                              st.prior_growth)  # fmt: skip
+                              st.prior_growth, st.prior_cap)  # fmt: skip
     starts, tail = schedules(st.levels, st.outer, camera.width, camera.height)
     fail = 0.006 * float(np.hypot(camera.width, camera.height)) if st.fail_px is None else float(st.fail_px)
     vertex_node = mesh.bone_node[mesh.bone_index[np.arange(mesh.n_vertices), np.argmax(mesh.bone_weight, axis=1)]]
     return _Problem(model, objective, st, starts, tail, fail, 2.0 * st.robust_px, vertex_node)
+
+
+def _block_diag(blocks: np.ndarray, n: int) -> np.ndarray:
+    """``(K, 3, 3)`` blocks on the diagonal of an ``(n, n)`` matrix (zeros after them)."""
+    out = np.zeros((n, n))
+    for k in range(len(blocks)):  # joints, not vertices
+        out[3 * k : 3 * k + 3, 3 * k : 3 * k + 3] = blocks[k]
+    return out
 
 
 def _multi_start(pb: _Problem, objective, x_start: np.ndarray, one_start: bool = False) -> tuple[np.ndarray, Measure]:
@@ -445,6 +470,39 @@ def _least_change(pb: _Problem, x: np.ndarray, m: Measure) -> tuple[np.ndarray, 
     return x, m, None
 
 
+def _hold_unsupported(pb: _Problem, x: np.ndarray, m: Measure, skel: np.ndarray, free) -> tuple:
+    """A part the fit moved with no ink under its lines goes back: the fitted joints that carry it (it hangs below
+    them, and they carry little besides: at most three times its vertices, or a tenth of the mesh) are held at zero
+    and the finest levels refitted; kept when the fit is still accepted and no farther from the ink than the
+    least-change tolerance allows. Returns the pose, its measure and the free parameters."""
+    model, st = pb.model, pb.settings
+    flags = [f for f in _flags(pb, x, m, skel) if f.kind == "unsupported"]
+    K = model.K
+    if not flags or K == 0:
+        return x, m, free
+    names = model.skeleton.names
+    size = model.desc[:, pb.vertex_node].sum(axis=1)  # vertices below each fitted joint
+    v = x[: 3 * K].reshape(K, 3)
+    hold = np.zeros(K, bool)
+    for f in flags:  # a few parts
+        node = names.index(f.part)
+        part = int(np.sum(pb.vertex_node == node))
+        hold |= model.desc[:, node] & (size <= max(3 * part, 0.1 * len(pb.vertex_node)))
+    hold &= np.linalg.norm(v, axis=1) > 0
+    if not hold.any():
+        return x, m, free
+    free2 = np.ones(model.n_params, bool) if free is None else free.copy()
+    free2[: 3 * K] &= np.repeat(~hold, 3)
+    xs = x.copy()
+    xs[: 3 * K][np.repeat(hold, 3)] = 0.0
+    xs, hist, _ = pb.run(pb.objective, xs, pb.tail[-2:], free=free2)
+    pb.history += hist
+    ms = pb.measure(xs)
+    if pb.accepts(ms) and ms.residual <= max(st.same_ratio * m.residual, m.residual + st.same_px):
+        return xs, ms, free2
+    return x, m, free
+
+
 def _coverage(pb: _Problem, x: np.ndarray) -> np.ndarray:
     V = pb.model.vertices(pb.model.pose(x))
     return rasterize(pb.model.camera, V, pb.model.mesh.faces, barycentrics=False).face_id >= 0
@@ -490,7 +548,6 @@ def _depth_candidates(pb: _Problem, x: np.ndarray, m: Measure, free) -> tuple[np
     """The fit and its depth flips, refined at full size; the least prior cost among those that explain the drawing
     as well wins (module notes, 4). Returns the winner and the others as :class:`PoseAlternative`."""
     st, model = pb.settings, pb.model
-    prior = pb.objective.prior
     cands = [(x, m, "")]
     for k, xf in depth_flips(model, x, pb.vertex_node):
         xf, hist, _ = pb.run(pb.objective, xf, pb.tail[-1:], free=free)
@@ -499,14 +556,14 @@ def _depth_candidates(pb: _Problem, x: np.ndarray, m: Measure, free) -> tuple[np
     best_res = min(c[1].residual for c in cands if pb.accepts(c[1]))
     same = [c for c in cands if pb.accepts(c[1]) and c[1].residual <= max(st.same_ratio * best_res,
                                                                             best_res + st.same_px)]  # fmt: skip
-    same.sort(key=lambda c: 0.5 * float(c[0] @ prior @ c[0]))
+    same.sort(key=lambda c: pb.objective.prior_cost(c[0]))
     win = same[0]
     others = [c for c in same[1:]][:3]
     alts = []
     for xa, ma, name in others:
         v, r = model.split(xa)
         joints = {model.skeleton.names[j]: v[i].copy() for i, j in enumerate(model.js) if np.any(np.abs(v[i]) > 1e-9)}
-        alts.append(PoseAlternative(joints, r.copy(), ma.residual, 0.5 * float(xa @ prior @ xa),
+        alts.append(PoseAlternative(joints, r.copy(), ma.residual, pb.objective.prior_cost(xa),
                                     name or "(the local fit)"))  # fmt: skip
     return win[0], win[1], alts
 
@@ -529,16 +586,16 @@ def _fitted(pb: _Problem, x, m0: Measure, m: Measure, flags, alternatives, mirro
     fitted = {names[j]: v[i].copy() for i, j in enumerate(model.js) if np.any(np.abs(v[i]) > 1e-9)}
     big = [f"{names[j]} {np.degrees(np.linalg.norm(v[i])):.0f}°" for i, j in enumerate(model.js)
            if np.linalg.norm(v[i]) > np.radians(5)]  # fmt: skip
-    blocking = [f for f in flags if f.kind != "stray"]
+    blocking = [f for f in flags if f.kind == "unexplained"]
     head = "partly fitted" if blocking else "fitted"
     msg = (f"{head} {len(fitted)} joint(s) in {pb.n_steps} steps: residual {m0.residual:.2f} px -> {m.residual:.2f} "
            f"px, {100 * m.explained:.0f} % of the ink explained" + (f" ({', '.join(big)})" if big else ""))  # fmt: skip
     if blocking:
         msg += "; not explained: " + "; ".join(f.describe() for f in blocking) + \
             " — place an anchor there or fit those joints by hand"  # fmt: skip
-    msg += "".join(f"; {f.describe()}" for f in flags if f.kind == "stray")
+    msg += "".join(f"; {f.describe()}" for f in flags if f.kind != "unexplained")
     if alternatives:
         msg += f"; {len(alternatives)} depth alternative(s) explain it as well"
     return PoseFit(model.offset(x), fitted, r.copy(), m0.residual, m.residual, True, msg, pb.n_steps,
                    time.perf_counter() - t_start, tuple(pb.history), mirror_residual_px=mirror, flags=tuple(flags),
-                   alternatives=tuple(alternatives), prior_cost=0.5 * float(x @ pb.objective.prior @ x))  # fmt: skip
+                   alternatives=tuple(alternatives), prior_cost=pb.objective.prior_cost(x))  # fmt: skip

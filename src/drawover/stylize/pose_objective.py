@@ -12,7 +12,10 @@ Three kinds of residual, each robust, on mesh points of the posed character (:mo
 - *anchors*: the projected anchor mesh point minus its drawing position, weighted ``anchor_weight`` each.
 
 Line and ink residuals are mean-normalised and weighted by a Cauchy loss through IRLS weights
-``1 / (1 + (d / c)²)``; the prior (:mod:`~.pose_prior`) adds ``½ xᵀ Λ x``.
+``1 / (1 + (d / c)²)``. The prior (:mod:`~.pose_prior`) is robust too: each joint's share ``q_j = ½ v_jᵀ Λ_j v_j``
+costs ``q_j / (1 + q_j / τ)``, which grows like ``q_j`` for a small change and saturates at ``τ`` (``prior_cap``,
+px²) for a large one, so a limb the ink clearly puts far away can get there (a quadratic prior against a bounded
+data term would always win); its IRLS weight is ``1 / (1 + q_j / τ)²``. The root's share stays quadratic.
 
 **Levels.** At level ``s`` the lines are found on an image ``s`` times smaller (fewer, cheaper line points) and
 the distance map is the block minimum of the full-resolution one over ``s × s`` blocks, blurred by one block; the
@@ -163,13 +166,14 @@ class _Eval:
 
 @dataclass(frozen=True, eq=False)
 class FitLevel:
-    """What one coarse-to-fine level evaluates with: its scale, distance map, ink samples, Cauchy scale and prior."""
+    """What one coarse-to-fine level evaluates with: its scale, distance map, ink samples, Cauchy scale and how many
+    times stronger the prior is."""
 
     s: int
     dmap: _DistanceMap
     ink_xy: np.ndarray
     c: float
-    prior: np.ndarray
+    prior: float
 
 
 class PoseObjective:
@@ -189,31 +193,58 @@ class PoseObjective:
     ink_weight, anchor_weight, robust_px, prior_growth : float
         Weight of the ink → line term, of each anchor's squared error, the Cauchy scale at full size (px), and the
         prior's growth per halving (``prior_growth ** log2(s)`` at level ``s``).
+    prior_cap : float
+        ``τ``: the most one joint's prior can cost at full size (px²; ``inf``: quadratic).
     """
 
     def __init__(self, model: PoseModel, ink: InkState, topology, prior: np.ndarray, anchors: tuple,
-                 ink_weight: float, anchor_weight: float, robust_px: float, prior_growth: float) -> None:  # fmt: skip
+                 ink_weight: float, anchor_weight: float, robust_px: float, prior_growth: float,
+                 prior_cap: float = np.inf) -> None:  # fmt: skip
         self.model, self.ink, self.topology = model, ink, topology
         self.prior = np.asarray(prior, np.float64)
         self.av, self.ab, self.axy = anchors
         self.n_anchor = len(self.axy)
         self.ink_weight, self.anchor_weight = float(ink_weight), float(anchor_weight)
         self.robust_px, self.prior_growth = float(robust_px), float(prior_growth)
+        self.prior_cap = float(prior_cap)
+        K = model.K
+        self._blocks = np.stack([self.prior[3 * k : 3 * k + 3, 3 * k : 3 * k + 3] for k in range(K)]) if K else \
+            np.zeros((0, 3, 3))  # fmt: skip
         self._levels: dict[int, FitLevel] = {}
 
     def with_ink(self, ink: InkState) -> PoseObjective:
         """The same objective against another drawing."""
         m = self
         return PoseObjective(m.model, ink, m.topology, m.prior, (m.av, m.ab, m.axy), m.ink_weight, m.anchor_weight,
-                             m.robust_px, m.prior_growth)  # fmt: skip
+                             m.robust_px, m.prior_growth, m.prior_cap)  # fmt: skip
+
+    def prior_terms(self, x: np.ndarray, scale: float = 1.0) -> tuple[float, np.ndarray, np.ndarray]:
+        """The robust prior at ``x`` (module notes), ``scale`` times stronger: its cost, and the IRLS normal
+        equations' terms ``(H (n, n), g (n,))`` it adds."""
+        K = self.model.K
+        v = x[: 3 * K].reshape(K, 3)
+        Bv = np.einsum("kab,kb->ka", self._blocks, v)
+        q = 0.5 * scale * np.einsum("ka,ka->k", v, Bv)
+        tau = scale * self.prior_cap
+        w = 1.0 / (1.0 + q / tau) ** 2 if np.isfinite(tau) else np.ones(K)
+        cost = float(np.sum(q / (1.0 + q / tau))) if np.isfinite(tau) else float(q.sum())
+        Hm = self.prior * scale
+        Hm[: 3 * K, : 3 * K] *= np.repeat(w, 3)[:, None]  # block diagonal: row k's block scaled by w_k
+        g = Hm @ x
+        r = x[3 * K :]
+        cost += 0.5 * scale * float(r @ self.prior[3 * K :, 3 * K :] @ r)
+        return cost, Hm, g
+
+    def prior_cost(self, x: np.ndarray) -> float:
+        """The prior's cost at full size (px²): how far ``x`` is from the capture, as the fit weighs it."""
+        return self.prior_terms(x)[0]
 
     def level(self, s: int) -> FitLevel:
         """The level of scale ``s`` (cached)."""
         if s not in self._levels:
-            prior = self.prior * self.prior_growth ** np.log2(s)
             # ink samples no closer than FIT_SPACING_PX full-resolution pixels
             self._levels[s] = FitLevel(s, _DistanceMap(self.ink.edt, s), self.ink.points(max(s, FIT_SPACING_PX)),
-                                       self.robust_px * s, prior)  # fmt: skip
+                                       self.robust_px * s, float(self.prior_growth ** np.log2(s)))  # fmt: skip
         return self._levels[s]
 
     def lines(self, x: np.ndarray, s: int, spacing_px: float = 1.0) -> Lines:
@@ -255,7 +286,7 @@ class PoseObjective:
         cost += self.ink_weight * rho_b.mean()
         a_res = xy[nl:] - self.axy if na else np.zeros((0, 2))
         cost += self.anchor_weight * float(np.sum(a_res**2))
-        cost += 0.5 * float(x @ lv.prior @ x)
+        cost += self.prior_terms(x, lv.prior)[0]
         return _Eval(float(cost), x, G, allv, allb, xy, Dp, li, d, gd, w_f, dist_b, li[nb], w_b, a_res)
 
     def normal(self, e: _Eval, lv: FitLevel) -> tuple[np.ndarray, np.ndarray]:
@@ -273,7 +304,8 @@ class PoseObjective:
                             np.full(2 * na, 2.0 * self.anchor_weight)])  # fmt: skip
         r = np.concatenate([e.d, e.dist_b, e.a_res.reshape(-1)])
         Hm, gv = self.model.normal_equations(e.x, e.G, e.allv[rows], e.allb[rows], g, w, r)
-        return Hm + lv.prior, gv + lv.prior @ e.x
+        _, Hp, gp = self.prior_terms(e.x, lv.prior)
+        return Hm + Hp, gv + gp
 
     def measure(self, x: np.ndarray, explain_px: float) -> Measure:
         """How the visible lines of ``x`` lie on the ink at full size (:class:`Measure`)."""

@@ -16,6 +16,14 @@ diagonal, one 3×3 block per fitted joint and one for the root:
   names too), each joint's per-axis range is raised to its partner's: a capture that swings only the left arm
   still says the right arm can swing. (Only the diagonal is merged: the two sides' local axes may be mirrored, and a
   variance does not see an axis's sign.)
+- **Least change in 3D.** The quantity a drawing cannot see, and the one the exported animation is judged on from
+  every side, is how far the surface moves. For a small turn ``u`` of joint ``j`` (local axes; world axis
+  ``A_j u``) each vertex below it moves ``(A_j u) × r_v``, ``r_v`` its offset from the joint, so the mean squared
+  displacement over all ``V`` vertices is ``uᵀ A_jᵀ I_j A_j u / V`` with ``I_j = Σ_v (|r_v|² I − r_v r_vᵀ)`` the
+  inertia of the part about the joint (:func:`displacement_blocks`). Added with weight ``(k · h_px)²`` per squared
+  fraction of the character's height (``h_px`` its height in pixels), it makes turning the whole body to chase a
+  detail of the drawing dear and turning the head or a hand cheap, and a twist about a limb's own axis costs as
+  little as it shows.
 - **The root** moves in the image plane (:class:`~.pose_model.PoseModel`'s ``root_basis``); a move of ``root_px``
   pixels at the character's depth (:class:`~.pose_fit.PoseFitSettings`, default 20) costs 1 px²: it moves when the
   whole drawing is displaced, not to fine-tune.
@@ -34,7 +42,7 @@ import numpy as np
 
 from drawover.geometry.transforms import quat_conjugate, quat_multiply, quat_to_rotvec
 
-__all__ = ["PosePrior", "joint_second_moments", "mirror_pairs", "range_prior"]
+__all__ = ["PosePrior", "displacement_blocks", "joint_second_moments", "mirror_pairs", "range_prior"]
 
 _SIDE = re.compile(r"(?<![A-Za-z])([LR])(?![a-z])|(Left|Right|left|right|LEFT|RIGHT)")
 _SWAP = {"L": "R", "R": "L", "Left": "Right", "Right": "Left", "left": "right", "right": "left", "LEFT": "RIGHT",
@@ -174,3 +182,41 @@ def range_prior(
             L[3 * j : 3 * j + 3, 3 * j : 3 * j + 3] = 0.5 * (blocks[j] + blocks[j].T)
     L[3 * K :, 3 * K :] = float(root_weight) * np.eye(int(n_root))
     return PosePrior(L, np.sqrt(np.maximum(var, 0.0)))
+
+
+def displacement_blocks(T_world_node: np.ndarray, joints: np.ndarray, vertices: np.ndarray, member: np.ndarray,
+                        height: float) -> np.ndarray:  # fmt: skip
+    """Per fitted joint, the 3×3 matrix giving the mean squared vertex displacement (as a squared fraction of
+    ``height``) of a small local turn: ``uᵀ B_j u`` (module notes).
+
+    Parameters
+    ----------
+    T_world_node : (J, 4, 4) float
+        World transforms at the frame being fitted.
+    joints : (K,) int
+        Node indices of the fitted joints.
+    vertices : (V, 3) float
+        Skinned vertices at that frame (world).
+    member : (K, V) bool
+        Which vertices hang below each fitted joint.
+    height : float
+        The character's height (world units).
+
+    Returns
+    -------
+    (K, 3, 3) float64
+    """
+    js = np.asarray(joints, np.int64)
+    A = T_world_node[js, :3, :3]
+    A = A / np.linalg.norm(A, axis=1, keepdims=True)  # rotation part (columns of unit length)
+    o = T_world_node[js, :3, 3]
+    m = member.astype(np.float64)
+    # Σ_v |r|² I − r rᵀ with r = v − o, from the first and second moments of each part's vertices
+    n = m.sum(axis=1)
+    s1 = m @ vertices  # (K, 3)
+    s2 = np.einsum("kv,va,vb->kab", m, vertices, vertices)
+    rr = s2 - np.einsum("ka,kb->kab", s1, o) - np.einsum("ka,kb->kab", o, s1) + n[:, None, None] * \
+        np.einsum("ka,kb->kab", o, o)  # fmt: skip
+    inertia = np.einsum("kaa->k", rr)[:, None, None] * np.eye(3) - rr
+    B = np.einsum("kba,kbc,kcd->kad", A, inertia, A) / (len(vertices) * float(height) ** 2)
+    return 0.5 * (B + np.transpose(B, (0, 2, 1)))
