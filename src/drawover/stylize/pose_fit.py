@@ -10,7 +10,9 @@ it is right in 3D:
 1. **Multi-start.** Three coarse starts from the unedited pose (or ``start``); the ``carry`` whose lines lie best on
    the ink (symmetric chamfer; the second only within ``carry_ratio`` of the first) are refined to full size and the
    one that passes the acceptance test, then the one closer to the ink, is kept.
-2. **Least change.** Each fitted joint's share of the change is measured as the image motion of the line points below
+2. **Least change.** The prior (:mod:`~.pose_prior`) charges each joint's turn by the 3D vertex displacement it
+   causes and by how far outside the character's own range of motion it goes, saturating for large changes. Each
+   fitted joint's share of the change is measured as the image motion of the line points below
    it (``√(vᵀ M_jj v)``, ``M`` the pixel Gauss–Newton matrix over those points). Joints under ``sparse_px`` are held
    at zero and the finest levels are refitted: the drawing moves the joints it needs, not every joint a little. The
    sparse pose is kept unless it lies clearly farther from the ink.
@@ -26,9 +28,10 @@ it is right in 3D:
 5. **Honest acceptance.** Globally: the mean distance from the fitted lines to the ink's centre line must be at most
    ``fail_px`` (default 0.6 % of the image diagonal) and the lines must explain ``min_explained`` of the ink,
    otherwise the fit reports ``converged=False`` with a "could not fit" message naming the residual; so does a
-   drawing without ink. Per part (:func:`~.pose_parts.part_flags`): a drawn stroke outside the figure that no line
-   explains, or a part moved with no ink under its lines, is a flag naming the part and its image region; a flagged
-   fit's message starts "partly fitted", never "fitted".
+   drawing without ink. Per part (:func:`~.pose_parts.part_flags`): a part moved with no ink under its lines is put
+   back (the joints that carry it held at zero, the finest levels refitted) and reported if that does not take; a
+   drawn stroke touching the figure that no line explains is a flag naming the part and its image region, and such
+   a fit's message starts "partly fitted", never "fitted" (:attr:`PoseFit.partial`).
 6. **Mirror check.** A near-symmetric character can bend into a drawing mirrored left to right, so the mirrored
    drawing is fitted too, from the unedited pose (whatever ``start`` says), one coarse start and at most
    ``mirror_outer`` outer iterations a finer level, to full size; when its residual is below ``mirror_ratio`` times
