@@ -2,9 +2,9 @@
 
 It runs the stage functions :func:`drawover.stylize.pipeline.stylize` runs for one example — stage 2
 (:func:`drawover.stylize.correspond.correspond`: anchors snapped to the visible line chains and the ink,
-curves traced between them), the zero-disparity support points
-(:func:`~drawover.stylize.pipeline.support_points`), the multi-layer warp and the image-plane
-interpretation — but keeps what an anchor drag does not change: the posed mesh at ``te``, its raster
+curves traced between them), then the same per-example warp (:func:`drawover.stylize.example_warp.guarded_warp`:
+the zero-disparity support points, the multi-layer warp, the image-plane interpretation and the per-part
+guard) — but keeps what an anchor drag does not change: the posed mesh at ``te``, its raster
 buffers, lines and chains (:class:`ExampleFrame`), and the drawing's ink.
 
 Other examples are not solved against this one (the pipeline does that when their ranges overlap, on
@@ -27,9 +27,8 @@ from drawover.stylize.correspond import (
     correspond_auto,
     interpolate_mesh_points,
 )
-from drawover.stylize.interpret import disparity_to_world
-from drawover.stylize.layered_warp import fit_layers
-from drawover.stylize.pipeline import StylizeOptions, mesh_points, support_points
+from drawover.stylize.example_warp import guarded_warp
+from drawover.stylize.pipeline import StylizeOptions
 from drawover.view.camera import Camera
 from drawover.view.lines import LineSet, LineTopology
 from drawover.view.raster import RasterBuffers
@@ -148,8 +147,12 @@ def preview_offsets(
     topology: LineTopology,
     layers: str = "layered",
     options: StylizeOptions = StylizeOptions(),  # noqa: B008 - frozen
+    drawing=None,
 ) -> np.ndarray:
     """World offsets ``M(te, v)`` that make the mesh at ``te`` match the example's correspondences.
+
+    The pipeline's own per-example warp (:func:`~drawover.stylize.example_warp.guarded_warp`): support points, the
+    multi-layer warp, the interpretation, and with ``drawing`` the per-part guard.
 
     Parameters
     ----------
@@ -167,31 +170,15 @@ def preview_offsets(
         Of the character's mesh (cached by the caller).
     layers : {"layered", "single"}
     options : StylizeOptions
-        The pipeline's knobs (support radius and spacing, lattice spacings).
+        The pipeline's knobs (support radius and spacing, lattice spacings, the guard).
+    drawing : Drawing, optional
+        The example's drawing (as :func:`example_correspondences` got it): the traced pairs of a part they move
+        away from it are left out, as the pipeline does. None: no guard.
 
     Returns
     -------
     (V, 3) float64
         Zero when the example has no correspondences.
     """
-    V = frame.vertices
-    pv, pb = anchor_mesh_points(list(example.pairs))
-    points = (np.concatenate([found.vertex, pv]), np.concatenate([found.bary, pb]))
-    x = np.concatenate([found.xy, np.array([c.xy for c in example.pairs], dtype=np.float64).reshape(-1, 2)])
-    if not len(x):
-        return np.zeros_like(V)
-    size = (camera.width, camera.height)
-    diag = float(np.hypot(*size))
-    radius = options.support_radius_px if options.support_radius_px is not None else 0.06 * diag
-    coarsest = options.coarsest_spacing_px if options.coarsest_spacing_px is not None else 0.1 * diag
-    base = options.base_spacing_px if options.base_spacing_px is not None else 0.05 * diag
-    p, depth = camera.project(V)
-    r = camera.project(mesh_points(points, V))[0]
-    cw = mesh_points(points, weights)
-    s_xy, s_w = support_points(camera, character, V, weights, np.concatenate([r, x]), radius,
-                               options.support_spacing_px, weld, topology, lines=frame.lines)  # fmt: skip
-    warp = fit_layers(r, x, cw, size, s_xy, s_w, mode=layers, finest_spacing=options.finest_spacing_px,
-                      coarsest_spacing=coarsest, base_spacing=base or None)  # fmt: skip
-    disp = warp.disparity(p, weights)
-    disp[depth <= 0] = 0.0
-    return disparity_to_world(camera, V, disp)
+    return guarded_warp(camera, character, frame.vertices, found, example.pairs, drawing, weights, frame, weld,
+                        topology, layers, options)[1].offsets  # fmt: skip

@@ -23,8 +23,10 @@ The user places a few **anchors**, each a mesh point paired with a drawing posit
 5. **Pairs**: both curves are parametrised by arc length and paired every ``spacing_px`` of the mesh
    curve. A mesh-side sample between two chain points is a barycentric point of the triangle they share
    (exact), else the nearer chain point. Each curve gets fit statistics (mean distance of the traced
-   path from the ink, length ratio against the mapped mesh curve); a curve that does not follow the ink
-   is reported and its pairs left out.
+   path from the ink, the fraction and the longest stretch of it off the ink, length ratio and shape
+   deviation against the mapped mesh curve); a curve that does not follow the ink — or that bridges
+   across a part off the ink, farther than the drawing's own gaps justify or away from the line's course
+   (:mod:`drawover.stylize.ink_gaps`) — is reported and its pairs left out. The anchors are always kept.
 
 All positions are image pixels (x right, y down, origin at the top-left corner); scikit-image's
 (row, col) indices are converted at the calls (``row = y - 0.5``, ``col = x - 0.5`` for pixel centres).
@@ -48,6 +50,7 @@ from drawover.errors import BadShotError
 from drawover.geometry.graph import incidence_csr
 from drawover.io.drawing import Drawing
 from drawover.io.shot import Anchor
+from drawover.stylize.ink_gaps import bridge_stretches, gap_bound_px, off_ink_stretches, stroke_gaps
 from drawover.view.camera import Camera
 from drawover.view.lines import LineSet, LineTopology, _visible
 from drawover.view.raster import RasterBuffers
@@ -282,6 +285,14 @@ class CorrespondOptions:
         A traced curve whose mean distance from the ink exceeds this is not used.
     max_off_ink : float
         ... nor one with more than this fraction of its length off the ink (gaps are allowed for).
+    max_off_ink_run_px : (2,) tuple of float
+        ... nor one with a stretch off the ink longer than the drawing's gaps justify: 1.25 times the 90th
+        percentile of the gaps measured in its strokes (:func:`~drawover.stylize.ink_gaps.stroke_gaps`), within
+        these limits (:mod:`~drawover.stylize.ink_gaps`: a *bridge* across the body).
+    cut_across_px : float
+        ... nor one with a stretch off the ink longer than 6 px that leaves the course of the mesh curve mapped
+        onto the anchors by more than ``max(cut_across_px, 0.3 * its length)``: a short cut across a part (a
+        gap keeps to the line).
     length_ratio : (2,) tuple of float
         ... nor one whose length differs from the mapped mesh curve's by more than this ratio.
     max_winding : float
@@ -355,6 +366,8 @@ class CorrespondOptions:
     pull: float = 9.0
     max_ink_distance_px: float = 1.5
     max_off_ink: float = 0.35
+    max_off_ink_run_px: tuple[float, float] = (8.0, 30.0)
+    cut_across_px: float = 3.0
     length_ratio: tuple[float, float] = (0.85, 1.18)
     max_winding: float = 2.2
     max_scale: float = 1.6
@@ -389,7 +402,9 @@ class SnapWarning:
         curves), ``"curve_rejected"`` (a traced curve does not follow the ink: its pairs are left out),
         ``"curve_failed"`` (no path along the ink between two anchors), ``"unsure"`` (``anchors: "auto"``:
         a region of the lines with little ink support or two strokes competing for it; add an anchor there),
-        ``"anchor_hidden"`` (``pose: "auto"``: anchors hidden at the fitted pose, left out of the correspondence).
+        ``"anchor_hidden"`` (``pose: "auto"``: anchors hidden at the fitted pose, left out of the correspondence),
+        ``"pairs_dropped"`` (the per-part guard, :mod:`drawover.stylize.guard`: the traced pairs of parts whose
+        lines they moved away from the drawing were left out).
     anchors : tuple of int
         The anchor indices concerned.
     message : str
@@ -472,6 +487,8 @@ class CurveFit:
         Distance of the traced path from the ink (0 on a stroke; large across a gap).
     off_ink : float
         Fraction of the traced path farther than a pixel from any ink.
+    off_ink_run_px : float
+        Its longest stretch off the ink (arc length), pixels.
     bridges : int
         Chain breaks the mesh-side curve crosses (on mesh edges).
     mesh_curve, drawing_curve : (M, 2), (D, 2) float64
@@ -507,6 +524,7 @@ class CurveFit:
     shape_deviation_px: float = float("nan")
     snap_distance_px: float = float("nan")
     snap_coverage: float = float("nan")
+    off_ink_run_px: float = float("nan")
 
     def as_dict(self) -> dict:
         r = lambda x: round(float(x), 3)  # noqa: E731
@@ -515,7 +533,8 @@ class CurveFit:
                 "length_ratio": r(self.length_ratio), "ink_distance_px_mean": r(self.ink_distance_px_mean),
                 "ink_distance_px_max": r(self.ink_distance_px_max), "off_ink": r(self.off_ink),
                 "bridges": self.bridges, "shape_deviation_px": r(self.shape_deviation_px),
-                "snap_distance_px": r(self.snap_distance_px), "snap_coverage": r(self.snap_coverage)}  # fmt: skip
+                "snap_distance_px": r(self.snap_distance_px), "snap_coverage": r(self.snap_coverage),
+                "off_ink_run_px": r(self.off_ink_run_px)}  # fmt: skip
 
 
 @dataclass(frozen=True, eq=False)
@@ -678,12 +697,13 @@ def correspond(
 
         dist, pred = dijkstra(graph, directed=False, indices=node[idx], return_predecessors=True)
         mesh_graph = _MeshEdges(camera, V, topology, weld) if topology is not None else None
+        gap_px = gap_bound_px(stroke_gaps(drawing)[1], limits_px=options.max_off_ink_run_px)
         for a, b in _consecutive(dist[:, node[idx]]):
             i, j = int(idx[a]), int(idx[b])
             path = _trace_path(pred[a], node[i], node[j])
             chain_curve[path[(chain_curve[path] < 0)]] = len(curves)
             mv, mb, mxy, n_br = _mesh_curve(path, chains, is_bridge, camera, V, mesh_graph)
-            fit, pv, pb, px, pm = _drawing_curve(len(curves), (i, j), mv, mb, mxy, x[i], x[j], drawing, options)
+            fit, pv, pb, px, pm = _drawing_curve(len(curves), (i, j), mv, mb, mxy, x[i], x[j], drawing, options, gap_px)
             fit = dataclasses.replace(fit, bridges=n_br)
             if fit.used:
                 rows_v.append(pv)
@@ -698,7 +718,8 @@ def correspond(
                 warnings.append(SnapWarning(
                     "curve_rejected", (i, j),
                     f"{where}[{i}] -> [{j}]: the traced ink does not match the line between these anchors (mean "
-                    f"{fit.ink_distance_px_mean:.1f} px from the ink, {100 * fit.off_ink:.0f}% off it, length ratio "
+                    f"{fit.ink_distance_px_mean:.1f} px from the ink, {100 * fit.off_ink:.0f}% off it, "
+                    f"{fit.off_ink_run_px:.0f} px at a stretch (gaps here justify {gap_px:.0f}), length ratio "
                     f"{fit.length_ratio:.2f}, shapes {fit.shape_deviation_px:.1f} px apart, line "
                     f"{fit.mesh_length_px:.0f} px long); not used. Add an anchor between them or check the drawing",
                     fit.ink_distance_px_mean))  # fmt: skip
@@ -1042,8 +1063,9 @@ def _rasterise_polyline(xy: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return img
 
 
-def _drawing_curve(cid, ij, mv, mb, mxy, x0, x1, drawing: Drawing, opt: CorrespondOptions):
-    """Trace the ink between two snapped drawing positions and pair it with the mesh curve."""
+def _drawing_curve(cid, ij, mv, mb, mxy, x0, x1, drawing: Drawing, opt: CorrespondOptions, gap_px: float = np.inf):
+    """Trace the ink between two snapped drawing positions and pair it with the mesh curve; ``gap_px``: the
+    longest stretch off the ink the drawing's gaps justify (:func:`~drawover.stylize.ink_gaps.gap_bound_px`)."""
     from scipy import ndimage
     from skimage.graph import MCP_Geometric
 
@@ -1099,26 +1121,30 @@ def _drawing_curve(cid, ij, mv, mb, mxy, x0, x1, drawing: Drawing, opt: Correspo
     ratio = Ld[-1] / max(Lg, 1e-9)
     dmean, dmax, off_ink = float(di.mean()), float(di.max()), float(np.mean(di > 1.0))
     dev = _polyline_deviation(guide, path)
+    # bridges (checked below): the pixel path's stretches off the ink ((row, col) steps: the same lengths)
+    run_len, excess = off_ink_stretches(rc, di > 1.0, d_guide[tuple(rc.astype(np.int64).T)])
+    longest = float(run_len.max(initial=0.0))
     lo, hi = opt.length_ratio
     winding = Lm[-1] / max(float(np.linalg.norm(mxy[-1] - mxy[0])), 1e-9)
     ok = dmean <= opt.max_ink_distance_px and off_ink <= opt.max_off_ink and lo <= ratio <= hi
     ok = ok and 1.0 / opt.max_scale <= scale <= opt.max_scale
     ok = ok and winding <= opt.max_winding and dev <= max(opt.max_deviation_px[0], opt.max_deviation_px[1] * Lg)
+    ok = ok and not bridge_stretches(run_len, excess, gap_px, excess_px=opt.cut_across_px).any()
     if not ok:
         fit, *rest = fail(float(Ld[-1]), float(ratio), dmean, dmax, off_ink, path)
-        return (dataclasses.replace(fit, shape_deviation_px=dev), *rest)
+        return (dataclasses.replace(fit, shape_deviation_px=dev, off_ink_run_px=longest), *rest)
     # pairs every spacing px of the mesh curve (the anchors themselves are already pairs)
     n_int = int(np.floor(Lm[-1] / opt.spacing_px))
     if n_int < 2:
         fit = CurveFit(cid, ij, 0, True, float(Lm[-1]), float(Ld[-1]), float(ratio), dmean, dmax, off_ink, 0, mxy, path,
-                       dev)  # fmt: skip
+                       dev, off_ink_run_px=longest)  # fmt: skip
         return (fit, *empty)
     target = Lm[-1] * np.arange(1, n_int) / n_int
     pv, pb, pm, u = _sample_mesh_curve(mv, mb, mxy, Lm, target)
     s = _pair_positions(u * Ld[-1], f(pm), path, Ld, opt.closest_px)
     px = np.stack([np.interp(s, Ld, path[:, 0]), np.interp(s, Ld, path[:, 1])], axis=1)
     fit = CurveFit(cid, ij, len(px), True, float(Lm[-1]), float(Ld[-1]), float(ratio), dmean, dmax, off_ink, 0,
-                   mxy, path, dev)  # fmt: skip
+                   mxy, path, dev, off_ink_run_px=longest)  # fmt: skip
     return fit, pv, pb, px, pm
 
 
@@ -2080,8 +2106,11 @@ def correspondence_image(rendering: np.ndarray, drawing: Drawing, corr: Correspo
             d.point(S([g_xy[k]]), fill=rgb(_GIVEN_RGB, 255))
     for c in corr.curves:
         d.line(S(c.mesh_curve), fill=rgb(_MESH_RGB, 230), width=int(1.5 * scale))
-        if c.used:
-            d.line(S(c.drawing_curve), fill=rgb(_TRACE_RGB, 230), width=int(1.5 * scale))
+        if c.used:  # a snapped curve's points, in order along its chains: not joined across what they skip
+            dc = np.asarray(c.drawing_curve, dtype=np.float64).reshape(-1, 2)
+            cut = np.flatnonzero(np.linalg.norm(np.diff(dc, axis=0), axis=1) > 12.0) + 1
+            for piece in np.split(dc, cut) if c.anchors[0] < 0 else [dc]:
+                d.line(S(piece), fill=rgb(_TRACE_RGB, 230), width=int(1.5 * scale))
     try:
         font = ImageFont.load_default(size=11 * scale)
         small = ImageFont.load_default(size=9 * scale)

@@ -36,8 +36,7 @@ from drawover.stylize.correspond import (
     correspond_auto,
     interpolate_mesh_points,
 )
-from drawover.stylize.interpret import disparity_to_world
-from drawover.stylize.layered_warp import fit_layers
+from drawover.stylize.guard import GuardOptions
 from drawover.stylize.motion_edit import MotionEdit, apply_motion_edits, pose_offset
 from drawover.stylize.propagate import bind_space_offsets
 from drawover.view.camera import Camera
@@ -70,6 +69,9 @@ class StylizeOptions:
         Finest spacing of the coarse single warp fitted before the layers
         (:func:`~drawover.stylize.layered_warp.fit_layers`, ``base_spacing``). None: 5 % of the image
         diagonal (32 px at 640x480); 0: no base, the paper's plain layers.
+    correspond : CorrespondOptions
+    guard : GuardOptions
+        The per-part guard after each example's warp (:mod:`drawover.stylize.guard`).
     """
 
     support_radius_px: float | None = None
@@ -79,6 +81,7 @@ class StylizeOptions:
     coarsest_spacing_px: float | None = None
     base_spacing_px: float | None = None
     correspond: CorrespondOptions = field(default_factory=CorrespondOptions)
+    guard: GuardOptions = field(default_factory=GuardOptions)
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,7 +93,10 @@ class ExampleReport:
     entry per traced curve (pairs, fit to the ink); ``anchor_snaps`` where each anchor snapped to;
     ``warnings`` what the user should look at. ``pose_fit`` (``pose: "auto"``): what the fit reached, and the
     fitted pose in the shot's ``pose`` form (``{"joints": {name: {"rotvec": ...}}, "root_offset": ...}``), so
-    it can be pasted into the shot and edited by hand.
+    it can be pasted into the shot and edited by hand. ``guard``: the per-part guard
+    (:func:`~drawover.stylize.guard.guard_example`): parts checked, traced pairs before and after, and each part
+    whose traced pairs were dropped (name, pairs, mean distance to the ink of its pose-edited, stylized and
+    re-warped lines); None where it did not run (no drawing, no traced pairs).
     """
 
     frame: int
@@ -107,6 +113,7 @@ class ExampleReport:
     warnings: tuple = ()
     auto_anchors: bool = False
     pose_fit: dict | None = None
+    guard: dict | None = None
 
     def as_dict(self) -> dict:
         d = {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -356,6 +363,8 @@ def stylize(
     -------
     StylizeResult
     """
+    from drawover.stylize.example_warp import guarded_warp  # it builds on this module's support_points
+
     say = progress or (lambda _label: None)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -370,11 +379,6 @@ def stylize(
     alpha = example_weights(edited.n_frames, [(e.frame, e.before, e.after) for e in examples])
     offsets = np.zeros((K, mesh.n_vertices, 3))
     weights = mesh.dense_weights()
-    size = (camera.width, camera.height)
-    diag = float(np.hypot(*size))
-    radius = options.support_radius_px if options.support_radius_px is not None else 0.06 * diag
-    coarsest = options.coarsest_spacing_px if options.coarsest_spacing_px is not None else 0.1 * diag
-    base = options.base_spacing_px if options.base_spacing_px is not None else 0.05 * diag
     weld = weld_by_position(mesh.positions)
     topology = None
     te_frames = np.array([e.frame for e in examples], dtype=np.int64)
@@ -387,7 +391,7 @@ def stylize(
     reports: list[ExampleReport] = [None] * K  # type: ignore[list-item]
     seen: list[ExampleCorrespondence] = [None] * K  # type: ignore[list-item]
     t_draw = time.perf_counter()
-    drawings = [_example_drawing(shot, k, ex, size) for k, ex in enumerate(examples)]
+    drawings = [_example_drawing(shot, k, ex, (camera.width, camera.height)) for k, ex in enumerate(examples)]
     timings["drawings"] = time.perf_counter() - t_draw
     for it in range(passes):
         for k, ex in enumerate(examples):
@@ -420,46 +424,28 @@ def stylize(
                 found = _correspond_example(shot, k, anchors, traced_drawing, camera, V_te, mesh.faces, fr, topology,
                                             weld, options.correspond)  # fmt: skip
             found = dataclasses.replace(found, warnings=tuple(draw_warnings) + found.warnings)
-            pv, pb = anchor_mesh_points(list(ex.pairs))
-            points = (np.concatenate([found.vertex, pv]), np.concatenate([found.bary, pb]))
-            r = camera.project(mesh_points(points, V_te))[0]
-            given_xy = np.array([c.xy for c in ex.pairs], dtype=np.float64).reshape(-1, 2)
-            seen[k] = ExampleCorrespondence(int(ex.frame), fr.image, drawing, found, r[len(found):].copy(), given_xy)
-            # a line point is where its line was drawn (a refined silhouette lies on the smooth patch, off its
-            # support on the flat face): the warp moves that position, and the offset travels with the point
-            lift_xy = np.zeros_like(r)
-            if getattr(fr.chains, "lift", None) is not None:
-                lift_xy[: len(found)] = found.mesh_xy - r[: len(found)]
-            r = r + lift_xy
-            x = np.concatenate([found.xy, np.array([c.xy for c in ex.pairs], dtype=np.float64).reshape(-1, 2)])
-            cw = mesh_points(points, weights)
-            s_xy, s_w = support_points(camera, character, V_te, weights, np.concatenate([r, x]), radius,
-                                       options.support_spacing_px, weld, topology, lines=fr.lines)  # fmt: skip
             t2 = time.perf_counter()
             timings["correspond"] += t2 - t1
-            if len(x):
-                warp = fit_layers(r, x, cw, size, s_xy, s_w, mode=shot.layers,
-                                  finest_spacing=options.finest_spacing_px,
-                                  coarsest_spacing=coarsest, base_spacing=base or None)  # fmt: skip
-                disp = warp.disparity(p, weights)
-                disp[depth <= 0] = 0.0
-            else:
-                disp = np.zeros_like(p)
+            # stages 3-4, and again without the traced pairs of any part they moved away from the drawing
+            found, w, guard = guarded_warp(camera, character, V_te, found, ex.pairs, traced_drawing, weights, fr, weld,
+                                           topology, shot.layers, options)  # fmt: skip
+            given_xy = np.array([c.xy for c in ex.pairs], dtype=np.float64).reshape(-1, 2)
+            seen[k] = ExampleCorrespondence(int(ex.frame), fr.image, drawing, found, w.r[len(found) :].copy(), given_xy)
             t3 = time.perf_counter()
             timings["warp"] += t3 - t2
-            M = disparity_to_world(camera, V_te, disp)
+            M = w.offsets
             offsets[k] = bind_space_offsets(mesh, G_te[k], M)
             timings["interpret_propagate"] += time.perf_counter() - t3
             xy_after = camera.project(V_te + M)[0]
-            r_after = camera.project(mesh_points(points, V_te + M))[0] + lift_xy
-            res = np.linalg.norm(r_after - x, axis=1) if len(x) else np.zeros(0)
-            res0 = np.linalg.norm(r - x, axis=1) if len(x) else np.zeros(0)
+            r_after = camera.project(mesh_points(w.points, V_te + M))[0] + w.lift
+            res = np.linalg.norm(r_after - w.x, axis=1) if len(w.x) else np.zeros(0)
+            res0 = np.linalg.norm(w.r - w.x, axis=1) if len(w.x) else np.zeros(0)
             summary = found.report()
             reports[k] = ExampleReport(
                 frame=int(ex.frame),
                 anchors=len(anchors),
                 pairs=len(ex.pairs),
-                support_points=int(len(s_xy)),
+                support_points=w.support,
                 residual_px_mean=float(res.mean()) if len(res) else 0.0,
                 residual_px_max=float(res.max()) if len(res) else 0.0,
                 foldovers=count_foldovers(p, xy_after, mesh.faces),
@@ -470,6 +456,7 @@ def stylize(
                 warnings=tuple(summary["warnings"]),
                 auto_anchors=auto,
                 pose_fit=_pose_fit_report(fits.get(k)),
+                guard=guard,
             )
     if overlapping:  # report what each example frame finally shows, with every example applied
         reports = [_final_report(character, camera, G_te[k], base_bind[k], offsets, alpha[ex.frame], ex, rep,
