@@ -8,7 +8,7 @@
 clip's automatic camera at 640x480 (``clip_camera(c, clip, "auto", 640, 480)``), te drawn at 30–70 % of the clip,
 ``before = after = min(8, room)``, and make_case's default image-plane change (a 12 px bulge and 6 px shear over
 the upper part of the character) on top of the true pose edit. Four kinds (each character gets the kinds
-:data:`PLAN` gives it, the same in both sets: 13 cases a set, to stay within about 15 minutes on a 2-core machine;
+:data:`PLAN` gives it, the same in every set: 13 cases a set, about 7 minutes a set on a 2-core machine;
 ``python benchmarks/bench_witness.py --every-kind`` runs all four kinds on every character):
 
 * *moderate*: 4–6 joints (subtree carrying 3–60 % of the skin weight) turned 20–35° about random axes;
@@ -20,7 +20,8 @@ the upper part of the character) on top of the true pose edit. Four kinds (each 
 
 Other drawings use :func:`~drawover.demo.ground_truth.case_drawing`'s default style. Everything random comes from
 ``numpy.random.default_rng((set seed, character, kind))``: the *tuned* set is seed 0 (the one to develop on),
-the *fresh* set seed 2026 (never looked at while tuning); they are reported apart.
+the *fresh* set seed 2026 (never looked at while tuning), the *after* set seed 1218 (chosen once the pose fit's
+code and defaults were frozen on 2026-12-18); they are reported apart.
 
 **Modes**, each through :func:`drawover.stylize.pipeline.stylize` on the case's shot
 (:func:`~drawover.demo.ground_truth.anchored_shot` with the drawing written as a PNG), from the unedited clip:
@@ -66,7 +67,7 @@ SECTION = "witness"
 ASSETS = Path(__file__).resolve().parents[1].parent / "shared" / "assets"
 SIZE = (640, 480)
 WITNESS_DEG = 75.0
-SETS = {"tuned": 0, "fresh": 2026}
+SETS = {"tuned": 0, "fresh": 2026, "after": 1218}
 KINDS = ("moderate", "large", "root", "messy")
 MODES = ("true pose + 4 anchors", "auto pose", "true pose + auto anchors", "both auto", "auto pose + 4 anchors")
 QUICK_CASES = (("creature", "moderate"), ("creature", "large"), ("CesiumMan", "root"))

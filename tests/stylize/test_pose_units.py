@@ -12,7 +12,7 @@ import pytest
 
 from drawover.geometry.transforms import rotvec_to_matrix, rotvec_to_quat
 from drawover.stylize.pose_parts import part_flags, point_parts
-from drawover.stylize.pose_prior import joint_second_moments, mirror_pairs, range_prior
+from drawover.stylize.pose_prior import displacement_blocks, joint_second_moments, mirror_pairs, range_prior
 from drawover.stylize.pose_search import _rotation_between, depth_flips, direction_search, limb_geometry, turn_limb
 from drawover.stylize.pose_solver import coarse_to_fine, levenberg_marquardt
 
@@ -66,6 +66,37 @@ def test_range_prior_blocks():
     # negative control: without the partner's name the unmoved joint keeps the full cost on x
     P2 = range_prior([q], frame, ["arm", "other"], np.array([0, 1]), 0, w, 1.0, ref, floor)
     assert P2.matrix[0, 0] == pytest.approx(w * ref**2 / floor**2)
+
+
+def test_displacement_blocks_give_the_mean_squared_vertex_motion_of_a_small_turn():
+    """Reference: turn the part's vertices by a tiny local rotation about the joint and measure the motion (all of
+    it, and along each vertex's view ray) directly."""
+    rng = np.random.default_rng(9)
+    V = rng.normal(size=(200, 3))
+    T = np.tile(np.eye(4), (3, 1, 1))
+    T[1, :3, :3] = rotvec_to_matrix(np.array([[0.4, -0.2, 0.9]]))[0]
+    T[1, :3, 3] = [0.3, 1.0, -0.5]
+    T[2, :3, :3] = rotvec_to_matrix(np.array([[-1.0, 0.5, 0.1]]))[0] * 1.5  # a scaled frame: only its rotation counts
+    T[2, :3, 3] = [-0.2, 0.1, 0.4]
+    member = np.zeros((2, 200), bool)
+    member[0, :120] = True
+    member[1, 80:] = True
+    eye = np.array([0.0, 0.5, 6.0])
+    rays = (V - eye) / np.linalg.norm(V - eye, axis=1, keepdims=True)
+    h = 1.7
+    for f in (None, rays):
+        B = displacement_blocks(T, np.array([1, 2]), V, member, h, f)
+        for k, node in enumerate((1, 2)):
+            u = rng.normal(size=3) * 1e-6
+            R_local = rotvec_to_matrix(u[None])[0]
+            A = T[node, :3, :3] / np.linalg.norm(T[node, :3, :3], axis=0)
+            o = T[node, :3, 3]
+            moved = o + (V[member[k]] - o) @ (A @ R_local @ A.T).T
+            d = moved - V[member[k]]
+            if f is not None:
+                d = np.einsum("va,va->v", d, f[member[k]])[:, None]
+            expect = np.sum(d**2) / (len(V) * h**2)
+            assert u @ B[k] @ u == pytest.approx(expect, rel=1e-4)
 
 
 # ---- solver ---------------------------------------------------------------------------------------

@@ -54,7 +54,7 @@ from drawover.stylize.motion_edit import PoseOffset
 from drawover.stylize.pose_model import PoseModel
 from drawover.stylize.pose_objective import InkState, Measure, PoseObjective, anchor_arrays
 from drawover.stylize.pose_parts import PartFlag, part_flags, point_parts
-from drawover.stylize.pose_prior import PosePrior, displacement_blocks, range_prior
+from drawover.stylize.pose_prior import displacement_blocks, range_prior
 from drawover.stylize.pose_search import depth_flips, direction_search
 from drawover.stylize.pose_solver import coarse_to_fine, schedules
 from drawover.view.camera import Camera
@@ -77,9 +77,10 @@ class PoseFitSettings:
         distance per rad² about an axis the clips turn the joint 0.35 rad about).
     root_depth : bool
         Let the root move in depth too (default: only in the image plane).
-    displacement : float
-        ``k`` of the least-3D-change prior (:func:`~.pose_prior.displacement_blocks`): a mean vertex displacement
-        of 1 % of the character's height costs as much as ``k · 1 %`` of its height in pixels, squared.
+    displacement, depth_displacement : float
+        ``k`` of the least-3D-change priors (:func:`~.pose_prior.displacement_blocks`): a mean vertex displacement
+        of 1 % of the character's height (in any direction; along the view rays, which the drawing cannot see)
+        costs as much as ``k · 1 %`` of its height in pixels, squared.
     prior_cap : float
         The most one joint's prior may cost (px², :mod:`~.pose_objective`): large changes the ink demands stay possible.
     root_px : float
@@ -112,7 +113,8 @@ class PoseFitSettings:
     root_depth: bool = False
     root_px: float = 20.0
     prior_cap: float = 2.0
-    displacement: float = 0.1
+    displacement: float = 0.02
+    depth_displacement: float = 0.1
     levels: Sequence[int] | None = None
     outer: Sequence[int] | None = None
     anchor_weight: float = 1.0
@@ -229,12 +231,14 @@ class _Problem:
 
     model: PoseModel
     objective: PoseObjective
+    settle: PoseObjective  # the same with the least-3D-change prior: the fit's last stages
     settings: PoseFitSettings
     starts: list
     tail: list
     fail: float
     explain_px: float
     vertex_node: np.ndarray
+    anchors: tuple = ()
     n_steps: int = 0
     history: list = field(default_factory=list)
 
@@ -332,7 +336,7 @@ def fit_pose(
     m0 = pb.measure(np.zeros(model.n_params))
     if not np.isfinite(m0.residual):
         return failed("could not fit the pose: no visible lines of the character at this frame")
-    x, m = _multi_start(pb, pb.objective, x)
+    x, m = _multi_start(pb, pb.objective, x, fine=pb.settle)
     if st.search:
         x, m = _search_limbs(pb, x, m, skel)
     free = None
@@ -347,8 +351,8 @@ def fit_pose(
     mirror = float("nan")
     if st.check_mirror:
         flipped = InkState.of(mask[:, ::-1].copy(), skel[:, ::-1].copy())
-        obj = pb.objective.with_ink(flipped)
-        _, mm = _multi_start(pb, obj, np.zeros(model.n_params), one_start=True)
+        _, mm = _multi_start(pb, pb.objective.with_ink(flipped), np.zeros(model.n_params), one_start=True,
+                             fine=pb.settle.with_ink(flipped))  # fmt: skip
         mirror = mm.residual
         if mm.residual < st.mirror_ratio * m.residual and pb.accepts(mm):
             msg = (f"could not fit the pose to the drawing: it matches the character better mirrored left to right "
@@ -383,21 +387,29 @@ def _problem(character, clip, frame, camera, ink, anchors, joints, root, st, pri
         prior_clips = [clip] + [character.clip(i, clip.fps) for i in range(len(character.animations))]
     prior = range_prior([c.rotation for c in prior_clips], clip.rotation[int(frame)], sk.names, js, model.n_root,
                         st.prior, (px_per_unit / st.root_px) ** 2)  # fmt: skip
-    if st.displacement > 0 and model.K:
+    topology = line_topology(mesh.positions, mesh.faces, weld_by_position(mesh.positions))
+    objective = PoseObjective(model, ink, topology, prior.matrix, anchor_arrays(anchors), st.ink_weight,
+                              st.anchor_weight, st.robust_px, st.prior_growth, st.prior_cap)  # fmt: skip
+    settle = objective
+    if (st.displacement > 0 or st.depth_displacement > 0) and model.K:
         xy = camera.project(V0)[0]
         height = float(np.ptp(V0[:, 1])) or 1.0
         h_px = float(np.ptp(xy[:, 1])) or 1.0
         member = model.desc[:, mesh.bone_node[mesh.bone_index[np.arange(mesh.n_vertices),
                                                               np.argmax(mesh.bone_weight, axis=1)]]]  # fmt: skip
         B = displacement_blocks(model.G0, model.js, V0, member, height) * (st.displacement * h_px) ** 2
-        prior = PosePrior(prior.matrix + _block_diag(B, model.n_params), prior.sigma_rad)
-    objective = PoseObjective(model, ink, line_topology(mesh.positions, mesh.faces, weld_by_position(mesh.positions)),
-                              prior.matrix, anchor_arrays(anchors), st.ink_weight, st.anchor_weight, st.robust_px,
-                              st.prior_growth, st.prior_cap)  # fmt: skip
+        if st.depth_displacement > 0:
+            rays = V0 - camera.eye if not camera.orthographic else np.broadcast_to(camera.forward, V0.shape)
+            rays = rays / np.linalg.norm(rays, axis=1, keepdims=True)
+            B = B + displacement_blocks(model.G0, model.js, V0, member, height, rays) * \
+                (st.depth_displacement * h_px) ** 2  # fmt: skip
+        settle = PoseObjective(model, ink, topology, prior.matrix + _block_diag(B, model.n_params),
+                               anchor_arrays(anchors), st.ink_weight, st.anchor_weight, st.robust_px, st.prior_growth,
+                               st.prior_cap)  # fmt: skip
     starts, tail = schedules(st.levels, st.outer, camera.width, camera.height)
     fail = 0.006 * float(np.hypot(camera.width, camera.height)) if st.fail_px is None else float(st.fail_px)
     vertex_node = mesh.bone_node[mesh.bone_index[np.arange(mesh.n_vertices), np.argmax(mesh.bone_weight, axis=1)]]
-    return _Problem(model, objective, st, starts, tail, fail, 2.0 * st.robust_px, vertex_node)
+    return _Problem(model, objective, settle, st, starts, tail, fail, 2.0 * st.robust_px, vertex_node, tuple(anchors))
 
 
 def _block_diag(blocks: np.ndarray, n: int) -> np.ndarray:
@@ -408,10 +420,12 @@ def _block_diag(blocks: np.ndarray, n: int) -> np.ndarray:
     return out
 
 
-def _multi_start(pb: _Problem, objective, x_start: np.ndarray, one_start: bool = False) -> tuple[np.ndarray, Measure]:
+def _multi_start(pb: _Problem, objective, x_start: np.ndarray, one_start: bool = False,
+                 fine=None) -> tuple[np.ndarray, Measure]:  # fmt: skip
     """Every coarse start (or, with ``one_start``, the second alone and ``mirror_outer`` iterations a finer level),
-    the ``carry`` best by symmetric chamfer refined to full size, the best of those kept (one that passes the
-    acceptance test before one that does not, then the smaller chamfer)."""
+    the ``carry`` best by symmetric chamfer refined to full size with the objective ``fine`` (default the same), the
+    best of those kept (one that passes the acceptance test before one that does not, then the smaller chamfer)."""
+    fine = fine or objective
     st = pb.settings
     starts = [pb.starts[min(1, len(pb.starts) - 1)]] if one_start else pb.starts
     tail = [(s, min(int(n), int(st.mirror_outer))) for s, n in pb.tail] if one_start else pb.tail
@@ -426,7 +440,7 @@ def _multi_start(pb: _Problem, objective, x_start: np.ndarray, one_start: bool =
     for score, xc, mu in found[: max(1, int(st.carry))]:
         if best is not None and not score <= st.carry_ratio * found[0][0]:
             break
-        xc, hist, _ = pb.run(objective, xc, tail, mu)
+        xc, hist, _ = pb.run(fine, xc, tail, mu)
         m = pb.measure(xc, objective)
         rank = (not pb.accepts(m), m.chamfer)
         if best is None or rank < best[0]:
@@ -465,7 +479,7 @@ def _least_change(pb: _Problem, x: np.ndarray, m: Measure) -> tuple[np.ndarray, 
     free[: 3 * K] = np.repeat(~small, 3)
     xs = x.copy()
     xs[: 3 * K][np.repeat(small, 3)] = 0.0
-    xs, hist, _ = pb.run(pb.objective, xs, pb.tail[-2:], free=free)
+    xs, hist, _ = pb.run(pb.settle, xs, pb.tail[-2:], free=free)
     ms = pb.measure(xs)
     pb.history += hist
     if pb.accepts(ms) and ms.residual <= max(pb.settings.same_ratio * m.residual, m.residual + pb.settings.same_px):
@@ -498,12 +512,30 @@ def _hold_unsupported(pb: _Problem, x: np.ndarray, m: Measure, skel: np.ndarray,
     free2[: 3 * K] &= np.repeat(~hold, 3)
     xs = x.copy()
     xs[: 3 * K][np.repeat(hold, 3)] = 0.0
-    xs, hist, _ = pb.run(pb.objective, xs, pb.tail[-2:], free=free2)
+    xs, hist, _ = pb.run(pb.settle, xs, pb.tail[-2:], free=free2)
     pb.history += hist
     ms = pb.measure(xs)
     if pb.accepts(ms) and ms.residual <= max(st.same_ratio * m.residual, m.residual + st.same_px):
         return xs, ms, free2
     return x, m, free
+
+
+def _hidden_anchors(pb: _Problem, x: np.ndarray) -> int:
+    """How many anchors the pose ``x`` hides (or puts outside the image)."""
+    return len(_hidden_anchor_parts(pb, x))
+
+
+def _hidden_anchor_parts(pb: _Problem, x: np.ndarray) -> np.ndarray:
+    """The parts (skeleton nodes) of the anchors the pose ``x`` hides or puts outside the image. ``-> (h,) int``"""
+    if not pb.anchors:
+        return np.zeros(0, np.int64)
+    from drawover.stylize.correspond import anchor_mesh_points, anchors_visible
+
+    V = pb.model.vertices(pb.model.pose(x))
+    buf = rasterize(pb.model.camera, V, pb.model.mesh.faces, barycentrics=False)
+    hidden = ~anchors_visible(list(pb.anchors), pb.model.camera, V, buf)
+    vert, bary = anchor_mesh_points([a for a, h in zip(pb.anchors, hidden, strict=True) if h])
+    return point_parts(pb.model.mesh, vert, bary) if hidden.any() else np.zeros(0, np.int64)
 
 
 def _coverage(pb: _Problem, x: np.ndarray) -> np.ndarray:
@@ -523,7 +555,8 @@ def _flags(pb: _Problem, x: np.ndarray, m: Measure, skel: np.ndarray) -> list[Pa
     moved_px = np.bincount(pb.vertex_node, weights=moved, minlength=n) / np.maximum(count, 1)
     diag = float(np.hypot(cam.width, cam.height))
     return part_flags(model.skeleton.names, model.mesh, m, skel, _coverage(pb, x), moved_px,
-                      explain_px=2.0 * pb.explain_px, min_stroke_px=0.04 * diag, attach_px=0.03 * diag)  # fmt: skip
+                      explain_px=max(2.0 * pb.explain_px, 0.025 * diag), min_stroke_px=0.04 * diag,
+                      attach_px=0.03 * diag)  # fmt: skip
 
 
 def _search_limbs(pb: _Problem, x: np.ndarray, m: Measure, skel: np.ndarray) -> tuple[np.ndarray, Measure]:
@@ -539,7 +572,9 @@ def _search_limbs(pb: _Problem, x: np.ndarray, m: Measure, skel: np.ndarray) -> 
     stroke = xy[(xy[:, 0] >= x0) & (xy[:, 0] <= x1) & (xy[:, 1] >= y0) & (xy[:, 1] <= y1)]
     best = (m.chamfer, x, m)
     for _, xs, _ in direction_search(pb.model, x, pb.vertex_node, pb.objective.ink.edt, stroke)[:2]:
-        xs, hist, _ = pb.run(pb.objective, xs, pb.tail)
+        xs, hist, mu = pb.run(pb.objective, xs, pb.tail[:-2])
+        pb.history += hist
+        xs, hist, _ = pb.run(pb.settle, xs, pb.tail[-2:], mu)
         pb.history += hist
         ms = pb.measure(xs)
         if ms.chamfer < best[0] and pb.accepts(ms) or not pb.accepts(best[2]) and ms.chamfer < best[0]:
@@ -552,21 +587,28 @@ def _depth_candidates(pb: _Problem, x: np.ndarray, m: Measure, free) -> tuple[np
     as well wins (module notes, 4). Returns the winner and the others as :class:`PoseAlternative`."""
     st, model = pb.settings, pb.model
     cands = [(x, m, "")]
-    for k, xf in depth_flips(model, x, pb.vertex_node):
-        xf, hist, _ = pb.run(pb.objective, xf, pb.tail[-1:], free=free)
+    flips = depth_flips(model, x, pb.vertex_node)
+    hidden = _hidden_anchor_parts(pb, x)
+    if len(hidden):  # the drawing shows those points: flip the limbs that carry them, however little they lean
+        carry = model.desc[:, hidden].any(axis=1)
+        flips += [f for f in depth_flips(model, x, pb.vertex_node, min_lean_deg=5.0, max_flips=2, only=carry)
+                  if f[0] not in {k for k, _ in flips}]  # fmt: skip
+    for k, xf in flips:
+        xf, hist, _ = pb.run(pb.settle, xf, pb.tail[-1:], free=free)
         pb.history += hist
         cands.append((xf, pb.measure(xf), model.skeleton.names[int(model.js[k])]))
     best_res = min(c[1].residual for c in cands if pb.accepts(c[1]))
     same = [c for c in cands if pb.accepts(c[1]) and c[1].residual <= max(st.same_ratio * best_res,
                                                                             best_res + st.same_px)]  # fmt: skip
-    same.sort(key=lambda c: pb.objective.prior_cost(c[0]))
+    # anchors are points the drawing shows: a candidate that hides one behind another part is the wrong depth order
+    same.sort(key=lambda c: (_hidden_anchors(pb, c[0]), pb.settle.prior_cost(c[0])))
     win = same[0]
     others = [c for c in same[1:]][:3]
     alts = []
     for xa, ma, name in others:
         v, r = model.split(xa)
         joints = {model.skeleton.names[j]: v[i].copy() for i, j in enumerate(model.js) if np.any(np.abs(v[i]) > 1e-9)}
-        alts.append(PoseAlternative(joints, r.copy(), ma.residual, pb.objective.prior_cost(xa),
+        alts.append(PoseAlternative(joints, r.copy(), ma.residual, pb.settle.prior_cost(xa),
                                     name or "(the local fit)"))  # fmt: skip
     return win[0], win[1], alts
 
@@ -601,4 +643,4 @@ def _fitted(pb: _Problem, x, m0: Measure, m: Measure, flags, alternatives, mirro
         msg += f"; {len(alternatives)} depth alternative(s) explain it as well"
     return PoseFit(model.offset(x), fitted, r.copy(), m0.residual, m.residual, True, msg, pb.n_steps,
                    time.perf_counter() - t_start, tuple(pb.history), mirror_residual_px=mirror, flags=tuple(flags),
-                   alternatives=tuple(alternatives), prior_cost=pb.objective.prior_cost(x))  # fmt: skip
+                   alternatives=tuple(alternatives), prior_cost=pb.settle.prior_cost(x))  # fmt: skip

@@ -23,7 +23,11 @@ diagonal, one 3×3 block per fitted joint and one for the root:
   inertia of the part about the joint (:func:`displacement_blocks`). Added with weight ``(k · h_px)²`` per squared
   fraction of the character's height (``h_px`` its height in pixels), it makes turning the whole body to chase a
   detail of the drawing dear and turning the head or a hand cheap, and a twist about a limb's own axis costs as
-  little as it shows.
+  little as it shows. The same with only the displacement along each vertex's view ray, ``(A_j u) · (r_v × f_v)``,
+  charges what the drawing cannot see: the fit moves parts in the picture freely and in depth reluctantly
+  (defaults ``k = 0.02`` for all motion, ``0.1`` for depth; measured on eight witness-camera cases and the five
+  pose-fit test cases, the depth term halved the median 3D error ratio where the all-directions term alone, strong
+  enough to do as much, cost the 2D fit its 70 % on two of the five).
 - **The root** moves in the image plane (:class:`~.pose_model.PoseModel`'s ``root_basis``); a move of ``root_px``
   pixels at the character's depth (:class:`~.pose_fit.PoseFitSettings`, default 20) costs 1 px²: it moves when the
   whole drawing is displaced, not to fine-tune.
@@ -185,7 +189,7 @@ def range_prior(
 
 
 def displacement_blocks(T_world_node: np.ndarray, joints: np.ndarray, vertices: np.ndarray, member: np.ndarray,
-                        height: float) -> np.ndarray:  # fmt: skip
+                        height: float, rays: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
     """Per fitted joint, the 3×3 matrix giving the mean squared vertex displacement (as a squared fraction of
     ``height``) of a small local turn: ``uᵀ B_j u`` (module notes).
 
@@ -201,6 +205,9 @@ def displacement_blocks(T_world_node: np.ndarray, joints: np.ndarray, vertices: 
         Which vertices hang below each fitted joint.
     height : float
         The character's height (world units).
+    rays : (V, 3) float, optional
+        Unit view rays through the vertices: count only the displacement along them (depth, which the drawing
+        cannot see): ``(A_j u) · (r_v × f_v)``, so the block is ``A_jᵀ Σ_v c_v c_vᵀ A_j`` with ``c_v = r_v × f_v``.
 
     Returns
     -------
@@ -218,5 +225,16 @@ def displacement_blocks(T_world_node: np.ndarray, joints: np.ndarray, vertices: 
     rr = s2 - np.einsum("ka,kb->kab", s1, o) - np.einsum("ka,kb->kab", o, s1) + n[:, None, None] * \
         np.einsum("ka,kb->kab", o, o)  # fmt: skip
     inertia = np.einsum("kaa->k", rr)[:, None, None] * np.eye(3) - rr
+    if rays is not None:  # c = v × f − o × f: moments of a = v × f and of f, per part
+        f = np.asarray(rays, np.float64)
+        a = np.cross(vertices, f)
+        Saa = np.einsum("kv,va,vb->kab", m, a, a)
+        Saf = np.einsum("kv,va,vb->kab", m, a, f)
+        Sff = np.einsum("kv,va,vb->kab", m, f, f)
+        Ox = np.zeros((len(o), 3, 3))  # [o]×
+        Ox[:, 0, 1], Ox[:, 0, 2], Ox[:, 1, 2] = -o[:, 2], o[:, 1], -o[:, 0]
+        Ox[:, 1, 0], Ox[:, 2, 0], Ox[:, 2, 1] = o[:, 2], -o[:, 1], o[:, 0]
+        OxT = np.transpose(Ox, (0, 2, 1))
+        inertia = Saa - Saf @ OxT - Ox @ np.transpose(Saf, (0, 2, 1)) + Ox @ Sff @ OxT
     B = np.einsum("kba,kbc,kcd->kad", A, inertia, A) / (len(vertices) * float(height) ** 2)
     return 0.5 * (B + np.transpose(B, (0, 2, 1)))

@@ -83,10 +83,11 @@ def _rays(camera, points: np.ndarray) -> np.ndarray:
 
 
 def depth_flips(model, x: np.ndarray, vertex_node: np.ndarray, min_lean_deg: float = 25.0, max_flips: int = 3,
-                max_share: float = 0.4, min_vertices: int = 20) -> list[tuple[int, np.ndarray]]:  # fmt: skip
+                max_share: float = 0.4, min_vertices: int = 20,
+                only: np.ndarray | None = None) -> list[tuple[int, np.ndarray]]:  # fmt: skip
     """The depth-mirrored alternatives of the module notes: ``[(k, x')]`` for up to ``max_flips`` fitted joints
     whose limb leans most along the view ray (weighted by the limb's length), limbs of at most ``max_share`` of the
-    vertices only."""
+    vertices only (and, given ``only (K,) bool``, only those joints)."""
     G, V, member, o, cen = limb_geometry(model, x, vertex_node)
     count = member.sum(axis=1)
     d = cen - o
@@ -96,6 +97,8 @@ def depth_flips(model, x: np.ndarray, vertex_node: np.ndarray, min_lean_deg: flo
     lean = np.einsum("ka,ka->k", dh, ray)
     ok = (np.abs(lean) >= np.sin(np.radians(min_lean_deg))) & (count >= min_vertices) & \
         (count <= max_share * len(V)) & (length > 0)  # fmt: skip
+    if only is not None:
+        ok &= only
     order = [int(k) for k in np.argsort(-np.abs(lean) * length) if ok[k]][: int(max_flips)]
     out = []
     for k in order:  # a few joints
