@@ -103,7 +103,10 @@ class PoseFitSettings:
         Try the depth flips (module notes, 4).
     same_px, same_ratio : float
         A candidate explains the drawing as well as the best when its residual is within ``same_px`` or
-        ``same_ratio`` times the best's.
+        ``same_ratio`` times the best's (the fit is the one of those nearest the capture).
+    alt_px, alt_ratio : float
+        The same for the alternatives offered beside the fit (a flipped limb under perspective is a little
+        farther from the ink than the fit, and still a reading the animator may mean).
     check_mirror, mirror_ratio, mirror_outer
         The mirror check (module notes, 6).
     """
@@ -131,6 +134,8 @@ class PoseFitSettings:
     alternatives: bool = True
     same_px: float = 0.3
     same_ratio: float = 1.1
+    alt_px: float = 0.75
+    alt_ratio: float = 1.5
     check_mirror: bool = True
     mirror_ratio: float = 0.9
     mirror_outer: int = 2
@@ -598,12 +603,16 @@ def _depth_candidates(pb: _Problem, x: np.ndarray, m: Measure, free) -> tuple[np
         pb.history += hist
         cands.append((xf, pb.measure(xf), model.skeleton.names[int(model.js[k])]))
     best_res = min(c[1].residual for c in cands if pb.accepts(c[1]))
-    same = [c for c in cands if pb.accepts(c[1]) and c[1].residual <= max(st.same_ratio * best_res,
-                                                                            best_res + st.same_px)]  # fmt: skip
+
+    def within(c, ratio, px):
+        return pb.accepts(c[1]) and c[1].residual <= max(ratio * best_res, best_res + px)
+
     # anchors are points the drawing shows: a candidate that hides one behind another part is the wrong depth order
-    same.sort(key=lambda c: (_hidden_anchors(pb, c[0]), pb.settle.prior_cost(c[0])))
-    win = same[0]
-    others = [c for c in same[1:]][:3]
+    key = {id(c): (_hidden_anchors(pb, c[0]), pb.settle.prior_cost(c[0])) for c in cands}
+    win = min((c for c in cands if within(c, st.same_ratio, st.same_px)), key=lambda c: key[id(c)])
+    # the other readings worth offering: close to the best, if not quite as close (a flipped limb under perspective)
+    others = sorted((c for c in cands if c is not win and within(c, st.alt_ratio, st.alt_px)),
+                    key=lambda c: key[id(c)])[:3]  # fmt: skip
     alts = []
     for xa, ma, name in others:
         v, r = model.split(xa)
@@ -640,7 +649,7 @@ def _fitted(pb: _Problem, x, m0: Measure, m: Measure, flags, alternatives, mirro
             " — place an anchor there or fit those joints by hand"  # fmt: skip
     msg += "".join(f"; {f.describe()}" for f in flags if f.kind != "unexplained")
     if alternatives:
-        msg += f"; {len(alternatives)} depth alternative(s) explain it as well"
+        msg += f"; {len(alternatives)} depth alternative(s) nearly as close to the ink"
     return PoseFit(model.offset(x), fitted, r.copy(), m0.residual, m.residual, True, msg, pb.n_steps,
                    time.perf_counter() - t_start, tuple(pb.history), mirror_residual_px=mirror, flags=tuple(flags),
                    alternatives=tuple(alternatives), prior_cost=pb.settle.prior_cost(x))  # fmt: skip
