@@ -7,9 +7,11 @@ range of motion (:mod:`~.pose_prior`); a Levenberg–Marquardt solver runs it co
 On top of that, this module picks among poses, because a drawing is one view and is right in the picture long before
 it is right in 3D:
 
-1. **Multi-start.** Three coarse starts from the unedited pose (or ``start``); the ``carry`` whose lines lie best on
-   the ink (symmetric chamfer; the second only within ``carry_ratio`` of the first) are refined to full size and the
-   one that passes the acceptance test, then the one closer to the ink, is kept.
+1. **Multi-start.** Three coarse starts from the unedited pose (or ``start``) under the range-of-motion prior alone
+   (so they can reach the drawing's basin); the ``carry`` whose lines lie best on the ink (symmetric chamfer; the
+   second only within ``carry_ratio`` of the first) are refined to full size under the full prior, least-3D-change
+   terms included (every later stage uses it too), and the one that passes the acceptance test, then the one closer
+   to the ink, is kept.
 2. **Least change.** The prior (:mod:`~.pose_prior`) charges each joint's turn by the 3D vertex displacement it
    causes and by how far outside the character's own range of motion it goes, saturating for large changes. Each
    fitted joint's share of the change is measured as the image motion of the line points below
@@ -21,10 +23,11 @@ it is right in 3D:
    and the best direction refined from there; kept when closer to the drawing. No hard cap on a joint's angle
    (``max_angle`` defaults to π, where a rotation vector wraps).
 4. **Depth flips** (:func:`~.pose_search.depth_flips`): every limb leaning along the view ray is also tried
-   reflected in depth, refined at full size. Of the candidates that explain the drawing as well as the best
-   (residual within ``same_px`` or ``same_ratio``, as much ink explained), the one with the least prior cost — the
-   nearest the capture — is the fit; the others are ``alternatives`` (three at most), each with its residual and
-   prior cost, for the editor to offer.
+   reflected in depth, refined at full size (and the limbs carrying an anchor the fit hides, however little they
+   lean). Of the candidates that explain the drawing as well as the best (residual within ``same_px`` or
+   ``same_ratio``), the one hiding the fewest anchors, then with the least prior cost — the nearest the capture — is
+   the fit; others within ``alt_px`` or ``alt_ratio`` are ``alternatives`` (three at most), each with its residual
+   and prior cost, for the editor to offer.
 5. **Honest acceptance.** Globally: the mean distance from the fitted lines to the ink's centre line must be at most
    ``fail_px`` (default 0.6 % of the image diagonal) and the lines must explain ``min_explained`` of the ink,
    otherwise the fit reports ``converged=False`` with a "could not fit" message naming the residual; so does a
