@@ -2,8 +2,8 @@
 
 The demo creature at frame 30, 640x480, a known pose offset on six joints (20–30° each) drawn as a synthetic
 drawing (:func:`drawover.demo.ground_truth.case_drawing`, written as a PNG and read back). Times
-:func:`~drawover.stylize.pose_fit.fit_pose` over every skin joint from the unedited pose (the issue asks for
-≤ 2 s), median over 5 runs after a warm-up, and prints the chamfer before and after.
+:func:`~drawover.stylize.pose_fit.fit_pose` over every skin joint from the unedited pose (issue 12 asks for
+≤ 3 s with its 3D stages), median over 5 runs after a warm-up, and prints the chamfer before and after.
 
 Then a robustness sweep the tests do not cover: for each of the demo creature, CesiumMan, the Fox and the two
 Quaternius characters, five random cases (seeded) of six joints turned 20–35° about random axes, drawn the same way
@@ -80,7 +80,7 @@ def main() -> None:
         times.append(time.perf_counter() - t0)
     t = np.asarray(times)
     print(f"pose fit, creature {W}x{H}, {len(c.skeleton.joint_indices)} joints: median {np.median(t):.2f} s "
-          f"(min {t.min():.2f}, max {t.max():.2f}; target <= 2 s)")  # fmt: skip
+          f"(min {t.min():.2f}, max {t.max():.2f}; target <= 3 s)")  # fmt: skip
     print(f"  {fit.message}")
     after = apply_motion_edits(clip, [MotionEdit(FRAME, 0, 0, fit.offset)])
     print(f"  chamfer to the drawing: unedited {cham(clip):.2f} px, fitted {cham(after):.2f} px, "
