@@ -237,9 +237,16 @@ def run_case(spec: dict, loaded: dict, modes, step: int, folder: Path) -> dict:
             continue
         seconds = time.perf_counter() - t0
         out["modes"][mode] = {**range_errors(c, res, case, truth=truth).as_dict(), "seconds": seconds}
-        if res.reports[0].pose_fit is not None:  # what the fit reached, and the pose it chose
-            out["modes"][mode]["pose_fit"] = res.reports[0].pose_fit
+        if res.reports[0].pose_fit is not None:  # what the fit reached (report.json has the rest)
+            out["modes"][mode]["pose_fit"] = _fit_summary(res.reports[0].pose_fit)
     return out
+
+
+def _fit_summary(report: dict) -> dict:
+    """The parts of report.json's ``pose_fit`` entry worth keeping per case: message, residuals, pose, flags."""
+    keep = ("message", "residual_px_before", "residual_px_after", "seconds", "pose", "prior_cost")
+    return {**{k: report[k] for k in keep if k in report}, "flags": [f["message"] for f in report.get("flags", ())],
+            "alternatives": len(report.get("alternatives", ()))}  # fmt: skip
 
 
 def cases(quick: bool, every_kind: bool = False) -> list[tuple[str, str, str]]:
