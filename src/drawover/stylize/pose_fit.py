@@ -334,26 +334,31 @@ def _problem(character, clip, frame, camera, ink, anchors, joints, root, st, pri
     topology = line_topology(mesh.positions, mesh.faces, weld_by_position(mesh.positions))
     objective = PoseObjective(model, ink, topology, prior.matrix, anchor_arrays(anchors), st.ink_weight,
                               st.anchor_weight, st.robust_px, st.prior_growth, st.prior_cap)  # fmt: skip
+    vertex_node = mesh.bone_node[mesh.bone_index[np.arange(mesh.n_vertices), np.argmax(mesh.bone_weight, axis=1)]]
     settle = objective
     if (st.displacement > 0 or st.depth_displacement > 0) and model.K:
-        xy = camera.project(V0)[0]
-        height = float(np.ptp(V0[:, 1])) or 1.0
-        h_px = float(np.ptp(xy[:, 1])) or 1.0
-        member = model.desc[:, mesh.bone_node[mesh.bone_index[np.arange(mesh.n_vertices),
-                                                              np.argmax(mesh.bone_weight, axis=1)]]]  # fmt: skip
-        B = displacement_blocks(model.G0, model.js, V0, member, height) * (st.displacement * h_px) ** 2
-        if st.depth_displacement > 0:
-            rays = V0 - camera.eye if not camera.orthographic else np.broadcast_to(camera.forward, V0.shape)
-            rays = rays / np.linalg.norm(rays, axis=1, keepdims=True)
-            B = B + displacement_blocks(model.G0, model.js, V0, member, height, rays) * \
-                (st.depth_displacement * h_px) ** 2  # fmt: skip
+        B = _displacement_prior(model, V0, vertex_node, st)
         settle = PoseObjective(model, ink, topology, prior.matrix + _block_diag(B, model.n_params),
                                anchor_arrays(anchors), st.ink_weight, st.anchor_weight, st.robust_px, st.prior_growth,
                                st.prior_cap)  # fmt: skip
     starts, tail = schedules(st.levels, st.outer, camera.width, camera.height)
     fail = 0.006 * float(np.hypot(camera.width, camera.height)) if st.fail_px is None else float(st.fail_px)
-    vertex_node = mesh.bone_node[mesh.bone_index[np.arange(mesh.n_vertices), np.argmax(mesh.bone_weight, axis=1)]]
     return Problem(model, objective, settle, st, starts, tail, fail, 2.0 * st.robust_px, vertex_node, tuple(anchors))
+
+
+def _displacement_prior(model: PoseModel, V0: np.ndarray, vertex_node: np.ndarray, st: PoseFitSettings) -> np.ndarray:
+    """The least-3D-change blocks (:func:`~.pose_prior.displacement_blocks`, all motion and along the view rays),
+    weighted ``(k · the character's height in px)²``. ``-> (K, 3, 3)``."""
+    camera = model.camera
+    height = float(np.ptp(V0[:, 1])) or 1.0
+    h_px = float(np.ptp(camera.project(V0)[0][:, 1])) or 1.0
+    member = model.desc[:, vertex_node]
+    B = displacement_blocks(model.G0, model.js, V0, member, height) * (st.displacement * h_px) ** 2
+    if st.depth_displacement > 0:
+        rays = np.broadcast_to(camera.forward, V0.shape) if camera.orthographic else V0 - camera.eye
+        rays = rays / np.linalg.norm(rays, axis=1, keepdims=True)
+        B = B + displacement_blocks(model.G0, model.js, V0, member, height, rays) * (st.depth_displacement * h_px) ** 2
+    return B
 
 
 def _block_diag(blocks: np.ndarray, n: int) -> np.ndarray:
