@@ -64,31 +64,50 @@ def _drawing(c, clip, cam, te, joints, folder, seed, root_offset=None):
     return truth, syn, load_drawing(syn.write(folder, "truth")["png"], (W, H))
 
 
-def test_the_depth_mirrored_arm_is_an_alternative_and_the_one_nearer_the_capture_wins(cesium, tmp_path):
-    c, clip, cam, vnode = cesium
-    j = c.skeleton.index(ARM)
-    te = 21  # the captured left arm points about 40° away from the camera here
+# (character, clip, arm, frame where the captured arm leans far along the view ray): the CesiumMan case was the one
+# the alternatives' tolerance was set on; the PlatformerCharacter case was made after
+DEPTH_CASES = {"CesiumMan": ("CesiumMan/CesiumMan.glb", 0, ARM, 21),
+               "PlatformerCharacter": ("Quaternius_PlatformerCharacter/Character.glb", "CharacterArmature|Walk",
+                                       "UpperArm.L", None)}  # fmt: skip
+
+
+@pytest.mark.parametrize("name", sorted(DEPTH_CASES))
+def test_the_depth_mirrored_arm_is_an_alternative_and_the_one_nearer_the_capture_wins(name, assets, tmp_path):
+    """The arm raised sideways about the view ray keeps the capture's lean; the fit leans the same way, the mirror
+    reading is offered and costs more."""
+    rel, clip_id, arm, te = DEPTH_CASES[name]
+    c = load_character(assets / rel)
+    clip = c.clip(clip_id, 24)
+    cam = clip_camera(c, clip, "auto", W, H)
+    mesh = c.mesh
+    vnode = mesh.bone_node[mesh.bone_index[np.arange(mesh.n_vertices), np.argmax(mesh.bone_weight, axis=1)]]
+    j = c.skeleton.index(arm)
+    if te is None:  # the frame where the captured arm leans farthest along the view ray
+        leans = [_lean_deg(PoseModel(c, clip, f, cam, c.skeleton.joint_indices, root=False), {}, arm, vnode, cam)
+                 for f in range(clip.n_frames)]  # fmt: skip
+        te = int(np.argmax(np.abs(leans)))
     one = PoseModel(c, clip, te, cam, [j], root=False)
     G, _, _, o, cen = limb_geometry(one, np.zeros(3), vnode)
     ray = (o[0] - cam.eye) / np.linalg.norm(o[0] - cam.eye)
     # raise the arm sideways by turning it 60° about the view ray through the shoulder: its lean is kept
     x_true = turn_limb(one, np.zeros(3), G, 0, rotvec_to_matrix((np.radians(-60.0) * ray)[None])[0])
-    _, _, drawing = _drawing(c, clip, cam, te, {ARM: tuple(x_true)}, tmp_path, seed=11)
+    _, _, drawing = _drawing(c, clip, cam, te, {arm: tuple(x_true)}, tmp_path, seed=11)
     full = PoseModel(c, clip, te, cam, c.skeleton.joint_indices, root=False)
-    lean_capture = _lean_deg(full, {}, ARM, vnode, cam)
-    lean_true = _lean_deg(full, {ARM: x_true}, ARM, vnode, cam)
-    assert lean_capture > 30 and abs(lean_true - lean_capture) < 2  # the case as described
+    lean_capture = _lean_deg(full, {}, arm, vnode, cam)
+    lean_true = _lean_deg(full, {arm: x_true}, arm, vnode, cam)
+    assert abs(lean_capture) > 30 and abs(lean_true - lean_capture) < 2  # the case as described
     fit = fit_pose(c, clip, te, cam, drawing)
     assert fit.converged and not fit.partial, fit.message
-    lean_fit = _lean_deg(full, fit.joints, ARM, vnode, cam)
-    flipped = [a for a in fit.alternatives if a.flipped == ARM]
+    lean_fit = _lean_deg(full, fit.joints, arm, vnode, cam)
+    flipped = [a for a in fit.alternatives if a.flipped == arm]
     print(f"lean: capture {lean_capture:.1f}°, truth {lean_true:.1f}°, fit {lean_fit:.1f}°, alternatives "
-          + ", ".join(f"{a.flipped} {_lean_deg(full, a.joints, ARM, vnode, cam):.1f}° ({a.residual_px:.2f} px, "
+          + ", ".join(f"{a.flipped} {_lean_deg(full, a.joints, arm, vnode, cam):.1f}° ({a.residual_px:.2f} px, "
                       f"prior {a.prior_cost:.2f})" for a in fit.alternatives) + f"; {fit.message}")  # fmt: skip
     assert abs(lean_fit - lean_true) <= 10.0
     assert flipped, "the arm flipped in depth is not among the alternatives"
     alt = flipped[0]
-    assert _lean_deg(full, alt.joints, ARM, vnode, cam) < lean_fit - 20.0  # it points nearer the camera
+    # it leans the other way in depth, by more than 20°
+    assert (_lean_deg(full, alt.joints, arm, vnode, cam) - lean_fit) * np.sign(lean_capture) < -20.0
     assert alt.prior_cost > fit.prior_cost
     assert "depth alternative" in fit.message
 

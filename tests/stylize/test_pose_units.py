@@ -60,12 +60,12 @@ def test_range_prior_blocks():
     P = range_prior([q], frame, names, np.array([0, 1]), 2, w, 7.0, ref, floor)
     var_x = np.mean(a**2)
     expect = w * ref**2 / np.array([var_x + floor**2, floor**2, floor**2])
-    np.testing.assert_allclose(np.diag(P.matrix)[:3], expect, rtol=1e-9)  # arm_L: raised to arm_R's x range
-    np.testing.assert_allclose(np.diag(P.matrix)[3:6], expect, rtol=1e-9)
-    np.testing.assert_allclose(P.matrix[6:, 6:], 7.0 * np.eye(2))
+    np.testing.assert_allclose(np.diag(P)[:3], expect, rtol=1e-9)  # arm_L: raised to arm_R's x range
+    np.testing.assert_allclose(np.diag(P)[3:6], expect, rtol=1e-9)
+    np.testing.assert_allclose(P[6:, 6:], 7.0 * np.eye(2))
     # negative control: without the partner's name the unmoved joint keeps the full cost on x
     P2 = range_prior([q], frame, ["arm", "other"], np.array([0, 1]), 0, w, 1.0, ref, floor)
-    assert P2.matrix[0, 0] == pytest.approx(w * ref**2 / floor**2)
+    assert P2[0, 0] == pytest.approx(w * ref**2 / floor**2)
 
 
 def test_displacement_blocks_give_the_mean_squared_vertex_motion_of_a_small_turn():

@@ -332,13 +332,13 @@ def _problem(character, clip, frame, camera, ink, anchors, joints, root, st, pri
     prior = range_prior([c.rotation for c in prior_clips], clip.rotation[int(frame)], sk.names, js, model.n_root,
                         st.prior, (px_per_unit / st.root_px) ** 2)  # fmt: skip
     topology = line_topology(mesh.positions, mesh.faces, weld_by_position(mesh.positions))
-    objective = PoseObjective(model, ink, topology, prior.matrix, anchor_arrays(anchors), st.ink_weight,
+    objective = PoseObjective(model, ink, topology, prior, anchor_arrays(anchors), st.ink_weight,
                               st.anchor_weight, st.robust_px, st.prior_growth, st.prior_cap)  # fmt: skip
     vertex_node = mesh.bone_node[mesh.bone_index[np.arange(mesh.n_vertices), np.argmax(mesh.bone_weight, axis=1)]]
     settle = objective
     if (st.displacement > 0 or st.depth_displacement > 0) and model.K:
         B = _displacement_prior(model, V0, vertex_node, st)
-        settle = PoseObjective(model, ink, topology, prior.matrix + _block_diag(B, model.n_params),
+        settle = PoseObjective(model, ink, topology, prior + _block_diag(B, model.n_params),
                                anchor_arrays(anchors), st.ink_weight, st.anchor_weight, st.robust_px, st.prior_growth,
                                st.prior_cap)  # fmt: skip
     starts, tail = schedules(st.levels, st.outer, camera.width, camera.height)

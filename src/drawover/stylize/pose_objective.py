@@ -313,11 +313,11 @@ class PoseObjective:
 
         ln = self.lines(x, 1)
         if len(ln.vertex) < MIN_LINE_POINTS:
-            return Measure(np.inf, 0.0, np.inf, ln, np.zeros(0), np.zeros(0))
+            return Measure(np.inf, 0.0, np.inf, ln, np.zeros(0))
         d_f, _ = self.ink.tree.query(ln.xy)  # visible lines are in front of the camera
         d_b, _ = cKDTree(ln.xy).query(self.ink.points(1))
         return Measure(float(d_f.mean()), float(np.mean(d_b <= explain_px)), 0.5 * float(d_f.mean() + d_b.mean()),
-                       ln, d_f, d_b)  # fmt: skip
+                       ln, d_f)  # fmt: skip
 
 
 @dataclass(frozen=True, eq=False)
@@ -334,8 +334,8 @@ class Measure:
         Symmetric mean chamfer (px).
     lines : Lines
         The line points measured.
-    line_to_ink, ink_to_line : (N,), (M,) float
-        Per line point and per ink centre-line pixel (``ink.points(1)``), the distance to the other.
+    line_to_ink : (N,) float
+        Per line point, the distance to the ink's centre line (px).
     """
 
     residual: float
@@ -343,7 +343,6 @@ class Measure:
     chamfer: float
     lines: object = field(repr=False)
     line_to_ink: np.ndarray = field(repr=False)
-    ink_to_line: np.ndarray = field(repr=False)
 
 
 def anchor_arrays(anchors: Sequence) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

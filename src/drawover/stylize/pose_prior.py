@@ -40,48 +40,16 @@ from __future__ import annotations
 
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
 from drawover.geometry.transforms import quat_conjugate, quat_multiply, quat_to_rotvec
 
-__all__ = ["PosePrior", "displacement_blocks", "joint_second_moments", "mirror_pairs", "range_prior"]
+__all__ = ["displacement_blocks", "joint_second_moments", "mirror_pairs", "range_prior"]
 
 _SIDE = re.compile(r"(?<![A-Za-z])([LR])(?![a-z])|(Left|Right|left|right|LEFT|RIGHT)")
 _SWAP = {"L": "R", "R": "L", "Left": "Right", "Right": "Left", "left": "right", "right": "left", "LEFT": "RIGHT",
          "RIGHT": "LEFT"}  # fmt: skip
-
-
-@dataclass(frozen=True, eq=False)
-class PosePrior:
-    """A quadratic prior ``½ xᵀ Λ x`` on the pose fit's parameters.
-
-    Attributes
-    ----------
-    matrix : (n, n) float64
-        ``Λ``, symmetric positive definite (block diagonal: a 3×3 block per fitted joint, then the root's).
-    sigma_rad : (K, 3) float64
-        Per fitted joint, the square root of the diagonal of its range's second moment (radians, the joint's local
-        axes, after the left/right merge): how far the character's clips turn it from this frame's pose.
-    """
-
-    matrix: np.ndarray
-    sigma_rad: np.ndarray
-
-    def cost(self, x: np.ndarray) -> float:
-        """``½ xᵀ Λ x``."""
-        return 0.5 * float(x @ self.matrix @ x)
-
-    def joint_costs(self, x: np.ndarray, K: int) -> np.ndarray:
-        """Each fitted joint's share ``½ v_jᵀ Λ_j v_j`` of the cost. ``-> (K,)``."""
-        v = x[: 3 * K].reshape(K, 3)
-        blocks = np.stack([self.matrix[3 * j : 3 * j + 3, 3 * j : 3 * j + 3] for j in range(K)]) if K else \
-            np.zeros((0, 3, 3))  # fmt: skip
-        return 0.5 * np.einsum("ka,kab,kb->k", v, blocks, v)
-
-    def scaled(self, factor: float) -> PosePrior:
-        return PosePrior(self.matrix * float(factor), self.sigma_rad)
 
 
 def joint_second_moments(rotations_xyzw: Sequence[np.ndarray], frame_xyzw: np.ndarray,
@@ -147,7 +115,7 @@ def range_prior(
     root_weight: float,
     ref_rad: float = 0.35,
     floor_rad: float = 0.25,
-) -> PosePrior:
+) -> np.ndarray:
     """The prior of the module notes for the fitted ``joints`` and a root with ``n_root`` parameters.
 
     Parameters
@@ -167,7 +135,8 @@ def range_prior(
 
     Returns
     -------
-    PosePrior
+    (3K + n_root, 3K + n_root) float64
+        ``Λ``, symmetric positive definite, block diagonal: a 3×3 block per fitted joint, then the root's.
     """
     js = np.asarray(joints, np.int64)
     K = len(js)
@@ -185,7 +154,7 @@ def range_prior(
         for j in range(K):  # K blocks of 3x3 (joints, not vertices)
             L[3 * j : 3 * j + 3, 3 * j : 3 * j + 3] = 0.5 * (blocks[j] + blocks[j].T)
     L[3 * K :, 3 * K :] = float(root_weight) * np.eye(int(n_root))
-    return PosePrior(L, np.sqrt(np.maximum(var, 0.0)))
+    return L
 
 
 def displacement_blocks(T_world_node: np.ndarray, joints: np.ndarray, vertices: np.ndarray, member: np.ndarray,
