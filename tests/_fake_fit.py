@@ -22,7 +22,7 @@ def alternative(flipped: str, joints: Mapping[str, Sequence[float]], root_offset
 def fake_pose_fit(joints: Mapping[str, Sequence[float]], flags: Sequence[PartFlag] = (),
                   alternatives: Sequence[PoseAlternative] = (), root_offset=(0.0, 0.0, 0.0)) -> PoseFit:  # fmt: skip
     """A converged fit to ``joints`` (rotation vectors) whose message reads as the real fit's does."""
-    blocking = "; ".join(f.describe() for f in flags if f.kind != "stray")
+    blocking = "; ".join(f.describe() for f in flags if f.kind == "unexplained")  # as PoseFit.partial counts
     msg = f"fitted {len(joints)} joint(s): residual 4.00 px -> 1.20 px"
     msg = f"partly {msg}; not explained: {blocking}" if blocking else msg
     return PoseFit(None, {n: np.asarray(v, float) for n, v in joints.items()}, np.asarray(root_offset, float), 4.0,

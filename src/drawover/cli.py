@@ -279,7 +279,8 @@ def _print_fit_choices(fit) -> None:
         print(f"  {f.kind}: {f.describe()}")  # names the part and its image region
     for i, a in enumerate(fit.alternatives):
         print(f"  alternative {i}: {_flip_label(a)}, residual {a.residual_px:.2f} px, prior cost "
-              f"{a.prior_cost:.4f} (the fit's {fit.prior_cost:.4f}); --alternative {i} --write writes it")  # fmt: skip
+              f"{a.prior_cost:.4f} (the fit's {fit.prior_cost:.4f})"
+              + ("" if fit.partial else f"; --alternative {i} --write writes it"))  # fmt: skip
 
 
 def _flip_label(alt) -> str:

@@ -363,7 +363,7 @@ def test_partly_fitted_pose_warns_and_offers_its_alternatives(server, partial_fi
 
         button.click()
         status_has("Applied thigh_L flipped in depth at frame 30")
-        assert st.get_attribute("class") == "warn" and "Still not explained" in st.inner_text()
+        assert st.get_attribute("class") == "warn" and "The fit left unexplained" in st.inner_text()
         pose = session.doc["examples"][0]["pose"]
         assert pose["joints"]["thigh_L"]["rotvec"] == pytest.approx(fit.alternatives[0].joints["thigh_L"].tolist())
         assert "active" in button.get_attribute("class")

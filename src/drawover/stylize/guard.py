@@ -199,7 +199,8 @@ def guard_example(found: Correspondences, warp: Callable, posed_lines: tuple, ce
     report : dict or None
         report.json's ``guard`` entry (parts judged, traced pairs before and after, the mean distance to the ink of
         all the lines unwarped, warped and re-warped, and each part whose pairs were dropped with the same three
-        for its lines); None where nothing was judged.
+        for its lines; when the re-warp was no better, ``kept`` is false, nothing is dropped and those parts are
+        listed as ``rejected``); None where nothing was judged.
     """
     result = warp(found)
     if not options.enabled or found.n_pairs == 0 or len(centres) == 0:
@@ -231,7 +232,8 @@ def guard_example(found: Correspondences, warp: Callable, posed_lines: tuple, ce
                           "posed_px": r3(posed.mean_px[b]), "stylized_px": r3(styl.mean_px[b]),
                           "rewarped_px": r3(after.mean_px[b])} for b in np.flatnonzero(worse)]  # fmt: skip
     report["kept"] = bool(mean_distance(after) <= mean_distance(styl))
-    if not report["kept"]:
+    if not report["kept"]:  # the re-warp was no better: nothing was dropped after all
+        report["rejected"], report["dropped"] = report["dropped"], []
         return found, result, report
     report["pairs_after"] = int(kept.n_pairs)
     msg = "; ".join(f"{d['part']}: {d['pairs_before']} pairs, lines {d['stylized_px']:.2f} px from the ink against "

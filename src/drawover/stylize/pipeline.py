@@ -401,7 +401,7 @@ def stylize(
             others[k] = 0.0
             bind = base_bind[k] + np.einsum("k,kvc->vc", others, offsets)
             V_te = shown_vertices(character, G_te[k], bind)
-            p, depth = camera.project(V_te)
+            p = camera.project(V_te)[0]  # the fold-over count's reference
             auto = ex.anchors == "auto"
             anchors = [] if auto else list(ex.anchors)
             if topology is None:

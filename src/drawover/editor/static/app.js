@@ -657,7 +657,7 @@ async function tryAlternative(a) {
   const done = `Applied ${what} at frame ${m.frame} (lines ${a.residual_px.toFixed(1)} px from the ink).`;
   const missing = m.flags.filter((x) => x.kind !== "stray").map((x) => x.message).join("; ");
   if (m.partial) {
-    status(`${done} Still not explained: ${missing} — place an anchor there or fit those joints by hand. Undo goes back.`, "warn");
+    status(`${done} The fit left unexplained (measured on its own pose, not this one): ${missing} — place an anchor there or fit those joints by hand. Undo goes back.`, "warn");
   } else {
     status(`${done} Undo goes back to the fit.`, "ok");
   }
