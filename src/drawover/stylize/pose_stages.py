@@ -268,8 +268,7 @@ def depth_candidates(pb: Problem, x: np.ndarray, m: Measure, free) -> tuple[np.n
         flips += [f for f in depth_flips(model, x, pb.vertex_node, min_lean_deg=5.0, max_flips=2, only=carry)
                   if f[0] not in {k for k, _ in flips}]  # fmt: skip
     for k, xf in flips:
-        # refined without the least-3D-change terms, which would pull the flipped limb back to the capture's side
-        xf, hist, _ = pb.run(pb.objective, xf, pb.tail[-1:], free=free)
+        xf, hist, _ = pb.run(pb.settle, xf, pb.tail[-1:], free=free)
         pb.history += hist
         cands.append((xf, pb.measure(xf), model.skeleton.names[int(model.js[k])]))
     best_res = min(c[1].residual for c in cands if pb.accepts(c[1]))
