@@ -31,6 +31,8 @@ PATCH    ``/api/examples/{frame}/anchors/{i}``        ``{mesh_xy?, xy?, gesture?
 DELETE   ``/api/examples/{frame}/anchors/{i}``        remove
 GET      ``/api/examples/{frame}/preview.png``        the stylized frame at ``frame`` (``quick=1``: at once,
                                                       with the curves next to a changed anchor left out)
+GET      ``/api/examples/{frame}/alternatives/{i}``   ``.png?scale``: depth alternative ``i`` of the last fit
+                                                      as a thumbnail, not applied (409 when stale)
 POST     ``/api/undo``, ``/api/redo``                 one step
 POST     ``/api/save``                                write drawings and the shot file (atomically)
 POST     ``/api/export``                              save, then stylize + render in the background
@@ -56,6 +58,7 @@ from drawover.errors import DrawoverError
 
 from .export import EXPORT_FILES, ExportJob
 from .session import MAX_UPLOAD_BYTES, EditorError, Session
+from .thumbnails import alternative_png
 
 __all__ = ["STATIC", "create_app", "free_port", "serve"]
 
@@ -202,6 +205,11 @@ def create_app(session: Session) -> FastAPI:
                .get("pose")}  # fmt: skip
         out.update(extra or {})
         return out
+
+    @app.get("/api/examples/{frame}/alternatives/{index}.png")
+    def alternative_thumbnail(frame: int, index: int, scale: float = 0.3) -> Response:
+        png = alternative_png(session, frame, index, scale)
+        return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
 
     # ---------------------------------------------------------------- anchors
 

@@ -947,6 +947,32 @@ class Session:
             choice.valid.add(self._fit_snapshot(frame))
         return _alternative_summary(index, alt)
 
+    def alternative_docs(self, frame: int) -> list[dict[str, Any]]:
+        """The state as each depth alternative of the last fit at ``frame`` would leave it, without applying any.
+
+        Returns
+        -------
+        list of dict
+            One shot document per alternative, in the fit's order (see :meth:`apply_alternative`).
+
+        Raises
+        ------
+        EditorError
+            404 no example, 409 no fit at this frame or the example changed since (the fit's choice is kept).
+        """
+        with self.lock:
+            k = self.example_index(frame)
+            choice = self._fit_choices.get(frame)
+            if choice is None or self._fit_snapshot(frame) not in choice.valid:
+                raise EditorError(409, f"frame {frame} has no current pose fit to show alternatives of; "
+                                       "press Fit pose to drawing")  # fmt: skip
+            docs = []
+            for alt in choice.alternatives:
+                doc = _copy_doc(self.doc)
+                doc["examples"][k]["pose"] = choice.pose(alt.joints, alt.root_offset)
+                docs.append(doc)
+            return docs
+
     def _fit_snapshot(self, frame: int) -> tuple:
         """What a fit at ``frame`` depends on: every pose, this example's anchors and its drawing."""
         try:
