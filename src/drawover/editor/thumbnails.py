@@ -100,5 +100,6 @@ def alternative_png(session: Session, frame: int, index: int, scale: float = 0.3
     image = session._draw(poses[index], "toon", scale, opaque=True)
     h, w = image.shape[:2]
     sx, sy = w / session.camera.width, h / session.camera.height
-    crop = image[int(y0 * sy) : max(int(y0 * sy) + 1, round(y1 * sy)), int(x0 * sx) : max(int(x0 * sx) + 1, round(x1 * sx))]
+    r0, c0 = int(y0 * sy), int(x0 * sx)
+    crop = image[r0 : max(r0 + 1, round(y1 * sy)), c0 : max(c0 + 1, round(x1 * sx))]
     return _encode_png_fast(crop)

@@ -1,6 +1,9 @@
 // drawover editor client: the view, the panels and every interaction. Frames are rendered by the server.
 import { ApiError, Coalescer, gestureId, get, send, upload } from "./api.js";
+import { OnionSkin } from "./onion.js";
+import { Pen } from "./pen.js";
 import { Timeline } from "./timeline.js";
+import { Viewport } from "./viewport.js";
 
 const $ = (sel) => document.querySelector(sel);
 const SVG = "http://www.w3.org/2000/svg";
@@ -76,6 +79,7 @@ function applyState(s) {
   stage.dataset.h = s.image.height;
   $("#overlay").setAttribute("viewBox", `0 0 ${s.image.width} ${s.image.height}`);
   $("#marks").setAttribute("viewBox", `0 0 ${s.image.width} ${s.image.height}`);
+  pen.setImageSize(s.image.width, s.image.height);
   fitStage();
   syncFitMarks();
   renderExampleList();
@@ -99,6 +103,7 @@ function fitStage() {
   const s = Math.max(0.1, Math.min(availW / w, availH / h));
   stage.style.width = `${Math.floor(w * s)}px`;
   stage.style.height = `${Math.floor(h * s)}px`;
+  if (ui.state) viewport.apply(); // keeps the zoom, and says what it is now
 }
 window.addEventListener("resize", fitStage);
 
@@ -169,7 +174,7 @@ async function showFrame(opts = {}) {
       await showPreview(false);
     }
   } else {
-    const mode = ui.mode === "pose" || ui.mode === "anchors" ? "edited" : ui.show;
+    const mode = ["pose", "anchors", "draw"].includes(ui.mode) ? "edited" : ui.show;
     await showImage(frameURL(f, { ...opts, mode }), captionFor(f));
   }
   updateDrawingOverlay();
@@ -178,7 +183,7 @@ async function showFrame(opts = {}) {
 function updateDrawingOverlay() {
   const ex = exampleAt(ui.frame);
   const img = $("#drawing-img");
-  const on = $("#show-drawing").checked && ex && ex.has_drawing;
+  const on = $("#show-drawing").checked && ex && ex.has_drawing && ui.mode !== "draw"; // draw: the pen layer shows it
   img.hidden = !on;
   img.style.opacity = $("#opacity").value;
   if (on) {
@@ -188,6 +193,8 @@ function updateDrawingOverlay() {
       img.dataset.url = url;
     }
   }
+  syncPen();
+  showOnion();
 }
 
 async function setFrame(frame, opts = {}) {
@@ -457,6 +464,8 @@ function setMode(mode) {
   for (const b of document.querySelectorAll(".mode")) b.classList.toggle("active", b.dataset.mode === mode);
   for (const p of document.querySelectorAll(".mode-panel")) p.hidden = p.dataset.for !== mode;
   ui.pendingMesh = null;
+  $("#stage").dataset.mode = mode;
+  if (mode !== "draw") pen.cancel();
   const needsExample = mode === "pose" || mode === "anchors" || mode === "preview";
   if (needsExample && !exampleAt(ui.frame)) {
     const ex = selectedExample() || examples()[0];
@@ -471,8 +480,9 @@ function setMode(mode) {
     pose: "Pose: drag a joint to turn it (Shift: towards/away from you); pick “Move end” to drag hands and feet.",
     anchors: "Anchors: click a line of the character, then click the same place in the drawing.",
     preview: "Preview: the drawing's frame after stylizing. B switches before/after.",
+    draw: "Draw: draw over the frame (B brush, E eraser, [ and ] size); each stroke goes into this frame's drawing.",
   };
-  if (exampleAt(ui.frame) || mode === "view") status(hints[mode]);
+  if (exampleAt(ui.frame) || mode === "view" || mode === "draw") status(hints[mode]);
   showFrame();
   refreshOverlay();
 }
@@ -517,6 +527,7 @@ async function poseOp(body, final, keepMarks = false) {
   ui.skeleton = sk;
   drawSkeleton();
   updatePosePanel();
+  if (final) showOnion();
   return res;
 }
 
@@ -590,7 +601,7 @@ function fitStatus(f, what, frame) {
 // to the state the fit (or one of its alternatives) left: the next edit, undo or another frame clears them.
 
 function setFitMarks(marks) {
-  ui.fitMarks = marks ? { ...marks, active: null } : null;
+  ui.fitMarks = marks ? { ...marks, active: null, fitVersion: marks.version } : null;
   syncFitMarks();
   drawFitMarks();
 }
@@ -608,8 +619,7 @@ function drawFitMarks() {
   const svg = $("#marks");
   svg.replaceChildren();
   const m = ui.fitMarks;
-  $("#fit-alt-buttons").replaceChildren();
-  $("#fit-alternatives").hidden = !m || !m.alternatives.length;
+  drawAlternatives(m);
   if (!m) return;
   const pad = 4;
   for (const f of m.flags) {
@@ -626,17 +636,41 @@ function drawFitMarks() {
     label.textContent = { stray: "stray ink, left out", unsupported: `${f.part}: no ink under it` }[f.kind] ||
       `not explained (near ${f.part})`;
   }
-  for (const a of m.alternatives) {
-    const b = document.createElement("button");
-    b.textContent = `Try ${flipLabel(a)} (${a.residual_px.toFixed(1)} px)`;
-    b.title = `Matches the drawing ${a.residual_px.toFixed(2)} px from the ink on average; prior cost ${a.prior_cost} ` +
-      "(how far from the captured motion; the fit is the nearest)";
-    b.dataset.testid = `alternative-${a.index}`;
-    b.classList.toggle("active", m.active === a.index);
-    b.addEventListener("click", () => tryAlternative(a));
-    $("#fit-alt-buttons").append(b);
+}
+
+// The fit's depth alternatives: a button each, with a thumbnail of the character in that pose (rendered by the
+// server, not applied). Built once per fit; applying one only moves the highlight.
+function drawAlternatives(m) {
+  const box = $("#fit-alt-buttons");
+  $("#fit-alternatives").hidden = !m || !m.alternatives.length;
+  if (!m || !m.alternatives.length) {
+    box.replaceChildren();
+    delete box.dataset.fit;
+    return;
   }
-  if (m.alternatives.length) $("#fit-alternatives").scrollIntoView({ block: "nearest" });
+  const key = `${m.frame}@${m.fitVersion}`;
+  if (box.dataset.fit !== key) {
+    box.replaceChildren();
+    box.dataset.fit = key;
+    const scale = Math.min(1, Math.max(0.2, 240 / ui.state.image.height)); // thumbnails ~2x their size on screen
+    for (const a of m.alternatives) {
+      const b = document.createElement("button");
+      const img = document.createElement("img");
+      img.alt = `the character with ${flipLabel(a)}`;
+      img.src = `/api/examples/${m.frame}/alternatives/${a.index}.png?scale=${scale}&fit=${m.fitVersion}`;
+      img.dataset.testid = `alternative-thumb-${a.index}`;
+      const label = document.createElement("span");
+      label.textContent = `Try ${flipLabel(a)} (${a.residual_px.toFixed(1)} px)`;
+      b.append(img, label);
+      b.title = `Matches the drawing ${a.residual_px.toFixed(2)} px from the ink on average; prior cost ${a.prior_cost} ` +
+        "(how far from the captured motion; the fit is the nearest)";
+      b.dataset.testid = `alternative-${a.index}`;
+      b.addEventListener("click", () => tryAlternative(a));
+      box.append(b);
+    }
+    $("#fit-alternatives").scrollIntoView({ block: "nearest" });
+  }
+  for (const b of box.children) b.classList.toggle("active", b.dataset.testid === `alternative-${m.active}`);
 }
 
 // Apply one of the fit's depth alternatives (one undoable edit); the status says "applied" once the server has.
@@ -864,6 +898,7 @@ async function play(range) {
   ui.playing = true;
   $("#play").textContent = "❚❚ Pause";
   clearOverlay();
+  showOnion();
   const fps = ui.state.clip.fps;
   const t0 = performance.now();
   const start = range ? a : ui.frame >= b ? a : ui.frame;
@@ -895,6 +930,7 @@ async function play(range) {
 // ------------------------------------------------------------------------------------------ history, save, export
 
 async function undoRedo(which) {
+  await pen.idle(); // a stroke still being sent is the last edit: undo takes that one
   const s = await guarded(() => send("POST", `/api/${which}`));
   if (!s) return;
   applyState(s);
@@ -904,6 +940,7 @@ async function undoRedo(which) {
 }
 
 async function save() {
+  await pen.idle();
   const res = await guarded(() => send("POST", "/api/save"));
   if (!res) return;
   applyState(res);
@@ -914,6 +951,7 @@ async function save() {
 let exportTimer = null;
 
 async function exportShot() {
+  await pen.idle();
   const res = await guarded(() => send("POST", "/api/export"));
   if (!res) return;
   await refreshState();
@@ -950,6 +988,144 @@ async function pollExport() {
   }
 }
 
+// ------------------------------------------------------------------------------------------ draw, onion skin, zoom
+// The pen (pen.js) draws on a layer over the frame; every stroke is uploaded as the example's drawing, one server
+// edit each, so the editor's Undo takes back one stroke and the layer is then reloaded from the server: the server's
+// undo stack stays the one history. The onion skin (onion.js) and the zoom (viewport.js) only change the view.
+
+const pen = new Pen($("#pen-layer"), {
+  commit: commitStroke,
+  onError: (err) => {
+    fail(err);
+    syncPen();
+  },
+  onIdle: () => syncPen(),
+});
+const onion = new OnionSkin($("#onion"));
+const viewport = new Viewport($("#viewport"), $("#stage"), {
+  onChange: redrawOverlays,
+  onSpaceTap: () => play(),
+  onPinchStart: () => pen.cancel(),
+});
+
+// One stroke's result: the whole layer as the drawing of ``frame`` (a drawing frame is added there if none).
+async function commitStroke(frame, blob) {
+  if (!exampleAt(frame)) {
+    applyState(await send("POST", "/api/examples", { frame }));
+    select(frame, { jump: false });
+  }
+  const file = new File([blob], `f${String(frame).padStart(4, "0")}.png`, { type: "image/png" });
+  const s = await upload(`/api/examples/${frame}/drawing`, file);
+  applyState(s);
+  status(`Stroke added to the drawing of frame ${frame} (Undo takes it back; Save writes the drawing beside the shot).`, "ok");
+  return s.drawing;
+}
+
+// Show the pen layer in Draw mode, holding the drawing of the frame under the playhead.
+function syncPen() {
+  const layer = $("#pen-layer");
+  layer.hidden = ui.mode !== "draw";
+  layer.style.opacity = $("#opacity").value;
+  if (ui.mode !== "draw" || !ui.state || pen.busy()) return;
+  const ex = exampleAt(ui.frame);
+  const drawing = ex && ex.has_drawing ? ex.drawing : null;
+  if (pen.shows.frame === ui.frame && pen.shows.drawing === drawing) return;
+  const url = drawing ? `/api/examples/${ex.frame}/drawing?d=${encodeURIComponent(drawing)}&v=${ui.state.version}` : null;
+  pen.load(ui.frame, drawing, url);
+}
+
+function penDown(ev) {
+  if (ev.pointerType === "mouse" && ev.button !== 0) return;
+  if (ui.playing) {
+    status("Pause the playback to draw.", "error");
+    return;
+  }
+  if (!pen.begin(ev, imageXY(ev), ui.frame)) {
+    status("Wait a moment: the drawing of this frame is still loading.");
+    return;
+  }
+  $("#overlay").setPointerCapture(ev.pointerId);
+}
+
+function penMove(ev) {
+  const samples = ev.getCoalescedEvents ? ev.getCoalescedEvents() : [];
+  for (const e of samples.length ? samples : [ev]) pen.extend(e, imageXY(e));
+  pen.cursor($("#overlay"), imageXY(ev), px());
+}
+
+function penUp(ev) {
+  if ($("#overlay").hasPointerCapture(ev.pointerId)) $("#overlay").releasePointerCapture(ev.pointerId);
+  if (ev.type === "pointercancel") pen.cancel();
+  else pen.end(imageXY(ev));
+}
+
+function setPenTool(tool) {
+  pen.tool = tool;
+  document.querySelector(`input[name="pen-tool"][value="${tool}"]`).checked = true;
+  $("#pen-size").value = pen.size;
+  $("#pen-size-v").textContent = `${pen.size} px`;
+}
+
+// The keys of the pen and the onion skin (as in Krita and Grease Pencil); true when the key was taken.
+function drawKey(ev) {
+  const k = ev.key.toLowerCase();
+  if (k === "o") {
+    $("#onion-on").checked = !$("#onion-on").checked;
+    configureOnion();
+  } else if ((k === "b" && ui.mode !== "preview") || k === "e") {
+    setPenTool(k === "b" ? "brush" : "eraser");
+    if (ui.mode !== "draw") setMode("draw");
+  } else if ((k === "[" || k === "]") && ui.mode === "draw") {
+    const step = Math.max(1, Math.round(pen.size * 0.2));
+    pen.size += k === "]" ? step : -step;
+    setPenTool(pen.tool);
+  } else if (k === "escape" && pen.stroke) {
+    pen.cancel();
+    status("Stroke cancelled.");
+  } else {
+    return false;
+  }
+  return true;
+}
+
+function configureOnion() {
+  onion.configure({ on: $("#onion-on").checked, count: Number($("#onion-count").value), step: Number($("#onion-step").value) });
+  showOnion();
+}
+
+// The onion skin of the frame under the playhead, of the motion on screen (not over the stylized result).
+function showOnion() {
+  if (!ui.state) return;
+  const mode = ui.mode === "view" && ui.show === "original" ? "original" : "edited";
+  const visible = !ui.playing && ui.mode !== "preview" && !(ui.mode === "view" && ui.show === "stylized");
+  const poseKey = JSON.stringify(examples().map((e) => [e.frame, e.before, e.after, e.pose]));
+  onion.show({ frame: ui.frame, range: ui.state.shot.frames, mode, poseKey, visible });
+}
+
+// After a zoom: handles and labels keep their size on screen.
+function redrawOverlays() {
+  const r = $("#stage").getBoundingClientRect();
+  $("#zoom-level").textContent = `${Math.round((100 * r.width) / Number($("#stage").dataset.w || r.width))}%`;
+  if (!ui.state || ui.playing) return;
+  if (ui.mode === "pose" && ui.skeleton) drawSkeleton();
+  else if (ui.mode === "anchors" && exampleAt(ui.frame) && ui.anchors) drawAnchors();
+  else if (ui.mode === "preview" && exampleAt(ui.frame)) drawPreviewAnchors();
+  if (ui.fitMarks) drawFitMarks();
+}
+
+function wireDraw() {
+  for (const r of document.querySelectorAll('input[name="pen-tool"]')) r.addEventListener("change", () => setPenTool(r.value));
+  $("#pen-size").addEventListener("input", (ev) => {
+    pen.size = Number(ev.target.value);
+    setPenTool(pen.tool);
+  });
+  $("#pen-smoothing").addEventListener("input", (ev) => {
+    pen.smoothing = Number(ev.target.value);
+  });
+  for (const id of ["#onion-on", "#onion-count", "#onion-step"]) $(id).addEventListener("change", configureOnion);
+  $("#zoom-fit").addEventListener("click", () => viewport.reset());
+}
+
 // ------------------------------------------------------------------------------------------ wiring
 
 const timeline = new Timeline($("#timeline"), {
@@ -964,6 +1140,7 @@ const timeline = new Timeline($("#timeline"), {
 });
 
 function wire() {
+  wireDraw();
   // a clicked button keeps no focus, so Space plays instead of pressing it again
   document.addEventListener("click", (ev) => {
     const b = ev.target.closest && ev.target.closest("button");
@@ -1057,16 +1234,20 @@ function wire() {
     if (ui.mode === "pose") poseDown(ev);
     else if (ui.mode === "anchors") anchorDown(ev);
     else if (ui.mode === "preview") previewDown(ev);
+    else if (ui.mode === "draw") penDown(ev);
   });
   ov.addEventListener("pointermove", (ev) => {
     if (ui.mode === "pose") poseMove(ev);
     else if (ui.mode === "anchors" || ui.mode === "preview") anchorMove(ev);
+    else if (ui.mode === "draw") penMove(ev);
   });
+  ov.addEventListener("pointerleave", () => pen.cursor($("#overlay"), null));
   for (const type of ["pointerup", "pointercancel"]) {
     ov.addEventListener(type, (ev) => {
       if (ui.mode === "pose") poseUp(ev);
       else if (ui.mode === "anchors") anchorUp(ev);
       else if (ui.mode === "preview") previewUp(ev);
+      else if (ui.mode === "draw") penUp(ev);
     });
   }
 
@@ -1118,6 +1299,7 @@ function wire() {
       return;
     }
     if (typing || ctrl || ev.altKey) return;
+    if (viewport.keydown(ev) || drawKey(ev)) return; // Space (tap: play; held: pan), 0 fit, B E [ ] O
     if (ev.key === " ") {
       ev.preventDefault();
       play();
@@ -1142,8 +1324,8 @@ function wire() {
         drawAnchors();
         status("Cancelled the anchor.");
       }
-    } else if (["1", "2", "3", "4"].includes(ev.key)) {
-      setMode(["view", "pose", "anchors", "preview"][Number(ev.key) - 1]);
+    } else if (["1", "2", "3", "4", "5"].includes(ev.key)) {
+      setMode(["view", "pose", "anchors", "preview", "draw"][Number(ev.key) - 1]);
     } else if (key === "d") {
       $("#show-drawing").checked = !$("#show-drawing").checked;
       updateDrawingOverlay();
