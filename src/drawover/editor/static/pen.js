@@ -181,6 +181,7 @@ export class Pen {
         this.onError(err);
       } finally {
         this.pending -= 1;
+        this.canvas.dataset.answered = (Number(this.canvas.dataset.answered) || 0) + 1; // strokes the server answered
         if (!this.pending && !this.stroke) this.onIdle();
       }
     });
