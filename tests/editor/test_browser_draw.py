@@ -109,7 +109,7 @@ def editor(chromium, server):  # noqa: F811
 
 def _segment_distance(xy: np.ndarray, a, b) -> np.ndarray:
     a, b = np.asarray(a, float), np.asarray(b, float)
-    t = np.clip(((xy - a) @ (b - a)) / ((b - a) @ (b - a)), 0, 1)
+    t = np.clip(((xy - a) @ (b - a)) / max((b - a) @ (b - a), 1e-12), 0, 1)
     return np.linalg.norm(xy - (a + t[:, None] * (b - a)), axis=1)
 
 
@@ -418,11 +418,12 @@ def test_a_draw_over_made_with_the_pen_is_read_where_it_was_drawn(editor, out_di
     frame = render_buffers(s.camera, V, m.faces, m.colors, RenderStyle(), weld=s.weld, topology=s.topology)
     chains = extract_chains(s.camera, V, m.faces, frame.buffers, topology=s.topology)
     lengths = np.diff(chains.start)
-    longest = np.argsort(lengths)[::-1][:4]
+    longest = np.argsort(lengths)[::-1][:6]
     editor.go_to(50)
     editor.page.select_option("#onion-step", "4")
     editor.page.locator("#stage").focus()
     editor.key("o")
+    editor.page.fill("#opacity", "0.9")  # the ink solid while drawing
     editor.draw_mode()
     outline = chains.xy[np.concatenate([np.arange(chains.start[c], chains.start[c + 1]) for c in longest])]
     feet = np.array([outline[:, 0].mean(), outline[:, 1].max()])
