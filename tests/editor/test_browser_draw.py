@@ -276,6 +276,7 @@ def _spread_far_from_anchors(session, frame: int) -> np.ndarray:
 
 
 def test_space_drag_and_middle_drag_pan_and_0_fits_again(editor):
+    """Zoomed in, the picture follows a Space+drag and a middle-drag exactly; 0 fits it again; a Space tap plays."""
     b0 = editor.box()
     editor.page.mouse.move(b0["x"] + 200, b0["y"] + 200)
     editor.page.mouse.wheel(0, -300)
@@ -290,7 +291,7 @@ def test_space_drag_and_middle_drag_pan_and_0_fits_again(editor):
     editor.page.keyboard.up(" ")
     b2 = editor.box()
     assert (b2["x"] - b1["x"], b2["y"] - b1["y"]) == pytest.approx((-120, -70), abs=0.5)
-    assert not editor.page.evaluate("() => document.querySelector('#play').textContent.includes('Pause')")  # no play
+    assert "Pause" not in editor.page.locator("#play").inner_text()  # a Space held for a drag does not play
     editor.page.mouse.move(x, y)
     editor.page.mouse.down(button="middle")
     editor.page.mouse.move(x + 50, y + 30, steps=5)
@@ -301,6 +302,10 @@ def test_space_drag_and_middle_drag_pan_and_0_fits_again(editor):
     editor.key("0")
     editor.page.wait_for_timeout(100)
     assert editor.box() == pytest.approx(b0)
+    editor.key(" ")  # a tap of Space still plays and pauses
+    editor.page.wait_for_function("() => document.querySelector('#play').textContent.includes('Pause')")
+    editor.key(" ")
+    editor.page.wait_for_function("() => document.querySelector('#play').textContent.includes('Play')")
 
 
 def test_the_onion_skin_shows_the_frames_around_tinted_before_and_after(editor, out_dir):

@@ -1300,10 +1300,7 @@ function wire() {
     }
     if (typing || ctrl || ev.altKey) return;
     if (viewport.keydown(ev) || drawKey(ev)) return; // Space (tap: play; held: pan), 0 fit, B E [ ] O
-    if (ev.key === " ") {
-      ev.preventDefault();
-      play();
-    } else if (ev.key === "ArrowLeft") {
+    if (ev.key === "ArrowLeft") {
       ev.preventDefault();
       setFrame(ui.frame - (ev.shiftKey ? 10 : 1));
     } else if (ev.key === "ArrowRight") {
