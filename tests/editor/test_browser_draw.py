@@ -308,6 +308,39 @@ def test_space_drag_and_middle_drag_pan_and_0_fits_again(editor):
     editor.page.wait_for_function("() => document.querySelector('#play').textContent.includes('Play')")
 
 
+def test_a_two_finger_pinch_zooms_about_its_centre_and_draws_nothing(editor):
+    """On a touch screen in Draw mode: one finger down starts a stroke, the second makes it a pinch; the
+    picture zooms about the fingers' midpoint and no stroke is left or sent."""
+    editor.go_to(50)
+    editor.draw_mode()
+    cdp = editor.context.new_cdp_session(editor.page)
+    b0 = editor.box()
+    mid = np.round(editor.to_page((160.0, 120.0)))
+    q0 = ((mid[0] - b0["x"]) / b0["width"] * editor.W, (mid[1] - b0["y"]) / b0["height"] * editor.H)
+
+    def touch(kind, spread):
+        points = [] if spread is None else [{"x": mid[0] - spread, "y": mid[1], "id": 1},
+                                            {"x": mid[0] + spread, "y": mid[1], "id": 2}]  # fmt: skip
+        if kind == "touchStart":  # the fingers land one after the other
+            cdp.send("Input.dispatchTouchEvent", {"type": kind, "touchPoints": points[:1]})
+        cdp.send("Input.dispatchTouchEvent", {"type": kind, "touchPoints": points})
+
+    touch("touchStart", 40)
+    for spread in np.linspace(40, 120, 9)[1:]:
+        touch("touchMove", spread)
+    touch("touchEnd", None)
+    editor.page.wait_for_timeout(300)
+    b1 = editor.box()
+    assert b1["width"] / b0["width"] == pytest.approx(3.0, rel=0.05)  # fingers 80 -> 240 px apart
+    q1 = ((mid[0] - b1["x"]) / b1["width"] * editor.W, (mid[1] - b1["y"]) / b1["height"] * editor.H)
+    assert np.allclose(q1, q0, atol=0.1), (q0, q1)
+    assert editor.answered() == 0 and not any(e["frame"] == 50 for e in editor.session.doc["examples"])
+    ink = editor.page.evaluate("""() => { const c = document.querySelector('#pen-layer');
+        const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+        let n = 0; for (let i = 3; i < d.length; i += 4) n += d[i] > 0; return n; }""")  # fmt: skip
+    assert ink == 0
+
+
 def test_the_onion_skin_shows_the_frames_around_tinted_before_and_after(editor, out_dir):
     """O at frame 50 with ±1 every 4 frames: frame 46's lines show green and frame 54's blue where only they are."""
     from drawover.rig.skinning import pose_clip
