@@ -930,6 +930,7 @@ async function play(range) {
 // ------------------------------------------------------------------------------------------ history, save, export
 
 async function undoRedo(which) {
+  if (pen.stroke) return; // not in the middle of a stroke (as in a paint program)
   await pen.idle(); // a stroke still being sent is the last edit: undo takes that one
   const s = await guarded(() => send("POST", `/api/${which}`));
   if (!s) return;

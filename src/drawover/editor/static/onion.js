@@ -7,6 +7,7 @@ export const BEFORE = "rgb(34, 150, 60)";
 export const AFTER = "rgb(40, 80, 220)";
 const FADE = [0.55, 0.38, 0.25]; // opacity at 1, 2, 3 steps away
 const CACHE = 48; // frames' lines kept
+const SETTLE_MS = 120; // while scrubbing, lines not cached yet are fetched only once the playhead rests
 
 export class OnionSkin {
   constructor(layer) {
@@ -45,6 +46,10 @@ export class OnionSkin {
       return;
     }
     const wanted = this.frames(frame, range);
+    if (!wanted.every((w) => this.cache.has(cacheKey(w.frame, mode, poseKey)))) {
+      await new Promise((resolve) => setTimeout(resolve, SETTLE_MS));
+      if (token !== this.token) return;
+    }
     let urls;
     try {
       urls = await Promise.all(wanted.map((w) => this.lines(w.frame, mode, poseKey)));
@@ -68,7 +73,7 @@ export class OnionSkin {
   }
 
   lines(frame, mode, poseKey) {
-    const key = `${mode}|${frame}|${mode === "original" ? "" : poseKey}`;
+    const key = cacheKey(frame, mode, poseKey);
     let p = this.cache.get(key);
     if (p) {
       this.cache.delete(key); // most recently used goes last
@@ -87,6 +92,10 @@ export class OnionSkin {
     }
     return p;
   }
+}
+
+function cacheKey(frame, mode, poseKey) {
+  return `${mode}|${frame}|${mode === "original" ? "" : poseKey}`;
 }
 
 // Black lines on white -> black lines on transparent (alpha = how dark the pixel is), as a PNG blob.
