@@ -24,8 +24,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script:
 from benchmarks._util import creature_clip_camera, stats
 from drawover.demo.ground_truth import make_case
 from drawover.rig.fk import forward_kinematics
+from drawover.stylize.example import shown_vertices
+from drawover.stylize.example_warp import mesh_points
 from drawover.stylize.layered_warp import fit_layers
-from drawover.stylize.pipeline import mesh_points, shown_vertices, stylize
+from drawover.stylize.pipeline import stylize
 
 
 def main() -> None:

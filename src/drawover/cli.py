@@ -149,7 +149,7 @@ def _render_shot_frame(args: argparse.Namespace) -> int:
     from drawover.io.images import write_png
     from drawover.io.shot import open_shot, resolve_camera
     from drawover.rig.skinning import pose_clip
-    from drawover.stylize.pipeline import edited_clip
+    from drawover.stylize.example_pose import edited_clip
     from drawover.view.render import RenderStyle, render_frame
 
     if args.frame is None:
@@ -214,7 +214,7 @@ def cmd_fit_pose(args: argparse.Namespace) -> int:
     from drawover.errors import SolverError
     from drawover.io.shot import save_shot
 
-    shot, k, fit = _fit_example(args)
+    shot, k, start, fit = _fit_example(args)
     ex = shot.examples[k]
     print(f"examples[{k}] (frame {ex.frame}): {fit.message} [{fit.seconds:.2f} s]")
     if not fit.converged:
@@ -235,7 +235,7 @@ def cmd_fit_pose(args: argparse.Namespace) -> int:
                           + ("; nothing written" if args.write else ""))  # fmt: skip
     if args.write:
         examples = list(shot.examples)
-        examples[k] = dataclasses.replace(ex, pose=_pose_edit(chosen.joints, chosen.root_offset))
+        examples[k] = dataclasses.replace(ex, pose=start.pose(chosen.joints, chosen.root_offset))
         save_shot(dataclasses.replace(shot, examples=tuple(examples)), args.shot)
         what = "the pose" if args.alternative is None else f"alternative {args.alternative}'s pose"
         print(f"wrote {what} of examples[{k}] into {args.shot}")
@@ -243,11 +243,14 @@ def cmd_fit_pose(args: argparse.Namespace) -> int:
 
 
 def _fit_example(args: argparse.Namespace):
-    """Open the shot and fit example ``args.example``'s pose to its drawing. Returns ``(shot, k, PoseFit)``."""
+    """Open the shot and fit example ``args.example``'s pose to its drawing. Returns ``(shot, k, FitStart, PoseFit)``.
+
+    The fit starts where the pipeline's and the editor's do (:func:`~drawover.stylize.example_pose.pose_fit_start`):
+    the other examples' pose edits (earlier ``"auto"`` ones fitted first) and this example's present pose.
+    """
     from drawover.io.drawing import load_drawing
     from drawover.io.shot import open_shot, resolve_camera
-    from drawover.stylize.motion_edit import MotionEdit, apply_motion_edits, pose_offset
-    from drawover.stylize.pose_fit import fit_pose
+    from drawover.stylize.example_pose import fit_auto_poses, fit_example_pose, pose_fit_start
 
     shot, character, clip = open_shot(args.shot)
     k = args.example
@@ -255,22 +258,14 @@ def _fit_example(args: argparse.Namespace):
         n_ex = len(shot.examples)
         raise BadShotError(f"{args.shot}: --example {k}: the shot has {n_ex} example(s); give one of 0..{n_ex - 1}")
     camera = resolve_camera(shot, character, clip)
-    edits = []  # the examples before K, as edited_clip applies them (auto ones left out)
-    for j, e in enumerate(shot.examples[:k]):
-        if e.pose != "auto":
-            where = f"examples[{j}].pose"
-            off = pose_offset(character.skeleton, clip, e.frame, e.pose.joints, e.pose.root_offset, where)
-            edits.append(MotionEdit(e.frame, e.before, e.after, off))
-    ex = shot.examples[k]
     joints = [n.strip() for n in args.joints.split(",") if n.strip()] if args.joints else None
     for n in joints or ():
         if n not in character.skeleton.names:
             raise BadShotError(f"--joints: {n!r} is not a joint of {character.source_label}; see drawover info")
+    ex = shot.examples[k]
     drawing = load_drawing(ex.drawing, (camera.width, camera.height), allow_empty=True)
-    anchors = list(ex.anchors) if ex.anchors != "auto" else []
-    fit = fit_pose(character, apply_motion_edits(clip, edits), ex.frame, camera, drawing, anchors=anchors,
-                   joints=joints)  # fmt: skip
-    return shot, k, fit
+    start = pose_fit_start(shot, k, character, clip, fit_auto_poses(shot, character, clip, upto=k), joints)
+    return shot, k, start, fit_example_pose(shot, k, character, camera, start, drawing)
 
 
 def _print_fit_choices(fit) -> None:
@@ -295,14 +290,6 @@ def _print_pose(joints, root_offset) -> None:
         print(f"  {name}: rotvec [{rv[0]:.4f}, {rv[1]:.4f}, {rv[2]:.4f}] ({np.degrees(np.linalg.norm(rv)):.1f} deg)")
     r = root_offset
     print(f"  root_offset [{r[0]:.5f}, {r[1]:.5f}, {r[2]:.5f}]")
-
-
-def _pose_edit(joints, root_offset):
-    """A shot's ``PoseEdit`` of fitted rotation vectors and a root offset (rounded as a shot file keeps them)."""
-    from drawover.io.shot import JointOffset, PoseEdit
-
-    return PoseEdit(joints={n: JointOffset(rotvec=tuple(round(float(x), 6) for x in v)) for n, v in joints.items()},
-                    root_offset=tuple(round(float(x), 6) for x in root_offset))  # fmt: skip
 
 
 def cmd_demo(args: argparse.Namespace) -> int:

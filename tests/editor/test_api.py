@@ -337,7 +337,6 @@ def test_automatic_correspondence_bends_the_preview_onto_the_drawing(unposed_sho
     """``anchors: "auto"`` in the editor: the preview matches the lines to the strokes with no anchors."""
     from scipy.spatial import cKDTree
 
-    from drawover.editor.preview import preview_offsets
     from drawover.io.drawing import load_drawing
     from drawover.stylize.chamfer import segment_points, visible_line_segments
 
@@ -350,10 +349,7 @@ def test_automatic_correspondence_bends_the_preview_onto_the_drawing(unposed_sho
         ink = np.stack([cols + 0.5, rows + 0.5], axis=1)
 
         def stylized_chamfer() -> float:  # the preview's frame: this example's change at its frame
-            ef = s._example_frame(30)
-            M = preview_offsets(s.camera, s.character, ef, s.shot.examples[0], s.correspondences(30), s.weights,
-                                s.weld, s.topology, s.shot.layers)  # fmt: skip
-            lines = segment_points(visible_line_segments(s.camera, ef.vertices + M, s.character.mesh.faces,
+            lines = segment_points(visible_line_segments(s.camera, s.preview_vertices(30), s.character.mesh.faces,
                                                          weld=s.weld))  # fmt: skip
             return 0.5 * (cKDTree(ink).query(lines)[0].mean() + cKDTree(lines).query(ink)[0].mean())
 
@@ -424,7 +420,7 @@ def test_partly_fitted_pose_is_applied_and_names_what_is_not_explained(unposed_s
         ]
         assert got["prior_cost"] == 0.5 and got["joints"] == 2
         # the fit started from the hand-turned thigh; its result replaced that rotation, the bone length stayed
-        assert calls[0]["start"] == {"thigh_L": hand["joints"]["thigh_L"]["rotvec"]}
+        assert {n: list(v) for n, v in calls[0]["start"].items()} == {"thigh_L": hand["joints"]["thigh_L"]["rotvec"]}
         pose = s.doc["examples"][0]["pose"]
         assert pose == r.json()["pose"]
         assert pose["joints"]["thigh_L"] == {"rotvec": [0.4, 0.0, 0.0],

@@ -131,7 +131,7 @@ def test_anchors_hidden_at_the_fitted_pose_are_left_out_with_a_warning():
     """``pose: "auto"`` with anchors: one the fitted pose hides is dropped (named in a warning), not refused."""
     from drawover.demo.ground_truth import case_frames
     from drawover.stylize.correspond import anchors_visible
-    from drawover.stylize.pipeline import _visible_anchors
+    from drawover.stylize.example import ExampleContext, PosedFrame, _shown_anchors
     from drawover.view.render import RenderStyle, render_buffers
 
     c = dancing_creature()
@@ -147,7 +147,11 @@ def test_anchors_hidden_at_the_fitted_pose_are_left_out_with_a_warning():
     back = dataclasses.replace(seen[0], vertex=int(np.argmax(depth)))
     anchors = [seen[0], back, *seen[1:]]
     assert anchors_visible(anchors, cam, V_te, fr.buffers).tolist() == [True, False, True, True]
-    kept, warnings = _visible_anchors(case.shot, 0, anchors, cam, V_te, fr)
+    shot = case.shot
+    shot = dataclasses.replace(shot, examples=(dataclasses.replace(shot.examples[0], pose="auto"),))
+    frame = PosedFrame(V_te, fr, ExampleContext.of(shot, c, cam))
+    kept, warnings = _shown_anchors(shot, 0, anchors, frame._context, frame)
     assert kept == seen
+    assert _shown_anchors(case.shot, 0, anchors, frame._context, frame) == (anchors, ())  # a pose the user saw
     assert [w.kind for w in warnings] == ["anchor_hidden"] and warnings[0].anchors == (1,)
     assert "anchors[1]" in warnings[0].message and "fitted pose" in warnings[0].message

@@ -27,8 +27,8 @@ from drawover.io.load import load_character
 from drawover.io.shot import Example, Shot
 from drawover.rig.skinning import pose_clip
 from drawover.stylize.chamfer import chamfer, segment_points, visible_line_segments
+from drawover.stylize.example_pose import edited_clip
 from drawover.stylize.motion_edit import MotionEdit, apply_motion_edits
-from drawover.stylize.pipeline import edited_clip
 from drawover.stylize.pose_fit import PoseModel, fit_pose
 from drawover.view.sequence import clip_camera
 

@@ -27,8 +27,10 @@ from drawover.rig.clip import Clip
 from drawover.rig.fk import forward_kinematics
 from drawover.rig.skinning import morphed_positions
 from drawover.stylize.assemble import example_weights
+from drawover.stylize.example import shown_vertices
+from drawover.stylize.example_pose import edited_clip
 from drawover.stylize.interpret import disparity_to_world
-from drawover.stylize.pipeline import edited_clip, shown_vertices, stylized_vertices
+from drawover.stylize.pipeline import stylized_vertices
 from drawover.stylize.propagate import bind_space_offsets
 from drawover.view.camera import Camera
 from drawover.view.render import RenderStyle, render_buffers
@@ -267,7 +269,7 @@ def true_drawing_xy(character: Character, case: GroundTruthCase, drawing, points
     The point's position on the true stylized frame, projected, then moved by the drawing's wobble: the
     exact place the synthetic drawing put it.
     """
-    from drawover.stylize.pipeline import mesh_points
+    from drawover.stylize.example_warp import mesh_points
 
     _, V_true = case_frames(character, case)
     return drawing.drawn_xy(case.camera.project(mesh_points(list(points), V_true))[0])

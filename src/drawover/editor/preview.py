@@ -1,96 +1,117 @@
-"""The editor's live preview: one example's stylized frame at its own frame ``te``, fast.
+"""The editor's side of the one per-example solver: what it keeps between edits, and the quick stand-in.
 
-It runs the stage functions :func:`drawover.stylize.pipeline.stylize` runs for one example — stage 2
-(:func:`drawover.stylize.correspond.correspond`: anchors snapped to the visible line chains and the ink,
-curves traced between them), then the same per-example warp (:func:`drawover.stylize.example_warp.guarded_warp`:
-the zero-disparity support points, the multi-layer warp, the image-plane interpretation and the per-part
-guard) — but keeps what an anchor drag does not change: the posed mesh at ``te``, its raster
-buffers, lines and chains (:class:`ExampleFrame`), and the drawing's ink.
+The preview of an example is :func:`drawover.stylize.example.solve_example` — the function the pipeline runs for
+every example — given the editor's caches through its ``correspond`` callable (:class:`CorrespondenceCache`) and
+the pipeline's pose-fit callable (:class:`FitCache`). Where another example's range reaches this one's frame the
+pipeline solves the examples against each other, and the preview is the whole shot's stylized frame; so what
+the editor previews is what export writes.
 
-Other examples are not solved against this one (the pipeline does that when their ranges overlap, on
-export); for examples whose ranges do not cover each other's frames the preview is what the export
-shows at ``te``.
+Keys say what a result depends on: a correspondence on the example's anchors and drawing, and on the posed mesh
+it was found on (a hash of its vertices, so an overlapping pass that moves the mesh finds it again); a pose fit on
+every example's timing and pose and on the anchors and drawing of the ``"auto"`` ones up to it.
+
+:func:`carry_over` is the quick stand-in for stage 2 while an anchor is dragged.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import hashlib
+from collections import OrderedDict
+from collections.abc import Callable
+from contextlib import nullcontext
+from typing import Any
 
 import numpy as np
 
-from drawover.io.shot import Anchor, Example
-from drawover.rig.character import Character
-from drawover.stylize.correspond import (
-    Correspondences,
-    anchor_mesh_points,
-    correspond,
-    correspond_auto,
-    interpolate_mesh_points,
-)
-from drawover.stylize.example_warp import guarded_warp
-from drawover.stylize.pipeline import StylizeOptions
-from drawover.view.camera import Camera
-from drawover.view.lines import LineSet, LineTopology
-from drawover.view.raster import RasterBuffers
+from drawover.io.shot import Anchor, Shot
+from drawover.stylize.correspond import Correspondences, anchor_mesh_points
+from drawover.stylize.example import Correspond, ExampleContext, PosedFrame, find_correspondences
+from drawover.stylize.example_pose import FitStart, PoseFitter, fit_example_pose
 
-__all__ = ["ExampleFrame", "carry_over", "example_correspondences", "preview_offsets"]
+__all__ = ["CorrespondenceCache", "FitCache", "carry_over", "vertex_key"]
 
 
-@dataclass(frozen=True, eq=False)
-class ExampleFrame:
-    """What the preview of one example reuses while only its anchors change.
+def vertex_key(vertices: np.ndarray) -> str:
+    """A short digest of a posed mesh's vertices (cache keys of what was found on it)."""
+    return hashlib.blake2b(np.ascontiguousarray(vertices, dtype=np.float64).tobytes(), digest_size=12).hexdigest()
 
-    Attributes
-    ----------
-    vertices : (V, 3) float64
-        The posed (edited) mesh at ``te``, world space.
-    buffers : RasterBuffers
-        Its raster buffers at the camera's size (depth, face ids).
-    lines : LineSet
-        Its visible face-pair line segments (what the support points are sampled from).
-    chains : ChainSet or LineChains
-        Its visible line chains, as the pipeline's correspondence stage sees them: anchors snap to these.
+
+class _LRU(OrderedDict):
+    def __init__(self, size: int) -> None:
+        super().__init__()
+        self.size = size
+
+    def put(self, key: Any, value: Any) -> Any:
+        self[key] = value
+        self.move_to_end(key)
+        while len(self) > self.size:
+            self.popitem(last=False)
+        return value
+
+
+class CorrespondenceCache:
+    """Stage 2 results of the editor's examples, keyed by what they depend on.
+
+    ``describe(k)`` gives, for example ``k`` of the shot being solved, ``(frame, anchors_key, drawing_id, entry)``:
+    a key of its anchors (and pose kind and pairs), of its drawing's content, and its anchors as the shot file
+    has them (for :func:`carry_over`).
     """
 
-    vertices: np.ndarray
-    buffers: RasterBuffers
-    lines: LineSet
-    chains: object
+    def __init__(self, size: int = 8) -> None:
+        self._found = _LRU(size)
+        self._last: dict[tuple, tuple[Any, Correspondences]] = {}  # (frame, mesh, drawing) -> last full result
+
+    def cached(self, frame: int, anchors_key: str, drawing_id: str, mesh: str) -> Correspondences | None:
+        """The full result for these inputs, when found already."""
+        return self._found.get((frame, anchors_key, drawing_id, mesh))
+
+    def hook(self, describe: Callable[[int], tuple], quick: bool = False, lock=None) -> Correspond:
+        """A ``correspond`` callable for :func:`~drawover.stylize.example.solve_example`.
+
+        With ``quick``, where the full result is not ready but one for earlier anchors on the same mesh and drawing
+        is, the earlier one with the curves next to changed anchors left out (:func:`carry_over`) comes back at
+        once. ``lock``: held while the cache is read and written (not while tracing).
+        """
+
+        def correspond(context: ExampleContext, shot: Shot, k: int, frame: PosedFrame, drawing) -> Correspondences:
+            fkey, akey, did, entry = describe(k)
+            mesh = vertex_key(frame.vertices)
+            key = (fkey, akey, did, mesh)
+            with lock or nullcontext():
+                if key in self._found:
+                    return self._found[key]
+                last = self._last.get((fkey, mesh, did))
+            ex = shot.examples[k]
+            if quick and last is not None and isinstance(entry, list) and isinstance(last[0], list):
+                anchors = list(ex.anchors) if ex.anchors != "auto" else []
+                return carry_over(last[1], last[0], anchors, entry)
+            found = find_correspondences(context, shot, k, frame, drawing)
+            with lock or nullcontext():
+                self._found.put(key, found)
+                self._last[(fkey, mesh, did)] = (entry, found)
+            return found
+
+        return correspond
 
 
-def example_correspondences(
-    camera: Camera,
-    frame: ExampleFrame,
-    anchors: list[Anchor],
-    drawing,
-    topology: LineTopology,
-    weld: np.ndarray,
-    options: StylizeOptions = StylizeOptions(),  # noqa: B008 - frozen
-    where: str = "anchors",
-    auto: bool = False,
-) -> Correspondences:
-    """Stage 2 for one example: snapped anchors and the pairs traced between them.
+class FitCache:
+    """Pose fits of ``pose: "auto"`` examples, keyed by what they depend on (see the module notes)."""
 
-    With no drawing (or no ink) the anchors are used as placed, as the pipeline does. With ``auto`` (the
-    example's ``anchors`` are ``"auto"``) and a drawing, the lines are matched to the strokes with no anchors
-    (:func:`~drawover.stylize.correspond.correspond_auto`), as the pipeline does.
+    def __init__(self, size: int = 8) -> None:
+        self._fits = _LRU(size)
 
-    Raises
-    ------
-    BadShotError
-        From :func:`~drawover.stylize.correspond.correspond`: an anchor with no ink near it, two anchors at
-        one place, an anchor on a hidden part.
-    """
-    if auto and drawing is not None:
-        return correspond_auto(frame.chains, drawing, options=options.correspond, where=where)
-    if drawing is None or not anchors:
-        vertex, bary = anchor_mesh_points(anchors)
-        xy = np.array([a.xy for a in anchors], dtype=np.float64).reshape(-1, 2)
-        n = len(anchors)
-        r = camera.project(interpolate_mesh_points(vertex, bary, frame.vertices))[0]
-        return Correspondences(vertex, bary, xy, r, np.full(n, -1, np.int64), np.arange(n, dtype=np.int64))
-    return correspond(anchors, frame.chains, drawing, camera, frame.vertices, frame.buffers, topology=topology,
-                      weld=weld, options=options.correspond, where=where)  # fmt: skip
+    def hook(self, key_of: Callable[[int], Any], shot: Shot, character, camera,
+             drawing_of: Callable[[int], Any]) -> PoseFitter:  # fmt: skip
+        """A ``fitter`` for :func:`~drawover.stylize.example_pose.edited_clip`: ``key_of(k)`` keys example ``k``'s
+        fit, ``drawing_of(k)`` gives its drawing (a ``Drawing``, or None when it has no ink)."""
+
+        def fitter(k: int, start: FitStart):
+            key = key_of(k)
+            if key not in self._fits:
+                self._fits.put(key, fit_example_pose(shot, k, character, camera, start, drawing_of(k)))
+            return self._fits[key]
+
+        return fitter
 
 
 def carry_over(previous: Correspondences, old_anchors: list[dict], anchors: list[Anchor],
@@ -101,8 +122,8 @@ def carry_over(previous: Correspondences, old_anchors: list[dict], anchors: list
     anchors. When one anchor is dragged, added or deleted, the curves between anchors that did not change
     are still right; only those touching the changed anchor must be traced again (which takes the time).
     This keeps the former, drops the latter and uses every anchor as placed (the editor already snapped
-    them to the lines and the ink), so the preview follows a drag at once; the full
-    :func:`example_correspondences` replaces it when it is ready.
+    them to the lines and the ink), so the preview follows a drag at once; the full result replaces it when it
+    is ready.
 
     Parameters
     ----------
@@ -134,51 +155,3 @@ def carry_over(previous: Correspondences, old_anchors: list[dict], anchors: list
         np.concatenate([np.full(n, -1, np.int64), previous.curve[keep]]),
         np.concatenate([np.arange(n, dtype=np.int64), np.full(int(keep.sum()), -1, np.int64)]),
     )
-
-
-def preview_offsets(
-    camera: Camera,
-    character: Character,
-    frame: ExampleFrame,
-    example: Example,
-    found: Correspondences,
-    weights: np.ndarray,
-    weld: np.ndarray,
-    topology: LineTopology,
-    layers: str = "layered",
-    options: StylizeOptions = StylizeOptions(),  # noqa: B008 - frozen
-    drawing=None,
-) -> np.ndarray:
-    """World offsets ``M(te, v)`` that make the mesh at ``te`` match the example's correspondences.
-
-    The pipeline's own per-example warp (:func:`~drawover.stylize.example_warp.guarded_warp`): support points, the
-    multi-layer warp, the interpretation, and with ``drawing`` the per-part guard.
-
-    Parameters
-    ----------
-    camera : Camera
-    character : Character
-    frame : ExampleFrame
-        The posed mesh at ``te``, its buffers and lines (cached by the caller).
-    example : Example
-        Its ``pairs`` (made by another program) are used as given.
-    found : Correspondences
-        From :func:`example_correspondences`.
-    weights : (V, B) float
-        Dense skin weights of the mesh.
-    weld, topology
-        Of the character's mesh (cached by the caller).
-    layers : {"layered", "single"}
-    options : StylizeOptions
-        The pipeline's knobs (support radius and spacing, lattice spacings, the guard).
-    drawing : Drawing, optional
-        The example's drawing (as :func:`example_correspondences` got it): the traced pairs of a part they move
-        away from it are left out, as the pipeline does. None: no guard.
-
-    Returns
-    -------
-    (V, 3) float64
-        Zero when the example has no correspondences.
-    """
-    return guarded_warp(camera, character, frame.vertices, found, example.pairs, drawing, weights, frame, weld,
-                        topology, layers, options)[1].offsets  # fmt: skip

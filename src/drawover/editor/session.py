@@ -41,7 +41,6 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from drawover.errors import DrawoverError
-from drawover.geometry.mesh import weld_by_position
 from drawover.geometry.transforms import (
     matrix_to_quat,
     matrix_to_trs,
@@ -55,6 +54,7 @@ from drawover.io.shot import (
     FORMAT,
     Shot,
     open_shot,
+    pose_to_dict,
     resolve_camera,
     save_shot,
     shot_clip,
@@ -66,14 +66,23 @@ from drawover.rig.clip import Clip
 from drawover.rig.fk import global_transforms, local_transforms
 from drawover.rig.ik import solve_ik
 from drawover.rig.skinning import pose_clip
+from drawover.stylize.assemble import example_weights
+from drawover.stylize.example import (
+    ExampleContext,
+    PosedFrame,
+    example_drawing,
+    posed_frame,
+    shown_vertices,
+    solve_example,
+)
+from drawover.stylize.example_pose import FitStart, edited_clip, fit_drawing, fit_example_pose, pose_fit_start
+from drawover.stylize.example_warp import mesh_points
 from drawover.stylize.motion_edit import root_joint
-from drawover.stylize.pipeline import StylizeResult, edited_clip, mesh_points, stylize, stylized_vertices
+from drawover.stylize.pipeline import StylizeResult, example_frames, stylize, stylized_vertices
 from drawover.view.camera import Camera
-from drawover.view.lines import line_topology
 from drawover.view.render import RenderStyle, render_buffers
-from drawover.view.silhouettes import extract_chains
 
-from .preview import ExampleFrame, carry_over, example_correspondences, preview_offsets
+from .preview import CorrespondenceCache, FitCache
 from .snap import InkMap, load_ink, snap_to_chains
 
 __all__ = ["EditorError", "Session", "MAX_UPLOAD_BYTES"]
@@ -150,15 +159,13 @@ def _strip_pairs(doc: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class _FitJob:
     """What a pose fit at one frame starts from (taken under the session's lock, used outside it)."""
 
-    base_pose: dict[str, Any]  # the example's pose without the fitted joints' rotation vectors
-    fitted: frozenset[str]  # the joints the fit may turn
-    start: dict[str, list[float]]  # their present rotation vectors
-    base_clip: Clip
-    anchors: list
+    shot: Shot
+    k: int
+    start: FitStart
     drawing: Any
     snapshot: tuple  # :meth:`Session._fit_snapshot` when it started
 
@@ -171,25 +178,13 @@ class _FitChoice:
     other state the alternatives are stale.
     """
 
-    base_pose: dict[str, Any]
-    fitted: frozenset[str]
-    root: bool
+    start: FitStart
     alternatives: tuple
     valid: set = dataclasses.field(default_factory=set)
 
     def pose(self, joints: dict[str, np.ndarray], root_offset: np.ndarray) -> dict[str, Any]:
         """The example's pose for fitted rotation vectors ``joints`` and a fitted root offset (added to the base)."""
-        new_pose = copy.deepcopy(self.base_pose)
-        for name in self.fitted:
-            rv = joints.get(name)
-            if rv is None or not np.any(np.abs(rv) > 1e-6):
-                continue
-            new_pose["joints"].setdefault(name, {})["rotvec"] = _rounded(rv)
-        if self.root:
-            base = np.asarray(self.base_pose["root_offset"], dtype=np.float64)
-            new_pose["root_offset"] = _rounded(base + np.asarray(root_offset, dtype=np.float64))
-        new_pose["joints"] = dict(sorted(new_pose["joints"].items()))
-        return new_pose
+        return pose_to_dict(self.start.pose(joints, root_offset))
 
 
 def _alternative_summary(index: int, alt) -> dict[str, Any]:
@@ -242,22 +237,20 @@ class Session:
         self._gesture: str | None = None
         self._pending_dir = tempfile.TemporaryDirectory(prefix="drawover-editor-")
         self.pending: dict[str, Path] = {}  # drawing path (relative, as in the doc) -> uploaded file
-        mesh = self.character.mesh
         self.camera: Camera = resolve_camera(shot, self.character, self.clip)
-        self.weld = weld_by_position(mesh.positions)
-        self.topology = line_topology(mesh.positions, mesh.faces, self.weld)
-        self.weights = mesh.dense_weights()
+        self.context = ExampleContext.of(shot, self.character, self.camera)  # what every example's solve shares
+        self.weld, self.topology, self.weights = self.context.weld, self.context.topology, self.context.weights
         self._root = root_joint(self.character.skeleton)
         self._shot_cache: tuple[int, Shot] | None = None
         self._clips = _LRU(8)
         self._frames = _LRU(96)
-        self._example_frames = _LRU(8)
+        self._posed = _LRU(8)
         self._inks = _LRU(8)
         self._stylized = _LRU(1)
         self._previews = _LRU(8)
-        self._curve_cache = _LRU(8)
+        self._found = CorrespondenceCache(8)
+        self._fits = FitCache(8)
         self._edge_keys: np.ndarray | None = None
-        self._last_found: dict[tuple, tuple[list, Any]] = {}  # (frame, pose, drawing) -> the last full stage 2
         self.fitting: dict[str, Any] | None = None  # the pose fit in progress: {"frame", "started", "joints"}
         self._fit_choices: dict[int, _FitChoice] = {}  # example frame -> its last fit, for its alternatives
         self.export = None  # set by the server (an ExportJob)
@@ -836,8 +829,6 @@ class Session:
             404 no example, 409 no drawing yet / a fit already running / the example changed meanwhile,
             422 bad joints or a fit that did not converge (the fit's "could not fit" message; nothing changes).
         """
-        from drawover.stylize.pose_fit import fit_pose
-
         names = self._fit_joints(joints, joint, chain)
         if root is None:
             root = names is None
@@ -845,15 +836,14 @@ class Session:
             raise EditorError(422, f"root = {root!r}: give true or false")
         job = self._fit_job(frame, names, root)
         try:
-            fit = fit_pose(self.character, job.base_clip, frame, self.camera, job.drawing, anchors=job.anchors,
-                           joints=names, root=root, start=job.start or None)  # fmt: skip
+            fit = fit_example_pose(job.shot, job.k, self.character, self.camera, job.start, job.drawing)
         finally:
             with self.lock:
                 self.fitting = None
         message = " ".join(fit.message.split())
         if not fit.converged:
             raise EditorError(422, message[:1].upper() + message[1:] + "; the pose is unchanged")
-        choice = _FitChoice(job.base_pose, job.fitted, root, tuple(fit.alternatives))
+        choice = _FitChoice(job.start, tuple(fit.alternatives))
         with self.lock:
             if self._fit_snapshot(frame) != job.snapshot:
                 raise EditorError(409, f"the drawing frame {frame} changed while the pose was being fitted; "
@@ -865,7 +855,7 @@ class Session:
             "message": message,
             "residual_px_before": round(float(fit.residual_px_before), 3),
             "residual_px_after": round(float(fit.residual_px_after), 3),
-            "joints": len([n for n in job.fitted if n in fit.joints]),
+            "joints": len([n for n in job.start.fitted if n in fit.joints]),
             "seconds": round(float(fit.seconds), 2),
             "prior_cost": round(float(fit.prior_cost), 4),
             "partial": bool(fit.partial),
@@ -874,31 +864,21 @@ class Session:
         }
 
     def _fit_job(self, frame: int, names: list[str] | None, root: bool) -> _FitJob:
-        """Check that a fit at ``frame`` can start, snapshot what it needs and mark it running (under the lock)."""
+        """Check that a fit at ``frame`` can start, snapshot what it needs and mark it running (under the lock).
+
+        The fit starts where the pipeline's does (:func:`~drawover.stylize.example_pose.pose_fit_start`): the other
+        examples' poses (those left to ``"auto"`` shown unchanged, as the editor shows them) and this example's
+        present pose, the fitted joints' rotations as the start.
+        """
         with self.lock:
             if self.fitting is not None:
                 raise EditorError(409, f"a pose fit at frame {self.fitting['frame']} is already running; wait for it")
             k = self.example_index(frame)
             if not self.drawing_file_exists(frame):
                 raise EditorError(409, f"frame {frame} has no drawing yet; load one first: the pose is fitted to it")
-            pose = self.doc["examples"][k].get("pose")
-            pose = {"joints": {}, "root_offset": [0, 0, 0]} if not isinstance(pose, dict) else copy.deepcopy(pose)
-            pose.setdefault("joints", {})
-            pose.setdefault("root_offset", [0, 0, 0])
-            sk = self.character.skeleton
-            fitted = frozenset(sk.names[j] for j in sk.joint_indices.tolist()) if names is None else frozenset(names)
-            start: dict[str, list[float]] = {}
-            for name in fitted:  # the fitted joints' rotations come back in through ``start``
-                off = pose["joints"].get(name)
-                if off and "rotvec" in off:
-                    start[name] = list(off.pop("rotvec"))
-                    if not off:
-                        pose["joints"].pop(name)
-            base_doc = _copy_doc(self.doc)
-            base_doc["examples"][k]["pose"] = pose
-            ex = self.shot.examples[k]
-            job = _FitJob(pose, fitted, start, self.edited(base_doc), list(ex.anchors) if ex.anchors != "auto" else [],
-                          self._drawing(frame)[1], self._fit_snapshot(frame))  # fmt: skip
+            shot = self.shot
+            start = pose_fit_start(shot, k, self.character, self.clip, None, names, root)
+            job = _FitJob(shot, k, start, self._drawing(frame)[1], self._fit_snapshot(frame))
             self.fitting = {"frame": frame, "started": time.time(), "joints": "all" if names is None else len(names)}
             return job
 
@@ -1005,18 +985,18 @@ class Session:
 
     # ------------------------------------------------------------------ anchors
 
-    def _example_frame(self, frame: int) -> ExampleFrame:
-        """The posed mesh at ``frame`` with its visible lines (cached while the pose stays the same)."""
+    def _example_frame(self, frame: int) -> PosedFrame:
+        """The posed mesh at ``frame`` as the user sees it, rendered (cached while the pose stays the same)."""
+        return self._posed_at(frame, self.edited(), self._pose_key())
 
-        def make() -> ExampleFrame:
-            mesh = self.character.mesh
-            V = pose_clip(self.character, self.edited(), [frame])[0]
-            fr = render_buffers(self.camera, V, mesh.faces, mesh.colors, RenderStyle(lines_only=True),
-                                weld=self.weld, topology=self.topology)  # fmt: skip
-            chains = extract_chains(self.camera, V, mesh.faces, fr.buffers, topology=self.topology)
-            return ExampleFrame(V, fr.buffers, fr.lines, chains)
+    def _posed_at(self, frame: int, clip: Clip, pose_key: str) -> PosedFrame:
+        """The mesh at ``frame`` of ``clip`` (whose poses ``pose_key`` names) rendered as the pipeline renders it."""
 
-        return self._example_frames.get_or((frame, self._pose_key()), make)
+        def make() -> PosedFrame:
+            G, bind = example_frames(self.character, clip, [frame])
+            return posed_frame(self.context, shown_vertices(self.character, G[0], bind[0]))
+
+        return self._posed.get_or((frame, pose_key), make)
 
     def _check_xy(self, xy: Any, what: str) -> np.ndarray:
         p = np.asarray(xy if xy is not None else [], dtype=np.float64)
@@ -1153,12 +1133,39 @@ class Session:
             return f"{p}:missing"
         return f"{p}:{st.st_mtime_ns}:{st.st_size}"
 
-    def _found_key(self, frame: int) -> tuple:
-        e = self.doc["examples"][self.example_index(frame)]
-        return (frame, self._pose_key(), _key(e.get("anchors")), self._drawing_id(e["drawing"]))
+    def _describe(self, doc: dict[str, Any]) -> Callable[[int], tuple]:
+        """What example ``k``'s stage 2 depends on in ``doc`` (:class:`.preview.CorrespondenceCache`)."""
+
+        def describe(k: int) -> tuple:
+            e = doc["examples"][k]
+            anchors = e.get("anchors")
+            key = _key([anchors, e.get("pose") == "auto", id(e.get("pairs"))])
+            return e["frame"], key, self._drawing_id(e["drawing"]), copy.deepcopy(anchors)
+
+        return describe
+
+    def _solve_shot(self) -> Shot:
+        """The current shot with drawings uploaded but not saved yet read from where they wait (under the lock)."""
+        shot = self.shot
+        examples = tuple(dataclasses.replace(ex, drawing=self.pending.get(e["drawing"], ex.drawing))
+                         for ex, e in zip(shot.examples, self.doc["examples"], strict=True))  # fmt: skip
+        return dataclasses.replace(shot, examples=examples)
+
+    def _context(self, shot: Shot) -> ExampleContext:
+        if shot.layers == self.context.layers:
+            return self.context
+        return dataclasses.replace(self.context, layers=shot.layers)
+
+    def _example_drawing(self, shot: Shot, k: int) -> tuple:
+        """:func:`~drawover.stylize.example.example_drawing` of ``shot`` (from :meth:`_solve_shot`), cached."""
+        e = self.doc["examples"][k]
+        anchors = e.get("anchors")
+        key = ("example", k, self._drawing_id(e["drawing"]), isinstance(anchors, list) and len(anchors) > 0)
+        size = (self.camera.width, self.camera.height)
+        return self._inks.get_or(key, lambda: example_drawing(shot, k, size))
 
     def correspondences(self, frame: int, quick: bool = False):
-        """Stage 2 at the example frame: snapped anchors and traced pairs (cached), as the pipeline finds them.
+        """Stage 2 at the example frame, on the pose as shown (cached), as the pipeline finds it.
 
         Parameters
         ----------
@@ -1174,30 +1181,12 @@ class Session:
         """
         with self.lock:
             k = self.example_index(frame)
-            ex = self.shot.examples[k]
-            e = self.doc["examples"][k]
-            anchors = list(ex.anchors) if ex.anchors != "auto" else []
-            key = self._found_key(frame)
-            if key in self._curve_cache:
-                return self._curve_cache.get_or(key, lambda: None)
-            last = self._last_found.get(key[:1] + key[1:2] + key[3:])
-            if quick and last is not None and isinstance(last[0], list) and isinstance(e.get("anchors"), list):
-                old_anchors, previous = last
-                new_anchors = e.get("anchors") if isinstance(e.get("anchors"), list) else []
-                return carry_over(previous, old_anchors, anchors, new_anchors)
-            # as in the pipeline: an example that brings its own dense pairs is not traced
-            drawing = self._drawing(frame)[1] if self.drawing_file_exists(frame) and not ex.pairs else None
+            shot = self._solve_shot()
             ef = self._example_frame(frame)
-            placed = copy.deepcopy(e.get("anchors"))
+            drawing = self._example_drawing(shot, k)[0]
+            hook = self._found.hook(self._describe(self.doc), quick, self.lock)
         # tracing takes a while: other requests (scrubbing, posing) go on meanwhile; the inputs are snapshots
-        found = example_correspondences(self.camera, ef, anchors, drawing, self.topology, self.weld,
-                                        where=f"frame {frame}: anchors", auto=placed == "auto")  # fmt: skip
-        with self.lock:
-            self._curve_cache[key] = found
-            while len(self._curve_cache) > self._curve_cache.size:
-                self._curve_cache.popitem(last=False)
-            self._last_found[key[:1] + key[1:2] + key[3:]] = (placed, found)
-        return found
+        return hook(self._context(shot), shot, k, ef, drawing)
 
     def _curves(self, frame: int, anchors: list) -> tuple[list[dict[str, Any]], list[str]]:
         """Matched curves between consecutive anchors, and what the correspondence stage said about them."""
@@ -1276,46 +1265,94 @@ class Session:
                            for e, full in zip(doc["examples"], self.doc["examples"], strict=True)]  # fmt: skip
         return _key(doc)
 
+    def _export_key(self) -> str:
+        """What the export's pose-edited clip depends on: every pose, and what the ``"auto"`` ones are fitted to."""
+        return _key([[e["frame"], e["before"], e["after"], e.get("pose")]
+                     + ([e.get("anchors"), self._drawing_id(e["drawing"])] if e.get("pose") == "auto" else [])
+                     for e in self.doc["examples"]])  # fmt: skip
+
+    def _export_clip(self, shot: Shot) -> tuple[Clip, str]:
+        """The pose-edited clip as the export makes it (``pose: "auto"`` fitted, cached) and its key (under the lock).
+
+        Raises
+        ------
+        SolverError
+            A ``pose: "auto"`` fit that does not converge or explains only part of the drawing.
+        """
+        if not any(e.get("pose") == "auto" for e in self.doc["examples"]):
+            return self.edited(), self._pose_key()
+        key = self._export_key()
+        fitter = self._fits.hook(lambda k: (key, k), shot, self.character, self.camera,
+                                 lambda k: fit_drawing(shot, k, self.camera))  # fmt: skip
+        return self._clips.get_or(("export", key), lambda: edited_clip(shot, self.character, self.clip,
+                                                                       fitter=fitter)), key  # fmt: skip
+
     def stylized(self) -> StylizeResult:
         """The whole shot stylized by :func:`~drawover.stylize.pipeline.stylize` (cached per state).
 
-        Drawings uploaded but not saved yet are used from where they wait. The solve runs outside the
-        session's lock, on a snapshot of the shot.
+        Drawings uploaded but not saved yet are used from where they wait; the editor's correspondences and pose
+        fits are reused. The solve runs outside the session's lock, on a snapshot of the shot.
         """
         with self.lock:
             key = self._stylize_key()
             if key in self._stylized:
                 return self._stylized.get_or(key, lambda: None)
-            shot = self.shot
-            examples = tuple(dataclasses.replace(ex, drawing=self.pending.get(e["drawing"], ex.drawing))
-                             for ex, e in zip(shot.examples, self.doc["examples"], strict=True))  # fmt: skip
-            shot = dataclasses.replace(shot, examples=examples)
-        result = stylize(shot, self.character, self.clip, self.camera)
+            shot = self._solve_shot()
+            export_key = self._export_key()
+            fitter = self._fits.hook(lambda k: (export_key, k), shot, self.character, self.camera,
+                                     lambda k: fit_drawing(shot, k, self.camera))  # fmt: skip
+            hook = self._found.hook(self._describe(self.doc), False, self.lock)
+        result = stylize(shot, self.character, self.clip, self.camera, context=self._context(shot), correspond=hook,
+                         fitter=fitter)  # fmt: skip
         with self.lock:
             return self._stylized.get_or(key, lambda: result)
 
-    def preview_png(self, frame: int, scale: float = 1.0, quick: bool = False) -> bytes:
-        """The stylized frame at the example frame ``frame`` (this example's change, transparent PNG).
+    def _overlapped(self, k: int) -> bool:
+        """Whether another example's range reaches example ``k``'s frame (then the pipeline solves them together)."""
+        ex = self.doc["examples"]
+        alpha = example_weights(self.clip.n_frames, [(e["frame"], e["before"], e["after"]) for e in ex])
+        others = alpha[ex[k]["frame"]].copy()
+        others[k] = 0.0
+        return bool(np.any(others > 0))
 
-        ``quick``: right after an anchor changed, bend the frame with the curves that did not change (see
-        :meth:`correspondences`) instead of waiting for every curve to be traced again.
+    def preview_vertices(self, frame: int, quick: bool = False) -> np.ndarray:
+        """The stylized mesh at the example frame ``frame``: what the export shows there. ``-> (V, 3)`` world.
+
+        The example is solved by :func:`~drawover.stylize.example.solve_example`, as the pipeline solves it; where
+        another example's range reaches this frame, the whole shot is stylized (:meth:`stylized`). ``quick``: right
+        after an anchor changed, the earlier curves that did not change are used (see :meth:`correspondences`)
+        and the other examples are not solved against this one.
         """
         with self.lock:
             k = self.example_index(frame)
-            ex = self.shot.examples[k]
-            e = self.doc["examples"][k]
-            full = self._found_key(frame) in self._curve_cache
-            key = (self._found_key(frame), id(e.get("pairs")), self.doc.get("layers"), scale, quick and not full)
-            if key in self._previews:
+            if self._overlapped(k) and not quick:
+                whole = True
+            else:
+                whole = False
+                shot = self._solve_shot()
+                clip, key = self._export_clip(shot)
+                G, bind = example_frames(self.character, clip, [frame])
+                posed = self._posed_at(frame, clip, key)
+                drawing = self._example_drawing(shot, k)
+                hook = self._found.hook(self._describe(self.doc), quick, self.lock)
+        if whole:  # the first stylized frame solves the whole shot: not under the lock
+            return stylized_vertices(self.character, self.stylized(), np.array([frame]))[0]
+        sol = solve_example(self._context(shot), shot, k, G[0], bind[0], drawing, frame=posed, correspond=hook)
+        return shown_vertices(self.character, G[0], bind[0] + sol.offsets)
+
+    def preview_png(self, frame: int, scale: float = 1.0, quick: bool = False) -> bytes:
+        """The stylized frame at the example frame ``frame`` (:meth:`preview_vertices`; transparent PNG).
+
+        ``quick`` also draws the quicker face-pair lines; the full preview is drawn as the export renders it.
+        """
+        with self.lock:
+            self.example_index(frame)
+            key = (frame, self._stylize_key(), scale)
+            if key in self._previews:  # the full preview (a quick one is not kept: the full one replaces it)
                 return self._previews.get_or(key, lambda: b"")
-            ef = self._example_frame(frame)
-            layers = self.shot.layers
-            # the drawing the correspondences were found on: the warp's per-part guard measures against it
-            drawing = self._drawing(frame)[1] if self.drawing_file_exists(frame) and not ex.pairs else None
-        found = self.correspondences(frame, quick=quick)  # outside the lock: see correspondences
-        M = preview_offsets(self.camera, self.character, ef, ex, found, self.weights, self.weld, self.topology, layers,
-                            drawing=drawing)  # fmt: skip
-        png = _encode_png_fast(self._draw(ef.vertices + M, "toon", scale, False, quick_lines=True))
+        png = _encode_png_fast(self._draw(self.preview_vertices(frame, quick), "toon", scale, False, quick_lines=quick))
+        if quick:
+            return png
         with self.lock:
             return self._previews.get_or(key, lambda: png)
 

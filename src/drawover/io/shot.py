@@ -1092,18 +1092,23 @@ def _camera_to_dict(c: CameraSpec) -> str | dict[str, Any]:
     return {**d, **size}
 
 
+def pose_to_dict(pose: PoseEdit) -> dict[str, Any]:
+    """A pose edit as a shot file writes it: ``{"joints": {name: {"rotvec": [...], ...}}, "root_offset": [...]}``.
+
+    Joints in name order; zero offsets left out.
+    """
+    joints = {}
+    for name in sorted(pose.joints):
+        off = pose.joints[name]
+        joints[name] = {
+            k: list(getattr(off, k)) for k in ("rotvec", "translation", "scale") if tuple(getattr(off, k)) != _ZERO3
+        }
+    return {"joints": joints, "root_offset": list(pose.root_offset)}
+
+
 def _example_to_dict(e: Example, folder: Path) -> dict[str, Any]:
     d: dict[str, Any] = {"frame": e.frame, "drawing": _rel(e.drawing, folder), "before": e.before, "after": e.after}
-    if e.pose == "auto":
-        d["pose"] = "auto"
-    else:
-        joints = {}
-        for name in sorted(e.pose.joints):
-            off = e.pose.joints[name]
-            joints[name] = {
-                k: list(getattr(off, k)) for k in ("rotvec", "translation", "scale") if tuple(getattr(off, k)) != _ZERO3
-            }
-        d["pose"] = {"joints": joints, "root_offset": list(e.pose.root_offset)}
+    d["pose"] = "auto" if e.pose == "auto" else pose_to_dict(e.pose)
     d["anchors"] = "auto" if e.anchors == "auto" else [_anchor_to_dict(a) for a in e.anchors]
     if e.pairs:
         d["pairs"] = [_anchor_to_dict(a) for a in e.pairs]
@@ -1208,6 +1213,7 @@ __all__ = [
     "Example",
     "JointOffset",
     "PoseEdit",
+    "pose_to_dict",
     "RenderOptions",
     "Shot",
     "load_shot",

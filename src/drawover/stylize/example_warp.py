@@ -18,15 +18,83 @@ import numpy as np
 from drawover.io.drawing import Drawing
 from drawover.io.shot import Anchor
 from drawover.rig.character import Character
-from drawover.stylize.correspond import Correspondences, anchor_mesh_points, ink_centres
+from drawover.stylize.correspond import Correspondences, anchor_mesh_points, ink_centres, interpolate_mesh_points
 from drawover.stylize.guard import frame_lines, guard_example
 from drawover.stylize.interpret import disparity_to_world
 from drawover.stylize.layered_warp import fit_layers
-from drawover.stylize.pipeline import StylizeOptions, mesh_points, support_points
+from drawover.stylize.options import StylizeOptions
 from drawover.view.camera import Camera
+from drawover.view.lines import LineSet
 from drawover.view.render import FrameRender
 
-__all__ = ["ExampleWarp", "guarded_warp", "warp_example"]
+__all__ = ["ExampleWarp", "MeshPoints", "guarded_warp", "mesh_points", "support_points", "warp_example"]
+
+MeshPoints = tuple[np.ndarray, np.ndarray]
+"""Barycentric mesh points: ``vertex (N, 3) int64`` and ``bary (N, 3) float64``."""
+
+
+
+def mesh_points(points: Sequence[Anchor] | MeshPoints, values: np.ndarray) -> np.ndarray:
+    """Interpolate per-vertex ``values (V, C)`` at mesh points. ``-> (N, C)``.
+
+    ``points`` are anchors (a vertex, or ``t`` along an edge) or barycentric points ``(vertex, bary)``
+    (each ``(N, 3)``: the point is ``sum(bary * V[vertex])``).
+    """
+    if isinstance(points, tuple) and len(points) == 2 and isinstance(points[0], np.ndarray):
+        vertex, bary = points
+    else:
+        vertex, bary = anchor_mesh_points(list(points))
+    return interpolate_mesh_points(vertex, bary, values)
+
+
+def support_points(
+    camera: Camera,
+    character: Character,
+    V_te: np.ndarray,
+    weights: np.ndarray,
+    covered_xy: np.ndarray,
+    radius_px: float,
+    spacing_px: float,
+    weld: np.ndarray,
+    topology,
+    lines: LineSet | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-disparity support: visible line points at te that no correspondence covers.
+
+    ``lines``: the visible lines at te when already rendered (else rendered here).
+    Returns their image positions ``(S, 2)`` and dense skin weights ``(S, B)``.
+    """
+    if lines is None:
+        from drawover.view.render import RenderStyle, render_buffers
+
+        fr = render_buffers(camera, V_te, character.mesh.faces, character.mesh.colors, RenderStyle(lines_only=True),
+                            weld=weld, topology=topology)  # fmt: skip
+        lines = fr.lines
+    if len(lines) == 0:
+        return np.zeros((0, 2)), np.zeros((0, weights.shape[1]))
+    seg = lines.segments
+    length = np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1)
+    # sample every segment every ~spacing px (at least its midpoint), as fractions u along the segment
+    n = np.maximum(1, np.ceil(length / spacing_px)).astype(np.int64)
+    sid = np.repeat(np.arange(len(seg)), n)
+    first = np.cumsum(n) - n
+    u = (np.arange(n.sum()) - first[sid] + 0.5) / n[sid]
+    xy = seg[sid, 0] + u[:, None] * (seg[sid, 1] - seg[sid, 0])
+    tt = lines.t[sid, 0] + u * (lines.t[sid, 1] - lines.t[sid, 0])  # linear along the projected edge
+    a, b = lines.edge[sid, 0], lines.edge[sid, 1]
+    w = (1.0 - tt)[:, None] * weights[a] + tt[:, None] * weights[b]
+    H, W = camera.height, camera.width
+    keep = (xy[:, 0] >= 0) & (xy[:, 0] <= W) & (xy[:, 1] >= 0) & (xy[:, 1] <= H)
+    if len(covered_xy):
+        from scipy.spatial import cKDTree
+
+        dist, _ = cKDTree(covered_xy).query(xy)
+        keep &= dist > radius_px
+    xy, w = xy[keep], w[keep]
+    # thin to one point per spacing-sized cell so long lines do not outvote the drawing
+    cell = np.floor(xy / spacing_px).astype(np.int64)
+    _, first_in_cell = np.unique(cell[:, 0] * 1_000_003 + cell[:, 1], return_index=True)
+    return xy[first_in_cell], w[first_in_cell]
 
 
 @dataclass(frozen=True, eq=False)
@@ -81,7 +149,7 @@ def warp_example(camera: Camera, character: Character, V_te: np.ndarray, found: 
         Dense skin weights.
     fr : FrameRender
         The render of ``V_te``: its visible lines (support points) and chains (lifted or not). Anything with
-        ``lines`` and ``chains`` does (the editor's :class:`~drawover.editor.preview.ExampleFrame`).
+        ``lines`` and ``chains`` does.
     weld, topology
         Of the character's mesh.
     layers : {"layered", "single"}
@@ -93,10 +161,7 @@ def warp_example(camera: Camera, character: Character, V_te: np.ndarray, found: 
     """
     t0 = time.perf_counter()
     size = (camera.width, camera.height)
-    diag = float(np.hypot(*size))
-    radius = options.support_radius_px if options.support_radius_px is not None else 0.06 * diag
-    coarsest = options.coarsest_spacing_px if options.coarsest_spacing_px is not None else 0.1 * diag
-    base = options.base_spacing_px if options.base_spacing_px is not None else 0.05 * diag
+    options = options.resolved(*size)
     pv, pb = anchor_mesh_points(list(given))
     points = (np.concatenate([found.vertex, pv]), np.concatenate([found.bary, pb]))
     r = camera.project(mesh_points(points, V_te))[0]
@@ -108,15 +173,16 @@ def warp_example(camera: Camera, character: Character, V_te: np.ndarray, found: 
         lift[:n] = np.where(np.isfinite(found.mesh_xy), found.mesh_xy - r[:n], 0.0)
     r = r + lift
     x = np.concatenate([found.xy, np.array([c.xy for c in given], dtype=np.float64).reshape(-1, 2)])
-    s_xy, s_w = support_points(camera, character, V_te, weights, np.concatenate([r, x]), radius,
+    s_xy, s_w = support_points(camera, character, V_te, weights, np.concatenate([r, x]), options.support_radius_px,
                                options.support_spacing_px, weld, topology, lines=fr.lines)  # fmt: skip
     t1 = time.perf_counter()
     p, depth = camera.project(V_te)
     disp = np.zeros_like(p)
     if len(x):
         warp = fit_layers(r, x, mesh_points(points, weights), size, s_xy, s_w, mode=layers,
-                          finest_spacing=options.finest_spacing_px, coarsest_spacing=coarsest,
-                          base_spacing=base or None)  # fmt: skip
+                          finest_spacing=options.finest_spacing_px,
+                          coarsest_spacing=options.coarsest_spacing_px,
+                          base_spacing=options.base_spacing_px or None)  # fmt: skip
         disp = warp.disparity(p, weights)
         disp[depth <= 0] = 0.0
     t2 = time.perf_counter()

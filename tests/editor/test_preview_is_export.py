@@ -1,0 +1,108 @@
+"""The editor previews what export writes: the preview at each drawing frame against the exported stylized.glb.
+
+The truth is the file the user gets: ``stylized.glb`` written by :func:`drawover.stylize.run.run_shot` (what
+Export and ``drawover stylize`` run), read back with the glTF reader and skinned. The preview is asked of the
+editor's session as the browser asks for it. Two shots where a preview built apart from the pipeline went wrong: drawing
+frames whose ease ranges reach each other's frames (the pipeline solves them against each other), and a pose left
+to automatic fitting with automatic correspondences.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from drawover.editor.session import Session
+from drawover.io.gltf_read import load_gltf
+from drawover.rig.skinning import pose_clip
+from drawover.stylize.run import run_shot
+from drawover.view.render import RenderStyle, render_buffers
+
+
+def _exported(shot_path, out):
+    """Each shot frame's vertices as the exported stylized.glb plays them ``(T, V, 3)``, and the shot's first frame."""
+    res = run_shot(shot_path, out, render=False, progress=False)
+    back = load_gltf(res.glb)
+    first = json.loads(shot_path.read_text())["frames"][0]
+    return pose_clip(back, back.clip("stylized", 24)), first
+
+
+def _image(png: bytes) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGBA"), dtype=np.int16)
+
+
+def _same_pixels(a: np.ndarray, b: np.ndarray) -> float:
+    """Share of pixels whose colour or coverage differs by more than antialiasing does (> 64 of 255)."""
+    return float(np.mean(np.abs(a - b).max(axis=2) > 64))
+
+
+@pytest.fixture
+def overlapping_shot(fixed_camera_shot):
+    """The demo shot traced from its anchors (its dense pairs removed), each ease range reaching the other's frame."""
+    data = json.loads(fixed_camera_shot.read_text())
+    f0, f1 = data["examples"][0]["frame"], data["examples"][1]["frame"]
+    gap = abs(f1 - f0)
+    for e in data["examples"]:
+        e.pop("pairs", None)
+        e["before"] = e["after"] = gap + 4
+    fixed_camera_shot.write_text(json.dumps(data))
+    return fixed_camera_shot
+
+
+def test_preview_equals_the_export_where_drawing_ranges_overlap(overlapping_shot, tmp_path):
+    s = Session(overlapping_shot)
+    frames = [e["frame"] for e in s.doc["examples"]]
+    V_file, first = _exported(overlapping_shot, tmp_path / "out")
+    height = float(np.ptp(V_file[0][:, 1]))
+    for te in frames:
+        V_file_te = V_file[te - first]
+        V_prev = s.preview_vertices(te)
+        err = np.abs(V_prev - V_file_te).max() / height
+        assert err <= 1e-5, f"frame {te}: preview {err:.2e} of the height from the exported glb"
+        # the pixels too: the preview PNG against the exported mesh drawn by the renderer
+        m = s.character.mesh
+        truth = render_buffers(s.camera, V_file_te, m.faces, m.colors, RenderStyle(), weld=s.weld,
+                               topology=s.topology).image.astype(np.int16)  # fmt: skip
+        off = _same_pixels(_image(s.preview_png(te)), truth)
+        assert off <= 0.002, f"frame {te}: {off:.2%} of the pixels differ from the export's"
+        # negative control: this example solved alone (what a preview apart from the pipeline showed) is not it
+        alone = np.abs(s.preview_vertices(te, quick=True) - V_file_te).max() / height
+        assert alone > 1e-3, f"frame {te}: solving alone is {alone:.2e} from the export; the test cannot tell"
+    s.close()
+
+
+@pytest.fixture
+def automatic_shot(fixed_camera_shot):
+    """The demo shot's first drawing only, with its pose and correspondences left to drawover (``"auto"``)."""
+    data = json.loads(fixed_camera_shot.read_text())
+    e = data["examples"][0]
+    e["pose"] = "auto"
+    e["anchors"] = "auto"
+    e.pop("pairs", None)
+    data["examples"] = [e]
+    fixed_camera_shot.write_text(json.dumps(data))
+    return fixed_camera_shot
+
+
+def test_preview_equals_the_export_with_pose_and_correspondences_automatic(automatic_shot, tmp_path):
+    s = Session(automatic_shot)
+    te = s.doc["examples"][0]["frame"]
+    V_file, first = _exported(automatic_shot, tmp_path / "out")
+    V_file_te = V_file[te - first]
+    height = float(np.ptp(V_file_te[:, 1]))
+    V_prev = s.preview_vertices(te)
+    err = np.abs(V_prev - V_file_te).max() / height
+    assert err <= 1e-5, f"preview {err:.2e} of the height from the exported glb"
+    m = s.character.mesh
+    truth = render_buffers(s.camera, V_file_te, m.faces, m.colors, RenderStyle(), weld=s.weld,
+                           topology=s.topology).image.astype(np.int16)  # fmt: skip
+    off = _same_pixels(_image(s.preview_png(te)), truth)
+    assert off <= 0.002, f"{off:.2%} of the pixels differ from the export's"
+    # negative control: the pose shown for drawing over (not fitted) is far from it
+    shown = pose_clip(s.character, s.edited(), [te])[0]
+    assert np.abs(shown - V_file_te).max() / height > 1e-3
+    s.close()
