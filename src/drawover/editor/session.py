@@ -41,13 +41,7 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from drawover.errors import DrawoverError
-from drawover.geometry.transforms import (
-    matrix_to_quat,
-    matrix_to_trs,
-    quat_to_matrix,
-    quat_to_rotvec,
-    rotvec_to_matrix,
-)
+from drawover.geometry.mesh import edge_keys
 from drawover.io.files import atomic_write_bytes
 from drawover.io.load import load_character
 from drawover.io.shot import (
@@ -64,7 +58,6 @@ from drawover.io.shot import (
 )
 from drawover.rig.clip import Clip
 from drawover.rig.fk import global_transforms, local_transforms
-from drawover.rig.ik import solve_ik
 from drawover.rig.skinning import pose_clip
 from drawover.stylize.assemble import example_weights
 from drawover.stylize.example import (
@@ -82,6 +75,7 @@ from drawover.stylize.pipeline import StylizeResult, example_frames, stylize, st
 from drawover.view.camera import Camera
 from drawover.view.render import RenderStyle, render_buffers
 
+from .pose_ops import HAND_OPS, PoseView, apply_pose_op, empty_pose
 from .preview import CorrespondenceCache, FitCache
 from .snap import InkMap, load_ink, snap_to_chains
 
@@ -671,7 +665,7 @@ class Session:
                                          chain=body.get("chain"), root=body.get("root"))}  # fmt: skip
         if op == "alternative":
             return {"alternative": self.apply_alternative(frame, body.get("index"))}
-        if op not in ("rotate", "ik", "root", "length", "scale", "reset"):
+        if op not in HAND_OPS:
             raise EditorError(400, f"unknown pose operation {op!r}; use rotate, ik, root, length, scale, reset, fit "
                                    "or alternative")  # fmt: skip
         j = None
@@ -688,65 +682,13 @@ class Session:
             e = doc["examples"][k]
             if e.get("pose") == "auto":
                 if op == "reset" and j is None:  # from automatic fitting back to posing by hand
-                    e["pose"] = {"joints": {}, "root_offset": [0, 0, 0]}
+                    e["pose"] = empty_pose()
                     return
                 raise EditorError(
                     409, f"the pose at frame {frame} is 'auto'; press Reset pose or Fit pose to pose it by hand"
                 )
-            pose = e.setdefault("pose", {"joints": {}, "root_offset": [0, 0, 0]})
-            pose.setdefault("joints", {})
-            pose.setdefault("root_offset", [0, 0, 0])
-            if op == "reset":
-                if j is None:
-                    pose["joints"], pose["root_offset"] = {}, [0, 0, 0]
-                else:
-                    pose["joints"].pop(sk.names[j], None)
-                return
-            if op == "root":
-                d = np.asarray(body.get("delta", [0, 0]), dtype=np.float64)
-                if d.shape != (2,) or not np.all(np.isfinite(d)):
-                    raise EditorError(422, "delta must be [dx, dy] pixels")
-                G = self._globals(doc, frame)
-                pc = self.camera.to_camera(G[self._root, :3, 3][None])[0]
-                size = self.camera.pixel_size_at(np.array(-pc[2]))
-                right, up = self.camera.T_world_camera[:3, 0], self.camera.T_world_camera[:3, 1]
-                move = right * d[0] * size[0] - up * d[1] * size[1]
-                pose["root_offset"] = _rounded(np.asarray(pose["root_offset"], dtype=np.float64) + move)
-                return
-            assert j is not None
-            off = pose["joints"].setdefault(sk.names[j], {})
-            if op in ("length", "scale"):
-                v = body.get("value")
-                if not isinstance(v, int | float) or isinstance(v, bool) or not 0.05 <= v <= 20:
-                    raise EditorError(422, f"{op} = {v!r}: give a factor between 0.05 and 20 (1 = unchanged)")
-                if op == "length":
-                    off["translation"] = _rounded((v - 1.0) * self.clip.translation[frame, j])
-                else:
-                    off["scale"] = _rounded((v - 1.0) * self.clip.scale[frame, j])
-            elif op == "rotate":
-                ang = body.get("angles", {})
-                if not isinstance(ang, dict):
-                    raise EditorError(422, "angles must be {view, right, up} in radians")
-                a = [float(ang.get(n, 0.0)) for n in ("view", "right", "up")]
-                if not np.all(np.isfinite(a)):
-                    raise EditorError(422, "angles must be finite numbers")
-                Tc = self.camera.T_world_camera[:3, :3]
-                R_w = (
-                    rotvec_to_matrix(-Tc[:, 2] * a[0])
-                    @ rotvec_to_matrix(Tc[:, 0] * a[1])
-                    @ rotvec_to_matrix(Tc[:, 1] * a[2])
-                )
-                self._set_world_rotation(doc, frame, pose, j, R_w)
-            elif op == "ik":
-                tgt = np.asarray(body.get("target", []), dtype=np.float64)
-                n = body.get("chain", 2)
-                if tgt.shape != (2,) or not np.all(np.isfinite(tgt)):
-                    raise EditorError(422, "target must be [x, y] pixels")
-                if not isinstance(n, int) or not 1 <= n <= 8:
-                    raise EditorError(422, f"chain = {n!r}: give 1 to 8 parents")
-                self._ik(doc, frame, pose, j, tgt, n)
-            if not any(off.get(f) for f in ("rotvec", "translation", "scale")):
-                pose["joints"].pop(sk.names[j], None)
+            view = PoseView(sk, self.clip, self.edited(doc), self.camera, frame, self._root)
+            e["pose"] = apply_pose_op(view, e.get("pose"), op, j, body, refuse=lambda m: EditorError(422, m))
 
         self.edit(change, gesture, anchors_of=None)
         return None
@@ -935,54 +877,6 @@ class Session:
             return (None,)
         return (self._pose_key(), _key(e.get("anchors")), self._drawing_id(e["drawing"]))
 
-    def _globals(self, doc: dict[str, Any], frame: int) -> np.ndarray:
-        clip = self.edited(doc)
-        return global_transforms(self.character.skeleton, local_transforms(clip.frames([frame])))[0]
-
-    def _set_world_rotation(self, doc, frame: int, pose: dict, j: int, R_w: np.ndarray) -> None:
-        """Rotate joint ``j`` by the world rotation ``R_w`` about its origin, as a change of its offset."""
-        sk = self.character.skeleton
-        clip = self.edited(doc)
-        G = self._globals(doc, frame)
-        p = int(sk.parents[j])
-        Rp = _rotation_part(G[p, :3, :3]) if p >= 0 else np.eye(3)
-        R_shown = quat_to_matrix(clip.rotation[frame, j])
-        R_new = Rp.T @ R_w @ Rp @ R_shown
-        self._store_rotation(pose, sk.names[j], R_shown, R_new)
-
-    def _store_rotation(self, pose: dict, name: str, R_shown: np.ndarray, R_new: np.ndarray) -> None:
-        # shown = base . Exp(v)  =>  v' = Log(Exp(v) . shown^T . new)
-        off = pose["joints"].setdefault(name, {})
-        v = np.asarray(off.get("rotvec", [0, 0, 0]), dtype=np.float64)
-        R = rotvec_to_matrix(v) @ R_shown.T @ R_new
-        rv = quat_to_rotvec(matrix_to_quat(R))
-        off["rotvec"] = _rounded(rv)
-        if not np.any(rv):
-            off.pop("rotvec")
-
-    def _ik(self, doc, frame: int, pose: dict, j: int, target_xy: np.ndarray, n: int) -> None:
-        sk = self.character.skeleton
-        clip = self.edited(doc)
-        L = local_transforms(clip.frames([frame]))[0]
-        G = global_transforms(sk, L[None])[0]
-        pc = self.camera.to_camera(G[j, :3, 3][None])[0]
-        target = self._unproject(target_xy, float(-pc[2]))
-        res = solve_ik(sk, L, j, target, n)
-        for c in res.chain.tolist():
-            R_new = quat_to_matrix(matrix_to_trs(res.T_parent_node[c])[1])
-            R_shown = quat_to_matrix(clip.rotation[frame, c])
-            self._store_rotation(pose, sk.names[c], R_shown, R_new)
-            if not pose["joints"][sk.names[c]]:
-                pose["joints"].pop(sk.names[c])
-
-    def _unproject(self, xy: np.ndarray, depth: float) -> np.ndarray:
-        c = self.camera
-        X = (xy[0] - c.cx) / c.fx
-        Y = -(xy[1] - c.cy) / c.fy
-        if not c.orthographic:
-            X, Y = X * depth, Y * depth
-        return c.T_world_camera[:3, :3] @ np.array([X, Y, -depth]) + c.T_world_camera[:3, 3]
-
     # ------------------------------------------------------------------ anchors
 
     def _example_frame(self, frame: int) -> PosedFrame:
@@ -1024,9 +918,7 @@ class Session:
         """What :func:`~drawover.io.shot.validate_shot` checks of a mesh point, with the edges indexed once."""
         n = self.character.mesh.n_vertices
         if self._edge_keys is None:
-            f = np.asarray(self.character.mesh.faces, dtype=np.int64)
-            e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-            self._edge_keys = np.unique(e.min(axis=1) * n + e.max(axis=1))
+            self._edge_keys = edge_keys(self.character.mesh.faces, n)
         ids = [m["vertex"]] if "vertex" in m else list(m["edge"])
         ok = all(0 <= int(v) < n for v in ids)
         if ok and "edge" in m:
@@ -1387,15 +1279,6 @@ class Session:
     def close(self) -> None:
         """Remove the temporary folder of unsaved uploads."""
         self._pending_dir.cleanup()
-
-
-def _rotation_part(A: np.ndarray) -> np.ndarray:
-    U, _, Vt = np.linalg.svd(A)
-    R = U @ Vt
-    if np.linalg.det(R) < 0:
-        U[:, -1] *= -1
-        R = U @ Vt
-    return R
 
 
 def _same_point(a: dict[str, Any], b: dict[str, Any]) -> bool:

@@ -82,6 +82,14 @@ def _side_keys(faces: np.ndarray, n_vertices: int | None) -> tuple[np.ndarray, n
     return sides, sides[:, 0] * np.int64(max(n, 1)) + sides[:, 1], max(n, 1)
 
 
+def edge_keys(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Sorted keys ``a * n_vertices + b`` (``a < b``) of a mesh's undirected edges, for membership look-ups.
+
+    An edge ``(a, b)`` is in the mesh when ``a * n + b`` (with ``a < b``) is found by ``np.searchsorted``.
+    """
+    return np.unique(_side_keys(faces, n_vertices)[1])
+
+
 def unique_edges(faces: np.ndarray, n_vertices: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Undirected edges of a triangle mesh and the edge of each face side.
 

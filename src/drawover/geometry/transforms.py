@@ -116,6 +116,16 @@ def quat_to_rotvec(quat_xyzw: np.ndarray) -> np.ndarray:
     return q[..., :3] * k
 
 
+def nearest_rotation(A: np.ndarray) -> np.ndarray:
+    """The rotation nearest a 3×3 matrix (its polar factor): removes scale and shear. ``(3, 3) -> (3, 3)``."""
+    U, _, Vt = np.linalg.svd(A)
+    R = U @ Vt
+    if np.linalg.det(R) < 0:
+        U[:, -1] *= -1
+        R = U @ Vt
+    return R
+
+
 def rotvec_to_matrix(rotvec: np.ndarray) -> np.ndarray:
     """Rotation matrices of rotation vectors. ``(..., 3) -> (..., 3, 3)``."""
     return quat_to_matrix(rotvec_to_quat(rotvec))

@@ -818,10 +818,9 @@ def _more(bad: np.ndarray) -> str:
 
 
 def _mesh_edge_keys(character: Character) -> np.ndarray:
-    f = np.asarray(character.mesh.faces, dtype=np.int64)
-    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    lo, hi = e.min(axis=1), e.max(axis=1)
-    return np.unique(lo * character.mesh.n_vertices + hi)
+    from drawover.geometry.mesh import edge_keys
+
+    return edge_keys(character.mesh.faces, character.mesh.n_vertices)
 
 
 def _find_gltf_camera(shot: Shot, character: Character) -> int:

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drawover.geometry.transforms import rotvec_to_matrix
+from drawover.geometry.transforms import nearest_rotation, rotvec_to_matrix
 from drawover.rig.fk import global_transforms
 from drawover.rig.skeleton import Skeleton
 
@@ -83,16 +83,6 @@ def ik_chain(skeleton: Skeleton, effector: int, n_parents: int, joints_only: boo
             chain.append(p)
         p = int(skeleton.parents[p])
     return np.asarray(chain, dtype=np.int64)
-
-
-def _polar_rotation(A: np.ndarray) -> np.ndarray:
-    """Nearest rotation to a 3x3 matrix (its polar factor); removes scale."""
-    U, _, Vt = np.linalg.svd(A)
-    R = U @ Vt
-    if np.linalg.det(R) < 0:
-        U[:, -1] *= -1
-        R = U @ Vt
-    return R
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -211,7 +201,7 @@ def solve_ik(
         for _ in range(6):
             for k, (c, s, w) in enumerate(zip(chain, chain_slots, dw, strict=True)):
                 Gp = G[s - 1] if s > 0 else G_fixed
-                Rp = _polar_rotation(Gp[:3, :3])
+                Rp = nearest_rotation(Gp[:3, :3])
                 M = Rp.T @ rotvec_to_matrix(w) @ Rp  # world rotation about the joint, in its parent's frame
                 L[c, :3, :3] = M @ L0[k, :3, :3]
             G_new = path_globals()

@@ -85,6 +85,14 @@ class Camera:
         xy = np.stack([self.cx + self.fx * X, self.cy - self.fy * Y], axis=-1)
         return xy, depth
 
+    def unproject(self, xy: np.ndarray, depth: float) -> np.ndarray:
+        """The world point seen at pixel ``xy (2,)`` at ``depth`` in front of the camera (``project``'s inverse)."""
+        X = (xy[0] - self.cx) / self.fx
+        Y = -(xy[1] - self.cy) / self.fy
+        if not self.orthographic:
+            X, Y = X * depth, Y * depth
+        return self.T_world_camera[:3, :3] @ np.array([X, Y, -depth]) + self.T_world_camera[:3, 3]
+
     def pixel_size_at(self, depth: np.ndarray) -> np.ndarray:
         """World size of one pixel (x, y) at the given depth. ``(...) -> (..., 2)``."""
         d = np.asarray(depth, dtype=np.float64)
