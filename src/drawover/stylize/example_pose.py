@@ -109,8 +109,9 @@ def pose_fit_start(shot: Shot, k: int, character: Character, clip: Clip, fits: M
     ex = shot.examples[k]
     own = PoseEdit() if ex.pose == "auto" else ex.pose
     start = {n: tuple(own.joints[n].rotvec) for n in fitted if n in own.joints and any(own.joints[n].rotvec)}
-    base = PoseEdit({n: JointOffset(translation=o.translation, scale=o.scale) if n in start else o
-                     for n, o in own.joints.items()}, own.root_offset)  # fmt: skip
+    kept = {n: JointOffset(translation=o.translation, scale=o.scale) if n in start else o
+            for n, o in own.joints.items()}
+    base = PoseEdit({n: o for n, o in kept.items() if o != JointOffset()}, own.root_offset)
     edits = []
     for j, e in enumerate(shot.examples):
         if j != k and e.pose == "auto":
