@@ -40,6 +40,17 @@ def _same_pixels(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.mean(np.abs(a - b).max(axis=2) > 64))
 
 
+def _assert_preview_is(s: Session, te: int, V_file_te: np.ndarray, height: float) -> None:
+    """The session's preview at ``te`` is the exported mesh there: its vertices, and its pixels as drawn."""
+    err = np.abs(s.preview_vertices(te) - V_file_te).max() / height
+    assert err <= 1e-5, f"frame {te}: preview {err:.2e} of the height from the exported glb"
+    m = s.character.mesh
+    truth = render_buffers(s.camera, V_file_te, m.faces, m.colors, RenderStyle(), weld=s.weld,
+                           topology=s.topology).image.astype(np.int16)  # fmt: skip
+    off = _same_pixels(_image(s.preview_png(te)), truth)
+    assert off <= 0.002, f"frame {te}: {off:.2%} of the pixels differ from the export's"
+
+
 @pytest.fixture
 def overlapping_shot(fixed_camera_shot):
     """The demo shot traced from its anchors (its dense pairs removed), each ease range reaching the other's frame."""
@@ -60,15 +71,7 @@ def test_preview_equals_the_export_where_drawing_ranges_overlap(overlapping_shot
     height = float(np.ptp(V_file[0][:, 1]))
     for te in frames:
         V_file_te = V_file[te - first]
-        V_prev = s.preview_vertices(te)
-        err = np.abs(V_prev - V_file_te).max() / height
-        assert err <= 1e-5, f"frame {te}: preview {err:.2e} of the height from the exported glb"
-        # the pixels too: the preview PNG against the exported mesh drawn by the renderer
-        m = s.character.mesh
-        truth = render_buffers(s.camera, V_file_te, m.faces, m.colors, RenderStyle(), weld=s.weld,
-                               topology=s.topology).image.astype(np.int16)  # fmt: skip
-        off = _same_pixels(_image(s.preview_png(te)), truth)
-        assert off <= 0.002, f"frame {te}: {off:.2%} of the pixels differ from the export's"
+        _assert_preview_is(s, te, V_file_te, height)
         # negative control: this example solved alone (what a preview apart from the pipeline showed) is not it
         alone = np.abs(s.preview_vertices(te, quick=True) - V_file_te).max() / height
         assert alone > 1e-3, f"frame {te}: solving alone is {alone:.2e} from the export; the test cannot tell"
@@ -94,14 +97,7 @@ def test_preview_equals_the_export_with_pose_and_correspondences_automatic(autom
     V_file, first = _exported(automatic_shot, tmp_path / "out")
     V_file_te = V_file[te - first]
     height = float(np.ptp(V_file_te[:, 1]))
-    V_prev = s.preview_vertices(te)
-    err = np.abs(V_prev - V_file_te).max() / height
-    assert err <= 1e-5, f"preview {err:.2e} of the height from the exported glb"
-    m = s.character.mesh
-    truth = render_buffers(s.camera, V_file_te, m.faces, m.colors, RenderStyle(), weld=s.weld,
-                           topology=s.topology).image.astype(np.int16)  # fmt: skip
-    off = _same_pixels(_image(s.preview_png(te)), truth)
-    assert off <= 0.002, f"{off:.2%} of the pixels differ from the export's"
+    _assert_preview_is(s, te, V_file_te, height)
     # negative control: the pose shown for drawing over (not fitted) is far from it
     shown = pose_clip(s.character, s.edited(), [te])[0]
     assert np.abs(shown - V_file_te).max() / height > 1e-3

@@ -39,7 +39,7 @@ from drawover.rig.ik import solve_ik
 from drawover.rig.skeleton import Skeleton
 from drawover.view.camera import Camera
 
-__all__ = ["HAND_OPS", "PoseView", "apply_pose_op", "empty_pose"]
+__all__ = ["HAND_OPS", "PoseView", "apply_pose_op", "empty_pose", "rounded"]
 
 HAND_OPS = ("rotate", "ik", "root", "length", "scale", "reset")
 """The pose operations made by hand (the fit and its alternatives are the session's)."""
@@ -50,7 +50,8 @@ def empty_pose() -> dict[str, Any]:
     return {"joints": {}, "root_offset": [0, 0, 0]}
 
 
-def _rounded(v: np.ndarray, nd: int = 6) -> list[float]:
+def rounded(v: np.ndarray, nd: int = 6) -> list[float]:
+    """``v`` as a flat list of floats rounded to ``nd`` decimals (as a shot file keeps them; no ``-0.0``)."""
     return [float(round(float(x), nd)) + 0.0 for x in np.asarray(v, dtype=np.float64).reshape(-1)]
 
 
@@ -111,7 +112,7 @@ def apply_pose_op(view: PoseView, pose: dict[str, Any], op: str, j: int | None, 
         out["joints"].pop(sk.names[j], None)
         return out
     if op == "root":
-        out["root_offset"] = _rounded(np.asarray(out["root_offset"], dtype=np.float64) + _root_move(view, body, refuse))
+        out["root_offset"] = rounded(np.asarray(out["root_offset"], dtype=np.float64) + _root_move(view, body, refuse))
         return out
     name = sk.names[j]
     off = out["joints"].setdefault(name, {})
@@ -120,7 +121,7 @@ def apply_pose_op(view: PoseView, pose: dict[str, Any], op: str, j: int | None, 
         if not isinstance(v, int | float) or isinstance(v, bool) or not 0.05 <= v <= 20:
             raise refuse(f"{op} = {v!r}: give a factor between 0.05 and 20 (1 = unchanged)")
         base = view.source.translation if op == "length" else view.source.scale
-        off["translation" if op == "length" else "scale"] = _rounded((v - 1.0) * base[view.frame, j])
+        off["translation" if op == "length" else "scale"] = rounded((v - 1.0) * base[view.frame, j])
     elif op == "rotate":
         _rotate(view, out, j, body, refuse)
     elif op == "ik":
@@ -150,7 +151,7 @@ def _store_rotation(pose: dict, name: str, R_shown: np.ndarray, R_new: np.ndarra
     off = pose["joints"].setdefault(name, {})
     v = np.asarray(off.get("rotvec", [0, 0, 0]), dtype=np.float64)
     rv = quat_to_rotvec(matrix_to_quat(rotvec_to_matrix(v) @ R_shown.T @ R_new))
-    off["rotvec"] = _rounded(rv)
+    off["rotvec"] = rounded(rv)
     if not np.any(rv):
         off.pop("rotvec")
 

@@ -75,7 +75,7 @@ from drawover.stylize.pipeline import StylizeResult, example_frames, stylize, st
 from drawover.view.camera import Camera
 from drawover.view.render import RenderStyle, render_buffers
 
-from .pose_ops import HAND_OPS, PoseView, apply_pose_op, empty_pose
+from .pose_ops import HAND_OPS, PoseView, apply_pose_op, empty_pose, rounded
 from .preview import CorrespondenceCache, FitCache
 from .snap import InkMap, load_ink, snap_to_chains
 
@@ -106,10 +106,6 @@ class EditorError(DrawoverError):
     def __init__(self, status: int, message: str) -> None:
         super().__init__(message)
         self.status = status
-
-
-def _rounded(v: np.ndarray, nd: int = 6) -> list[float]:
-    return [float(round(float(x), nd)) + 0.0 for x in np.asarray(v, dtype=np.float64).reshape(-1)]
 
 
 def _encode_png_fast(image: np.ndarray) -> bytes:
@@ -624,7 +620,7 @@ class Session:
                 out.append({
                     "name": name,
                     "parent": self._joint_parent(j),
-                    "xy": _rounded(xy[i], 2),
+                    "xy": rounded(xy[i], 2),
                     "depth": float(depth[i]),
                     "posed": name in offsets,
                     "length": round(length, 4),
@@ -1011,7 +1007,7 @@ class Session:
             out = []
             for a, p in zip(anchors, at, strict=True):
                 mesh = {"vertex": a.vertex} if a.vertex is not None else {"edge": list(a.edge), "t": a.t}
-                out.append({"mesh_at": _rounded(p, 2), "xy": list(a.xy), "mesh": mesh})
+                out.append({"mesh_at": rounded(p, 2), "xy": list(a.xy), "mesh": mesh})
             found, notes = self._curves(frame, anchors) if curves and len(anchors) >= 2 else ([], [])
             return {"frame": frame, "anchors": out, "pairs_count": len(ex.pairs), "curves": found, "notes": notes,
                     "with_curves": curves}  # fmt: skip
