@@ -41,7 +41,9 @@ GET      ``/api/export/files/{name}``                 ``stylized.glb``, ``previe
 
 from __future__ import annotations
 
+import signal
 import socket
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -55,6 +57,8 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from drawover.errors import DrawoverError
 
 from .export import EXPORT_FILES, ExportJob
+from .safety import Safety
+from .safety_api import add_safety_routes
 from .session import MAX_UPLOAD_BYTES, EditorError, Session
 
 __all__ = ["STATIC", "create_app", "free_port", "serve"]
@@ -77,6 +81,26 @@ async def _read_json(request: Request) -> dict[str, Any]:
     return _json_body(body)
 
 
+async def _read_upload(request: Request) -> tuple[bytes, str | None]:
+    """The drawing file (and the ``name`` field) of a multipart upload, at most :data:`MAX_UPLOAD_BYTES`."""
+    length = request.headers.get("content-length")
+    if length is not None and length.isdigit() and int(length) > MAX_UPLOAD_BYTES + 64 * 1024:
+        raise EditorError(413, f"the upload is {int(length) / 2**20:.0f} MB; drawings up to 50 MB are accepted")
+    try:
+        form = await request.form(max_files=1, max_fields=4)
+    except Exception:  # noqa: BLE001 - any malformed multipart body
+        raise EditorError(400, "send the drawing as a multipart form with a 'file' field") from None
+    try:
+        upload = form.get("file")
+        if upload is None or isinstance(upload, str):
+            raise EditorError(400, "send the drawing as a multipart form with a 'file' field")
+        data = await upload.read(MAX_UPLOAD_BYTES + 1)
+        name = form.get("name")
+    finally:
+        await form.close()
+    return data, name if isinstance(name, str) else None
+
+
 def create_app(session: Session) -> FastAPI:
     """The editor app for ``session``.
 
@@ -92,6 +116,7 @@ def create_app(session: Session) -> FastAPI:
     app.state.session = session
     export = ExportJob(session.path, session.folder / f"{session.path.stem}_export", len(session.shot.frame_indices))
     session.export = export
+    add_safety_routes(app, Safety.of(session), _read_json, _read_upload)
 
     @app.exception_handler(EditorError)
     async def _editor_error(_request: Request, exc: EditorError) -> JSONResponse:
@@ -173,22 +198,8 @@ def create_app(session: Session) -> FastAPI:
     @app.post("/api/examples/{frame}/drawing")
     async def upload_drawing(frame: int, request: Request) -> dict[str, Any]:
         session.example_index(frame)
-        length = request.headers.get("content-length")
-        if length is not None and length.isdigit() and int(length) > MAX_UPLOAD_BYTES + 64 * 1024:
-            raise EditorError(413, f"the upload is {int(length) / 2**20:.0f} MB; drawings up to 50 MB are accepted")
-        try:
-            form = await request.form(max_files=1, max_fields=4)
-        except Exception:  # noqa: BLE001 - any malformed multipart body
-            raise EditorError(400, "send the drawing as a multipart form with a 'file' field") from None
-        try:
-            upload = form.get("file")
-            if upload is None or isinstance(upload, str):
-                raise EditorError(400, "send the drawing as a multipart form with a 'file' field")
-            data = await upload.read(MAX_UPLOAD_BYTES + 1)
-            name = form.get("name")
-            rel = await run_in_threadpool(session.set_drawing, frame, data, name if isinstance(name, str) else None)
-        finally:
-            await form.close()
+        data, name = await _read_upload(request)
+        rel = await run_in_threadpool(session.set_drawing, frame, data, name)
         return {**state(), "drawing": rel}
 
     # ---------------------------------------------------------------- pose
@@ -259,8 +270,9 @@ def create_app(session: Session) -> FastAPI:
         return state()
 
     @app.post("/api/save")
-    def save() -> dict[str, Any]:
-        saved = session.save()
+    def save(force: bool = False) -> dict[str, Any]:
+        saved = session.save(force)
+        Safety.of(session).forget()  # the recovery folder's changes are in the shot file now
         return {**state(), **saved}
 
     @app.post("/api/export")
@@ -273,6 +285,7 @@ def create_app(session: Session) -> FastAPI:
                 409, f"frame(s) {', '.join(map(str, missing))} have no drawing yet; load one or remove them"
             )
         session.save()
+        Safety.of(session).forget()
         export.start()
         return export.status()
 
@@ -301,8 +314,21 @@ def free_port(host: str = "127.0.0.1") -> int:
         return int(s.getsockname()[1])
 
 
+class _Terminated(Exception):
+    """SIGTERM, raised in the main thread like Ctrl+C's KeyboardInterrupt."""
+
+
+def _raise_terminated(_sig: int, _frame: object) -> None:
+    raise _Terminated
+
+
 def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=print) -> None:
-    """Serve the editor until interrupted.
+    """Serve the editor until Ctrl+C or SIGTERM.
+
+    The shot's lock is taken first (another editor has it: this one is read-only, and says so); unsaved
+    changes found from an earlier run are announced (the page offers them). While serving, unsaved changes are
+    autosaved to the recovery folder; on Ctrl+C or SIGTERM they are written there once more and one line says
+    where.
 
     Parameters
     ----------
@@ -312,11 +338,15 @@ def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=
     port : int
         ``0`` picks a free port.
     announce : callable
-        Called with the line that gives the URL.
+        Called with each line for the terminal (the URL, read-only, recovery, what happened at the stop).
     """
     import uvicorn
 
+    safety = Safety.of(session)
+    previous = None
     try:
+        for line in safety.opening_lines():
+            announce(line)
         if port == 0:
             port = free_port(host)
         else:
@@ -328,8 +358,19 @@ def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=
                         f"cannot listen on {host}:{port} ({e.strerror}); pick another port with --port, or --port 0"
                     ) from None
         app = create_app(session)
+        safety.set_port(port)
+        safety.start()
         shown = "127.0.0.1" if host in ("127.0.0.1", "localhost") else host
         announce(f"drawover editor: http://{shown}:{port}/  ({session.path.name}; press Ctrl+C to stop)")
-        uvicorn.run(app, host=host, port=port, log_level="warning")
+        if threading.current_thread() is threading.main_thread():
+            # uvicorn shuts down on SIGTERM, then raises it again with this handler back in place
+            previous = signal.signal(signal.SIGTERM, _raise_terminated)
+        try:
+            uvicorn.run(app, host=host, port=port, log_level="warning")
+        except (KeyboardInterrupt, _Terminated):
+            pass  # uvicorn has stopped serving: what follows keeps the unsaved changes
+        announce(safety.shutdown())
     finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
         session.close()

@@ -54,6 +54,7 @@ from drawover.io.load import load_character
 from drawover.io.shot import (
     FORMAT,
     Shot,
+    load_shot,
     open_shot,
     resolve_camera,
     save_shot,
@@ -75,6 +76,7 @@ from drawover.view.silhouettes import extract_chains
 
 from .preview import ExampleFrame, carry_over, example_correspondences, preview_offsets
 from .snap import InkMap, load_ink, snap_to_chains
+from .watch import DiskWatch
 
 __all__ = ["EditorError", "Session", "MAX_UPLOAD_BYTES"]
 
@@ -261,6 +263,10 @@ class Session:
         self.fitting: dict[str, Any] | None = None  # the pose fit in progress: {"frame", "started", "joints"}
         self._fit_choices: dict[int, _FitChoice] = {}  # example frame -> its last fit, for its alternatives
         self.export = None  # set by the server (an ExportJob)
+        self.read_only: str | None = None  # why every edit is refused (another editor has the shot), or None
+        self.watch = DiskWatch(self.path)  # the shot file and drawings as the session last read or wrote them
+        self.watch.mark_drawings(self.disk_drawings())
+        self.on_close: list[Callable[[], None]] = []  # called by close() (the lock's release)
 
     # ------------------------------------------------------------------ basics
 
@@ -345,6 +351,7 @@ class Session:
             Whose anchors the change touches (see :meth:`_check`).
         """
         with self.lock:
+            self._refuse_if_read_only()
             same = gesture is not None and gesture == self._gesture and bool(self.undo_stack)
             base = self.undo_stack[-1] if same else self.doc
             doc = _copy_doc(base)
@@ -369,6 +376,7 @@ class Session:
     def _step(self, source: list, target: list) -> bool:
         """Move the document to the top of ``source``, pushing the current one on ``target``."""
         with self.lock:
+            self._refuse_if_read_only()
             if not source:
                 return False
             target.append(self.doc)
@@ -1319,10 +1327,25 @@ class Session:
         with self.lock:
             return self._previews.get_or(key, lambda: png)
 
-    # ------------------------------------------------------------------ saving
+    # ------------------------------------------------------------------ saving, re-reading, closing
 
-    def save(self) -> dict[str, Any]:
+    def _refuse_if_read_only(self) -> None:
+        if self.read_only is not None:
+            raise EditorError(423, self.read_only)
+
+    def disk_drawings(self) -> list[Path]:
+        """The drawing files on disk that the current state uses (uploads waiting for Save left out)."""
+        with self.lock:
+            return [self._resolve(e["drawing"]) for e in self.doc["examples"] if e["drawing"] not in self.pending]
+
+    def save(self, force: bool = False) -> dict[str, Any]:
         """Write uploaded drawings beside the shot, then the shot file (each atomically).
+
+        Parameters
+        ----------
+        force : bool
+            Write even when the shot file changed on disk since the editor read or wrote it (replacing
+            that change); without it such a save is refused with :class:`EditorError` 409.
 
         Returns
         -------
@@ -1330,6 +1353,10 @@ class Session:
             ``{"path": ..., "missing_drawings": [frames]}``.
         """
         with self.lock:
+            self._refuse_if_read_only()
+            if not force and self.watch.shot_changed():
+                raise EditorError(409, f"{self.path.name} changed on disk since the editor read it (another program "
+                                       "saved it); reload to take that version, or save anyway to replace it")
             self._check(self.doc)
             shot = self.shot
             for e in self.doc["examples"]:
@@ -1344,11 +1371,70 @@ class Session:
                 self.pending.pop(e["drawing"], None)
             self.saved_doc = _copy_doc(self.doc)
             self.is_new = False
+            self.watch.mark_shot()
+            self.watch.mark_drawings(self.disk_drawings())
             missing = [e["frame"] for e in self.doc["examples"] if not self._resolve(e["drawing"]).is_file()]
             return {"path": str(self.path), "missing_drawings": missing}
 
+    def replace_doc(self, data: dict[str, Any], pending: dict[str, Path] | None = None, saved: bool = False) -> None:
+        """Make ``data`` (a shot as its file holds it) the current state, as one undo step.
+
+        Used to re-read the shot file and to recover unsaved changes. Undo brings back the state before.
+
+        Parameters
+        ----------
+        data : dict
+            A ``drawover.shot/1`` document, paths relative to the shot file.
+        pending : dict, optional
+            Drawings it uses that are not beside the shot yet: relative path -> a file to copy on Save.
+        saved : bool
+            ``data`` is what the shot file holds now (it was just re-read).
+
+        Raises
+        ------
+        BadShotError
+            When ``data`` is not a valid shot for this character.
+        EditorError
+            409 when it uses another character, clip, frame rate or camera (the editor must be restarted).
+        """
+        shot = shot_from_dict(data, self.path)
+        doc = shot_to_dict(shot)
+        for key in ("character", "fps", "camera"):
+            if doc[key] != self.doc[key]:
+                raise EditorError(409, f"{self.path.name} now has another {key} than the one open in the editor; "
+                                       "stop the editor (Ctrl+C) and start it again to open it")  # fmt: skip
+        with self.lock:
+            if not saved:  # a read-only editor re-reads the file the other editor saves
+                self._refuse_if_read_only()
+            self._check(doc)
+            for e, ex in zip(doc["examples"], shot.examples, strict=True):
+                if "pairs" in e:  # parsed once here, shared by every later state
+                    self._pairs[id(e["pairs"])] = (e["pairs"], ex.pairs)
+            for rel, src in (pending or {}).items():
+                tmp = Path(self._pending_dir.name) / f"{len(self.pending)}_{time.monotonic_ns()}{src.suffix}"
+                tmp.write_bytes(src.read_bytes())
+                self.pending[rel] = tmp
+            self.undo_stack.append(self.doc)
+            del self.undo_stack[:-200]
+            self.redo_stack.clear()
+            self._gesture = None
+            self.doc = doc
+            self.version += 1
+            if saved:
+                self.saved_doc = _copy_doc(doc)
+                self.is_new = False
+                self.watch.mark_shot()
+            self.watch.mark_drawings(self.disk_drawings())
+
+    def reload(self) -> None:
+        """Re-read the shot file (one undo step: Undo brings back what the editor had)."""
+        self.replace_doc(shot_to_dict(load_shot(self.path)), saved=True)
+
     def close(self) -> None:
-        """Remove the temporary folder of unsaved uploads."""
+        """Remove the temporary folder of unsaved uploads and run the :attr:`on_close` callbacks."""
+        for f in self.on_close:
+            f()
+        self.on_close.clear()
         self._pending_dir.cleanup()
 
 
