@@ -239,6 +239,27 @@ def test_recovery_is_offered_on_the_next_open_and_recovers_everything(fixed_came
     assert not recovery_dir(fixed_camera_shot).exists()
 
 
+def test_the_terminal_says_there_are_unsaved_changes_to_recover(fixed_camera_shot):
+    _leave_unsaved_changes(fixed_camera_shot)
+    proc = subprocess.Popen([sys.executable, "-c", "import sys; from drawover.cli import main; "
+                             "sys.exit(main(['edit', sys.argv[1], '--port', '0']))", str(fixed_camera_shot)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})  # fmt: skip
+    try:
+        lines = []
+        while not any("http://" in ln for ln in lines):
+            line = proc.stdout.readline()
+            assert line, "".join(lines)
+            lines.append(line)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+    found = [ln for ln in lines if "found unsaved changes" in ln]
+    assert len(found) == 1 and str(recovery_dir(fixed_camera_shot)) in found[0], lines
+    # never answered: the offer stays for the next time
+    assert "still in" in out and RecoveryStore(fixed_camera_shot).read() is not None
+
+
 def test_discarding_the_recovery_deletes_it(fixed_camera_shot):
     _leave_unsaved_changes(fixed_camera_shot)
     s = Session(fixed_camera_shot)

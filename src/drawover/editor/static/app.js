@@ -1,6 +1,7 @@
 // drawover editor client: the view, the panels and every interaction. Frames are rendered by the server.
 import { ApiError, Coalescer, gestureId, get, send, upload } from "./api.js";
 import { Timeline } from "./timeline.js";
+import { ask, pageOpened, saveChecked, startWatching } from "./recovery.js";
 
 const $ = (sel) => document.querySelector(sel);
 const SVG = "http://www.w3.org/2000/svg";
@@ -288,19 +289,35 @@ async function setRange(frame, change, gesture) {
 let rangeGesture = null;
 const rangeSender = new Coalescer((frame, change, gesture) => guarded(() => setRange(frame, change, gesture)));
 
+// A drawing loaded or dropped goes to the frame under the playhead (a drawing frame is made there if there is
+// none). Replacing a drawing that has anchors asks first whether they still fit it.
 async function uploadDrawing(file) {
-  let ex = selectedExample() || exampleAt(ui.frame);
+  const frame = ui.frame;
+  const ex = exampleAt(frame);
   await guarded(async () => {
-    if (!ex) {
-      applyState(await send("POST", "/api/examples", { frame: ui.frame }));
-      ex = exampleAt(ui.frame);
-    }
     if (file.size > 50 * 1024 * 1024) throw new ApiError(413, "That file is over 50 MB; save the drawing as a PNG.");
+    const n = ex && Array.isArray(ex.anchors) ? ex.anchors.length : 0;
+    let anchors = "keep";
+    if (n) {
+      anchors = await ask(`Replace the drawing of frame ${frame}?`,
+        `${ex.drawing.split("/").pop()} has ${n} anchor${n === 1 ? "" : "s"}. Load ${file.name} in its place?`,
+        [{ label: "Replace, keep the anchors", value: "keep", kind: "primary" },
+          { label: "Replace, remove the anchors", value: "clear" }, { label: "Cancel", value: "cancel" }],
+        "Keep them if the new drawing is the same pose, corrected; remove them for a new pose. " +
+        "Undo brings back the old drawing and its anchors.");
+      if (anchors === "cancel") {
+        status(`Kept the drawing of frame ${frame}.`);
+        return;
+      }
+    }
     status(`Loading ${file.name}…`);
-    const s = await upload(`/api/examples/${ex.frame}/drawing`, file);
-    applyState(s);
-    select(ex.frame, { jump: true });
-    status(`Loaded ${file.name} as the drawing of frame ${ex.frame}. It is written beside the shot when you save.`, "ok");
+    const res = await upload(`/api/frames/${frame}/drawing?anchors=${anchors}`, file);
+    applyState(res);
+    select(frame, { jump: true });
+    const made = res.created ? " (a new drawing frame)" : "";
+    const removed = res.anchors_removed ? `; removed its ${res.anchors_removed} anchors` : (n ? `; kept its ${n} anchors` : "");
+    status(`Loaded ${file.name} as the drawing of frame ${frame}${made}${removed}. ` +
+      "It is written beside the shot when you save.", "ok");
     updateDrawingOverlay();
     await refreshOverlay();
   });
@@ -904,7 +921,7 @@ async function undoRedo(which) {
 }
 
 async function save() {
-  const res = await guarded(() => send("POST", "/api/save"));
+  const res = await guarded(saveChecked);
   if (!res) return;
   applyState(res);
   const missing = res.missing_drawings || [];
@@ -1075,6 +1092,7 @@ function wire() {
   window.addEventListener("dragover", (ev) => {
     ev.preventDefault();
     stage.classList.add("dropping");
+    $("#drop-hint").textContent = `Drop the drawing for frame ${ui.frame}`;
     $("#drop-hint").hidden = false;
   });
   window.addEventListener("dragleave", (ev) => {
@@ -1161,10 +1179,25 @@ function wire() {
   });
 }
 
+// what recovery.js needs of the app
+const safetyHooks = {
+  applyState,
+  status,
+  fail,
+  isDirty: () => !!(ui.state && ui.state.dirty),
+  async refresh(state) {
+    if (state) applyState(state);
+    else await refreshState();
+    await showFrame();
+    await refreshOverlay();
+  },
+};
+
 async function main() {
   wire();
   try {
-    await refreshState();
+    const opened = await pageOpened(safetyHooks); // re-reads the shot file if it changed on disk
+    applyState(opened);
     const ex = examples()[0];
     ui.frame = ex ? ex.frame : ui.state.shot.frames[0];
     if (ex) ui.selected = ex.frame;
@@ -1172,6 +1205,7 @@ async function main() {
     const e = examples().length;
     status(`Opened ${ui.state.name}: ${ui.state.clip.n_frames} frames, ${e} drawing frame${e === 1 ? "" : "s"}.`, "ok");
     document.body.dataset.ready = "1";
+    startWatching(opened.disk);
   } catch (err) {
     fail(err);
   }
