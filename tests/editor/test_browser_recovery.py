@@ -239,3 +239,21 @@ def test_replacing_a_drawing_that_has_anchors_asks_first(editor, browser, tmp_pa
     assert session.doc["examples"][0]["anchors"] == [] and session.doc["examples"][0]["drawing"] != "drawings/f0030.png"
     assert page.errors == []
     page.close()
+
+
+def test_a_drawing_saved_again_on_disk_is_reloaded_with_a_note(editor, browser, fixed_camera_shot):
+    session, base = editor
+    page = open_page(browser, base)
+    page.locator("[data-testid='example-30']").click()
+    page.wait_for_selector("#drawing-img:not([hidden])")
+    old_url = page.get_attribute("#drawing-img", "src")
+    a_drawing(fixed_camera_shot.parent / "drawings" / "f0030.png")  # saved again from the paint program
+    status_has(page, "Reloaded f0030.png (frame 30)", timeout=10_000)
+    page.wait_for_function("u => document.querySelector('#drawing-img').getAttribute('src') !== u", arg=old_url)
+    shown = page.evaluate("""async () => {
+        const img = document.querySelector('#drawing-img');
+        const r = await fetch(img.src); return Array.from(new Uint8Array(await r.arrayBuffer()));
+    }""")  # fmt: skip
+    assert bytes(shown) == (fixed_camera_shot.parent / "drawings" / "f0030.png").read_bytes()
+    assert page.errors == []
+    page.close()

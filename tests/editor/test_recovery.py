@@ -156,6 +156,56 @@ def test_a_second_editor_is_read_only_and_takes_over_when_the_first_closes(fixed
     assert not lock_path(fixed_camera_shot).exists()
 
 
+def test_a_shot_in_a_folder_that_cannot_be_written_opens_read_only(fixed_camera_shot, monkeypatch):
+    import drawover.editor.lock as lock_module
+
+    real_open = os.open
+
+    def no_lock(path, *args, **kw):
+        if str(path).endswith(".lock"):
+            raise PermissionError(13, "Permission denied", str(path))
+        return real_open(path, *args, **kw)
+
+    s = Session(fixed_camera_shot)
+    monkeypatch.setattr(lock_module.os, "open", no_lock)
+    with TestClient(create_app(s)) as c:
+        disk = c.get("/api/disk").json()
+        assert "cannot be written (Permission denied)" in disk["read_only"]
+        r = c.patch("/api/examples/30", json={"before": 2})
+        assert r.status_code == 423 and "cannot be written" in r.json()["error"]
+        monkeypatch.setattr(lock_module.os, "open", real_open)  # the folder is writable again
+        assert c.get("/api/disk").json()["took_over"]
+        assert c.patch("/api/examples/30", json={"before": 2}).status_code == 200
+    s.close()
+
+
+def test_a_second_drawover_edit_on_the_shot_says_where_it_is_open(fixed_camera_shot, capsys):
+    import httpx
+
+    from drawover.cli import main
+    from tests.editor.test_server_process import _start
+
+    proc, base = _start(fixed_camera_shot)
+    try:
+        port = int(base.rsplit(":", 1)[1])
+        assert main(["edit", str(fixed_camera_shot), "--port", str(port)]) == 2  # its port: refused, with where
+        err = capsys.readouterr().err
+        assert f"already open in the editor at http://127.0.0.1:{port}/" in err and "--port 0" in err
+        second, base2 = _start(fixed_camera_shot)  # another port: opens read-only
+        try:
+            assert "open in the editor at" in httpx.get(f"{base2}/api/disk").json()["read_only"]
+            assert httpx.patch(f"{base2}/api/examples/30", json={"before": 2}).status_code == 423
+        finally:
+            second.send_signal(signal.SIGINT)
+            out, _ = second.communicate(timeout=60)
+        assert "read-only" in out
+        assert json.loads(lock_path(fixed_camera_shot).read_text())["pid"] == proc.pid  # the first keeps it
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=60)
+    assert not lock_path(fixed_camera_shot).exists()
+
+
 # ----------------------------------------------------------------------------------------------- autosave
 
 

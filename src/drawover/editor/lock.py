@@ -18,11 +18,10 @@ import dataclasses
 import json
 import os
 import socket
+import threading
 import time
 import uuid
 from pathlib import Path
-
-from drawover.io.files import atomic_write_text
 
 __all__ = ["LockHolder", "ShotLock", "lock_path", "OTHER_HOST_STALE_S"]
 
@@ -110,6 +109,7 @@ class ShotLock:
     def __init__(self, shot_path: str | Path) -> None:
         self.path = lock_path(Path(os.path.abspath(shot_path)))
         self.mine: LockHolder | None = None
+        self._guard = threading.Lock()  # two requests of one editor asking at once
 
     @property
     def held(self) -> bool:
@@ -130,7 +130,16 @@ class ShotLock:
         -------
         LockHolder or None
             None when this object holds the lock now; otherwise the live editor that holds it.
+
+        Raises
+        ------
+        OSError
+            When the lock file cannot be made (a folder that cannot be written).
         """
+        with self._guard:
+            return self._acquire(port)
+
+    def _acquire(self, port: int | None) -> LockHolder | None:
         if self.mine is not None:
             return None
         me = LockHolder(os.getpid(), socket.gethostname(), port, time.time(), uuid.uuid4().hex,
@@ -156,7 +165,10 @@ class ShotLock:
         if self.mine is None or not self.still_held():
             return
         self.mine = dataclasses.replace(self.mine, port=port)
-        atomic_write_text(self.path, self.mine.to_json())
+        # replaced in one rename (readers see the old or the new text); not synced: it is no work of the user's
+        tmp = self.path.with_name(f"{self.path.name}.{self.mine.token}.tmp")
+        tmp.write_text(self.mine.to_json(), encoding="utf-8")
+        os.replace(tmp, self.path)
 
     def still_held(self) -> bool:
         """True when the lock file is still this object's (nobody removed or took it)."""

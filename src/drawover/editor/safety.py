@@ -87,15 +87,21 @@ class Safety:
 
     @property
     def read_only(self) -> bool:
-        """True while another editor has the shot."""
-        return self.holder is not None
+        """True while another editor has the shot (or its folder cannot be written)."""
+        return self.session.read_only is not None
 
     def _take_lock(self) -> bool:
         """Try to hold the lock; True when this editor holds it now."""
-        self.holder = self.lock.acquire(self.port)
+        name = self.session.path.name
+        try:
+            self.holder = self.lock.acquire(self.port)
+        except OSError as e:
+            self.session.read_only = (f"read-only: the folder of {name} cannot be written ({e.strerror}); copy the "
+                                      "shot's folder to one you can write to and open it there")  # fmt: skip
+            return False
         if self.holder is not None:
-            self.session.read_only = (f"read-only: {self.session.path.name} is open in {self.holder.describe()}; "
-                                      "edit it there, or close that editor and this one becomes editable")  # fmt: skip
+            self.session.read_only = (f"read-only: {name} is open in {self.holder.describe()}; edit it there, or "
+                                      "close that editor and this one becomes editable")  # fmt: skip
             return False
         self.session.read_only = None
         return True
@@ -108,8 +114,8 @@ class Safety:
     def opening_lines(self) -> list[str]:
         """What the terminal says when the editor starts: read-only, or unsaved changes to recover."""
         name = self.session.path.name
-        if self.holder is not None:
-            return [f"drawover editor: {name} is open in {self.holder.describe()}; opening it read-only"]
+        if self.read_only:
+            return [f"drawover editor: {self.session.read_only}"]
         if self.offer is not None:
             return [f"drawover editor: found unsaved changes to {name} from {self.offer.when()} (in "
                     f"{self.offer.folder}); the editor offers to recover them"]  # fmt: skip
@@ -206,11 +212,16 @@ class Safety:
             self._thread.start()
 
     def _run(self) -> None:
+        said = ""
         while not self._stop.wait(TICK_S):
             try:
                 self.tick(time.monotonic())
+                said = ""
             except Exception as e:  # noqa: BLE001 - a full disk must not stop the editor; the next tick tries again
-                print(f"drawover editor: could not write the recovery folder: {e}", flush=True)
+                line = f"drawover editor: cannot write the recovery folder {self.store.folder}: {e}"
+                if line != said:  # once, not twice a second
+                    print(line, flush=True)
+                said = line
 
     def _is_dirty(self) -> bool:
         s = self.session
@@ -247,7 +258,10 @@ class Safety:
             if self.offer is not None:
                 return (f"drawover editor: stopped; the unsaved changes from {self.offer.when()} are still in "
                         f"{self.offer.folder} (open {name} again to recover them)")  # fmt: skip
-            folder = self.autosave()
+            try:
+                folder = self.autosave()
+            except OSError as e:
+                return f"drawover editor: the unsaved changes are lost: cannot write {self.store.folder} ({e})"
             if folder is not None:
                 return f"drawover editor: unsaved changes kept in {folder} (open {name} again to recover them)"
             self.forget()
@@ -301,7 +315,7 @@ class Safety:
             try:
                 with Image.open(s.folder / rel) as im:
                     if im.size != (w, h):
-                        note["problem"] = f"it is {im.size[0]}x{im.size[1]} pixels but the frames are {w}x{h}"
+                        note["problem"] = f"it is {im.size[0]}x{im.size[1]} pixels and the frames are {w}x{h}"
             except OSError:
                 note["problem"] = "it cannot be read as a PNG or JPEG image (is it still being written?)"
             out.append(note)

@@ -32,11 +32,16 @@ DELETE   ``/api/examples/{frame}/anchors/{i}``        remove
 GET      ``/api/examples/{frame}/preview.png``        the stylized frame at ``frame`` (``quick=1``: at once,
                                                       with the curves next to a changed anchor left out)
 POST     ``/api/undo``, ``/api/redo``                 one step
-POST     ``/api/save``                                write drawings and the shot file (atomically)
+POST     ``/api/save``                                write drawings and the shot file (atomically); 409 when
+                                                      the file changed on disk since (``force=1``: write)
 POST     ``/api/export``                              save, then stylize + render in the background
 GET      ``/api/export``                              export progress
 GET      ``/api/export/files/{name}``                 ``stylized.glb``, ``preview.mp4``, ``report.json``
 =======  ===========================================  =================================================
+
+The routes of :mod:`~drawover.editor.safety_api` (the page opened, changes on disk, reload, recovery, a drop
+at the playhead) are added too; while the editor is read-only every request that would change the shot is
+refused there with 423.
 """
 
 from __future__ import annotations
@@ -344,6 +349,7 @@ def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=
 
     safety = Safety.of(session)
     previous = None
+    serving = False
     try:
         for line in safety.opening_lines():
             announce(line)
@@ -354,12 +360,18 @@ def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=
                 try:
                     sock.bind((host, port))
                 except OSError as e:
+                    if safety.holder is not None and safety.holder.port == port:  # the same shot, already open
+                        raise DrawoverError(
+                            f"{session.path.name} is already open in {safety.holder.describe()}: open that address "
+                            "in your browser (or add --port 0 to open it here too, read-only)"
+                        ) from None
                     raise DrawoverError(
                         f"cannot listen on {host}:{port} ({e.strerror}); pick another port with --port, or --port 0"
                     ) from None
         app = create_app(session)
         safety.set_port(port)
         safety.start()
+        serving = True
         shown = "127.0.0.1" if host in ("127.0.0.1", "localhost") else host
         announce(f"drawover editor: http://{shown}:{port}/  ({session.path.name}; press Ctrl+C to stop)")
         if threading.current_thread() is threading.main_thread():
@@ -368,9 +380,10 @@ def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=
         try:
             uvicorn.run(app, host=host, port=port, log_level="warning")
         except (KeyboardInterrupt, _Terminated):
-            pass  # uvicorn has stopped serving: what follows keeps the unsaved changes
-        announce(safety.shutdown())
+            pass  # uvicorn has stopped serving: the finally below keeps the unsaved changes
     finally:
+        if serving:
+            announce(safety.shutdown())
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
         session.close()
