@@ -49,7 +49,7 @@ def _start(shot: Path, env_extra: dict[str, str] | None = None) -> tuple[subproc
         if not line:
             break
         lines.append(line)
-        if "http://" in line:
+        if line.startswith("drawover editor: http://"):  # the URL line (others may name another editor's)
             url = line.split("http://", 1)[1].split()[0].rstrip("/")
     if url is None:
         proc.kill()
