@@ -238,6 +238,34 @@ def test_autosave_writes_the_unsaved_state_and_uploads_after_idle(opened, fixed_
     assert not store.folder.exists()
 
 
+def test_a_new_shot_is_kept_once_it_has_changes_and_offered_again(demo_source, tmp_path):
+    import shutil
+
+    glb = tmp_path / "creature.glb"
+    shutil.copy(demo_source / "creature.glb", glb)
+    shot = tmp_path / "creature_shot.json"
+    s = Session(shot, character_path=glb)
+    safety = Safety.of(s)
+    safety.tick(0.0)
+    safety.tick(10.0)
+    assert not recovery_dir(shot).exists()  # a new shot nobody changed: nothing worth keeping
+    with TestClient(create_app(s)) as c:
+        c.post("/api/examples", json={"frame": 12})
+    safety.tick(20.0)
+    safety.tick(30.0)
+    s.close()
+    assert not shot.exists() and recovery_dir(shot).is_dir()
+    again = Session(shot, character_path=glb)
+    assert again.is_new
+    with TestClient(create_app(again)) as c:
+        assert c.post("/api/opened").json()["disk"]["recovery"] is not None
+        st = c.post("/api/recovery", json={"action": "recover"}).json()
+        assert [e["frame"] for e in st["shot"]["examples"]] == [12]
+        c.post("/api/save")
+    again.close()
+    assert load_shot(shot).examples[0].frame == 12 and not recovery_dir(shot).exists()
+
+
 def test_undoing_back_to_the_saved_state_removes_the_recovery(opened, fixed_camera_shot):
     session, c = opened
     safety = Safety.of(session)

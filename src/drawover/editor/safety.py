@@ -71,6 +71,7 @@ class Safety:
         self._written: int | None = None  # the version in the recovery folder
         self._dirty = (None, None, False)  # (version, id(saved_doc), dirty): a deep comparison only when they change
         self._refreshed = 0.0
+        self._fresh = json.dumps(session.doc, sort_keys=True) if session.is_new else None  # a new shot as it starts
         if self._take_lock():
             self.offer = self._find_recovery()
         session.on_close.append(self.close)
@@ -186,7 +187,7 @@ class Safety:
         """Write the unsaved state to the recovery folder now; None when there is nothing unsaved."""
         s = self.session
         with s.lock:
-            if self.read_only or self.offer is not None or not s.dirty:
+            if self.read_only or self.offer is not None or not self._unsaved():
                 return None
             doc, version, base = s.doc, s.version, s.watch.known
             used = {e["drawing"] for e in doc["examples"]}
@@ -223,11 +224,18 @@ class Safety:
                     print(line, flush=True)
                 said = line
 
+    def _unsaved(self) -> bool:
+        """Changes not in the shot file (a new shot nobody changed yet has none worth keeping)."""
+        s = self.session
+        if s.saved_doc is None:
+            return json.dumps(s.doc, sort_keys=True) != self._fresh
+        return s.dirty
+
     def _is_dirty(self) -> bool:
         s = self.session
         key = (s.version, id(s.saved_doc))
         if self._dirty[:2] != key:
-            self._dirty = (*key, s.dirty)
+            self._dirty = (*key, self._unsaved())
         return self._dirty[2]
 
     def tick(self, now: float) -> None:

@@ -20,6 +20,11 @@ that does not converge changes nothing and its message goes back to the user. A 
 too, with the parts of the drawing it does not explain in its answer. The fit's depth alternatives (poses that
 explain the drawing as well, a limb toward rather than away from the camera) are kept per example frame until
 that example changes; :meth:`Session.apply_alternative` writes one as one edit.
+
+What the session last read or wrote of the shot file and the drawings is in :attr:`Session.watch`
+(:class:`~drawover.editor.watch.DiskWatch`): :meth:`Session.save` refuses to replace a shot file another program
+changed since (unless forced), and :meth:`Session.reload` re-reads it as one undo step. While another editor has
+the shot (:mod:`~drawover.editor.safety`), :attr:`Session.read_only` says so and every edit is refused with 423.
 """
 
 from __future__ import annotations
