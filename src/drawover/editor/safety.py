@@ -39,7 +39,7 @@ AUTOSAVE_IDLE_S = 2.0
 TICK_S = 0.5
 LOCK_REFRESH_S = 30.0
 
-_SAFETIES: weakref.WeakKeyDictionary[Session, Safety] = weakref.WeakKeyDictionary()
+_SAFETIES: weakref.WeakKeyDictionary[Session, Safety] = weakref.WeakKeyDictionary()  # until Safety.close
 
 
 def _same_doc(a: dict[str, Any], b: dict[str, Any]) -> bool:
@@ -283,6 +283,8 @@ class Safety:
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(5)
         self.lock.release()
+        if _SAFETIES.get(self.session) is self:
+            del _SAFETIES[self.session]  # the entry holds the session: let both go
 
     # ------------------------------------------------------------------ the disk
 
