@@ -315,7 +315,7 @@ class Safety:
             changed = set(s.watch.changed_drawings(s.disk_drawings()))
             if not changed:
                 return []
-            s.version += 1  # new picture URLs; the caches see new file stamps
+            s.history.touch()  # new picture URLs; the caches see new file stamps
             hits = [(e["frame"], e["drawing"]) for e in s.doc["examples"]
                     if Path(os.path.abspath(s.folder / e["drawing"])) in changed]  # fmt: skip
         out = []

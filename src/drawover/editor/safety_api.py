@@ -27,6 +27,7 @@ from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
 from starlette.concurrency import run_in_threadpool
 
+from . import edits
 from .safety import Safety
 from .session import EditorError, Session
 
@@ -59,29 +60,16 @@ def drop_drawing(session: Session, frame: int, data: bytes, name: str | None = N
     """
     if anchors not in ("keep", "clear"):
         raise EditorError(422, f"anchors={anchors!r}: use keep (the new drawing is the same pose) or clear")
-    with session.lock:
-        before = session.doc
+    with session.lock, session.history.step():  # one step for Undo; a refused drawing leaves no drawing frame
         created = not any(e["frame"] == frame for e in session.doc["examples"])
         if created:
             session.add_example(frame)
-        try:
-            rel = session.set_drawing(frame, data, name)
-        except Exception:
-            if created:  # a refused drawing leaves no empty drawing frame behind
-                session.undo()
-                session.redo_stack.pop()
-            raise
+        rel = session.set_drawing(frame, data, name)
         k = session.example_index(frame)
         placed = session.doc["examples"][k].get("anchors")
         removed = len(placed) if anchors == "clear" and isinstance(placed, list) else 0
         if removed:
-            session.edit(lambda doc: doc["examples"][k].__setitem__("anchors", []), anchors_of=None)
-        # the steps above are one for Undo: drop the undo entries they pushed after the first
-        stack = session.undo_stack
-        for i in range(len(stack) - 1, -1, -1):
-            if stack[i] is before:
-                del stack[i + 1:]
-                break
+            session.edit(lambda doc: edits.set_anchors(doc, k, []), anchors_of=None)
     return {"drawing": rel, "created": created, "anchors_removed": removed}
 
 

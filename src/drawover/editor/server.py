@@ -216,8 +216,8 @@ def create_app(session: Session) -> FastAPI:
     async def pose(frame: int, request: Request) -> dict[str, Any]:
         body = await _read_json(request)
         extra = await run_in_threadpool(session.pose_op, frame, body)
-        out = {"version": session.version, "dirty": session.dirty, "can_undo": bool(session.undo_stack),
-               "can_redo": bool(session.redo_stack), "pose": session.doc["examples"][session.example_index(frame)]
+        out = {"version": session.version, "dirty": session.dirty, "can_undo": session.history.can_undo,
+               "can_redo": session.history.can_redo, "pose": session.doc["examples"][session.example_index(frame)]
                .get("pose")}  # fmt: skip
         out.update(extra or {})
         return out

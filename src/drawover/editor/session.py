@@ -81,6 +81,8 @@ from drawover.stylize.pipeline import StylizeResult, example_frames, stylize, st
 from drawover.view.camera import Camera
 from drawover.view.render import RenderStyle, render_buffers
 
+from . import edits
+from .document import History, copy_doc
 from .pose_ops import HAND_OPS, PoseView, apply_pose_op, empty_pose, rounded
 from .preview import CorrespondenceCache, FitCache
 from .snap import InkMap, load_ink, snap_to_chains
@@ -139,15 +141,6 @@ class _LRU(OrderedDict):
         while len(self) > self.size:
             self.popitem(last=False)
         return value
-
-
-def _copy_doc(doc: dict[str, Any]) -> dict[str, Any]:
-    """A deep copy that shares the examples' ``pairs`` lists (the editor never changes them)."""
-    memo: dict[int, Any] = {}
-    for e in doc.get("examples", []):
-        if isinstance(e.get("pairs"), list):
-            memo[id(e["pairs"])] = e["pairs"]
-    return copy.deepcopy(doc, memo)
 
 
 def _strip_pairs(doc: dict[str, Any]) -> dict[str, Any]:
@@ -221,17 +214,12 @@ class Session:
             shot = self._new_shot(Path(os.path.abspath(character_path)))
             self.clip = shot_clip(shot, self.character)
             self.is_new = True
-        self.doc: dict[str, Any] = shot_to_dict(shot)
+        self.history = History(shot_to_dict(shot), saved=not self.is_new)
         # dense pairs made by other programs are kept as they are: parsed once, shared by every state
         self._pairs: dict[int, tuple[list, tuple]] = {}
         for e, ex in zip(self.doc["examples"], shot.examples, strict=True):
             if "pairs" in e:
                 self._pairs[id(e["pairs"])] = (e["pairs"], ex.pairs)
-        self.saved_doc: dict[str, Any] | None = None if self.is_new else _copy_doc(self.doc)
-        self.undo_stack: list[dict[str, Any]] = []
-        self.redo_stack: list[dict[str, Any]] = []
-        self.version = 0
-        self._gesture: str | None = None
         self._pending_dir = tempfile.TemporaryDirectory(prefix="drawover-editor-")
         self.pending: dict[str, Path] = {}  # drawing path (relative, as in the doc) -> uploaded file
         self.camera: Camera = resolve_camera(shot, self.character, self.clip)
@@ -298,9 +286,24 @@ class Session:
         return dataclasses.replace(shot, examples=tuple(examples))
 
     @property
+    def doc(self) -> dict[str, Any]:
+        """The current state (:class:`~drawover.editor.document.History`); never change it in place."""
+        return self.history.doc
+
+    @property
+    def version(self) -> int:
+        """Counts the states made (edits, undo, redo, files changed on disk)."""
+        return self.history.version
+
+    @property
+    def saved_doc(self) -> dict[str, Any] | None:
+        """The state the shot file holds (None: a new shot, not written yet)."""
+        return self.history.saved_doc
+
+    @property
     def dirty(self) -> bool:
         """True when there are changes that are not in the shot file."""
-        return self.saved_doc is None or self.doc != self.saved_doc
+        return self.history.dirty
 
     def _check(self, doc: dict[str, Any], anchors_of: int | None | str = "all") -> None:
         """Check ``doc`` against the character (raises :class:`~drawover.errors.BadShotError`).
@@ -324,61 +327,43 @@ class Session:
                 return k
         raise EditorError(404, f"there is no drawing at frame {frame}; add one there first (Add drawing)")
 
-    def edit(self, change: Callable[[dict[str, Any]], None], gesture: str | None = None,
+    def edit(self, change: Callable[[dict[str, Any]], dict[str, Any]], gesture: str | None = None,
              anchors_of: int | None | str = "all") -> None:  # fmt: skip
-        """Apply ``change`` to a copy of the state, check it, and make it current.
+        """Make ``change(state)`` the current state once it is checked (a refused one changes nothing).
 
         Parameters
         ----------
         change : callable
-            Mutates the dict it is given; may raise :class:`EditorError`.
+            A pure function from the state to a new one (:mod:`drawover.editor.edits`); may raise
+            :class:`EditorError`.
         gesture : str, optional
-            Updates of one drag share an id: the first pushes the undo step, later ones start again from
-            the state before the drag.
+            Updates of one drag share an id: the first is the undo step, later ones start again from the state
+            before the drag (:meth:`~drawover.editor.document.History.gesture_base`).
         anchors_of : "all", int or None
             Whose anchors the change touches (see :meth:`_check`).
         """
         with self.lock:
             self._refuse_if_read_only()
-            same = gesture is not None and gesture == self._gesture and bool(self.undo_stack)
-            base = self.undo_stack[-1] if same else self.doc
-            doc = _copy_doc(base)
-            change(doc)
+            doc = change(self.history.gesture_base(gesture))
             self._check(doc, anchors_of)  # raises BadShotError: nothing changes
-            if not same:
-                self.undo_stack.append(self.doc)
-                del self.undo_stack[:-200]
-            self._gesture = gesture
-            self.redo_stack.clear()
-            self.doc = doc
-            self.version += 1
+            self.history.commit(doc, gesture)
 
     def undo(self) -> bool:
         """Go back one edit. Returns False when there is nothing to undo."""
-        return self._step(self.undo_stack, self.redo_stack)
+        with self.lock:
+            return self.history.undo()
 
     def redo(self) -> bool:
         """Redo the last undone edit. Returns False when there is nothing to redo."""
-        return self._step(self.redo_stack, self.undo_stack)
-
-    def _step(self, source: list, target: list) -> bool:
-        """Move the document to the top of ``source``, pushing the current one on ``target``."""
         with self.lock:
-            self._refuse_if_read_only()
-            if not source:
-                return False
-            target.append(self.doc)
-            self.doc = source.pop()
-            self._gesture = None
-            self.version += 1
-            return True
+            return self.history.redo()
 
     def state(self) -> dict[str, Any]:
         """What the client shows: the shot (pairs summarised), clip, camera, joints, flags."""
         with self.lock:
             sk = self.character.skeleton
             doc = _strip_pairs(self.doc)
-            doc["examples"] = [_copy_doc(e) for e in doc["examples"]]
+            doc["examples"] = [copy_doc(e) for e in doc["examples"]]
             examples = []
             for e, full in zip(doc["examples"], self.doc["examples"], strict=True):
                 n_pairs = len(full.get("pairs", []))
@@ -394,8 +379,8 @@ class Session:
                 "folder": str(self.folder),
                 "version": self.version,
                 "dirty": self.dirty,
-                "can_undo": bool(self.undo_stack),
-                "can_redo": bool(self.redo_stack),
+                "can_undo": self.history.can_undo,
+                "can_redo": self.history.can_redo,
                 "clip": {"name": self.clip.name, "n_frames": int(self.clip.n_frames), "fps": float(self.clip.fps)},
                 "image": {"width": self.camera.width, "height": self.camera.height},
                 "joints": [{"name": sk.names[j], "parent": self._joint_parent(j)} for j in sk.joint_indices.tolist()],
@@ -437,16 +422,12 @@ class Session:
             "anchors": [],
         }
 
-        def change(doc: dict[str, Any]) -> None:
-            doc["examples"].append(ex)
-            doc["examples"].sort(key=lambda e: e["frame"])
-
-        self.edit(change, anchors_of=None)
+        self.edit(lambda doc: edits.add_example(doc, ex), anchors_of=None)
 
     def remove_example(self, frame: int) -> None:
         """Remove the example at ``frame`` (its drawing file stays on disk)."""
         k = self.example_index(frame)
-        self.edit(lambda doc: doc["examples"].pop(k), anchors_of=None)
+        self.edit(lambda doc: edits.remove_example(doc, k), anchors_of=None)
 
     def set_range(self, frame: int, before: Any = None, after: Any = None, gesture: str | None = None) -> None:
         """Set the ease-in / ease-out lengths (frames) of the example at ``frame``."""
@@ -455,14 +436,8 @@ class Session:
             if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < 0):
                 raise EditorError(422, f"{name} = {v!r}: give a whole number of frames, 0 or more")
 
-        def change(doc: dict[str, Any]) -> None:
-            e = doc["examples"][k]
-            if before is not None:
-                e["before"] = before
-            if after is not None:
-                e["after"] = after
-
-        self.edit(change, gesture, anchors_of=None)
+        given = {n: v for n, v in (("before", before), ("after", after)) if v is not None}
+        self.edit(lambda doc: edits.set_example(doc, k, **given), gesture, anchors_of=None)
 
     def set_auto_anchors(self, frame: int, on: Any) -> None:
         """Let drawover find the example's correspondences (``anchors: "auto"``), or go back to none.
@@ -478,10 +453,7 @@ class Session:
             raise EditorError(409, f"frame {frame} has {len(placed)} anchor(s), which guide the match already; "
                                    "delete them to let drawover find the correspondences on its own")  # fmt: skip
 
-        def change(doc: dict[str, Any]) -> None:
-            doc["examples"][k]["anchors"] = "auto" if on else []
-
-        self.edit(change, anchors_of=None)
+        self.edit(lambda doc: edits.set_anchors(doc, k, "auto" if on else []), anchors_of=None)
 
     # ------------------------------------------------------------------ drawings
 
@@ -528,12 +500,9 @@ class Session:
         tmp = Path(self._pending_dir.name) / f"{len(self.pending)}_{time.monotonic_ns()}{ext}"
         tmp.write_bytes(data)
 
-        def change(doc: dict[str, Any]) -> None:
-            doc["examples"][k]["drawing"] = rel
-
         with self.lock:
             self.pending[rel] = tmp
-            self.edit(change, anchors_of=None)
+            self.edit(lambda doc: edits.set_example(doc, k, drawing=rel), anchors_of=None)
         return rel
 
     def _drawing_name(self, frame: int, name: str | None, ext: str) -> str:
@@ -687,17 +656,17 @@ class Session:
             if j < 0 or not sk.is_joint[j]:
                 raise EditorError(422, f"joint {name!r} does not exist in {self.character.source_label}")
 
-        def change(doc: dict[str, Any]) -> None:
-            e = doc["examples"][k]
-            if e.get("pose") == "auto":
+        def change(doc: dict[str, Any]) -> dict[str, Any]:
+            pose = doc["examples"][k].get("pose")
+            if pose == "auto":
                 if op == "reset" and j is None:  # from automatic fitting back to posing by hand
-                    e["pose"] = empty_pose()
-                    return
+                    return edits.set_example(doc, k, pose=empty_pose())
                 raise EditorError(
                     409, f"the pose at frame {frame} is 'auto'; press Reset pose or Fit pose to pose it by hand"
                 )
             view = PoseView(sk, self.clip, self.edited(doc), self.camera, frame, self._root)
-            e["pose"] = apply_pose_op(view, e.get("pose"), op, j, body, refuse=lambda m: EditorError(422, m))
+            return edits.set_example(doc, k, pose=apply_pose_op(view, pose, op, j, body,
+                                                                refuse=lambda m: EditorError(422, m)))
 
         self.edit(change, gesture, anchors_of=None)
         return None
@@ -836,10 +805,7 @@ class Session:
     def _set_pose(self, frame: int, pose: dict[str, Any]) -> None:
         """Replace the pose of the example at ``frame`` (one edit)."""
 
-        def change(doc: dict[str, Any]) -> None:
-            doc["examples"][self.example_index(frame, doc)]["pose"] = pose
-
-        self.edit(change, anchors_of=None)
+        self.edit(lambda doc: edits.set_example(doc, self.example_index(frame, doc), pose=pose), anchors_of=None)
 
     def apply_alternative(self, frame: int, index: Any) -> dict[str, Any]:
         """Apply depth alternative ``index`` of the last fit at ``frame`` (one undoable edit).
@@ -899,9 +865,7 @@ class Session:
                                        "press Fit pose to drawing")  # fmt: skip
             docs = []
             for alt in choice.alternatives:
-                doc = _copy_doc(self.doc)
-                doc["examples"][k]["pose"] = choice.pose(alt.joints, alt.root_offset)
-                docs.append(doc)
+                docs.append(edits.set_example(self.doc, k, pose=choice.pose(alt.joints, alt.root_offset)))
             return docs
 
     def _fit_snapshot(self, frame: int) -> tuple:
@@ -988,13 +952,8 @@ class Session:
             if any(_same_point(a, entry) for a in anchors):
                 raise EditorError(409, "that line point already has an anchor; drag the existing one instead")
 
-            def change(doc: dict[str, Any]) -> None:
-                e = doc["examples"][k]
-                if e.get("anchors") == "auto":
-                    e["anchors"] = []
-                e.setdefault("anchors", []).append(entry)
-
-            self.edit(change, anchors_of=None)  # the entry comes from snap_mesh/snap_ink: checked there
+            # the entry comes from snap_mesh/snap_ink: checked there
+            self.edit(lambda doc: edits.add_anchor(doc, k, entry), anchors_of=None)
             return len(self.doc["examples"][k]["anchors"]) - 1
 
     def _anchor_index(self, frame: int, index: Any) -> tuple[int, int]:
@@ -1016,21 +975,13 @@ class Session:
             if not new:
                 raise EditorError(400, "give mesh_xy (rendering end) or xy (drawing end) to move the anchor to")
 
-            def change(doc: dict[str, Any]) -> None:
-                a = doc["examples"][k]["anchors"][i]
-                if "vertex" in new or "edge" in new:
-                    for f in ("vertex", "edge", "t"):
-                        a.pop(f, None)
-                a.update(new)
-                doc["examples"][k]["anchors"][i] = {f: a[f] for f in ("vertex", "edge", "t", "xy") if f in a}
-
-            self.edit(change, gesture, anchors_of=None)  # ditto
+            self.edit(lambda doc: edits.move_anchor(doc, k, i, new), gesture, anchors_of=None)  # ditto
 
     def delete_anchor(self, frame: int, index: int) -> None:
         """Remove one anchor."""
         with self.lock:
             k, i = self._anchor_index(frame, index)
-            self.edit(lambda doc: doc["examples"][k]["anchors"].pop(i), anchors_of=None)
+            self.edit(lambda doc: edits.delete_anchor(doc, k, i), anchors_of=None)
 
     def anchors_view(self, frame: int, curves: bool = True) -> dict[str, Any]:
         """Each anchor's two ends in the image (the mesh point as posed now, and the drawing point).
@@ -1325,7 +1276,7 @@ class Session:
             save_shot(shot, self.path)
             for e in self.doc["examples"]:
                 self.pending.pop(e["drawing"], None)
-            self.saved_doc = _copy_doc(self.doc)
+            self.history.mark_saved()
             self.is_new = False
             self.watch.mark_shot()
             self.watch.mark_drawings(self.disk_drawings())
@@ -1370,14 +1321,9 @@ class Session:
                 tmp = Path(self._pending_dir.name) / f"{len(self.pending)}_{time.monotonic_ns()}{src.suffix}"
                 tmp.write_bytes(src.read_bytes())
                 self.pending[rel] = tmp
-            self.undo_stack.append(self.doc)
-            del self.undo_stack[:-200]
-            self.redo_stack.clear()
-            self._gesture = None
-            self.doc = doc
-            self.version += 1
+            self.history.commit(doc)
             if saved:
-                self.saved_doc = _copy_doc(doc)
+                self.history.mark_saved()
                 self.is_new = False
                 self.watch.mark_shot()
             self.watch.mark_drawings(self.disk_drawings())
