@@ -39,7 +39,10 @@ with the same attributes works (:class:`ChainLike`).
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+import threading
+import weakref
+from collections import OrderedDict
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -597,6 +600,45 @@ def _empty_correspondences(warnings=()) -> Correspondences:
 
 
 # --------------------------------------------------------------------------------------------------
+# Per-drawing memo
+# --------------------------------------------------------------------------------------------------
+
+_MEMO: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_MEMO_LOCK = threading.Lock()
+_MEMO_CURVES = 512
+"""Traced curves kept per drawing (an editor drag makes a few new ones per update)."""
+
+
+def _memo(drawing: Drawing, key: tuple, make: Callable[[], object]) -> object:
+    """``make()`` once per ``(drawing, key)``: what depends only on a drawing (its ink's centres and gaps, a
+    curve traced on it between given ends) is the same every time, and an editor asks again after every
+    anchor change. A :class:`~drawover.io.drawing.Drawing` is immutable; the memo goes with it."""
+    with _MEMO_LOCK:
+        try:
+            memo = _MEMO.setdefault(drawing, OrderedDict())
+        except TypeError:  # not weak-referenceable (a stand-in object): no memo
+            return make()
+        if key in memo:
+            memo.move_to_end(key)
+            return memo[key]
+    value = make()  # outside the lock: other drawings (and threads) go on meanwhile
+    with _MEMO_LOCK:
+        memo[key] = value
+        if len(memo) > _MEMO_CURVES:
+            memo.popitem(last=False)
+    return value
+
+
+def _drawing_curve_memo(cid, ij, mv, mb, mxy, x0, x1, drawing: Drawing, opt: CorrespondOptions, gap_px: float):
+    """:func:`_drawing_curve`, remembered per drawing: a curve between anchors that did not change (the same
+    mesh curve, the same two ink ends) is the same, so after one anchor moves only its own curves are traced."""
+    key = ("curve", mv.tobytes(), mb.tobytes(), mxy.tobytes(), np.asarray(x0).tobytes(), np.asarray(x1).tobytes(),
+           opt, float(gap_px))  # fmt: skip
+    fit, *rows = _memo(drawing, key, lambda: _drawing_curve(cid, ij, mv, mb, mxy, x0, x1, drawing, opt, gap_px))
+    return (dataclasses.replace(fit, id=cid, anchors=ij), *rows)
+
+
+# --------------------------------------------------------------------------------------------------
 # The stage
 # --------------------------------------------------------------------------------------------------
 
@@ -697,13 +739,15 @@ def correspond(
 
         dist, pred = dijkstra(graph, directed=False, indices=node[idx], return_predecessors=True)
         mesh_graph = _MeshEdges(camera, V, topology, weld) if topology is not None else None
-        gap_px = gap_bound_px(stroke_gaps(drawing)[1], limits_px=options.max_off_ink_run_px)
+        gaps = _memo(drawing, ("gaps",), lambda: stroke_gaps(drawing)[1])
+        gap_px = gap_bound_px(gaps, limits_px=options.max_off_ink_run_px)
         for a, b in _consecutive(dist[:, node[idx]]):
             i, j = int(idx[a]), int(idx[b])
             path = _trace_path(pred[a], node[i], node[j])
             chain_curve[path[(chain_curve[path] < 0)]] = len(curves)
             mv, mb, mxy, n_br = _mesh_curve(path, chains, is_bridge, camera, V, mesh_graph)
-            fit, pv, pb, px, pm = _drawing_curve(len(curves), (i, j), mv, mb, mxy, x[i], x[j], drawing, options, gap_px)
+            fit, pv, pb, px, pm = _drawing_curve_memo(len(curves), (i, j), mv, mb, mxy, x[i], x[j], drawing,
+                                                      options, gap_px)
             fit = dataclasses.replace(fit, bridges=n_br)
             if fit.used:
                 rows_v.append(pv)
@@ -1288,7 +1332,13 @@ def ink_centres(drawing: Drawing, orient_px: int = 3, profile_px: float = 4.5) -
     Returns
     -------
     InkCentres
+        The same object for the same drawing and arguments (computed once; it is immutable).
     """
+    return _memo(drawing, ("centres", int(orient_px), float(profile_px)),
+                 lambda: _ink_centres(drawing, orient_px, profile_px))  # fmt: skip
+
+
+def _ink_centres(drawing: Drawing, orient_px: int, profile_px: float) -> InkCentres:
     from scipy import ndimage
 
     sk = np.asarray(drawing.skeleton, dtype=bool)
