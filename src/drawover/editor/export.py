@@ -10,6 +10,7 @@ from __future__ import annotations
 import threading
 import time
 import traceback
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -44,10 +45,16 @@ class ExportJob:
         self.finished = 0.0
         self._thread: threading.Thread | None = None
         self._lock = threading.Lock()
+        self._on_result: Callable | None = None
 
-    def start(self) -> None:
-        """Start exporting; :class:`RuntimeError` if an export is already running."""
+    def start(self, on_result: Callable | None = None) -> None:
+        """Start exporting; :class:`RuntimeError` if an export is already running.
+
+        ``on_result`` is called with the pipeline's :class:`~drawover.stylize.pipeline.StylizeResult` when the
+        export succeeds (the editor keeps it, so its stylized frames need no second solve).
+        """
         with self._lock:
+            self._on_result = on_result
             if self.state == "running":
                 raise RuntimeError("an export is already running")
             self.state, self.message, self.started, self.finished = "running", "solving the drawings", time.time(), 0.0
@@ -58,7 +65,9 @@ class ExportJob:
         from drawover.stylize.run import run_shot
 
         try:
-            run_shot(self.shot_path, self.out_dir, progress=False)
+            outputs = run_shot(self.shot_path, self.out_dir, progress=False)
+            if self._on_result is not None:
+                self._on_result(outputs.result)
         except DrawoverError as e:
             self.state, self.message = "failed", str(e)
         except Exception as e:  # noqa: BLE001 - reported to the user, and printed for the log

@@ -3,6 +3,11 @@
 Every endpoint is thin: it parses the request, calls the session (which calls the library) and answers
 JSON or PNG. Refused requests answer ``{"error": message}`` with a 4xx status and change nothing.
 
+The slow requests — the traced curves, the preview, a pose fit, the first stylized frame (the whole-shot
+solve) — run as background jobs (:mod:`drawover.editor.jobs`): the request waits for its job without
+holding up the others, and a newer request of the same kind for the same example supersedes it (the older
+one is answered ``409 {"error", "superseded": true}`` at once; the client drops such answers).
+
 Endpoints (``{frame}`` is an example's frame):
 
 =======  ===========================================  =================================================
@@ -36,6 +41,11 @@ POST     ``/api/save``                                write drawings and the sho
 POST     ``/api/export``                              save, then stylize + render in the background
 GET      ``/api/export``                              export progress
 GET      ``/api/export/files/{name}``                 ``stylized.glb``, ``preview.mp4``, ``report.json``
+GET      ``/api/jobs``                                the background jobs running: ``{"jobs": [{id, kind, key,
+                                                      label, step, state, elapsed_s}]}``
+DELETE   ``/api/jobs/{id}``                           cancel one (a cancelled fit changes nothing)
+GET      ``/api/warmup``                              the first-launch warm-up: ``{state, step, steps, label,
+                                                      elapsed_s}`` (see :mod:`drawover.editor.warmup`)
 =======  ===========================================  =================================================
 """
 
@@ -55,7 +65,9 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from drawover.errors import DrawoverError
 
 from .export import EXPORT_FILES, ExportJob
+from .jobs import JobCancelled, JobRunner
 from .session import MAX_UPLOAD_BYTES, EditorError, Session
+from .warmup import Warmup, terminal_reporter
 
 __all__ = ["STATIC", "create_app", "free_port", "serve"]
 
@@ -92,6 +104,16 @@ def create_app(session: Session) -> FastAPI:
     app.state.session = session
     export = ExportJob(session.path, session.folder / f"{session.path.stem}_export", len(session.shot.frame_indices))
     session.export = export
+    jobs = app.state.jobs = JobRunner()
+    warmup = app.state.warmup = Warmup(session)
+
+    async def in_job(kind: str, key: Any, label: str, work, inputs: Any = None) -> Any:
+        """Run ``work(job)`` as the current job of ``kind`` and ``key`` and wait for it (see the module notes)."""
+        return await jobs.result(jobs.submit(kind, key, label, work, inputs))
+
+    @app.exception_handler(JobCancelled)
+    async def _superseded(_request: Request, exc: JobCancelled) -> JSONResponse:
+        return JSONResponse({"error": f"not done: {exc.reason}", "superseded": True}, status_code=409)
 
     @app.exception_handler(EditorError)
     async def _editor_error(_request: Request, exc: EditorError) -> JSONResponse:
@@ -128,8 +150,14 @@ def create_app(session: Session) -> FastAPI:
         return state()
 
     @app.get("/api/frame.png")
-    def frame_png(frame: int, mode: str = "edited", style: str = "toon", scale: float = 1.0,
-                  download: bool = False) -> Response:  # fmt: skip
+    async def frame_png(frame: int, mode: str = "edited", style: str = "toon", scale: float = 1.0,
+                        download: bool = False) -> Response:  # fmt: skip
+        if mode == "stylized":  # the first stylized frame of a state solves the whole shot: a job, one per state
+            await in_job("stylize", None, "solving the drawings for the whole shot",
+                         lambda job: session.stylized(), inputs=session.version)  # fmt: skip
+        return await run_in_threadpool(_frame, frame, mode, style, scale, download)
+
+    def _frame(frame: int, mode: str, style: str, scale: float, download: bool) -> Response:
         png = session.render_png(frame, mode, style, scale, opaque=download)
         headers = {"Cache-Control": "no-store"}
         if download:
@@ -196,7 +224,14 @@ def create_app(session: Session) -> FastAPI:
     @app.post("/api/examples/{frame}/pose")
     async def pose(frame: int, request: Request) -> dict[str, Any]:
         body = await _read_json(request)
-        extra = await run_in_threadpool(session.pose_op, frame, body)
+        if body.get("op") == "fit":  # seconds of work: a cancellable job (a cancelled fit writes nothing)
+            fit = await in_job("fit", frame, f"fitting the pose of frame {frame} to the drawing",
+                               lambda job: session.fit_pose(frame, joints=body.get("joints"), joint=body.get("joint"),
+                                                            chain=body.get("chain"), root=body.get("root"),
+                                                            check=job.check))  # fmt: skip
+            extra = {"fit": fit}
+        else:
+            extra = await run_in_threadpool(session.pose_op, frame, body)
         out = {"version": session.version, "dirty": session.dirty, "can_undo": bool(session.undo_stack),
                "can_redo": bool(session.redo_stack), "pose": session.doc["examples"][session.example_index(frame)]
                .get("pose")}  # fmt: skip
@@ -216,8 +251,11 @@ def create_app(session: Session) -> FastAPI:
         raise EditorError(400, f"side {side!r}: use mesh (the rendering) or ink (the drawing)")
 
     @app.get("/api/examples/{frame}/anchors")
-    def anchors(frame: int, curves: bool = True) -> dict[str, Any]:
-        return session.anchors_view(frame, curves)
+    async def anchors(frame: int, curves: bool = True) -> dict[str, Any]:
+        if not curves:
+            return await run_in_threadpool(session.anchors_view, frame, False)
+        return await in_job("trace", frame, f"tracing the lines between the anchors of frame {frame}",
+                            lambda job: session.anchors_view(frame, True), inputs=session.version)  # fmt: skip
 
     @app.post("/api/examples/{frame}/anchors")
     async def add_anchor(frame: int, request: Request) -> dict[str, Any]:
@@ -238,10 +276,13 @@ def create_app(session: Session) -> FastAPI:
         return {**session.anchors_view(frame, curves=False), "state": state()}
 
     @app.get("/api/examples/{frame}/preview.png")
-    def preview(frame: int, scale: float = 1.0, quick: bool = False) -> Response:
+    async def preview(frame: int, scale: float = 1.0, quick: bool = False) -> Response:
         if not 0.2 <= scale <= 1.0:
             raise EditorError(400, f"scale {scale!r}: use a value between 0.2 and 1")
-        png = session.preview_png(frame, scale, quick)
+        label = f"bending frame {frame} to the drawing" + (" (quick)" if quick else "")
+        png = await in_job("preview-quick" if quick else "preview", frame, label,
+                           lambda job: session.preview_png(frame, scale, quick),
+                           inputs=(session.version, scale))  # fmt: skip
         return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
 
     # ---------------------------------------------------------------- history, save, export
@@ -273,12 +314,26 @@ def create_app(session: Session) -> FastAPI:
                 409, f"frame(s) {', '.join(map(str, missing))} have no drawing yet; load one or remove them"
             )
         session.save()
-        export.start()
+        export.start(on_result=session.keep_stylized())
         return export.status()
 
     @app.get("/api/export")
     def export_status() -> dict[str, Any]:
         return export.status()
+
+    @app.get("/api/jobs")
+    def jobs_running() -> dict[str, Any]:
+        return {"jobs": jobs.active()}
+
+    @app.delete("/api/jobs/{job_id}")
+    def cancel_job(job_id: int) -> dict[str, Any]:
+        if not jobs.cancel(job_id):
+            raise EditorError(404, f"no job {job_id} is running (it may have finished); nothing to cancel")
+        return {"jobs": jobs.active()}
+
+    @app.get("/api/warmup")
+    def warmup_status() -> dict[str, Any]:
+        return warmup.status()
 
     @app.get("/api/export/files/{name:path}")
     def export_file(name: str) -> FileResponse:
@@ -301,7 +356,7 @@ def free_port(host: str = "127.0.0.1") -> int:
         return int(s.getsockname()[1])
 
 
-def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=print) -> None:
+def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=print, warm_report=None) -> None:
     """Serve the editor until interrupted.
 
     Parameters
@@ -313,9 +368,12 @@ def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=
         ``0`` picks a free port.
     announce : callable
         Called with the line that gives the URL.
+    warm_report : callable, optional
+        Called with each progress line of the first-launch warm-up (default: the terminal, stderr).
     """
     import uvicorn
 
+    app = None
     try:
         if port == 0:
             port = free_port(host)
@@ -330,6 +388,9 @@ def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=
         app = create_app(session)
         shown = "127.0.0.1" if host in ("127.0.0.1", "localhost") else host
         announce(f"drawover editor: http://{shown}:{port}/  ({session.path.name}; press Ctrl+C to stop)")
+        app.state.warmup.start(warm_report or terminal_reporter())
         uvicorn.run(app, host=host, port=port, log_level="warning")
     finally:
+        if app is not None:
+            app.state.jobs.shutdown()
         session.close()

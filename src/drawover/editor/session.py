@@ -800,7 +800,7 @@ class Session:
         return list(dict.fromkeys(sk.names[skin_joint(n)] for n in joints))
 
     def fit_pose(self, frame: int, joints: Any = None, joint: Any = None, chain: Any = None,
-                 root: Any = None) -> dict[str, Any]:  # fmt: skip
+                 root: Any = None, check: Callable[[], None] | None = None) -> dict[str, Any]:  # fmt: skip
         """Fit the pose of the example at ``frame`` to its drawing (and anchors); one undoable edit.
 
         Calls :func:`~drawover.stylize.pose_fit.fit_pose` from the example's current pose: the joints being
@@ -822,6 +822,8 @@ class Session:
             Instead of ``joints``: this joint and ``chain`` skin joints above it (default 2).
         root : bool, optional
             Also move the whole character (default: when fitting all joints).
+        check : callable, optional
+            Called before the fitted pose is written; what it raises (a cancelled job) leaves the pose as it was.
 
         Returns
         -------
@@ -854,6 +856,8 @@ class Session:
         if not fit.converged:
             raise EditorError(422, message[:1].upper() + message[1:] + "; the pose is unchanged")
         choice = _FitChoice(job.base_pose, job.fitted, root, tuple(fit.alternatives))
+        if check is not None:
+            check()
         with self.lock:
             if self._fit_snapshot(frame) != job.snapshot:
                 raise EditorError(409, f"the drawing frame {frame} changed while the pose was being fitted; "
@@ -1293,6 +1297,19 @@ class Session:
         result = stylize(shot, self.character, self.clip, self.camera)
         with self.lock:
             return self._stylized.get_or(key, lambda: result)
+
+    def keep_stylized(self) -> Callable[[StylizeResult], None]:
+        """A callback that keeps a result solved elsewhere for the shot as it is now (the export's solve of the
+        saved shot) as its stylized result: the first stylized frame after an export is drawn at once."""
+        with self.lock:
+            key = self._stylize_key()
+
+        def keep(result: StylizeResult) -> None:
+            with self.lock:
+                if self._stylize_key() == key:  # else the shot changed meanwhile: the result is not of this state
+                    self._stylized.get_or(key, lambda: result)
+
+        return keep
 
     def preview_png(self, frame: int, scale: float = 1.0, quick: bool = False) -> bytes:
         """The stylized frame at the example frame ``frame`` (this example's change, transparent PNG).
