@@ -32,7 +32,8 @@ GET      ``/api/examples/{frame}/anchors``            anchors with both ends in 
                                                       curves between them (``curves=0``: without)
 POST     ``/api/examples/{frame}/anchors``            ``{mesh_xy, xy}`` add (both ends snap); the answers
                                                       of this and the next two leave the curves out
-PATCH    ``/api/examples/{frame}/anchors/{i}``        ``{mesh_xy?, xy?, gesture?}`` drag an end
+PATCH    ``/api/examples/{frame}/anchors/{i}``        ``{mesh_xy?, xy?, gesture?}`` drag an end (``changed``:
+                                                      false when it snapped back to where it was)
 DELETE   ``/api/examples/{frame}/anchors/{i}``        remove
 GET      ``/api/examples/{frame}/preview.png``        the stylized frame at ``frame`` (``quick=1``: at once,
                                                       with the curves next to a changed anchor left out)
@@ -266,9 +267,9 @@ def create_app(session: Session) -> FastAPI:
     @app.patch("/api/examples/{frame}/anchors/{index}")
     async def move_anchor(frame: int, index: int, request: Request) -> dict[str, Any]:
         body = await _read_json(request)
-        await run_in_threadpool(session.move_anchor, frame, index, body.get("mesh_xy"), body.get("xy"),
-                                body.get("gesture"))  # fmt: skip
-        return {**session.anchors_view(frame, curves=False), "state": state()}
+        changed = await run_in_threadpool(session.move_anchor, frame, index, body.get("mesh_xy"), body.get("xy"),
+                                          body.get("gesture"))  # fmt: skip
+        return {**session.anchors_view(frame, curves=False), "changed": changed, "state": state()}
 
     @app.delete("/api/examples/{frame}/anchors/{index}")
     def delete_anchor(frame: int, index: int) -> dict[str, Any]:

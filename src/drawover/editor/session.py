@@ -1101,8 +1101,12 @@ class Session:
             raise EditorError(404, f"frame {frame} has no anchor {index!r}")
         return k, index
 
-    def move_anchor(self, frame: int, index: int, mesh_xy: Any = None, xy: Any = None, gesture: str | None = None):
-        """Drag an anchor's rendering end (re-snaps to the lines) or drawing end (re-snaps to the ink)."""
+    def move_anchor(self, frame: int, index: int, mesh_xy: Any = None, xy: Any = None,
+                    gesture: str | None = None) -> bool:  # fmt: skip
+        """Drag an anchor's rendering end (re-snaps to the lines) or drawing end (re-snaps to the ink).
+
+        Returns False, changing nothing, when the ends snap back to where the anchor already is.
+        """
         with self.lock:
             k, i = self._anchor_index(frame, index)
             new: dict[str, Any] = {}
@@ -1112,6 +1116,9 @@ class Session:
                 new["xy"] = self.snap_ink(frame, xy)["xy"]
             if not new:
                 raise EditorError(400, "give mesh_xy (rendering end) or xy (drawing end) to move the anchor to")
+            now = self.doc["examples"][k]["anchors"][i]
+            if all(now.get(f) == v for f, v in new.items()) and ("vertex" in new) == ("vertex" in now):
+                return False  # snapped back to the same place: no edit, no undo step
 
             def change(doc: dict[str, Any]) -> None:
                 a = doc["examples"][k]["anchors"][i]
@@ -1122,6 +1129,7 @@ class Session:
                 doc["examples"][k]["anchors"][i] = {f: a[f] for f in ("vertex", "edge", "t", "xy") if f in a}
 
             self.edit(change, gesture, anchors_of=None)  # ditto
+            return True
 
     def delete_anchor(self, frame: int, index: int) -> None:
         """Remove one anchor."""

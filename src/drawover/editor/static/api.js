@@ -1,9 +1,11 @@
 // Talking to the editor server: JSON in, JSON (or an error message) out.
 
+// ``superseded``: the server dropped this request for a newer one of the same kind (the newer answer counts).
 export class ApiError extends Error {
-  constructor(status, message) {
+  constructor(status, message, superseded = false) {
     super(message);
     this.status = status;
+    this.superseded = superseded;
   }
 }
 
@@ -12,7 +14,7 @@ async function parse(res) {
   const body = type.includes("application/json") ? await res.json() : await res.text();
   if (!res.ok) {
     const msg = body && body.error ? body.error : `the server answered ${res.status}`;
-    throw new ApiError(res.status, msg);
+    throw new ApiError(res.status, msg, !!(body && body.superseded));
   }
   return body;
 }
@@ -70,4 +72,27 @@ export class Coalescer {
 
 export function gestureId() {
   return `g${Date.now().toString(36)}${Math.random().toString(36).slice(2, 8)}`;
+}
+
+// Clicks handled one after another in the order they were made: a click made while the previous one still waits
+// for the server is queued, never dropped or taken for another kind of click. ``push`` returns at once.
+export class ClickQueue {
+  constructor(onError) {
+    this.chain = Promise.resolve();
+    this.pending = 0;
+    this.onError = onError;
+  }
+  push(fn) {
+    this.pending++;
+    this.chain = this.chain
+      .then(fn)
+      .catch((err) => this.onError(err))
+      .finally(() => {
+        this.pending--;
+      });
+    return this.chain;
+  }
+  async flush() {
+    await this.chain;
+  }
 }

@@ -1,9 +1,11 @@
 // drawover editor client: the view, the panels and every interaction. Frames are rendered by the server.
-import { ApiError, Coalescer, gestureId, get, send, upload } from "./api.js";
+import { ApiError, ClickQueue, Coalescer, gestureId, get, send, upload } from "./api.js";
+import { Busy } from "./busy.js";
 import { Timeline } from "./timeline.js";
 
 const $ = (sel) => document.querySelector(sel);
 const SVG = "http://www.w3.org/2000/svg";
+const busy = new Busy($("#busy"));
 
 const ui = {
   state: null, // the server's /api/state
@@ -16,6 +18,7 @@ const ui = {
   anchors: null,
   anchorSel: null, // index of the selected anchor
   pendingMesh: null, // first click of a new anchor: {at, mesh}
+  provisional: [], // anchor clicks drawn at once, waiting for the server's snap: [{end, xy}]
   playing: false,
   dragLowRes: false,
   beforeAfter: "after",
@@ -37,12 +40,26 @@ function fail(err) {
   status(msg, "error");
 }
 
+// Run one interaction. A refused edit shows the server's reason and the client re-reads the server's state, so
+// nothing on screen claims what the server did not do. An answer superseded by a newer request is dropped.
 async function guarded(fn) {
   try {
     return await fn();
   } catch (err) {
+    if (err instanceof ApiError && err.superseded) return undefined;
     fail(err);
+    if (err instanceof ApiError && err.status >= 400 && err.status < 500) resync();
     return undefined;
+  }
+}
+
+// Re-read the state and the overlay from the server after a refusal (the status line keeps the reason).
+async function resync() {
+  try {
+    applyState(await get("/api/state"));
+    await refreshOverlay();
+  } catch {
+    // the status line already says what went wrong
   }
 }
 
@@ -125,18 +142,35 @@ function frameURL(frame, opts = {}) {
   return `/api/frame.png?${q}`;
 }
 
-// Load an image URL into the frame <img> once it has arrived; older requests never overwrite newer ones.
-function showImage(url, caption) {
+// Load an image URL into the frame <img> once it has arrived; older requests never overwrite newer ones. While a
+// new picture is coming (over 150 ms) the old one is dimmed, the caption names the one coming, and the busy
+// indicator says what is being made (``label``).
+const frameCache = new Map(); // url -> decoded Image, for playback of frames already seen (same state version)
+
+function showImage(url, caption, label) {
   const token = ++ui.frameToken;
+  const cached = frameCache.get(url);
+  if (cached) {
+    putImage(url, caption);
+    return Promise.resolve(true);
+  }
+  const end = busy.begin(label || (caption ? `Drawing ${caption.split(" · ")[0].toLowerCase()}` : "Drawing the frame"));
+  const dim = setTimeout(() => {
+    if (token !== ui.frameToken) return;
+    $("#stage").classList.add("stale");
+    if (caption !== undefined) $("#view-caption").textContent = `${caption} — coming…`;
+  }, 150);
   return new Promise((resolve) => {
     const img = new Image();
+    const done = (ok) => {
+      clearTimeout(dim);
+      end();
+      resolve(ok);
+    };
     img.onload = () => {
-      if (token === ui.frameToken) {
-        $("#frame-img").src = url;
-        $("#frame-img").dataset.url = url;
-        if (caption !== undefined) $("#view-caption").textContent = caption;
-      }
-      resolve(true);
+      if (token === ui.frameToken) putImage(url, caption);
+      if (ui.playing) remember(url, img);
+      done(true);
     };
     img.onerror = async () => {
       if (token === ui.frameToken) {
@@ -148,10 +182,22 @@ function showImage(url, caption) {
           status("could not draw this frame", "error");
         }
       }
-      resolve(false);
+      done(false);
     };
     img.src = url;
   });
+}
+
+function putImage(url, caption) {
+  $("#frame-img").src = url;
+  $("#frame-img").dataset.url = url;
+  $("#stage").classList.remove("stale");
+  if (caption !== undefined) $("#view-caption").textContent = caption;
+}
+
+function remember(url, img) {
+  frameCache.set(url, img);
+  if (frameCache.size > 400) frameCache.delete(frameCache.keys().next().value);
 }
 
 function captionFor(frame) {
@@ -249,7 +295,7 @@ function select(frame, { jump }) {
   if (ui.selected !== frame) {
     ui.selected = frame;
     ui.anchorSel = null;
-    ui.pendingMesh = null;
+    cancelPendingAnchor();
   }
   renderExampleList();
   timeline.set(ui.state.shot.frames[0], ui.state.shot.frames[1], examples().map((e) => ({ ...e })), ui.selected);
@@ -393,6 +439,10 @@ function drawAnchors() {
     el("circle", { cx: ui.pendingMesh.at[0], cy: ui.pendingMesh.at[1], r: r * 1.6, class: "pending", "stroke-width": 2 * px() }, svg);
     el("circle", { cx: ui.pendingMesh.at[0], cy: ui.pendingMesh.at[1], r, class: "anchor-mesh", "stroke-width": 1.5 * px() }, svg);
   }
+  for (const m of ui.provisional) {
+    const c = el("circle", { cx: m.xy[0], cy: m.xy[1], r, class: `anchor-${m.end} provisional`, "stroke-width": 1.5 * px() }, svg);
+    c.dataset.testid = `provisional-${m.end}`;
+  }
   $("#anchor-count").textContent = data.anchors.length;
   $("#pairs-note").textContent = data.pairs_count ? `(+ ${data.pairs_count} pairs from another program)` : "";
   $("#delete-anchor").disabled = ui.anchorSel === null;
@@ -423,7 +473,8 @@ async function showPreview(quick) {
   const f = ui.frame;
   const q = new URLSearchParams({ v: ui.state.version });
   if (quick) q.set("quick", "1");
-  return showImage(`/api/examples/${f}/preview.png?${q}`, `Frame ${f} · after: stylized to the drawing${quick ? " (refining…)" : ""}`);
+  return showImage(`/api/examples/${f}/preview.png?${q}`, `Frame ${f} · after: stylized to the drawing${quick ? " (refining…)" : ""}`,
+    quick ? "Bending the character to the drawing" : "Tracing the lines and bending the character to the drawing");
 }
 
 async function previewDown(ev) {
@@ -440,14 +491,19 @@ async function previewUp(ev) {
   if ($("#overlay").hasPointerCapture(ev.pointerId)) $("#overlay").releasePointerCapture(ev.pointerId);
   if (!d.moved) return;
   const res = await guarded(() => send("PATCH", `/api/examples/${ui.frame}/anchors/${d.index}`, { xy: d.last, gesture: d.gesture }));
-  if (!res) return;
+  if (!res) return; // refused: the status line says why; resync put the dot back
   ui.anchors = res;
   applyState(res.state);
   drawPreviewAnchors();
+  if (!res.changed) {
+    status(...movedStatus(d, res));
+    return;
+  }
   status(`Anchor ${d.index + 1} moved; the preview follows (refining the traced lines…)`);
+  const version = ui.state.version;
   await showPreview(true);
-  await showPreview(false);
-  status(`Anchor ${d.index + 1} moved. Preview updated.`, "ok");
+  const ok = await showPreview(false);
+  if (ok && ui.state.version === version) status(`Anchor ${d.index + 1} moved (snapped to the ink). Preview updated.`, "ok");
 }
 
 // ------------------------------------------------------------------------------------------ modes
@@ -456,7 +512,7 @@ function setMode(mode) {
   ui.mode = mode;
   for (const b of document.querySelectorAll(".mode")) b.classList.toggle("active", b.dataset.mode === mode);
   for (const p of document.querySelectorAll(".mode-panel")) p.hidden = p.dataset.for !== mode;
-  ui.pendingMesh = null;
+  cancelPendingAnchor();
   const needsExample = mode === "pose" || mode === "anchors" || mode === "preview";
   if (needsExample && !exampleAt(ui.frame)) {
     const ex = selectedExample() || examples()[0];
@@ -551,14 +607,14 @@ async function fitPose() {
   tick();
   const timer = setInterval(tick, 500);
   try {
-    const res = await poseOp(body, true);
+    const res = await busy.track(`Fitting ${what} to the drawing`, poseOp(body, true));
     clearInterval(timer);
     setFitMarks({ frame: ex.frame, version: res.version, ...res.fit });
     status(...fitStatus(res.fit, what, ex.frame));
     await refreshState();
   } catch (err) {
     clearInterval(timer);
-    fail(err);
+    if (!(err instanceof ApiError && err.superseded)) fail(err);
   } finally {
     fitting = false;
     $("#fit-pose").disabled = false;
@@ -664,7 +720,10 @@ async function tryAlternative(a) {
   await guarded(refreshState);
 }
 
-const poseSender = new Coalescer((body, final) => guarded(() => poseOp(body, final)));
+let poseRefused = false; // the last pose update sent was refused (its reason is in the status line)
+const poseSender = new Coalescer(async (body, final) => {
+  poseRefused = !(await guarded(() => poseOp(body, final)));
+});
 let poseDrag = null;
 
 function poseDown(ev) {
@@ -743,6 +802,7 @@ async function poseUp(ev) {
   }
   await poseSender.flush();
   await poseSender.push(poseBody(d, d.last), true);
+  if (poseRefused) return; // the status line says why; the skeleton was re-read from the server
   const what = d.op === "root" ? "Moved the character" : d.op === "ik" ? `Moved ${d.joint} (IK)` : `Turned ${d.pivot}`;
   status(`${what} at frame ${ui.frame}.`, "ok");
   await refreshState();
@@ -758,15 +818,15 @@ let sliderGesture = gestureId();
 
 let anchorDrag = null;
 
-async function anchorsChanged(res, message) {
+async function anchorsChanged(res, message, kind = "ok") {
   ui.anchors = { ...res, curves: ui.anchors ? ui.anchors.curves : [] };
   if (res.state) applyState(res.state);
   drawAnchors();
-  if (message) status(message, "ok");
+  if (message) status(message, kind);
   // the matched curves take longer: fetch them after the dots are drawn
   const frame = ui.frame;
   const version = ui.state.version;
-  const full = await guarded(() => get(`/api/examples/${frame}/anchors`));
+  const full = await guarded(() => busy.track("Tracing the lines between the anchors", get(`/api/examples/${frame}/anchors`)));
   if (full && ui.mode === "anchors" && ui.frame === frame && ui.state.version === version && !anchorDrag) {
     ui.anchors = full;
     drawAnchors();
@@ -788,22 +848,66 @@ async function anchorDown(ev) {
     status(`Anchor ${ui.anchorSel + 1} selected: drag to adjust, Delete removes it.`);
     return;
   }
-  const xy = imageXY(ev);
   if (!ex.has_drawing) {
     status("Load the drawing first: the second click of an anchor snaps to its ink.", "error");
     return;
   }
-  if (!ui.pendingMesh) {
-    const snap = await guarded(() => send("POST", `/api/examples/${ex.frame}/snap`, { xy, side: "mesh" }));
-    if (!snap) return;
-    ui.pendingMesh = snap;
-    ui.anchorSel = null;
+  anchorClick(ex, imageXY(ev));
+}
+
+// ---- anchor clicks: queued, in order
+// Two clicks make an anchor: the character's line (mesh), then the ink. Which end a click gives is decided when it
+// is made, and a dot is drawn there at once; the queue then asks the server to snap it, click after click, so two
+// quick clicks during a wait are still the mesh end and then the ink end.
+const clicks = new ClickQueue(fail);
+let nextEnd = "mesh";
+
+function anchorClick(ex, xy) {
+  const end = nextEnd;
+  nextEnd = end === "mesh" ? "ink" : "mesh";
+  const mark = { end, xy };
+  ui.provisional.push(mark);
+  drawAnchors();
+  clicks.push(() => (end === "mesh" ? meshClick(ex, xy, mark) : inkClick(ex, xy, mark)));
+}
+
+function cancelPendingAnchor() {
+  ui.pendingMesh = null;
+  if (!clicks.pending) {
+    nextEnd = "mesh";
+    ui.provisional = [];
+  }
+}
+
+function dropMark(mark) {
+  ui.provisional = ui.provisional.filter((m) => m !== mark);
+}
+
+async function meshClick(ex, xy, mark) {
+  const snap = await guarded(() => send("POST", `/api/examples/${ex.frame}/snap`, { xy, side: "mesh" }));
+  dropMark(mark);
+  if (!snap) {
+    ui.pendingMesh = null;
+    if (clicks.pending <= 1) nextEnd = "mesh"; // no ink click queued behind it: the next click starts an anchor
     drawAnchors();
-    status("Now click where this point is in the drawing (Esc cancels).");
     return;
   }
-  const res = await guarded(() => send("POST", `/api/examples/${ex.frame}/anchors`, { mesh_xy: ui.pendingMesh.at, xy }));
+  ui.pendingMesh = snap;
+  ui.anchorSel = null;
+  drawAnchors();
+  if (clicks.pending <= 1) status("Now click where this point is in the drawing (Esc cancels).");
+}
+
+async function inkClick(ex, xy, mark) {
+  const mesh = ui.pendingMesh;
   ui.pendingMesh = null;
+  if (!mesh) { // its line click was refused (the status line says why) or cancelled
+    dropMark(mark);
+    drawAnchors();
+    return;
+  }
+  const res = await guarded(() => send("POST", `/api/examples/${ex.frame}/anchors`, { mesh_xy: mesh.at, xy }));
+  dropMark(mark);
   if (!res) {
     drawAnchors();
     return;
@@ -813,11 +917,6 @@ async function anchorDown(ev) {
   await anchorsChanged(res, `Anchor ${res.index + 1} placed: the character's line at (${a.mesh_at.map((v) => v.toFixed(0)).join(", ")}) ` +
     `goes to the ink at (${a.xy.map((v) => v.toFixed(0)).join(", ")}).`);
 }
-
-const anchorSender = new Coalescer(async (frame, index, body) => {
-  const res = await guarded(() => send("PATCH", `/api/examples/${frame}/anchors/${index}`, body));
-  if (res) await anchorsChanged(res);
-});
 
 function anchorMove(ev) {
   if (!anchorDrag) return;
@@ -840,8 +939,16 @@ async function anchorUp(ev) {
   if ($("#overlay").hasPointerCapture(ev.pointerId)) $("#overlay").releasePointerCapture(ev.pointerId);
   if (!d.moved) return;
   const body = d.end === "mesh" ? { mesh_xy: d.last, gesture: d.gesture } : { xy: d.last, gesture: d.gesture };
-  await anchorSender.push(ui.frame, d.index, body);
-  status(`Anchor ${d.index + 1} moved (${d.end === "mesh" ? "snapped to the character's line" : "snapped to the ink"}).`, "ok");
+  const res = await guarded(() => send("PATCH", `/api/examples/${ui.frame}/anchors/${d.index}`, body));
+  if (!res) return; // refused: the status line has the server's reason and the dots are back where it has them
+  await anchorsChanged(res, ...movedStatus(d, res));
+}
+
+// What the status line says after a drag of an anchor's end, from what the server did.
+function movedStatus(d, res) {
+  const where = d.end === "mesh" ? "the character's line" : "the ink";
+  if (!res.changed) return [`Anchor ${d.index + 1} did not change: it snapped back to the same place on ${where}.`, ""];
+  return [`Anchor ${d.index + 1} moved (snapped to ${where}).`, "ok"];
 }
 
 async function deleteAnchor() {
@@ -865,24 +972,33 @@ async function play(range) {
   $("#play").textContent = "❚❚ Pause";
   clearOverlay();
   const fps = ui.state.clip.fps;
-  const t0 = performance.now();
   const start = range ? a : ui.frame >= b ? a : ui.frame;
   const showMode = range ? "stylized" : ui.show;
   status(showMode === "stylized" ? "Playing the stylized result (the first pass solves the drawings)…" : "Playing…");
+  // The clock runs from the first frame shown; a frame that keeps it waiting (the whole-shot solve before the first
+  // stylized frame) moves the clock on, so playback resumes from the next frame instead of skipping to the end.
+  let t0 = null;
+  let k = 0; // frames advanced since the start
+  const label = showMode === "stylized" ? "Solving the drawings for the whole shot (the first stylized frame)" : undefined;
   try {
     while (ui.playing) {
-      const elapsed = (performance.now() - t0) / 1000;
-      let f = start + Math.floor(elapsed * fps);
-      if (f > b) {
-        if (range) break;
-        f = a + ((f - a) % (b - a + 1));
-      }
+      const f = range ? start + k : a + ((start - a + k) % (b - a + 1));
+      if (f > b) break;
       ui.frame = f;
       $("#frame").value = f;
       timeline.setFrame(f);
       syncFitMarks();
-      const ok = await showImage(frameURL(f, { mode: showMode, scale: 0.5 }), `Frame ${f} · playing ${showMode === "stylized" ? "stylized" : ""}`);
+      const asked = performance.now();
+      const ok = await showImage(frameURL(f, { mode: showMode, scale: 0.5 }), `Frame ${f} · playing ${showMode === "stylized" ? "stylized" : ""}`, label);
       if (!ok) break;
+      const now = performance.now();
+      if (t0 === null || now - asked > 250) t0 = now - (k * 1000) / fps; // late: the clock waits for it
+      let next = Math.floor(((now - t0) / 1000) * fps);
+      if (next <= k) {
+        await new Promise((r) => setTimeout(r, Math.max(0, t0 + ((k + 1) * 1000) / fps - now)));
+        next = k + 1;
+      }
+      k = next;
     }
   } finally {
     ui.playing = false;
@@ -1034,6 +1150,7 @@ function wire() {
     $(id).addEventListener("change", async () => {
       await poseSender.flush();
       sliderGesture = gestureId();
+      if (poseRefused) return; // the status line says why
       await showFrame();
       await refreshState();
       status(`${ui.joint}: ${id === "#bone-length" ? "bone length" : "scale"} ${Math.round($(id).value * 100)}%.`, "ok");
@@ -1137,8 +1254,8 @@ function wire() {
         deleteAnchor();
       }
     } else if (ev.key === "Escape") {
-      if (ui.pendingMesh) {
-        ui.pendingMesh = null;
+      if (ui.pendingMesh || ui.provisional.length) {
+        cancelPendingAnchor();
         drawAnchors();
         status("Cancelled the anchor.");
       }
@@ -1161,10 +1278,25 @@ function wire() {
   });
 }
 
+// First launch: while the server warms up (compiles its kernels) the picture says so, with its progress.
+async function waitForWarmup() {
+  for (;;) {
+    const w = await get("/api/warmup");
+    const on = w.state === "running";
+    $("#preparing").hidden = !on;
+    if (!on) return;
+    $("#prep-progress").value = (w.step - 1) / Math.max(1, w.steps);
+    $("#prep-step").textContent = `step ${w.step}/${w.steps}: ${w.label} (${Math.round(w.elapsed_s)} s)`;
+    status(`Preparing (first run only): step ${w.step}/${w.steps}, ${w.label}…`);
+    await new Promise((r) => setTimeout(r, 400));
+  }
+}
+
 async function main() {
   wire();
   try {
     await refreshState();
+    await waitForWarmup();
     const ex = examples()[0];
     ui.frame = ex ? ex.frame : ui.state.shot.frames[0];
     if (ex) ui.selected = ex.frame;
