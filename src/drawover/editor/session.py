@@ -1117,7 +1117,7 @@ class Session:
             if not new:
                 raise EditorError(400, "give mesh_xy (rendering end) or xy (drawing end) to move the anchor to")
             now = self.doc["examples"][k]["anchors"][i]
-            if all(now.get(f) == v for f, v in new.items()) and ("vertex" in new) == ("vertex" in now):
+            if all(now.get(f) == v for f, v in new.items()):
                 return False  # snapped back to the same place: no edit, no undo step
 
             def change(doc: dict[str, Any]) -> None:
