@@ -20,10 +20,10 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-SECTIONS = ("raster", "warp", "propagate", "lines", "end_to_end", "quality", "witness", "scripts")
+SECTIONS = ("raster", "warp", "propagate", "lines", "end_to_end", "editor", "quality", "witness", "scripts")
 SCRIPTS = ("bench_raster.py", "bench_warp.py", "bench_pipeline.py", "bench_lines.py", "bench_correspond.py")
 # every other benchmarks/bench_*.py that appears is run too, after these, but for those that are sections of their own
-SECTION_SCRIPTS = ("bench_witness.py",)
+SECTION_SCRIPTS = ("bench_witness.py", "bench_editor.py")
 
 
 def _fmt(x, digits: int = 3) -> str:
@@ -327,7 +327,7 @@ def _merge_into_previous(path: Path, new: dict, runners: dict) -> dict:
 
 
 _SPEED_MODULES = {"raster": "speed_raster", "warp": "speed_warp", "propagate": "speed_propagate",
-                  "lines": "speed_lines", "end_to_end": "end_to_end"}  # fmt: skip
+                  "lines": "speed_lines", "end_to_end": "end_to_end", "editor": "bench_editor"}  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:

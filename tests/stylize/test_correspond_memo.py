@@ -22,7 +22,8 @@ def _moved(anchors: list[Anchor], i: int, dxy=(4.0, -3.0)) -> list[Anchor]:
 def _same(a, b) -> None:
     for f in FIELDS:
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
-    assert [(c.id, c.anchors, c.used, c.pairs) for c in a.curves] == [(c.id, c.anchors, c.used, c.pairs) for c in b.curves]
+    facts = lambda r: [(c.id, c.anchors, c.used, c.pairs) for c in r.curves]  # noqa: E731
+    assert facts(a) == facts(b)
     for ca, cb in zip(a.curves, b.curves, strict=True):
         np.testing.assert_array_equal(ca.drawing_curve, cb.drawing_curve)
 

@@ -216,7 +216,8 @@ async function showFrame(opts = {}) {
     }
   } else {
     const mode = ui.mode === "pose" || ui.mode === "anchors" ? "edited" : ui.show;
-    await showImage(frameURL(f, { ...opts, mode }), captionFor(f));
+    const label = mode === "stylized" ? "Solving the drawings for the whole shot (the first stylized frame)" : undefined;
+    await showImage(frameURL(f, { ...opts, mode }), captionFor(f), label);
   }
   updateDrawingOverlay();
 }
