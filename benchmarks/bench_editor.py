@@ -118,6 +118,7 @@ def http_timings(folder: Path, repeats: int) -> dict[str, list[float]]:
         client.patch(f"/api/examples/{F}/anchors/{i}", json={"xy": new, "gesture": f"bench-{k}"})
         get(f"/api/examples/{F}/preview.png?quick=1&v={session.version}")
         out["drag"].append(1000 * (time.perf_counter() - t0))
+    for k in range(repeats):  # after the drags: a new pose makes the lines at F anew (the next drag retraces all)
         t0 = time.perf_counter()
         turn = {"op": "rotate", "joint": "upper_arm_L", "angles": {"view": 0.02 * (k + 1)}, "gesture": "bench-pose"}
         client.post(f"/api/examples/{F}/pose", json=turn)
@@ -175,6 +176,7 @@ def _serve(session):
 
 def browser_timings(folder: Path, repeats: int) -> dict[str, object]:
     """In Chromium: click -> dot shown / snapped (ms lists), the playback frame interval, Play stylized range."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
     from playwright.sync_api import sync_playwright
 
     from drawover.editor.session import Session
@@ -199,14 +201,19 @@ def browser_timings(folder: Path, repeats: int) -> dict[str, object]:
             page.wait_for_function("document.querySelectorAll('#overlay .anchor-mesh').length > 0")
             page.evaluate(_CLICK_PROBE)
             n0 = int(page.locator("#anchor-count").text_content())
+            out["lost"] = 0
+            count_is = "n => Number(document.querySelector('#anchor-count').textContent) === n"
             for q in _free_line_points(session, repeats):
                 page.mouse.click(*at(q))
                 page.mouse.click(*at(q + 2.0))  # the ink end, right away: queued behind the first
-                page.wait_for_function(f"Number(document.querySelector('#anchor-count').textContent) === {n0 + 1}",
-                                       timeout=60_000)  # fmt: skip
+                try:
+                    page.wait_for_function(count_is, arg=n0 + 1, timeout=20_000)
+                except PlaywrightTimeout:  # the two clicks did not make an anchor
+                    out["lost"] += 1
+                    page.keyboard.press("Escape")
+                    continue
                 page.keyboard.press("Delete")  # the new anchor is selected
-                page.wait_for_function(f"Number(document.querySelector('#anchor-count').textContent) === {n0}",
-                                       timeout=60_000)  # fmt: skip
+                page.wait_for_function(count_is, arg=n0, timeout=60_000)
             marks = page.evaluate("window.__marks")
             mesh = [m for m in marks if not m["pending0"]]  # the first click of each pair
             out["shown"] = [m["shown"] for m in marks if m["shown"] is not None]
@@ -244,6 +251,16 @@ def _playback(page, session) -> dict[str, object]:
             "range_shown": len(shown), "range_len": ex["before"] + ex["after"] + 1}  # fmt: skip
 
 
+def _row(name: str, ms: list, target_ms: float | None = None, target: str = "", **kw) -> Row:
+    """A timed row, with its target met or not; a row saying why when nothing was measured."""
+    if not len(ms):
+        return Row(SECTION, name, status="failed: nothing measured", target=target, **kw)
+    if target_ms is not None:
+        kw["met"] = bool(np.median(ms) <= target_ms)
+        target = target or f"<= {target_ms:g} ms"
+    return timed_row(SECTION, name, ms, target=target, **kw)
+
+
 def run(quick: bool = False, repeats: int | None = None, browser: bool = True) -> list[Row]:
     """The section's rows (``python -m benchmarks --only editor``)."""
     reps = repeats or (3 if quick else 12)
@@ -251,29 +268,27 @@ def run(quick: bool = False, repeats: int | None = None, browser: bool = True) -
     with tempfile.TemporaryDirectory(prefix="bench_editor_") as tmp:
         if browser and CHROMIUM.exists():
             b = browser_timings(Path(tmp) / "browser", reps)
-            rows.append(timed_row(SECTION, "click -> anchor shown (Chromium)", b["shown"], target="<= 50 ms",
-                                  met=bool(np.median(b["shown"]) <= 50)))  # fmt: skip
-            rows.append(timed_row(SECTION, "  click -> line point snapped by the server", b["snapped"]))
             frame_ms = 1000 / b["fps"]
-            rows.append(timed_row(SECTION, "playback on cached frames: interval between frames", b["interval"],
-                                  target=f"<= {frame_ms:.1f} ms ({b['fps']:g} fps)",
-                                  met=bool(np.median(b["interval"]) <= frame_ms * 1.05),
-                                  notes=f"first press of Play stylized range showed {b['range_shown']} of its "
-                                        f"{b['range_len']} frames"))  # fmt: skip
+            played = f"first press of Play stylized range: {b['range_shown']} of its {b['range_len']} frames shown"
+            rows += [
+                _row("click -> anchor shown (Chromium)", b["shown"], 50),
+                _row("  click -> line point snapped by the server", b["snapped"],
+                     notes=f"{b['lost']} of {reps} anchors lost (two quick clicks that made none)"),
+                _row("playback on cached frames: interval between frames", b["interval"], frame_ms * 1.05,
+                     target=f"<= {frame_ms:.1f} ms ({b['fps']:g} fps)",
+                     notes=played),
+            ]  # fmt: skip
         else:
             rows.append(Row(SECTION, "click -> anchor shown (Chromium)", status="skipped: no Chromium"))
         (Path(tmp) / "http").mkdir()
         h = http_timings(Path(tmp) / "http", reps)
     rows += [
-        timed_row(SECTION, "anchor placed -> traced preview (640x480)", h["placed"], target="<= 300 ms",
-                  met=bool(np.median(h["placed"]) <= 300)),
-        timed_row(SECTION, "anchor drag -> quick preview (640x480)", h["drag"], target="<= 150 ms",
-                  met=bool(np.median(h["drag"]) <= 150)),
-        timed_row(SECTION, "pose drag -> frame.png (320x240)", h["pose"], target="<= 60 ms",
-                  met=bool(np.median(h["pose"]) <= 60)),
-        timed_row(SECTION, "first stylized frame after export", h["export_first"], target="<= 1000 ms",
-                  met=bool(np.median(h["export_first"]) <= 1000), notes=f"the next: {h['export_next'][0]:.0f} ms"),
-    ]  # fmt: skip
+        _row("anchor placed -> traced preview (640x480)", h["placed"], 300),
+        _row("anchor drag -> quick preview (640x480)", h["drag"], 150),
+        _row("pose drag -> frame.png (320x240)", h["pose"], 60),
+        _row("first stylized frame after export", h["export_first"], 1000,
+             notes=f"the next: {h['export_next'][0]:.0f} ms"),
+    ]
     return rows
 
 

@@ -22,7 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["Job", "JobCancelled", "JobRunner"]
+__all__ = ["Job", "JobCancelled", "JobRunner", "one_blas_thread"]
 
 
 class JobCancelled(Exception):
@@ -205,3 +205,18 @@ def _settle(future: concurrent.futures.Future, result: Any = None, exc: BaseExce
     except concurrent.futures.InvalidStateError:
         return False
     return True
+
+
+def one_blas_thread() -> None:
+    """Run this process's BLAS (OpenBLAS under numpy and scipy) on one thread.
+
+    The editor's solves are small (the tracing's banded Cholesky has a few thousand unknowns) and many run side
+    by side in the jobs. With a BLAS thread pool on a busy machine a pool thread that waits for a descheduled one
+    spins: the tracing after an anchor change took 1.2-9 s instead of 0.2 s (measured on 2 shared cores at load
+    5; the same run on one BLAS thread, 0.14-0.23 s). Without ``threadpoolctl`` this does nothing.
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - a dependency; the editor still works, slower on a busy machine
+        return
+    threadpool_limits(limits=1, user_api="blas")

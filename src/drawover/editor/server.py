@@ -66,7 +66,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from drawover.errors import DrawoverError
 
 from .export import EXPORT_FILES, ExportJob
-from .jobs import JobCancelled, JobRunner
+from .jobs import JobCancelled, JobRunner, one_blas_thread
 from .session import MAX_UPLOAD_BYTES, EditorError, Session
 from .warmup import Warmup, terminal_reporter
 
@@ -105,6 +105,7 @@ def create_app(session: Session) -> FastAPI:
     app.state.session = session
     export = ExportJob(session.path, session.folder / f"{session.path.stem}_export", len(session.shot.frame_indices))
     session.export = export
+    one_blas_thread()  # see there: a spinning BLAS pool made the tracing 10x slower on a busy machine
     jobs = app.state.jobs = JobRunner()
     warmup = app.state.warmup = Warmup(session)
 
