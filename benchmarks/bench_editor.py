@@ -156,8 +156,11 @@ _CLICK_PROBE = """() => {
 
 _FRAME_PROBE = """() => {
   window.__shown = [];
-  new MutationObserver(() => window.__shown.push([performance.now(), document.querySelector('#frame-img').src]))
-    .observe(document.querySelector('#frame-img'), { attributes: true, attributeFilter: ['src'] });
+  new MutationObserver(() => {
+    const src = document.querySelector('#frame-img').src;
+    const last = window.__shown[window.__shown.length - 1];
+    if (!last || last[1] !== src) window.__shown.push([performance.now(), src]);  // a new picture, not the same again
+  }).observe(document.querySelector('#frame-img'), { attributes: true, attributeFilter: ['src'] });
 }"""
 
 

@@ -222,8 +222,7 @@ def test_play_stylized_range_plays_the_whole_range_on_its_first_press(served, br
     frames = {int(s.split("frame=")[1].split("&")[0]) for s in shown}
     lo, hi = ex["frame"] - ex["before"], ex["frame"] + ex["after"]
     assert frames <= set(range(lo, hi + 1))
-    assert len(frames) >= 0.5 * (hi - lo + 1), sorted(frames)  # played through, not one frame and stop
-    assert max(frames) >= hi - 2
+    assert frames == set(range(lo, hi + 1)), sorted(frames)  # every frame of the range, not one frame and stop
 
 
 def test_first_launch_shows_its_progress_instead_of_a_broken_picture(served, browser, out_dir, monkeypatch):

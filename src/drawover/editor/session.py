@@ -1152,9 +1152,10 @@ class Session:
             for a, p in zip(anchors, at, strict=True):
                 mesh = {"vertex": a.vertex} if a.vertex is not None else {"edge": list(a.edge), "t": a.t}
                 out.append({"mesh_at": _rounded(p, 2), "xy": list(a.xy), "mesh": mesh})
-            found, notes = self._curves(frame, anchors) if curves and len(anchors) >= 2 else ([], [])
-            return {"frame": frame, "anchors": out, "pairs_count": len(ex.pairs), "curves": found, "notes": notes,
-                    "with_curves": curves}  # fmt: skip
+        # not under the lock: tracing takes a while and clicks (snaps) and frames must not wait behind it
+        found, notes = self._curves(frame, anchors) if curves and len(anchors) >= 2 else ([], [])
+        return {"frame": frame, "anchors": out, "pairs_count": len(ex.pairs), "curves": found, "notes": notes,
+                "with_curves": curves}  # fmt: skip
 
     def _drawing_id(self, rel: str) -> str:
         """Identity of a drawing file's content (path and modification), for cache keys."""

@@ -177,7 +177,7 @@ function showImage(url, caption, label) {
         try {
           const res = await fetch(url);
           const body = await res.json();
-          status(body.error || "could not draw this frame", "error");
+          if (!body.superseded) status(body.error || "could not draw this frame", "error");
         } catch {
           status("could not draw this frame", "error");
         }
@@ -976,8 +976,9 @@ async function play(range) {
   const start = range ? a : ui.frame >= b ? a : ui.frame;
   const showMode = range ? "stylized" : ui.show;
   status(showMode === "stylized" ? "Playing the stylized result (the first pass solves the drawings)…" : "Playing…");
-  // The clock runs from the first frame shown; a frame that keeps it waiting (the whole-shot solve before the first
-  // stylized frame) moves the clock on, so playback resumes from the next frame instead of skipping to the end.
+  // The clock runs from the first frame shown. A frame that comes late (the whole-shot solve before the first
+  // stylized frame, a frame drawn for the first time) holds the clock: playback goes on from the next frame, every
+  // frame shown, instead of skipping ahead. Frames seen before come from the client's cache at the shot's rate.
   let t0 = null;
   let k = 0; // frames advanced since the start
   const label = showMode === "stylized" ? "Solving the drawings for the whole shot (the first stylized frame)" : undefined;
@@ -993,7 +994,7 @@ async function play(range) {
       const ok = await showImage(frameURL(f, { mode: showMode, scale: 0.5 }), `Frame ${f} · playing ${showMode === "stylized" ? "stylized" : ""}`, label);
       if (!ok) break;
       const now = performance.now();
-      if (t0 === null || now - asked > 250) t0 = now - (k * 1000) / fps; // late: the clock waits for it
+      if (t0 === null || now - asked > 2000 / fps) t0 = now - (k * 1000) / fps; // late: the clock waits for it
       let next = Math.floor(((now - t0) / 1000) * fps);
       if (next <= k) {
         await new Promise((r) => setTimeout(r, Math.max(0, t0 + ((k + 1) * 1000) / fps - now)));
