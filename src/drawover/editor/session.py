@@ -1111,8 +1111,10 @@ class Session:
             k, i = self._anchor_index(frame, index)
             new: dict[str, Any] = {}
             if mesh_xy is not None:
+                self._check_xy(mesh_xy, "the dragged end")  # a refusal that names the drag, not a click
                 new.update(self.snap_mesh(frame, mesh_xy)["mesh"])
             if xy is not None:
+                self._check_xy(xy, "the dragged end")
                 new["xy"] = self.snap_ink(frame, xy)["xy"]
             if not new:
                 raise EditorError(400, "give mesh_xy (rendering end) or xy (drawing end) to move the anchor to")
