@@ -225,6 +225,32 @@ def test_play_stylized_range_plays_the_whole_range_on_its_first_press(served, br
     assert frames == set(range(lo, hi + 1)), sorted(frames)  # every frame of the range, not one frame and stop
 
 
+def test_esc_during_a_fit_cancels_it_and_the_pose_stays(served, browser, out_dir, monkeypatch, partial_fit):
+    import drawover.stylize.pose_fit as pose_fit
+
+    session, base, app = served
+    fake = pose_fit.fit_pose
+
+    def slow_fit(*args, **kw):
+        time.sleep(3.0)
+        return fake(*args, **kw)
+
+    monkeypatch.setattr(pose_fit, "fit_pose", slow_fit)
+    pose = session.doc["examples"][0].get("pose")
+    u = User(browser, session, base, out_dir)
+    u.page.keyboard.press("2")
+    u.page.wait_for_selector("[data-testid='joint-foot_L']")
+    u.page.click("#fit-pose")
+    u.wait_status("Esc cancels")
+    u.page.wait_for_selector("#busy:not([hidden])")
+    assert "fitting" in u.page.locator("#busy .busy-label").text_content().lower()
+    u.page.keyboard.press("Escape")
+    u.wait_status("Fit cancelled")
+    u.page.wait_for_timeout(3500)  # the fit's own work ends meanwhile: it must not write its pose
+    assert session.doc["examples"][0].get("pose") == pose and session.fitting is None
+    assert not session.undo_stack and "Fit cancelled" in u.status()[0]
+
+
 def test_first_launch_shows_its_progress_instead_of_a_broken_picture(served, browser, out_dir, monkeypatch):
     from drawover.editor.warmup import Warmup
 

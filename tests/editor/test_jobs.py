@@ -220,7 +220,7 @@ def test_a_cancelled_fit_leaves_the_pose_as_it_was(session, monkeypatch, partial
             return r, await c.delete(f"/api/jobs/{job['id']}")
 
     r, again = asyncio.run(go())
-    assert r.status_code == 409 and "cancelled" in r.json()["error"]
+    assert r.status_code == 409 and "cancelled" in r.json()["error"] and r.json()["superseded"] is False
     assert session.doc["examples"][0].get("pose") == pose and session.fitting is None
     assert again.status_code == 404 and "nothing to cancel" in again.json()["error"]
 

@@ -6,7 +6,8 @@ JSON or PNG. Refused requests answer ``{"error": message}`` with a 4xx status an
 The slow requests — the traced curves, the preview, a pose fit, the first stylized frame (the whole-shot
 solve) — run as background jobs (:mod:`drawover.editor.jobs`): the request waits for its job without
 holding up the others, and a newer request of the same kind for the same example supersedes it (the older
-one is answered ``409 {"error", "superseded": true}`` at once; the client drops such answers).
+one is answered ``409 {"error", "superseded": true, "cancelled": true}`` at once; the client drops such
+answers). A job cancelled by ``DELETE /api/jobs/{id}`` answers the same with ``superseded`` false.
 
 Endpoints (``{frame}`` is an example's frame):
 
@@ -115,7 +116,9 @@ def create_app(session: Session) -> FastAPI:
 
     @app.exception_handler(JobCancelled)
     async def _superseded(_request: Request, exc: JobCancelled) -> JSONResponse:
-        return JSONResponse({"error": f"not done: {exc.reason}", "superseded": True}, status_code=409)
+        superseded = exc.reason.startswith("superseded")
+        return JSONResponse({"error": f"not done: {exc.reason}", "superseded": superseded, "cancelled": True},
+                            status_code=409)  # fmt: skip
 
     @app.exception_handler(EditorError)
     async def _editor_error(_request: Request, exc: EditorError) -> JSONResponse:

@@ -604,7 +604,7 @@ async function fitPose() {
   document.body.dataset.fitting = "1";
   setFitMarks(null);
   const t0 = performance.now();
-  const tick = () => status(`Fitting ${what} to the drawing… ${Math.round((performance.now() - t0) / 1000)} s`);
+  const tick = () => status(`Fitting ${what} to the drawing… ${Math.round((performance.now() - t0) / 1000)} s (Esc cancels)`);
   tick();
   const timer = setInterval(tick, 500);
   try {
@@ -615,12 +615,23 @@ async function fitPose() {
     await refreshState();
   } catch (err) {
     clearInterval(timer);
-    if (!(err instanceof ApiError && err.superseded)) fail(err);
+    if (err instanceof ApiError && err.status === 409 && err.message.endsWith(": cancelled")) {
+      status("Fit cancelled: the pose is as it was.");
+    } else if (!(err instanceof ApiError && err.superseded)) {
+      fail(err);
+    }
   } finally {
     fitting = false;
     $("#fit-pose").disabled = false;
     delete document.body.dataset.fitting;
   }
+}
+
+// Esc during a fit: the server drops it (a cancelled fit writes nothing).
+async function cancelFit() {
+  const running = await guarded(() => get("/api/jobs"));
+  const job = running && running.jobs.find((j) => j.kind === "fit");
+  if (job) await guarded(() => send("DELETE", `/api/jobs/${job.id}`));
 }
 
 // What the status line says after a fit: "Fitted …" (ok), or "Partly fitted …" (a warning) naming what the pose
@@ -980,6 +991,7 @@ async function play(range) {
   // stylized frame, a frame drawn for the first time) holds the clock: playback goes on from the next frame, every
   // frame shown, instead of skipping ahead. Frames seen before come from the client's cache at the shot's rate.
   let t0 = null;
+  let failed = false;
   let k = 0; // frames advanced since the start
   const label = showMode === "stylized" ? "Solving the drawings for the whole shot (the first stylized frame)" : undefined;
   try {
@@ -992,7 +1004,10 @@ async function play(range) {
       syncFitMarks();
       const asked = performance.now();
       const ok = await showImage(frameURL(f, { mode: showMode, scale: 0.5 }), `Frame ${f} · playing ${showMode === "stylized" ? "stylized" : ""}`, label);
-      if (!ok) break;
+      if (!ok) {
+        failed = true; // the status line has the server's reason
+        break;
+      }
       const now = performance.now();
       if (t0 === null || now - asked > 2000 / fps) t0 = now - (k * 1000) / fps; // late: the clock waits for it
       let next = Math.floor(((now - t0) / 1000) * fps);
@@ -1005,7 +1020,7 @@ async function play(range) {
   } finally {
     ui.playing = false;
     $("#play").textContent = "▶ Play";
-    status(`Stopped at frame ${ui.frame}.`);
+    if (!failed) status(range && ui.frame === b ? `Played frames ${a}–${b}.` : `Stopped at frame ${ui.frame}.`);
     await setFrame(ui.frame);
   }
 }
@@ -1256,6 +1271,7 @@ function wire() {
         deleteAnchor();
       }
     } else if (ev.key === "Escape") {
+      if (fitting) cancelFit();
       if (ui.pendingMesh || ui.provisional.length) {
         cancelPendingAnchor();
         drawAnchors();
