@@ -101,13 +101,16 @@ def http_timings(folder: Path, repeats: int) -> dict[str, list[float]]:
     get(f"/api/frame.png?frame={F}&scale=0.5")
     client.post(f"/api/examples/{F}/pose", json={"op": "rotate", "joint": "neck", "angles": {"view": 0.01}})
     out: dict[str, list[float]] = {"placed": [], "drag": [], "pose": [], "export_first": [], "export_next": []}
-    for p in _free_line_points(session, repeats):
+    for p in _free_line_points(session, 2 * repeats):
+        if len(out["placed"]) == repeats:
+            break
         t0 = time.perf_counter()
         r = client.post(f"/api/examples/{F}/anchors", json={"mesh_xy": p.tolist(), "xy": p.tolist()})
         if r.status_code != 200:
             continue
-        get(f"/api/examples/{F}/preview.png?v={session.version}")
-        out["placed"].append(1000 * (time.perf_counter() - t0))
+        ok = client.get(f"/api/examples/{F}/preview.png?v={session.version}").status_code == 200
+        if ok:  # (a line point whose stored edge point is hidden is refused by the stage: not timed)
+            out["placed"].append(1000 * (time.perf_counter() - t0))
         client.delete(f"/api/examples/{F}/anchors/{r.json()['index']}")
     rng = np.random.default_rng(0)
     for k in range(repeats):
@@ -278,7 +281,7 @@ def run(quick: bool = False, repeats: int | None = None, browser: bool = True) -
                 _row("  click -> line point snapped by the server", b["snapped"],
                      notes=f"{b['lost']} of {reps} anchors lost (two quick clicks that made none)"),
                 _row("playback on cached frames: interval between frames", b["interval"], frame_ms * 1.05,
-                     target=f"<= {frame_ms:.1f} ms ({b['fps']:g} fps)",
+                     target=f"<= {frame_ms * 1.05:.1f} ms ({b['fps']:g} fps, within 5 %)",
                      notes=played),
             ]  # fmt: skip
         else:

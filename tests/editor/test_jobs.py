@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import threading
+import time
 import warnings
 
 import httpx
@@ -16,7 +17,7 @@ import pytest
 from drawover.editor.jobs import JobCancelled, JobRunner
 from drawover.editor.server import create_app
 from drawover.editor.session import Session
-from drawover.editor.warmup import Warmup
+from drawover.editor.warmup import SLOW_S, Warmup
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
@@ -250,18 +251,31 @@ def test_after_an_export_the_stylized_frames_need_no_second_solve(session, monke
 # ----------------------------------------------------------------------------------------------- warm-up
 
 
-def test_the_warm_up_runs_the_first_requests_and_reports_each_step(session):
+def test_the_warm_up_runs_the_first_requests(session):
     app = create_app(session)
     with TestClient(app) as c:
         assert c.get("/api/warmup").json()["state"] == "idle"
-        lines: list[str] = []
         warm: Warmup = app.state.warmup
-        warm.start(lines.append)
+        warm.start()
         warm.wait(600)
         st = c.get("/api/warmup").json()
         assert st["state"] == "done" and st["step"] == st["steps"] == len(warm.steps) == 5
-        steps = [ln for ln in lines if "step" in ln]
-        assert [ln.split("step ")[1].split(":")[0] for ln in steps] == [f"{i}/5" for i in range(1, 6)]
-        assert lines[-1].startswith("ready")
         # the work it did is the session's own: the preview it made is the one the page gets next
         assert len(session._previews) == 1 and len(session._curve_cache) == 1
+
+
+def test_the_warm_up_reports_its_slow_steps_and_nothing_when_fast(session):
+    slow = Warmup(session)
+    slow.steps = [(f"step {k}", lambda: time.sleep(SLOW_S + 0.2)) for k in "abc"]
+    lines: list[str] = []
+    slow.start(lines.append)
+    slow.wait(30)
+    assert [ln.split(": ", 1)[1] for ln in lines[:-1]] == ["step a…", "step b…", "step c…"]
+    assert [ln.split("step ")[1].split(":")[0] for ln in lines[:-1]] == ["1/3", "2/3", "3/3"]
+    assert lines[-1].startswith("ready")
+    fast = Warmup(session)  # a later run: the kernels are cached, the steps take no time
+    fast.steps = [(f"step {k}", lambda: None) for k in "abc"]
+    quiet: list[str] = []
+    fast.start(quiet.append)
+    fast.wait(30)
+    assert fast.status()["state"] == "done" and quiet == []

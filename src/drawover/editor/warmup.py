@@ -21,7 +21,10 @@ from drawover.errors import DrawoverError
 
 from .session import Session
 
-__all__ = ["Warmup", "terminal_reporter"]
+__all__ = ["SLOW_S", "Warmup", "terminal_reporter"]
+
+SLOW_S = 0.5
+"""A step that takes longer than this (seconds) is announced in the terminal and on the page."""
 
 
 class Warmup:
@@ -64,21 +67,32 @@ class Warmup:
 
     def _run(self, report: Callable[[str], None] | None) -> None:
         n = len(self.steps)
+        shown: list[int] = []
+
+        def announce(i: int, label: str) -> None:
+            if report and self.index == i and self.state == "running":
+                shown.append(i)
+                report(f"preparing (first run only) {_bar(i, n)} step {i + 1}/{n}: {label}…")
+
         try:
             for i, (label, step) in enumerate(self.steps):
                 self.index = i
-                if report:
-                    report(f"preparing (first run only) {_bar(i, n)} step {i + 1}/{n}: {label}…")
+                # a step is announced once it takes a while: on later runs (kernels cached) nothing is printed
+                timer = threading.Timer(SLOW_S, announce, (i, label))
+                timer.daemon = True
+                timer.start()
                 try:
                     step()
                 except DrawoverError:
                     pass  # the shot's own problem (no ink near an anchor, ...): the user is told when they look
+                finally:
+                    timer.cancel()
             self.index, self.state = n, "done"
         except Exception as e:  # noqa: BLE001 - the editor still works; the first request compiles instead
             traceback.print_exc()
             self.state, self.error = "failed", f"{type(e).__name__}: {e}"
         self.finished = time.time()
-        if report:
+        if report and (shown or self.state == "failed"):
             report(f"ready ({self.finished - self.started:.0f} s)" if self.state == "done"
                    else f"preparing failed ({self.error}); the editor works, its first steps are slow")  # fmt: skip
 

@@ -1301,8 +1301,13 @@ async function waitForWarmup() {
   for (;;) {
     const w = await get("/api/warmup");
     const on = w.state === "running";
-    $("#preparing").hidden = !on;
+    const slow = on && w.elapsed_s >= 0.5; // on later runs it is over at once: no need to say so
+    $("#preparing").hidden = !slow;
     if (!on) return;
+    if (!slow) {
+      await new Promise((r) => setTimeout(r, 100));
+      continue;
+    }
     $("#prep-progress").value = (w.step - 1) / Math.max(1, w.steps);
     $("#prep-step").textContent = `step ${w.step}/${w.steps}: ${w.label} (${Math.round(w.elapsed_s)} s)`;
     status(`Preparing (first run only): step ${w.step}/${w.steps}, ${w.label}…`);
