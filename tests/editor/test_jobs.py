@@ -279,3 +279,38 @@ def test_the_warm_up_reports_its_slow_steps_and_nothing_when_fast(session):
     fast.start(quiet.append)
     fast.wait(30)
     assert fast.status()["state"] == "done" and quiet == []
+
+
+def test_a_whole_shot_solve_for_an_older_state_stops_at_its_next_stage(session, monkeypatch):
+    import drawover.editor.session as session_module
+
+    real, entered, release, stages = session_module.stylize, threading.Event(), threading.Event(), []
+
+    def stylize(*args, progress=None, **kw):
+        stages.append("first stage")
+        progress("solving frame 30")
+        if len(stages) == 1:  # the first solve waits until a newer state asks for its own
+            entered.set()
+            release.wait(10)
+            progress("solving frame 70")  # superseded meanwhile: stops here
+            stages.append("first solve went on")
+        return real(*args, progress=progress, **kw)
+
+    monkeypatch.setattr(session_module, "stylize", stylize)
+    app = create_app(session)
+
+    async def go():
+        async with httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url="http://editor") as c:
+            old = asyncio.create_task(c.get("/api/frame.png?frame=30&mode=stylized"))
+            await asyncio.to_thread(entered.wait, 10)
+            a = session.doc["examples"][0]["anchors"][0]
+            await c.patch("/api/examples/30/anchors/0", json={"xy": [a["xy"][0] - 25, a["xy"][1] + 20]})
+            new = asyncio.create_task(c.get("/api/frame.png?frame=30&mode=stylized"))
+            r_old = await old
+            release.set()
+            return r_old, await new
+
+    r_old, r_new = asyncio.run(go())
+    assert r_old.status_code == 409 and r_old.json()["superseded"] is True
+    assert r_new.status_code == 200 and r_new.content[:4] == b"\x89PNG"
+    assert "first solve went on" not in stages and len(stages) == 2

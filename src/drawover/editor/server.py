@@ -159,7 +159,7 @@ def create_app(session: Session) -> FastAPI:
                         download: bool = False) -> Response:  # fmt: skip
         if mode == "stylized":  # the first stylized frame of a state solves the whole shot: a job, one per state
             await in_job("stylize", None, "solving the drawings for the whole shot",
-                         lambda job: session.stylized(), inputs=session.version)  # fmt: skip
+                         lambda job: session.stylized(progress=job.set_step), inputs=session.version)  # fmt: skip
         return await run_in_threadpool(_frame, frame, mode, style, scale, download)
 
     def _frame(frame: int, mode: str, style: str, scale: float, download: bool) -> Response:

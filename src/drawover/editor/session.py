@@ -1291,11 +1291,12 @@ class Session:
                            for e, full in zip(doc["examples"], self.doc["examples"], strict=True)]  # fmt: skip
         return _key(doc)
 
-    def stylized(self) -> StylizeResult:
+    def stylized(self, progress: Callable[[str], None] | None = None) -> StylizeResult:
         """The whole shot stylized by :func:`~drawover.stylize.pipeline.stylize` (cached per state).
 
         Drawings uploaded but not saved yet are used from where they wait. The solve runs outside the
-        session's lock, on a snapshot of the shot.
+        session's lock, on a snapshot of the shot. ``progress`` gets the pipeline's stage labels; what it raises
+        (a cancelled job) stops the solve.
         """
         with self.lock:
             key = self._stylize_key()
@@ -1305,7 +1306,7 @@ class Session:
             examples = tuple(dataclasses.replace(ex, drawing=self.pending.get(e["drawing"], ex.drawing))
                              for ex, e in zip(shot.examples, self.doc["examples"], strict=True))  # fmt: skip
             shot = dataclasses.replace(shot, examples=examples)
-        result = stylize(shot, self.character, self.clip, self.camera)
+        result = stylize(shot, self.character, self.clip, self.camera, progress=progress)
         with self.lock:
             return self._stylized.get_or(key, lambda: result)
 

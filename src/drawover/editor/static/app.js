@@ -344,7 +344,7 @@ async function uploadDrawing(file) {
     }
     if (file.size > 50 * 1024 * 1024) throw new ApiError(413, "That file is over 50 MB; save the drawing as a PNG.");
     status(`Loading ${file.name}…`);
-    const s = await upload(`/api/examples/${ex.frame}/drawing`, file);
+    const s = await busy.track(`Loading ${file.name}`, upload(`/api/examples/${ex.frame}/drawing`, file));
     applyState(s);
     select(ex.frame, { jump: true });
     status(`Loaded ${file.name} as the drawing of frame ${ex.frame}. It is written beside the shot when you save.`, "ok");
@@ -896,7 +896,8 @@ function dropMark(mark) {
 }
 
 async function meshClick(ex, xy, mark) {
-  const snap = await guarded(() => send("POST", `/api/examples/${ex.frame}/snap`, { xy, side: "mesh" }));
+  const snap = await guarded(() => busy.track("Snapping the click to the character's line",
+    send("POST", `/api/examples/${ex.frame}/snap`, { xy, side: "mesh" })));
   dropMark(mark);
   if (!snap) {
     ui.pendingMesh = null;
@@ -918,7 +919,8 @@ async function inkClick(ex, xy, mark) {
     drawAnchors();
     return;
   }
-  const res = await guarded(() => send("POST", `/api/examples/${ex.frame}/anchors`, { mesh_xy: mesh.at, xy }));
+  const res = await guarded(() => busy.track("Placing the anchor on the ink",
+    send("POST", `/api/examples/${ex.frame}/anchors`, { mesh_xy: mesh.at, xy })));
   dropMark(mark);
   if (!res) {
     drawAnchors();
@@ -1037,7 +1039,7 @@ async function undoRedo(which) {
 }
 
 async function save() {
-  const res = await guarded(() => send("POST", "/api/save"));
+  const res = await guarded(() => busy.track("Saving", send("POST", "/api/save")));
   if (!res) return;
   applyState(res);
   const missing = res.missing_drawings || [];
