@@ -78,9 +78,10 @@ def _client(session):
 
 
 def _free_line_points(session, n: int) -> np.ndarray:
-    """``n`` visible line points at F, spread out and at least 12 px from every anchor."""
+    """``n`` visible line points at F, spread out and at least 12 px from both ends of every anchor."""
     pts = np.asarray(session._example_frame(F).chains.xy)
-    taken = np.array([a["xy"] for a in session.doc["examples"][0]["anchors"]])
+    view = session.anchors_view(F, curves=False)["anchors"]
+    taken = np.array([a["xy"] for a in view] + [a["mesh_at"] for a in view])
     pts = pts[np.min(np.linalg.norm(pts[:, None] - taken[None], axis=2), axis=1) > 12]
     return pts[np.linspace(0, len(pts) - 1, n).astype(int)]
 

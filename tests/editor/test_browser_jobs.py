@@ -136,6 +136,20 @@ def test_two_quick_clicks_during_a_wait_make_one_anchor(served, browser, out_dir
     assert not u.errors
 
 
+def test_the_second_click_of_an_anchor_on_a_dot_is_its_ink_end(served, browser, out_dir):
+    session, base, app = served
+    u = User(browser, session, base, out_dir)
+    u.page.keyboard.press("3")
+    u.page.wait_for_selector("#overlay .anchor-mesh")
+    n = u.anchors()
+    target = np.array(session.doc["examples"][0]["anchors"][4]["xy"])  # an existing anchor's blue dot
+    u.page.mouse.click(*u.at(_free_line_point(session)))
+    u.page.mouse.click(*u.at(target))
+    u.wait_status("placed")
+    assert u.anchors() == n + 1 and "selected" not in u.status()[0]
+    assert np.linalg.norm(np.array(session.doc["examples"][0]["anchors"][-1]["xy"]) - target) < 3.0
+
+
 def test_a_click_shows_its_dot_before_the_server_answers(served, browser, out_dir, monkeypatch):
     session, base, app = served
     u = User(browser, session, base, out_dir)

@@ -852,7 +852,8 @@ async function anchorDown(ev) {
     return;
   }
   const t = ev.target;
-  if (t.dataset && t.dataset.anchor !== undefined) {
+  // a click on a dot selects (and drags) that anchor, but not while an anchor is half made: that click is its ink end
+  if (t.dataset && t.dataset.anchor !== undefined && nextEnd === "mesh") {
     ui.anchorSel = Number(t.dataset.anchor);
     anchorDrag = { index: ui.anchorSel, end: t.dataset.end, gesture: gestureId(), moved: false };
     $("#overlay").setPointerCapture(ev.pointerId);
