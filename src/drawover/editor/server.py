@@ -38,8 +38,11 @@ PATCH    ``/api/examples/{frame}/anchors/{i}``        ``{mesh_xy?, xy?, gesture?
 DELETE   ``/api/examples/{frame}/anchors/{i}``        remove
 GET      ``/api/examples/{frame}/preview.png``        the stylized frame at ``frame`` (``quick=1``: at once,
                                                       with the curves next to a changed anchor left out)
+GET      ``/api/examples/{frame}/alternatives/{i}``   ``.png?scale``: depth alternative ``i`` of the last fit
+                                                      as a thumbnail, not applied (409 when stale)
 POST     ``/api/undo``, ``/api/redo``                 one step
-POST     ``/api/save``                                write drawings and the shot file (atomically)
+POST     ``/api/save``                                write drawings and the shot file (atomically); 409 when
+                                                      the file changed on disk since (``force=1``: write)
 POST     ``/api/export``                              save, then stylize + render in the background
 GET      ``/api/export``                              export progress
 GET      ``/api/export/files/{name}``                 ``stylized.glb``, ``preview.mp4``, ``report.json``
@@ -49,11 +52,17 @@ DELETE   ``/api/jobs/{id}``                           cancel one (a cancelled fi
 GET      ``/api/warmup``                              the first-launch warm-up: ``{state, step, steps, label,
                                                       elapsed_s}`` (see :mod:`drawover.editor.warmup`)
 =======  ===========================================  =================================================
+
+The routes of :mod:`~drawover.editor.safety_api` (the page opened, changes on disk, reload, recovery, a drop
+at the playhead) are added too; while the editor is read-only every request that would change the shot is
+refused there with 423.
 """
 
 from __future__ import annotations
 
+import signal
 import socket
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -68,7 +77,10 @@ from drawover.errors import DrawoverError
 
 from .export import EXPORT_FILES, ExportJob
 from .jobs import JobCancelled, JobRunner, one_blas_thread
+from .safety import Safety
+from .safety_api import add_safety_routes
 from .session import MAX_UPLOAD_BYTES, EditorError, Session
+from .thumbnails import alternative_png
 from .warmup import Warmup, terminal_reporter
 
 __all__ = ["STATIC", "create_app", "free_port", "serve"]
@@ -91,6 +103,26 @@ async def _read_json(request: Request) -> dict[str, Any]:
     return _json_body(body)
 
 
+async def _read_upload(request: Request) -> tuple[bytes, str | None]:
+    """The drawing file (and the ``name`` field) of a multipart upload, at most :data:`MAX_UPLOAD_BYTES`."""
+    length = request.headers.get("content-length")
+    if length is not None and length.isdigit() and int(length) > MAX_UPLOAD_BYTES + 64 * 1024:
+        raise EditorError(413, f"the upload is {int(length) / 2**20:.0f} MB; drawings up to 50 MB are accepted")
+    try:
+        form = await request.form(max_files=1, max_fields=4)
+    except Exception:  # noqa: BLE001 - any malformed multipart body
+        raise EditorError(400, "send the drawing as a multipart form with a 'file' field") from None
+    try:
+        upload = form.get("file")
+        if upload is None or isinstance(upload, str):
+            raise EditorError(400, "send the drawing as a multipart form with a 'file' field")
+        data = await upload.read(MAX_UPLOAD_BYTES + 1)
+        name = form.get("name")
+    finally:
+        await form.close()
+    return data, name if isinstance(name, str) else None
+
+
 def create_app(session: Session) -> FastAPI:
     """The editor app for ``session``.
 
@@ -106,6 +138,7 @@ def create_app(session: Session) -> FastAPI:
     app.state.session = session
     export = ExportJob(session.path, session.folder / f"{session.path.stem}_export", len(session.shot.frame_indices))
     session.export = export
+    add_safety_routes(app, Safety.of(session), _read_json, _read_upload)
     one_blas_thread()  # see there: a spinning BLAS pool made the tracing 10x slower on a busy machine
     jobs = app.state.jobs = JobRunner()
     warmup = app.state.warmup = Warmup(session)
@@ -206,22 +239,8 @@ def create_app(session: Session) -> FastAPI:
     @app.post("/api/examples/{frame}/drawing")
     async def upload_drawing(frame: int, request: Request) -> dict[str, Any]:
         session.example_index(frame)
-        length = request.headers.get("content-length")
-        if length is not None and length.isdigit() and int(length) > MAX_UPLOAD_BYTES + 64 * 1024:
-            raise EditorError(413, f"the upload is {int(length) / 2**20:.0f} MB; drawings up to 50 MB are accepted")
-        try:
-            form = await request.form(max_files=1, max_fields=4)
-        except Exception:  # noqa: BLE001 - any malformed multipart body
-            raise EditorError(400, "send the drawing as a multipart form with a 'file' field") from None
-        try:
-            upload = form.get("file")
-            if upload is None or isinstance(upload, str):
-                raise EditorError(400, "send the drawing as a multipart form with a 'file' field")
-            data = await upload.read(MAX_UPLOAD_BYTES + 1)
-            name = form.get("name")
-            rel = await run_in_threadpool(session.set_drawing, frame, data, name if isinstance(name, str) else None)
-        finally:
-            await form.close()
+        data, name = await _read_upload(request)
+        rel = await run_in_threadpool(session.set_drawing, frame, data, name)
         return {**state(), "drawing": rel}
 
     # ---------------------------------------------------------------- pose
@@ -242,6 +261,11 @@ def create_app(session: Session) -> FastAPI:
                .get("pose")}  # fmt: skip
         out.update(extra or {})
         return out
+
+    @app.get("/api/examples/{frame}/alternatives/{index}.png")
+    def alternative_thumbnail(frame: int, index: int, scale: float = 0.3) -> Response:
+        png = alternative_png(session, frame, index, scale)
+        return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
 
     # ---------------------------------------------------------------- anchors
 
@@ -305,8 +329,9 @@ def create_app(session: Session) -> FastAPI:
         return state()
 
     @app.post("/api/save")
-    def save() -> dict[str, Any]:
-        saved = session.save()
+    def save(force: bool = False) -> dict[str, Any]:
+        saved = session.save(force)
+        Safety.of(session).forget()  # the recovery folder's changes are in the shot file now
         return {**state(), **saved}
 
     @app.post("/api/export")
@@ -319,6 +344,7 @@ def create_app(session: Session) -> FastAPI:
                 409, f"frame(s) {', '.join(map(str, missing))} have no drawing yet; load one or remove them"
             )
         session.save()
+        Safety.of(session).forget()
         export.start(on_result=session.keep_stylized())
         return export.status()
 
@@ -361,8 +387,21 @@ def free_port(host: str = "127.0.0.1") -> int:
         return int(s.getsockname()[1])
 
 
+class _Terminated(Exception):
+    """SIGTERM, raised in the main thread like Ctrl+C's KeyboardInterrupt."""
+
+
+def _raise_terminated(_sig: int, _frame: object) -> None:
+    raise _Terminated
+
+
 def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=print, warm_report=None) -> None:
-    """Serve the editor until interrupted.
+    """Serve the editor until Ctrl+C or SIGTERM.
+
+    The shot's lock is taken first (another editor has it: this one is read-only, and says so); unsaved
+    changes found from an earlier run are announced (the page offers them). While serving, unsaved changes are
+    autosaved to the recovery folder; on Ctrl+C or SIGTERM they are written there once more and one line says
+    where. The first-launch warm-up (:mod:`~drawover.editor.warmup`) runs while the server starts.
 
     Parameters
     ----------
@@ -372,14 +411,19 @@ def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=
     port : int
         ``0`` picks a free port.
     announce : callable
-        Called with the line that gives the URL.
+        Called with each line for the terminal (the URL, read-only, recovery, what happened at the stop).
     warm_report : callable, optional
         Called with each progress line of the first-launch warm-up (default: the terminal, stderr).
     """
     import uvicorn
 
+    safety = Safety.of(session)
+    previous = None
+    serving = False
     app = None
     try:
+        for line in safety.opening_lines():
+            announce(line)
         if port == 0:
             port = free_port(host)
         else:
@@ -387,15 +431,33 @@ def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=
                 try:
                     sock.bind((host, port))
                 except OSError as e:
+                    if safety.holder is not None and safety.holder.port == port:  # the same shot, already open
+                        raise DrawoverError(
+                            f"{session.path.name} is already open in {safety.holder.describe()}: open that address "
+                            "in your browser (or add --port 0 to open it here too, read-only)"
+                        ) from None
                     raise DrawoverError(
                         f"cannot listen on {host}:{port} ({e.strerror}); pick another port with --port, or --port 0"
                     ) from None
         app = create_app(session)
+        safety.set_port(port)
+        safety.start()
+        serving = True
         shown = "127.0.0.1" if host in ("127.0.0.1", "localhost") else host
         announce(f"drawover editor: http://{shown}:{port}/  ({session.path.name}; press Ctrl+C to stop)")
         app.state.warmup.start(warm_report or terminal_reporter())
-        uvicorn.run(app, host=host, port=port, log_level="warning")
+        if threading.current_thread() is threading.main_thread():
+            # uvicorn shuts down on SIGTERM, then raises it again with this handler back in place
+            previous = signal.signal(signal.SIGTERM, _raise_terminated)
+        try:
+            uvicorn.run(app, host=host, port=port, log_level="warning")
+        except (KeyboardInterrupt, _Terminated):
+            pass  # uvicorn has stopped serving: the finally below keeps the unsaved changes
     finally:
+        if serving:
+            announce(safety.shutdown())
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
         if app is not None:
             app.state.jobs.shutdown()
         session.close()

@@ -20,6 +20,11 @@ that does not converge changes nothing and its message goes back to the user. A 
 too, with the parts of the drawing it does not explain in its answer. The fit's depth alternatives (poses that
 explain the drawing as well, a limb toward rather than away from the camera) are kept per example frame until
 that example changes; :meth:`Session.apply_alternative` writes one as one edit.
+
+What the session last read or wrote of the shot file and the drawings is in :attr:`Session.watch`
+(:class:`~drawover.editor.watch.DiskWatch`): :meth:`Session.save` refuses to replace a shot file another program
+changed since (unless forced), and :meth:`Session.reload` re-reads it as one undo step. While another editor has
+the shot (:mod:`~drawover.editor.safety`), :attr:`Session.read_only` says so and every edit is refused with 423.
 """
 
 from __future__ import annotations
@@ -41,20 +46,15 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from drawover.errors import DrawoverError
-from drawover.geometry.mesh import weld_by_position
-from drawover.geometry.transforms import (
-    matrix_to_quat,
-    matrix_to_trs,
-    quat_to_matrix,
-    quat_to_rotvec,
-    rotvec_to_matrix,
-)
+from drawover.geometry.mesh import edge_keys
 from drawover.io.files import atomic_write_bytes
 from drawover.io.load import load_character
 from drawover.io.shot import (
     FORMAT,
     Shot,
+    load_shot,
     open_shot,
+    pose_to_dict,
     resolve_camera,
     save_shot,
     shot_clip,
@@ -64,17 +64,27 @@ from drawover.io.shot import (
 )
 from drawover.rig.clip import Clip
 from drawover.rig.fk import global_transforms, local_transforms
-from drawover.rig.ik import solve_ik
 from drawover.rig.skinning import pose_clip
+from drawover.stylize.assemble import example_weights
+from drawover.stylize.example import (
+    ExampleContext,
+    PosedFrame,
+    example_drawing,
+    posed_frame,
+    shown_vertices,
+    solve_example,
+)
+from drawover.stylize.example_pose import FitStart, edited_clip, fit_drawing, fit_example_pose, pose_fit_start
+from drawover.stylize.example_warp import mesh_points
 from drawover.stylize.motion_edit import root_joint
-from drawover.stylize.pipeline import StylizeResult, edited_clip, mesh_points, stylize, stylized_vertices
+from drawover.stylize.pipeline import StylizeResult, example_frames, stylize, stylized_vertices
 from drawover.view.camera import Camera
-from drawover.view.lines import line_topology
 from drawover.view.render import RenderStyle, render_buffers
-from drawover.view.silhouettes import extract_chains
 
-from .preview import ExampleFrame, carry_over, example_correspondences, preview_offsets
+from .pose_ops import HAND_OPS, PoseView, apply_pose_op, empty_pose, rounded
+from .preview import CorrespondenceCache, FitCache
 from .snap import InkMap, load_ink, snap_to_chains
+from .watch import DiskWatch
 
 __all__ = ["EditorError", "Session", "MAX_UPLOAD_BYTES"]
 
@@ -103,10 +113,6 @@ class EditorError(DrawoverError):
     def __init__(self, status: int, message: str) -> None:
         super().__init__(message)
         self.status = status
-
-
-def _rounded(v: np.ndarray, nd: int = 6) -> list[float]:
-    return [float(round(float(x), nd)) + 0.0 for x in np.asarray(v, dtype=np.float64).reshape(-1)]
 
 
 def _encode_png_fast(image: np.ndarray) -> bytes:
@@ -150,15 +156,13 @@ def _strip_pairs(doc: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class _FitJob:
     """What a pose fit at one frame starts from (taken under the session's lock, used outside it)."""
 
-    base_pose: dict[str, Any]  # the example's pose without the fitted joints' rotation vectors
-    fitted: frozenset[str]  # the joints the fit may turn
-    start: dict[str, list[float]]  # their present rotation vectors
-    base_clip: Clip
-    anchors: list
+    shot: Shot
+    k: int
+    start: FitStart
     drawing: Any
     snapshot: tuple  # :meth:`Session._fit_snapshot` when it started
 
@@ -171,25 +175,13 @@ class _FitChoice:
     other state the alternatives are stale.
     """
 
-    base_pose: dict[str, Any]
-    fitted: frozenset[str]
-    root: bool
+    start: FitStart
     alternatives: tuple
     valid: set = dataclasses.field(default_factory=set)
 
     def pose(self, joints: dict[str, np.ndarray], root_offset: np.ndarray) -> dict[str, Any]:
         """The example's pose for fitted rotation vectors ``joints`` and a fitted root offset (added to the base)."""
-        new_pose = copy.deepcopy(self.base_pose)
-        for name in self.fitted:
-            rv = joints.get(name)
-            if rv is None or not np.any(np.abs(rv) > 1e-6):
-                continue
-            new_pose["joints"].setdefault(name, {})["rotvec"] = _rounded(rv)
-        if self.root:
-            base = np.asarray(self.base_pose["root_offset"], dtype=np.float64)
-            new_pose["root_offset"] = _rounded(base + np.asarray(root_offset, dtype=np.float64))
-        new_pose["joints"] = dict(sorted(new_pose["joints"].items()))
-        return new_pose
+        return pose_to_dict(self.start.pose(joints, root_offset))
 
 
 def _alternative_summary(index: int, alt) -> dict[str, Any]:
@@ -242,25 +234,27 @@ class Session:
         self._gesture: str | None = None
         self._pending_dir = tempfile.TemporaryDirectory(prefix="drawover-editor-")
         self.pending: dict[str, Path] = {}  # drawing path (relative, as in the doc) -> uploaded file
-        mesh = self.character.mesh
         self.camera: Camera = resolve_camera(shot, self.character, self.clip)
-        self.weld = weld_by_position(mesh.positions)
-        self.topology = line_topology(mesh.positions, mesh.faces, self.weld)
-        self.weights = mesh.dense_weights()
+        self.context = ExampleContext.of(shot, self.character, self.camera)  # what every example's solve shares
+        self.weld, self.topology, self.weights = self.context.weld, self.context.topology, self.context.weights
         self._root = root_joint(self.character.skeleton)
         self._shot_cache: tuple[int, Shot] | None = None
         self._clips = _LRU(8)
         self._frames = _LRU(96)
-        self._example_frames = _LRU(8)
+        self._posed = _LRU(8)
         self._inks = _LRU(8)
         self._stylized = _LRU(1)
         self._previews = _LRU(8)
-        self._curve_cache = _LRU(8)
+        self._found = CorrespondenceCache(8)
+        self._fits = FitCache(8)
         self._edge_keys: np.ndarray | None = None
-        self._last_found: dict[tuple, tuple[list, Any]] = {}  # (frame, pose, drawing) -> the last full stage 2
         self.fitting: dict[str, Any] | None = None  # the pose fit in progress: {"frame", "started", "joints"}
         self._fit_choices: dict[int, _FitChoice] = {}  # example frame -> its last fit, for its alternatives
         self.export = None  # set by the server (an ExportJob)
+        self.read_only: str | None = None  # why every edit is refused (another editor has the shot), or None
+        self.watch = DiskWatch(self.path)  # the shot file and drawings as the session last read or wrote them
+        self.watch.mark_drawings(self.disk_drawings())
+        self.on_close: list[Callable[[], None]] = []  # called by close() (the lock's release)
 
     # ------------------------------------------------------------------ basics
 
@@ -345,6 +339,7 @@ class Session:
             Whose anchors the change touches (see :meth:`_check`).
         """
         with self.lock:
+            self._refuse_if_read_only()
             same = gesture is not None and gesture == self._gesture and bool(self.undo_stack)
             base = self.undo_stack[-1] if same else self.doc
             doc = _copy_doc(base)
@@ -369,6 +364,7 @@ class Session:
     def _step(self, source: list, target: list) -> bool:
         """Move the document to the top of ``source``, pushing the current one on ``target``."""
         with self.lock:
+            self._refuse_if_read_only()
             if not source:
                 return False
             target.append(self.doc)
@@ -637,7 +633,7 @@ class Session:
                 out.append({
                     "name": name,
                     "parent": self._joint_parent(j),
-                    "xy": _rounded(xy[i], 2),
+                    "xy": rounded(xy[i], 2),
                     "depth": float(depth[i]),
                     "posed": name in offsets,
                     "length": round(length, 4),
@@ -678,7 +674,7 @@ class Session:
                                          chain=body.get("chain"), root=body.get("root"))}  # fmt: skip
         if op == "alternative":
             return {"alternative": self.apply_alternative(frame, body.get("index"))}
-        if op not in ("rotate", "ik", "root", "length", "scale", "reset"):
+        if op not in HAND_OPS:
             raise EditorError(400, f"unknown pose operation {op!r}; use rotate, ik, root, length, scale, reset, fit "
                                    "or alternative")  # fmt: skip
         j = None
@@ -695,65 +691,13 @@ class Session:
             e = doc["examples"][k]
             if e.get("pose") == "auto":
                 if op == "reset" and j is None:  # from automatic fitting back to posing by hand
-                    e["pose"] = {"joints": {}, "root_offset": [0, 0, 0]}
+                    e["pose"] = empty_pose()
                     return
                 raise EditorError(
                     409, f"the pose at frame {frame} is 'auto'; press Reset pose or Fit pose to pose it by hand"
                 )
-            pose = e.setdefault("pose", {"joints": {}, "root_offset": [0, 0, 0]})
-            pose.setdefault("joints", {})
-            pose.setdefault("root_offset", [0, 0, 0])
-            if op == "reset":
-                if j is None:
-                    pose["joints"], pose["root_offset"] = {}, [0, 0, 0]
-                else:
-                    pose["joints"].pop(sk.names[j], None)
-                return
-            if op == "root":
-                d = np.asarray(body.get("delta", [0, 0]), dtype=np.float64)
-                if d.shape != (2,) or not np.all(np.isfinite(d)):
-                    raise EditorError(422, "delta must be [dx, dy] pixels")
-                G = self._globals(doc, frame)
-                pc = self.camera.to_camera(G[self._root, :3, 3][None])[0]
-                size = self.camera.pixel_size_at(np.array(-pc[2]))
-                right, up = self.camera.T_world_camera[:3, 0], self.camera.T_world_camera[:3, 1]
-                move = right * d[0] * size[0] - up * d[1] * size[1]
-                pose["root_offset"] = _rounded(np.asarray(pose["root_offset"], dtype=np.float64) + move)
-                return
-            assert j is not None
-            off = pose["joints"].setdefault(sk.names[j], {})
-            if op in ("length", "scale"):
-                v = body.get("value")
-                if not isinstance(v, int | float) or isinstance(v, bool) or not 0.05 <= v <= 20:
-                    raise EditorError(422, f"{op} = {v!r}: give a factor between 0.05 and 20 (1 = unchanged)")
-                if op == "length":
-                    off["translation"] = _rounded((v - 1.0) * self.clip.translation[frame, j])
-                else:
-                    off["scale"] = _rounded((v - 1.0) * self.clip.scale[frame, j])
-            elif op == "rotate":
-                ang = body.get("angles", {})
-                if not isinstance(ang, dict):
-                    raise EditorError(422, "angles must be {view, right, up} in radians")
-                a = [float(ang.get(n, 0.0)) for n in ("view", "right", "up")]
-                if not np.all(np.isfinite(a)):
-                    raise EditorError(422, "angles must be finite numbers")
-                Tc = self.camera.T_world_camera[:3, :3]
-                R_w = (
-                    rotvec_to_matrix(-Tc[:, 2] * a[0])
-                    @ rotvec_to_matrix(Tc[:, 0] * a[1])
-                    @ rotvec_to_matrix(Tc[:, 1] * a[2])
-                )
-                self._set_world_rotation(doc, frame, pose, j, R_w)
-            elif op == "ik":
-                tgt = np.asarray(body.get("target", []), dtype=np.float64)
-                n = body.get("chain", 2)
-                if tgt.shape != (2,) or not np.all(np.isfinite(tgt)):
-                    raise EditorError(422, "target must be [x, y] pixels")
-                if not isinstance(n, int) or not 1 <= n <= 8:
-                    raise EditorError(422, f"chain = {n!r}: give 1 to 8 parents")
-                self._ik(doc, frame, pose, j, tgt, n)
-            if not any(off.get(f) for f in ("rotvec", "translation", "scale")):
-                pose["joints"].pop(sk.names[j], None)
+            view = PoseView(sk, self.clip, self.edited(doc), self.camera, frame, self._root)
+            e["pose"] = apply_pose_op(view, e.get("pose"), op, j, body, refuse=lambda m: EditorError(422, m))
 
         self.edit(change, gesture, anchors_of=None)
         return None
@@ -838,8 +782,6 @@ class Session:
             404 no example, 409 no drawing yet / a fit already running / the example changed meanwhile,
             422 bad joints or a fit that did not converge (the fit's "could not fit" message; nothing changes).
         """
-        from drawover.stylize.pose_fit import fit_pose
-
         names = self._fit_joints(joints, joint, chain)
         if root is None:
             root = names is None
@@ -847,15 +789,14 @@ class Session:
             raise EditorError(422, f"root = {root!r}: give true or false")
         job = self._fit_job(frame, names, root)
         try:
-            fit = fit_pose(self.character, job.base_clip, frame, self.camera, job.drawing, anchors=job.anchors,
-                           joints=names, root=root, start=job.start or None)  # fmt: skip
+            fit = fit_example_pose(job.shot, job.k, self.character, self.camera, job.start, job.drawing)
         finally:
             with self.lock:
                 self.fitting = None
         message = " ".join(fit.message.split())
         if not fit.converged:
             raise EditorError(422, message[:1].upper() + message[1:] + "; the pose is unchanged")
-        choice = _FitChoice(job.base_pose, job.fitted, root, tuple(fit.alternatives))
+        choice = _FitChoice(job.start, tuple(fit.alternatives))
         if check is not None:
             check()
         with self.lock:
@@ -869,7 +810,7 @@ class Session:
             "message": message,
             "residual_px_before": round(float(fit.residual_px_before), 3),
             "residual_px_after": round(float(fit.residual_px_after), 3),
-            "joints": len([n for n in job.fitted if n in fit.joints]),
+            "joints": len([n for n in job.start.fitted if n in fit.joints]),
             "seconds": round(float(fit.seconds), 2),
             "prior_cost": round(float(fit.prior_cost), 4),
             "partial": bool(fit.partial),
@@ -878,31 +819,21 @@ class Session:
         }
 
     def _fit_job(self, frame: int, names: list[str] | None, root: bool) -> _FitJob:
-        """Check that a fit at ``frame`` can start, snapshot what it needs and mark it running (under the lock)."""
+        """Check that a fit at ``frame`` can start, snapshot what it needs and mark it running (under the lock).
+
+        The fit starts where the pipeline's does (:func:`~drawover.stylize.example_pose.pose_fit_start`): the other
+        examples' poses (those left to ``"auto"`` shown unchanged, as the editor shows them) and this example's
+        present pose, the fitted joints' rotations as the start.
+        """
         with self.lock:
             if self.fitting is not None:
                 raise EditorError(409, f"a pose fit at frame {self.fitting['frame']} is already running; wait for it")
             k = self.example_index(frame)
             if not self.drawing_file_exists(frame):
                 raise EditorError(409, f"frame {frame} has no drawing yet; load one first: the pose is fitted to it")
-            pose = self.doc["examples"][k].get("pose")
-            pose = {"joints": {}, "root_offset": [0, 0, 0]} if not isinstance(pose, dict) else copy.deepcopy(pose)
-            pose.setdefault("joints", {})
-            pose.setdefault("root_offset", [0, 0, 0])
-            sk = self.character.skeleton
-            fitted = frozenset(sk.names[j] for j in sk.joint_indices.tolist()) if names is None else frozenset(names)
-            start: dict[str, list[float]] = {}
-            for name in fitted:  # the fitted joints' rotations come back in through ``start``
-                off = pose["joints"].get(name)
-                if off and "rotvec" in off:
-                    start[name] = list(off.pop("rotvec"))
-                    if not off:
-                        pose["joints"].pop(name)
-            base_doc = _copy_doc(self.doc)
-            base_doc["examples"][k]["pose"] = pose
-            ex = self.shot.examples[k]
-            job = _FitJob(pose, fitted, start, self.edited(base_doc), list(ex.anchors) if ex.anchors != "auto" else [],
-                          self._drawing(frame)[1], self._fit_snapshot(frame))  # fmt: skip
+            shot = self.shot
+            start = pose_fit_start(shot, k, self.character, self.clip, None, names, root)
+            job = _FitJob(shot, k, start, self._drawing(frame)[1], self._fit_snapshot(frame))
             self.fitting = {"frame": frame, "started": time.time(), "joints": "all" if names is None else len(names)}
             return job
 
@@ -951,6 +882,32 @@ class Session:
             choice.valid.add(self._fit_snapshot(frame))
         return _alternative_summary(index, alt)
 
+    def alternative_docs(self, frame: int) -> list[dict[str, Any]]:
+        """The state as each depth alternative of the last fit at ``frame`` would leave it, without applying any.
+
+        Returns
+        -------
+        list of dict
+            One shot document per alternative, in the fit's order (see :meth:`apply_alternative`).
+
+        Raises
+        ------
+        EditorError
+            404 no example, 409 no fit at this frame or the example changed since (the fit's choice is kept).
+        """
+        with self.lock:
+            k = self.example_index(frame)
+            choice = self._fit_choices.get(frame)
+            if choice is None or self._fit_snapshot(frame) not in choice.valid:
+                raise EditorError(409, f"frame {frame} has no current pose fit to show alternatives of; "
+                                       "press Fit pose to drawing")  # fmt: skip
+            docs = []
+            for alt in choice.alternatives:
+                doc = _copy_doc(self.doc)
+                doc["examples"][k]["pose"] = choice.pose(alt.joints, alt.root_offset)
+                docs.append(doc)
+            return docs
+
     def _fit_snapshot(self, frame: int) -> tuple:
         """What a fit at ``frame`` depends on: every pose, this example's anchors and its drawing."""
         try:
@@ -959,68 +916,20 @@ class Session:
             return (None,)
         return (self._pose_key(), _key(e.get("anchors")), self._drawing_id(e["drawing"]))
 
-    def _globals(self, doc: dict[str, Any], frame: int) -> np.ndarray:
-        clip = self.edited(doc)
-        return global_transforms(self.character.skeleton, local_transforms(clip.frames([frame])))[0]
-
-    def _set_world_rotation(self, doc, frame: int, pose: dict, j: int, R_w: np.ndarray) -> None:
-        """Rotate joint ``j`` by the world rotation ``R_w`` about its origin, as a change of its offset."""
-        sk = self.character.skeleton
-        clip = self.edited(doc)
-        G = self._globals(doc, frame)
-        p = int(sk.parents[j])
-        Rp = _rotation_part(G[p, :3, :3]) if p >= 0 else np.eye(3)
-        R_shown = quat_to_matrix(clip.rotation[frame, j])
-        R_new = Rp.T @ R_w @ Rp @ R_shown
-        self._store_rotation(pose, sk.names[j], R_shown, R_new)
-
-    def _store_rotation(self, pose: dict, name: str, R_shown: np.ndarray, R_new: np.ndarray) -> None:
-        # shown = base . Exp(v)  =>  v' = Log(Exp(v) . shown^T . new)
-        off = pose["joints"].setdefault(name, {})
-        v = np.asarray(off.get("rotvec", [0, 0, 0]), dtype=np.float64)
-        R = rotvec_to_matrix(v) @ R_shown.T @ R_new
-        rv = quat_to_rotvec(matrix_to_quat(R))
-        off["rotvec"] = _rounded(rv)
-        if not np.any(rv):
-            off.pop("rotvec")
-
-    def _ik(self, doc, frame: int, pose: dict, j: int, target_xy: np.ndarray, n: int) -> None:
-        sk = self.character.skeleton
-        clip = self.edited(doc)
-        L = local_transforms(clip.frames([frame]))[0]
-        G = global_transforms(sk, L[None])[0]
-        pc = self.camera.to_camera(G[j, :3, 3][None])[0]
-        target = self._unproject(target_xy, float(-pc[2]))
-        res = solve_ik(sk, L, j, target, n)
-        for c in res.chain.tolist():
-            R_new = quat_to_matrix(matrix_to_trs(res.T_parent_node[c])[1])
-            R_shown = quat_to_matrix(clip.rotation[frame, c])
-            self._store_rotation(pose, sk.names[c], R_shown, R_new)
-            if not pose["joints"][sk.names[c]]:
-                pose["joints"].pop(sk.names[c])
-
-    def _unproject(self, xy: np.ndarray, depth: float) -> np.ndarray:
-        c = self.camera
-        X = (xy[0] - c.cx) / c.fx
-        Y = -(xy[1] - c.cy) / c.fy
-        if not c.orthographic:
-            X, Y = X * depth, Y * depth
-        return c.T_world_camera[:3, :3] @ np.array([X, Y, -depth]) + c.T_world_camera[:3, 3]
-
     # ------------------------------------------------------------------ anchors
 
-    def _example_frame(self, frame: int) -> ExampleFrame:
-        """The posed mesh at ``frame`` with its visible lines (cached while the pose stays the same)."""
+    def _example_frame(self, frame: int) -> PosedFrame:
+        """The posed mesh at ``frame`` as the user sees it, rendered (cached while the pose stays the same)."""
+        return self._posed_at(frame, self.edited(), self._pose_key())
 
-        def make() -> ExampleFrame:
-            mesh = self.character.mesh
-            V = pose_clip(self.character, self.edited(), [frame])[0]
-            fr = render_buffers(self.camera, V, mesh.faces, mesh.colors, RenderStyle(lines_only=True),
-                                weld=self.weld, topology=self.topology)  # fmt: skip
-            chains = extract_chains(self.camera, V, mesh.faces, fr.buffers, topology=self.topology)
-            return ExampleFrame(V, fr.buffers, fr.lines, chains)
+    def _posed_at(self, frame: int, clip: Clip, pose_key: str) -> PosedFrame:
+        """The mesh at ``frame`` of ``clip`` (whose poses ``pose_key`` names) rendered as the pipeline renders it."""
 
-        return self._example_frames.get_or((frame, self._pose_key()), make)
+        def make() -> PosedFrame:
+            G, bind = example_frames(self.character, clip, [frame])
+            return posed_frame(self.context, shown_vertices(self.character, G[0], bind[0]))
+
+        return self._posed.get_or((frame, pose_key), make)
 
     def _check_xy(self, xy: Any, what: str) -> np.ndarray:
         p = np.asarray(xy if xy is not None else [], dtype=np.float64)
@@ -1048,9 +957,7 @@ class Session:
         """What :func:`~drawover.io.shot.validate_shot` checks of a mesh point, with the edges indexed once."""
         n = self.character.mesh.n_vertices
         if self._edge_keys is None:
-            f = np.asarray(self.character.mesh.faces, dtype=np.int64)
-            e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-            self._edge_keys = np.unique(e.min(axis=1) * n + e.max(axis=1))
+            self._edge_keys = edge_keys(self.character.mesh.faces, n)
         ids = [m["vertex"]] if "vertex" in m else list(m["edge"])
         ok = all(0 <= int(v) < n for v in ids)
         if ok and "edge" in m:
@@ -1153,7 +1060,7 @@ class Session:
             out = []
             for a, p in zip(anchors, at, strict=True):
                 mesh = {"vertex": a.vertex} if a.vertex is not None else {"edge": list(a.edge), "t": a.t}
-                out.append({"mesh_at": _rounded(p, 2), "xy": list(a.xy), "mesh": mesh})
+                out.append({"mesh_at": rounded(p, 2), "xy": list(a.xy), "mesh": mesh})
         # not under the lock: tracing takes a while and clicks (snaps) and frames must not wait behind it
         found, notes = self._curves(frame, anchors) if curves and len(anchors) >= 2 else ([], [])
         return {"frame": frame, "anchors": out, "pairs_count": len(ex.pairs), "curves": found, "notes": notes,
@@ -1168,12 +1075,39 @@ class Session:
             return f"{p}:missing"
         return f"{p}:{st.st_mtime_ns}:{st.st_size}"
 
-    def _found_key(self, frame: int) -> tuple:
-        e = self.doc["examples"][self.example_index(frame)]
-        return (frame, self._pose_key(), _key(e.get("anchors")), self._drawing_id(e["drawing"]))
+    def _describe(self, doc: dict[str, Any]) -> Callable[[int], tuple]:
+        """What example ``k``'s stage 2 depends on in ``doc`` (:class:`.preview.CorrespondenceCache`)."""
+
+        def describe(k: int) -> tuple:
+            e = doc["examples"][k]
+            anchors = e.get("anchors")
+            key = _key([anchors, e.get("pose") == "auto", id(e.get("pairs"))])
+            return e["frame"], key, self._drawing_id(e["drawing"]), copy.deepcopy(anchors)
+
+        return describe
+
+    def _solve_shot(self) -> Shot:
+        """The current shot with drawings uploaded but not saved yet read from where they wait (under the lock)."""
+        shot = self.shot
+        examples = tuple(dataclasses.replace(ex, drawing=self.pending.get(e["drawing"], ex.drawing))
+                         for ex, e in zip(shot.examples, self.doc["examples"], strict=True))  # fmt: skip
+        return dataclasses.replace(shot, examples=examples)
+
+    def _context(self, shot: Shot) -> ExampleContext:
+        if shot.layers == self.context.layers:
+            return self.context
+        return dataclasses.replace(self.context, layers=shot.layers)
+
+    def _example_drawing(self, shot: Shot, k: int) -> tuple:
+        """:func:`~drawover.stylize.example.example_drawing` of ``shot`` (from :meth:`_solve_shot`), cached."""
+        e = self.doc["examples"][k]
+        anchors = e.get("anchors")
+        key = ("example", k, self._drawing_id(e["drawing"]), isinstance(anchors, list) and len(anchors) > 0)
+        size = (self.camera.width, self.camera.height)
+        return self._inks.get_or(key, lambda: example_drawing(shot, k, size))
 
     def correspondences(self, frame: int, quick: bool = False):
-        """Stage 2 at the example frame: snapped anchors and traced pairs (cached), as the pipeline finds them.
+        """Stage 2 at the example frame, on the pose as shown (cached), as the pipeline finds it.
 
         Parameters
         ----------
@@ -1189,30 +1123,12 @@ class Session:
         """
         with self.lock:
             k = self.example_index(frame)
-            ex = self.shot.examples[k]
-            e = self.doc["examples"][k]
-            anchors = list(ex.anchors) if ex.anchors != "auto" else []
-            key = self._found_key(frame)
-            if key in self._curve_cache:
-                return self._curve_cache.get_or(key, lambda: None)
-            last = self._last_found.get(key[:1] + key[1:2] + key[3:])
-            if quick and last is not None and isinstance(last[0], list) and isinstance(e.get("anchors"), list):
-                old_anchors, previous = last
-                new_anchors = e.get("anchors") if isinstance(e.get("anchors"), list) else []
-                return carry_over(previous, old_anchors, anchors, new_anchors)
-            # as in the pipeline: an example that brings its own dense pairs is not traced
-            drawing = self._drawing(frame)[1] if self.drawing_file_exists(frame) and not ex.pairs else None
+            shot = self._solve_shot()
             ef = self._example_frame(frame)
-            placed = copy.deepcopy(e.get("anchors"))
+            drawing = self._example_drawing(shot, k)[0]
+            hook = self._found.hook(self._describe(self.doc), quick, self.lock)
         # tracing takes a while: other requests (scrubbing, posing) go on meanwhile; the inputs are snapshots
-        found = example_correspondences(self.camera, ef, anchors, drawing, self.topology, self.weld,
-                                        where=f"frame {frame}: anchors", auto=placed == "auto")  # fmt: skip
-        with self.lock:
-            self._curve_cache[key] = found
-            while len(self._curve_cache) > self._curve_cache.size:
-                self._curve_cache.popitem(last=False)
-            self._last_found[key[:1] + key[1:2] + key[3:]] = (placed, found)
-        return found
+        return hook(self._context(shot), shot, k, ef, drawing)
 
     def _curves(self, frame: int, anchors: list) -> tuple[list[dict[str, Any]], list[str]]:
         """Matched curves between consecutive anchors, and what the correspondence stage said about them."""
@@ -1291,22 +1207,46 @@ class Session:
                            for e, full in zip(doc["examples"], self.doc["examples"], strict=True)]  # fmt: skip
         return _key(doc)
 
+    def _export_key(self) -> str:
+        """What the export's pose-edited clip depends on: every pose, and what the ``"auto"`` ones are fitted to."""
+        return _key([[e["frame"], e["before"], e["after"], e.get("pose")]
+                     + ([e.get("anchors"), self._drawing_id(e["drawing"])] if e.get("pose") == "auto" else [])
+                     for e in self.doc["examples"]])  # fmt: skip
+
+    def _export_clip(self, shot: Shot) -> tuple[Clip, str]:
+        """The pose-edited clip as the export makes it (``pose: "auto"`` fitted, cached) and its key (under the lock).
+
+        Raises
+        ------
+        SolverError
+            A ``pose: "auto"`` fit that does not converge or explains only part of the drawing.
+        """
+        if not any(e.get("pose") == "auto" for e in self.doc["examples"]):
+            return self.edited(), self._pose_key()
+        key = self._export_key()
+        fitter = self._fits.hook(lambda k: (key, k), shot, self.character, self.camera,
+                                 lambda k: fit_drawing(shot, k, self.camera))  # fmt: skip
+        return self._clips.get_or(("export", key), lambda: edited_clip(shot, self.character, self.clip,
+                                                                       fitter=fitter)), key  # fmt: skip
+
     def stylized(self, progress: Callable[[str], None] | None = None) -> StylizeResult:
         """The whole shot stylized by :func:`~drawover.stylize.pipeline.stylize` (cached per state).
 
-        Drawings uploaded but not saved yet are used from where they wait. The solve runs outside the
-        session's lock, on a snapshot of the shot. ``progress`` gets the pipeline's stage labels; what it raises
-        (a cancelled job) stops the solve.
+        Drawings uploaded but not saved yet are used from where they wait; the editor's correspondences and pose
+        fits are reused. The solve runs outside the session's lock, on a snapshot of the shot. ``progress`` gets
+        the pipeline's stage labels; what it raises (a cancelled job) stops the solve.
         """
         with self.lock:
             key = self._stylize_key()
             if key in self._stylized:
                 return self._stylized.get_or(key, lambda: None)
-            shot = self.shot
-            examples = tuple(dataclasses.replace(ex, drawing=self.pending.get(e["drawing"], ex.drawing))
-                             for ex, e in zip(shot.examples, self.doc["examples"], strict=True))  # fmt: skip
-            shot = dataclasses.replace(shot, examples=examples)
-        result = stylize(shot, self.character, self.clip, self.camera, progress=progress)
+            shot = self._solve_shot()
+            export_key = self._export_key()
+            fitter = self._fits.hook(lambda k: (export_key, k), shot, self.character, self.camera,
+                                     lambda k: fit_drawing(shot, k, self.camera))  # fmt: skip
+            hook = self._found.hook(self._describe(self.doc), False, self.lock)
+        result = stylize(shot, self.character, self.clip, self.camera, context=self._context(shot), correspond=hook,
+                         fitter=fitter, progress=progress)  # fmt: skip
         with self.lock:
             return self._stylized.get_or(key, lambda: result)
 
@@ -1323,35 +1263,74 @@ class Session:
 
         return keep
 
-    def preview_png(self, frame: int, scale: float = 1.0, quick: bool = False) -> bytes:
-        """The stylized frame at the example frame ``frame`` (this example's change, transparent PNG).
+    def _overlapped(self, k: int) -> bool:
+        """Whether another example's range reaches example ``k``'s frame (then the pipeline solves them together)."""
+        ex = self.doc["examples"]
+        alpha = example_weights(self.clip.n_frames, [(e["frame"], e["before"], e["after"]) for e in ex])
+        others = alpha[ex[k]["frame"]].copy()
+        others[k] = 0.0
+        return bool(np.any(others > 0))
 
-        ``quick``: right after an anchor changed, bend the frame with the curves that did not change (see
-        :meth:`correspondences`) instead of waiting for every curve to be traced again.
+    def preview_vertices(self, frame: int, quick: bool = False) -> np.ndarray:
+        """The stylized mesh at the example frame ``frame``: what the export shows there. ``-> (V, 3)`` world.
+
+        The example is solved by :func:`~drawover.stylize.example.solve_example`, as the pipeline solves it; where
+        another example's range reaches this frame, the whole shot is stylized (:meth:`stylized`). ``quick``: right
+        after an anchor changed, the earlier curves that did not change are used (see :meth:`correspondences`)
+        and the other examples are not solved against this one.
         """
         with self.lock:
             k = self.example_index(frame)
-            ex = self.shot.examples[k]
-            e = self.doc["examples"][k]
-            full = self._found_key(frame) in self._curve_cache
-            key = (self._found_key(frame), id(e.get("pairs")), self.doc.get("layers"), scale, quick and not full)
-            if key in self._previews:
+            if self._overlapped(k) and not quick:
+                whole = True
+            else:
+                whole = False
+                shot = self._solve_shot()
+                clip, key = self._export_clip(shot)
+                G, bind = example_frames(self.character, clip, [frame])
+                posed = self._posed_at(frame, clip, key)
+                drawing = self._example_drawing(shot, k)
+                hook = self._found.hook(self._describe(self.doc), quick, self.lock)
+        if whole:  # the first stylized frame solves the whole shot: not under the lock
+            return stylized_vertices(self.character, self.stylized(), np.array([frame]))[0]
+        sol = solve_example(self._context(shot), shot, k, G[0], bind[0], drawing, frame=posed, correspond=hook)
+        return shown_vertices(self.character, G[0], bind[0] + sol.offsets)
+
+    def preview_png(self, frame: int, scale: float = 1.0, quick: bool = False) -> bytes:
+        """The stylized frame at the example frame ``frame`` (:meth:`preview_vertices`; transparent PNG).
+
+        ``quick`` also draws the quicker face-pair lines; the full preview is drawn as the export renders it.
+        """
+        with self.lock:
+            self.example_index(frame)
+            key = (frame, self._stylize_key(), scale)
+            if key in self._previews:  # the full preview (a quick one is not kept: the full one replaces it)
                 return self._previews.get_or(key, lambda: b"")
-            ef = self._example_frame(frame)
-            layers = self.shot.layers
-            # the drawing the correspondences were found on: the warp's per-part guard measures against it
-            drawing = self._drawing(frame)[1] if self.drawing_file_exists(frame) and not ex.pairs else None
-        found = self.correspondences(frame, quick=quick)  # outside the lock: see correspondences
-        M = preview_offsets(self.camera, self.character, ef, ex, found, self.weights, self.weld, self.topology, layers,
-                            drawing=drawing)  # fmt: skip
-        png = _encode_png_fast(self._draw(ef.vertices + M, "toon", scale, False, quick_lines=True))
+        png = _encode_png_fast(self._draw(self.preview_vertices(frame, quick), "toon", scale, False, quick_lines=quick))
+        if quick:
+            return png
         with self.lock:
             return self._previews.get_or(key, lambda: png)
 
-    # ------------------------------------------------------------------ saving
+    # ------------------------------------------------------------------ saving, re-reading, closing
 
-    def save(self) -> dict[str, Any]:
+    def _refuse_if_read_only(self) -> None:
+        if self.read_only is not None:
+            raise EditorError(423, self.read_only)
+
+    def disk_drawings(self) -> list[Path]:
+        """The drawing files on disk that the current state uses (uploads waiting for Save left out)."""
+        with self.lock:
+            return [self._resolve(e["drawing"]) for e in self.doc["examples"] if e["drawing"] not in self.pending]
+
+    def save(self, force: bool = False) -> dict[str, Any]:
         """Write uploaded drawings beside the shot, then the shot file (each atomically).
+
+        Parameters
+        ----------
+        force : bool
+            Write even when the shot file changed on disk since the editor read or wrote it (replacing
+            that change); without it such a save is refused with :class:`EditorError` 409.
 
         Returns
         -------
@@ -1359,6 +1338,10 @@ class Session:
             ``{"path": ..., "missing_drawings": [frames]}``.
         """
         with self.lock:
+            self._refuse_if_read_only()
+            if not force and self.watch.shot_changed():
+                raise EditorError(409, f"{self.path.name} changed on disk since the editor read it (another program "
+                                       "saved it); reload to take that version, or save anyway to replace it")
             self._check(self.doc)
             shot = self.shot
             for e in self.doc["examples"]:
@@ -1373,21 +1356,71 @@ class Session:
                 self.pending.pop(e["drawing"], None)
             self.saved_doc = _copy_doc(self.doc)
             self.is_new = False
+            self.watch.mark_shot()
+            self.watch.mark_drawings(self.disk_drawings())
             missing = [e["frame"] for e in self.doc["examples"] if not self._resolve(e["drawing"]).is_file()]
             return {"path": str(self.path), "missing_drawings": missing}
 
+    def replace_doc(self, data: dict[str, Any], pending: dict[str, Path] | None = None, saved: bool = False) -> None:
+        """Make ``data`` (a shot as its file holds it) the current state, as one undo step.
+
+        Used to re-read the shot file and to recover unsaved changes. Undo brings back the state before.
+
+        Parameters
+        ----------
+        data : dict
+            A ``drawover.shot/1`` document, paths relative to the shot file.
+        pending : dict, optional
+            Drawings it uses that are not beside the shot yet: relative path -> a file to copy on Save.
+        saved : bool
+            ``data`` is what the shot file holds now (it was just re-read).
+
+        Raises
+        ------
+        BadShotError
+            When ``data`` is not a valid shot for this character.
+        EditorError
+            409 when it uses another character, clip, frame rate or camera (the editor must be restarted).
+        """
+        shot = shot_from_dict(data, self.path)
+        doc = shot_to_dict(shot)
+        for key in ("character", "fps", "camera"):
+            if doc[key] != self.doc[key]:
+                raise EditorError(409, f"{self.path.name} now has another {key} than the one open in the editor; "
+                                       "stop the editor (Ctrl+C) and start it again to open it")  # fmt: skip
+        with self.lock:
+            if not saved:  # a read-only editor re-reads the file the other editor saves
+                self._refuse_if_read_only()
+            self._check(doc)
+            for e, ex in zip(doc["examples"], shot.examples, strict=True):
+                if "pairs" in e:  # parsed once here, shared by every later state
+                    self._pairs[id(e["pairs"])] = (e["pairs"], ex.pairs)
+            for rel, src in (pending or {}).items():
+                tmp = Path(self._pending_dir.name) / f"{len(self.pending)}_{time.monotonic_ns()}{src.suffix}"
+                tmp.write_bytes(src.read_bytes())
+                self.pending[rel] = tmp
+            self.undo_stack.append(self.doc)
+            del self.undo_stack[:-200]
+            self.redo_stack.clear()
+            self._gesture = None
+            self.doc = doc
+            self.version += 1
+            if saved:
+                self.saved_doc = _copy_doc(doc)
+                self.is_new = False
+                self.watch.mark_shot()
+            self.watch.mark_drawings(self.disk_drawings())
+
+    def reload(self) -> None:
+        """Re-read the shot file (one undo step: Undo brings back what the editor had)."""
+        self.replace_doc(shot_to_dict(load_shot(self.path)), saved=True)
+
     def close(self) -> None:
-        """Remove the temporary folder of unsaved uploads."""
+        """Remove the temporary folder of unsaved uploads and run the :attr:`on_close` callbacks."""
+        for f in self.on_close:
+            f()
+        self.on_close.clear()
         self._pending_dir.cleanup()
-
-
-def _rotation_part(A: np.ndarray) -> np.ndarray:
-    U, _, Vt = np.linalg.svd(A)
-    R = U @ Vt
-    if np.linalg.det(R) < 0:
-        U[:, -1] *= -1
-        R = U @ Vt
-    return R
 
 
 def _same_point(a: dict[str, Any], b: dict[str, Any]) -> bool:
