@@ -3,6 +3,12 @@
 Every endpoint is thin: it parses the request, calls the session (which calls the library) and answers
 JSON or PNG. Refused requests answer ``{"error": message}`` with a 4xx status and change nothing.
 
+The slow requests — the traced curves, the preview, a pose fit, the first stylized frame (the whole-shot
+solve) — run as background jobs (:mod:`drawover.editor.jobs`): the request waits for its job without
+holding up the others, and a newer request of the same kind for the same example supersedes it (the older
+one is answered ``409 {"error", "superseded": true, "cancelled": true}`` at once; the client drops such
+answers). A job cancelled by ``DELETE /api/jobs/{id}`` answers the same with ``superseded`` false.
+
 Endpoints (``{frame}`` is an example's frame):
 
 =======  ===========================================  =================================================
@@ -27,7 +33,8 @@ GET      ``/api/examples/{frame}/anchors``            anchors with both ends in 
                                                       curves between them (``curves=0``: without)
 POST     ``/api/examples/{frame}/anchors``            ``{mesh_xy, xy}`` add (both ends snap); the answers
                                                       of this and the next two leave the curves out
-PATCH    ``/api/examples/{frame}/anchors/{i}``        ``{mesh_xy?, xy?, gesture?}`` drag an end
+PATCH    ``/api/examples/{frame}/anchors/{i}``        ``{mesh_xy?, xy?, gesture?}`` drag an end (``changed``:
+                                                      false when it snapped back to where it was)
 DELETE   ``/api/examples/{frame}/anchors/{i}``        remove
 GET      ``/api/examples/{frame}/preview.png``        the stylized frame at ``frame`` (``quick=1``: at once,
                                                       with the curves next to a changed anchor left out)
@@ -39,6 +46,11 @@ POST     ``/api/save``                                write drawings and the sho
 POST     ``/api/export``                              save, then stylize + render in the background
 GET      ``/api/export``                              export progress
 GET      ``/api/export/files/{name}``                 ``stylized.glb``, ``preview.mp4``, ``report.json``
+GET      ``/api/jobs``                                the background jobs running: ``{"jobs": [{id, kind, key,
+                                                      label, step, state, elapsed_s}]}``
+DELETE   ``/api/jobs/{id}``                           cancel one (a cancelled fit changes nothing)
+GET      ``/api/warmup``                              the first-launch warm-up: ``{state, step, steps, label,
+                                                      elapsed_s}`` (see :mod:`drawover.editor.warmup`)
 =======  ===========================================  =================================================
 
 The routes of :mod:`~drawover.editor.safety_api` (the page opened, changes on disk, reload, recovery, a drop
@@ -64,10 +76,12 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from drawover.errors import DrawoverError
 
 from .export import EXPORT_FILES, ExportJob
+from .jobs import JobCancelled, JobRunner, one_blas_thread
 from .safety import Safety
 from .safety_api import add_safety_routes
 from .session import MAX_UPLOAD_BYTES, EditorError, Session
 from .thumbnails import alternative_png
+from .warmup import Warmup, terminal_reporter
 
 __all__ = ["STATIC", "create_app", "free_port", "serve"]
 
@@ -125,6 +139,19 @@ def create_app(session: Session) -> FastAPI:
     export = ExportJob(session.path, session.folder / f"{session.path.stem}_export", len(session.shot.frame_indices))
     session.export = export
     add_safety_routes(app, Safety.of(session), _read_json, _read_upload)
+    one_blas_thread()  # see there: a spinning BLAS pool made the tracing 10x slower on a busy machine
+    jobs = app.state.jobs = JobRunner()
+    warmup = app.state.warmup = Warmup(session)
+
+    async def in_job(kind: str, key: Any, label: str, work, inputs: Any = None) -> Any:
+        """Run ``work(job)`` as the current job of ``kind`` and ``key`` and wait for it (see the module notes)."""
+        return await jobs.result(jobs.submit(kind, key, label, work, inputs))
+
+    @app.exception_handler(JobCancelled)
+    async def _superseded(_request: Request, exc: JobCancelled) -> JSONResponse:
+        superseded = exc.reason.startswith("superseded")
+        return JSONResponse({"error": f"not done: {exc.reason}", "superseded": superseded, "cancelled": True},
+                            status_code=409)  # fmt: skip
 
     @app.exception_handler(EditorError)
     async def _editor_error(_request: Request, exc: EditorError) -> JSONResponse:
@@ -161,8 +188,14 @@ def create_app(session: Session) -> FastAPI:
         return state()
 
     @app.get("/api/frame.png")
-    def frame_png(frame: int, mode: str = "edited", style: str = "toon", scale: float = 1.0,
-                  download: bool = False) -> Response:  # fmt: skip
+    async def frame_png(frame: int, mode: str = "edited", style: str = "toon", scale: float = 1.0,
+                        download: bool = False) -> Response:  # fmt: skip
+        if mode == "stylized":  # the first stylized frame of a state solves the whole shot: a job, one per state
+            await in_job("stylize", None, "solving the drawings for the whole shot",
+                         lambda job: session.stylized(progress=job.set_step), inputs=session.version)  # fmt: skip
+        return await run_in_threadpool(_frame, frame, mode, style, scale, download)
+
+    def _frame(frame: int, mode: str, style: str, scale: float, download: bool) -> Response:
         png = session.render_png(frame, mode, style, scale, opaque=download)
         headers = {"Cache-Control": "no-store"}
         if download:
@@ -215,7 +248,14 @@ def create_app(session: Session) -> FastAPI:
     @app.post("/api/examples/{frame}/pose")
     async def pose(frame: int, request: Request) -> dict[str, Any]:
         body = await _read_json(request)
-        extra = await run_in_threadpool(session.pose_op, frame, body)
+        if body.get("op") == "fit":  # seconds of work: a cancellable job (a cancelled fit writes nothing)
+            fit = await in_job("fit", frame, f"fitting the pose of frame {frame} to the drawing",
+                               lambda job: session.fit_pose(frame, joints=body.get("joints"), joint=body.get("joint"),
+                                                            chain=body.get("chain"), root=body.get("root"),
+                                                            check=job.check))  # fmt: skip
+            extra = {"fit": fit}
+        else:
+            extra = await run_in_threadpool(session.pose_op, frame, body)
         out = {"version": session.version, "dirty": session.dirty, "can_undo": session.history.can_undo,
                "can_redo": session.history.can_redo, "pose": session.doc["examples"][session.example_index(frame)]
                .get("pose")}  # fmt: skip
@@ -240,8 +280,11 @@ def create_app(session: Session) -> FastAPI:
         raise EditorError(400, f"side {side!r}: use mesh (the rendering) or ink (the drawing)")
 
     @app.get("/api/examples/{frame}/anchors")
-    def anchors(frame: int, curves: bool = True) -> dict[str, Any]:
-        return session.anchors_view(frame, curves)
+    async def anchors(frame: int, curves: bool = True) -> dict[str, Any]:
+        if not curves:
+            return await run_in_threadpool(session.anchors_view, frame, False)
+        return await in_job("trace", frame, f"tracing the lines between the anchors of frame {frame}",
+                            lambda job: session.anchors_view(frame, True), inputs=session.version)  # fmt: skip
 
     @app.post("/api/examples/{frame}/anchors")
     async def add_anchor(frame: int, request: Request) -> dict[str, Any]:
@@ -252,9 +295,9 @@ def create_app(session: Session) -> FastAPI:
     @app.patch("/api/examples/{frame}/anchors/{index}")
     async def move_anchor(frame: int, index: int, request: Request) -> dict[str, Any]:
         body = await _read_json(request)
-        await run_in_threadpool(session.move_anchor, frame, index, body.get("mesh_xy"), body.get("xy"),
-                                body.get("gesture"))  # fmt: skip
-        return {**session.anchors_view(frame, curves=False), "state": state()}
+        changed = await run_in_threadpool(session.move_anchor, frame, index, body.get("mesh_xy"), body.get("xy"),
+                                          body.get("gesture"))  # fmt: skip
+        return {**session.anchors_view(frame, curves=False), "changed": changed, "state": state()}
 
     @app.delete("/api/examples/{frame}/anchors/{index}")
     def delete_anchor(frame: int, index: int) -> dict[str, Any]:
@@ -262,10 +305,13 @@ def create_app(session: Session) -> FastAPI:
         return {**session.anchors_view(frame, curves=False), "state": state()}
 
     @app.get("/api/examples/{frame}/preview.png")
-    def preview(frame: int, scale: float = 1.0, quick: bool = False) -> Response:
+    async def preview(frame: int, scale: float = 1.0, quick: bool = False) -> Response:
         if not 0.2 <= scale <= 1.0:
             raise EditorError(400, f"scale {scale!r}: use a value between 0.2 and 1")
-        png = session.preview_png(frame, scale, quick)
+        label = f"bending frame {frame} to the drawing" + (" (quick)" if quick else "")
+        png = await in_job("preview-quick" if quick else "preview", frame, label,
+                           lambda job: session.preview_png(frame, scale, quick),
+                           inputs=(session.version, scale))  # fmt: skip
         return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
 
     # ---------------------------------------------------------------- history, save, export
@@ -299,12 +345,26 @@ def create_app(session: Session) -> FastAPI:
             )
         session.save()
         Safety.of(session).forget()
-        export.start()
+        export.start(on_result=session.keep_stylized())
         return export.status()
 
     @app.get("/api/export")
     def export_status() -> dict[str, Any]:
         return export.status()
+
+    @app.get("/api/jobs")
+    def jobs_running() -> dict[str, Any]:
+        return {"jobs": jobs.active()}
+
+    @app.delete("/api/jobs/{job_id}")
+    def cancel_job(job_id: int) -> dict[str, Any]:
+        if not jobs.cancel(job_id):
+            raise EditorError(404, f"no job {job_id} is running (it may have finished); nothing to cancel")
+        return {"jobs": jobs.active()}
+
+    @app.get("/api/warmup")
+    def warmup_status() -> dict[str, Any]:
+        return warmup.status()
 
     @app.get("/api/export/files/{name:path}")
     def export_file(name: str) -> FileResponse:
@@ -335,13 +395,13 @@ def _raise_terminated(_sig: int, _frame: object) -> None:
     raise _Terminated
 
 
-def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=print) -> None:
+def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=print, warm_report=None) -> None:
     """Serve the editor until Ctrl+C or SIGTERM.
 
     The shot's lock is taken first (another editor has it: this one is read-only, and says so); unsaved
     changes found from an earlier run are announced (the page offers them). While serving, unsaved changes are
     autosaved to the recovery folder; on Ctrl+C or SIGTERM they are written there once more and one line says
-    where.
+    where. The first-launch warm-up (:mod:`~drawover.editor.warmup`) runs while the server starts.
 
     Parameters
     ----------
@@ -352,12 +412,15 @@ def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=
         ``0`` picks a free port.
     announce : callable
         Called with each line for the terminal (the URL, read-only, recovery, what happened at the stop).
+    warm_report : callable, optional
+        Called with each progress line of the first-launch warm-up (default: the terminal, stderr).
     """
     import uvicorn
 
     safety = Safety.of(session)
     previous = None
     serving = False
+    app = None
     try:
         for line in safety.opening_lines():
             announce(line)
@@ -382,6 +445,7 @@ def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=
         serving = True
         shown = "127.0.0.1" if host in ("127.0.0.1", "localhost") else host
         announce(f"drawover editor: http://{shown}:{port}/  ({session.path.name}; press Ctrl+C to stop)")
+        app.state.warmup.start(warm_report or terminal_reporter())
         if threading.current_thread() is threading.main_thread():
             # uvicorn shuts down on SIGTERM, then raises it again with this handler back in place
             previous = signal.signal(signal.SIGTERM, _raise_terminated)
@@ -394,4 +458,6 @@ def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=
             announce(safety.shutdown())
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+        if app is not None:
+            app.state.jobs.shutdown()
         session.close()

@@ -713,7 +713,7 @@ class Session:
         return list(dict.fromkeys(sk.names[skin_joint(n)] for n in joints))
 
     def fit_pose(self, frame: int, joints: Any = None, joint: Any = None, chain: Any = None,
-                 root: Any = None) -> dict[str, Any]:  # fmt: skip
+                 root: Any = None, check: Callable[[], None] | None = None) -> dict[str, Any]:  # fmt: skip
         """Fit the pose of the example at ``frame`` to its drawing (and anchors); one undoable edit.
 
         Calls :func:`~drawover.stylize.pose_fit.fit_pose` from the example's current pose: the joints being
@@ -735,6 +735,8 @@ class Session:
             Instead of ``joints``: this joint and ``chain`` skin joints above it (default 2).
         root : bool, optional
             Also move the whole character (default: when fitting all joints).
+        check : callable, optional
+            Called before the fitted pose is written; what it raises (a cancelled job) leaves the pose as it was.
 
         Returns
         -------
@@ -764,6 +766,8 @@ class Session:
         if not fit.converged:
             raise EditorError(422, message[:1].upper() + message[1:] + "; the pose is unchanged")
         choice = _FitChoice(job.start, tuple(fit.alternatives))
+        if check is not None:
+            check()
         with self.lock:
             if self._fit_snapshot(frame) != job.snapshot:
                 raise EditorError(409, f"the drawing frame {frame} changed while the pose was being fitted; "
@@ -963,19 +967,29 @@ class Session:
             raise EditorError(404, f"frame {frame} has no anchor {index!r}")
         return k, index
 
-    def move_anchor(self, frame: int, index: int, mesh_xy: Any = None, xy: Any = None, gesture: str | None = None):
-        """Drag an anchor's rendering end (re-snaps to the lines) or drawing end (re-snaps to the ink)."""
+    def move_anchor(self, frame: int, index: int, mesh_xy: Any = None, xy: Any = None,
+                    gesture: str | None = None) -> bool:  # fmt: skip
+        """Drag an anchor's rendering end (re-snaps to the lines) or drawing end (re-snaps to the ink).
+
+        Returns False, changing nothing, when the ends snap back to where the anchor already is.
+        """
         with self.lock:
             k, i = self._anchor_index(frame, index)
             new: dict[str, Any] = {}
             if mesh_xy is not None:
+                self._check_xy(mesh_xy, "the dragged end")  # a refusal that names the drag, not a click
                 new.update(self.snap_mesh(frame, mesh_xy)["mesh"])
             if xy is not None:
+                self._check_xy(xy, "the dragged end")
                 new["xy"] = self.snap_ink(frame, xy)["xy"]
             if not new:
                 raise EditorError(400, "give mesh_xy (rendering end) or xy (drawing end) to move the anchor to")
+            now = self.doc["examples"][k]["anchors"][i]
+            if all(now.get(f) == v for f, v in new.items()):
+                return False  # snapped back to the same place: no edit, no undo step
 
             self.edit(lambda doc: edits.move_anchor(doc, k, i, new), gesture, anchors_of=None)  # ditto
+            return True
 
     def delete_anchor(self, frame: int, index: int) -> None:
         """Remove one anchor."""
@@ -998,9 +1012,10 @@ class Session:
             for a, p in zip(anchors, at, strict=True):
                 mesh = {"vertex": a.vertex} if a.vertex is not None else {"edge": list(a.edge), "t": a.t}
                 out.append({"mesh_at": rounded(p, 2), "xy": list(a.xy), "mesh": mesh})
-            found, notes = self._curves(frame, anchors) if curves and len(anchors) >= 2 else ([], [])
-            return {"frame": frame, "anchors": out, "pairs_count": len(ex.pairs), "curves": found, "notes": notes,
-                    "with_curves": curves}  # fmt: skip
+        # not under the lock: tracing takes a while and clicks (snaps) and frames must not wait behind it
+        found, notes = self._curves(frame, anchors) if curves and len(anchors) >= 2 else ([], [])
+        return {"frame": frame, "anchors": out, "pairs_count": len(ex.pairs), "curves": found, "notes": notes,
+                "with_curves": curves}  # fmt: skip
 
     def _drawing_id(self, rel: str) -> str:
         """Identity of a drawing file's content (path and modification), for cache keys."""
@@ -1165,11 +1180,12 @@ class Session:
         return self._clips.get_or(("export", key), lambda: edited_clip(shot, self.character, self.clip,
                                                                        fitter=fitter)), key  # fmt: skip
 
-    def stylized(self) -> StylizeResult:
+    def stylized(self, progress: Callable[[str], None] | None = None) -> StylizeResult:
         """The whole shot stylized by :func:`~drawover.stylize.pipeline.stylize` (cached per state).
 
         Drawings uploaded but not saved yet are used from where they wait; the editor's correspondences and pose
-        fits are reused. The solve runs outside the session's lock, on a snapshot of the shot.
+        fits are reused. The solve runs outside the session's lock, on a snapshot of the shot. ``progress`` gets
+        the pipeline's stage labels; what it raises (a cancelled job) stops the solve.
         """
         with self.lock:
             key = self._stylize_key()
@@ -1181,9 +1197,22 @@ class Session:
                                      lambda k: fit_drawing(shot, k, self.camera))  # fmt: skip
             hook = self._found.hook(self._describe(self.doc), False, self.lock)
         result = stylize(shot, self.character, self.clip, self.camera, context=self._context(shot), correspond=hook,
-                         fitter=fitter)  # fmt: skip
+                         fitter=fitter, progress=progress)  # fmt: skip
         with self.lock:
             return self._stylized.get_or(key, lambda: result)
+
+    def keep_stylized(self) -> Callable[[StylizeResult], None]:
+        """A callback that keeps a result solved elsewhere for the shot as it is now (the export's solve of the
+        saved shot) as its stylized result: the first stylized frame after an export is drawn at once."""
+        with self.lock:
+            key = self._stylize_key()
+
+        def keep(result: StylizeResult) -> None:
+            with self.lock:
+                if self._stylize_key() == key:  # else the shot changed meanwhile: the result is not of this state
+                    self._stylized.get_or(key, lambda: result)
+
+        return keep
 
     def _overlapped(self, k: int) -> bool:
         """Whether another example's range reaches example ``k``'s frame (then the pipeline solves them together)."""
