@@ -261,7 +261,7 @@ def test_the_warm_up_runs_the_first_requests(session):
         st = c.get("/api/warmup").json()
         assert st["state"] == "done" and st["step"] == st["steps"] == len(warm.steps) == 5
         # the work it did is the session's own: the preview it made is the one the page gets next
-        assert len(session._previews) == 1
+        assert session.cache.count("preview") == 1
 
 
 def test_the_warm_up_reports_its_slow_steps_and_nothing_when_fast(session):

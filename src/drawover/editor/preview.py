@@ -16,7 +16,6 @@ every example's timing and pose and on the anchors and drawing of the ``"auto"``
 from __future__ import annotations
 
 import hashlib
-from collections import OrderedDict
 from collections.abc import Callable
 from contextlib import nullcontext
 from typing import Any
@@ -28,25 +27,14 @@ from drawover.stylize.correspond import Correspondences, anchor_mesh_points
 from drawover.stylize.example import Correspond, ExampleContext, PosedFrame, find_correspondences
 from drawover.stylize.example_pose import FitStart, PoseFitter, fit_example_pose
 
+from .cache import Cache
+
 __all__ = ["CorrespondenceCache", "FitCache", "carry_over", "vertex_key"]
 
 
 def vertex_key(vertices: np.ndarray) -> str:
     """A short digest of a posed mesh's vertices (cache keys of what was found on it)."""
     return hashlib.blake2b(np.ascontiguousarray(vertices, dtype=np.float64).tobytes(), digest_size=12).hexdigest()
-
-
-class _LRU(OrderedDict):
-    def __init__(self, size: int) -> None:
-        super().__init__()
-        self.size = size
-
-    def put(self, key: Any, value: Any) -> Any:
-        self[key] = value
-        self.move_to_end(key)
-        while len(self) > self.size:
-            self.popitem(last=False)
-        return value
 
 
 class CorrespondenceCache:
@@ -57,13 +45,12 @@ class CorrespondenceCache:
     has them (for :func:`carry_over`).
     """
 
-    def __init__(self, size: int = 8) -> None:
-        self._found = _LRU(size)
-        self._last: dict[tuple, tuple[Any, Correspondences]] = {}  # (frame, mesh, drawing) -> last full result
+    def __init__(self, cache: Cache) -> None:
+        self.cache = cache  # kinds "found" and "found_last" (the last full result on a mesh and drawing)
 
     def cached(self, frame: int, anchors_key: str, drawing_id: str, mesh: str) -> Correspondences | None:
         """The full result for these inputs, when found already."""
-        return self._found.get((frame, anchors_key, drawing_id, mesh))
+        return self.cache.get("found", (frame, anchors_key, drawing_id, mesh))
 
     def hook(self, describe: Callable[[int], tuple], quick: bool = False, lock=None) -> Correspond:
         """A ``correspond`` callable for :func:`~drawover.stylize.example.solve_example`.
@@ -78,17 +65,17 @@ class CorrespondenceCache:
             mesh = vertex_key(frame.vertices)
             key = (fkey, akey, did, mesh)
             with lock or nullcontext():
-                if key in self._found:
-                    return self._found[key]
-                last = self._last.get((fkey, mesh, did))
+                if ("found", key) in self.cache:
+                    return self.cache.get("found", key)
+                last = self.cache.get("found_last", (fkey, mesh, did))
             ex = shot.examples[k]
             if quick and last is not None and isinstance(entry, list) and isinstance(last[0], list):
                 anchors = list(ex.anchors) if ex.anchors != "auto" else []
                 return carry_over(last[1], last[0], anchors, entry)
             found = find_correspondences(context, shot, k, frame, drawing)
             with lock or nullcontext():
-                self._found.put(key, found)
-                self._last[(fkey, mesh, did)] = (entry, found)
+                self.cache.put("found", key, found)
+                self.cache.put("found_last", (fkey, mesh, did), (entry, found))
             return found
 
         return correspond
@@ -97,8 +84,8 @@ class CorrespondenceCache:
 class FitCache:
     """Pose fits of ``pose: "auto"`` examples, keyed by what they depend on (see the module notes)."""
 
-    def __init__(self, size: int = 8) -> None:
-        self._fits = _LRU(size)
+    def __init__(self, cache: Cache) -> None:
+        self.cache = cache  # kind "fit"
 
     def hook(self, key_of: Callable[[int], Any], shot: Shot, character, camera,
              drawing_of: Callable[[int], Any]) -> PoseFitter:  # fmt: skip
@@ -106,10 +93,8 @@ class FitCache:
         fit, ``drawing_of(k)`` gives its drawing (a ``Drawing``, or None when it has no ink)."""
 
         def fitter(k: int, start: FitStart):
-            key = key_of(k)
-            if key not in self._fits:
-                self._fits.put(key, fit_example_pose(shot, k, character, camera, start, drawing_of(k)))
-            return self._fits[key]
+            return self.cache.get("fit", key_of(k), lambda: fit_example_pose(shot, k, character, camera, start,
+                                                                             drawing_of(k)))  # fmt: skip
 
         return fitter
 

@@ -37,7 +37,6 @@ import os
 import tempfile
 import threading
 import time
-from collections import OrderedDict
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -82,6 +81,7 @@ from drawover.view.camera import Camera
 from drawover.view.render import RenderStyle, render_buffers
 
 from . import edits
+from .cache import Cache
 from .document import History, copy_doc
 from .pose_ops import HAND_OPS, PoseView, apply_pose_op, empty_pose, rounded
 from .preview import CorrespondenceCache, FitCache
@@ -125,22 +125,6 @@ def _encode_png_fast(image: np.ndarray) -> bytes:
 
 def _key(value: Any) -> str:
     return json.dumps(value, sort_keys=True, separators=(",", ":"))
-
-
-class _LRU(OrderedDict):
-    def __init__(self, size: int) -> None:
-        super().__init__()
-        self.size = size
-
-    def get_or(self, key: Any, make: Callable[[], Any]) -> Any:
-        if key in self:
-            self.move_to_end(key)
-            return self[key]
-        value = make()
-        self[key] = value
-        while len(self) > self.size:
-            self.popitem(last=False)
-        return value
 
 
 def _strip_pairs(doc: dict[str, Any]) -> dict[str, Any]:
@@ -227,14 +211,9 @@ class Session:
         self.weld, self.topology, self.weights = self.context.weld, self.context.topology, self.context.weights
         self._root = root_joint(self.character.skeleton)
         self._shot_cache: tuple[int, Shot] | None = None
-        self._clips = _LRU(8)
-        self._frames = _LRU(96)
-        self._posed = _LRU(8)
-        self._inks = _LRU(8)
-        self._stylized = _LRU(1)
-        self._previews = _LRU(8)
-        self._found = CorrespondenceCache(8)
-        self._fits = FitCache(8)
+        self.cache = Cache()  # everything kept to avoid recomputing, by kind and explicit key
+        self._found = CorrespondenceCache(self.cache)
+        self._fits = FitCache(self.cache)
         self._edge_keys: np.ndarray | None = None
         self.fitting: dict[str, Any] | None = None  # the pose fit in progress: {"frame", "started", "joints"}
         self._fit_choices: dict[int, _FitChoice] = {}  # example frame -> its last fit, for its alternatives
@@ -553,7 +532,7 @@ class Session:
         p = self.drawing_file(frame)
         st = p.stat()
         size = (self.camera.width, self.camera.height)
-        return self._inks.get_or((str(p), st.st_mtime_ns, st.st_size), lambda: load_ink(p, size))
+        return self.cache.get("ink", (str(p), st.st_mtime_ns, st.st_size), lambda: load_ink(p, size))
 
     # ------------------------------------------------------------------ posing
 
@@ -568,7 +547,7 @@ class Session:
             d["examples"] = [{**e, "pose": {}} if e.get("pose") == "auto" else e for e in d["examples"]]
             return edited_clip(shot_from_dict(d, self.path), self.character, self.clip)
 
-        return self._clips.get_or(key, make)
+        return self.cache.get("clip", key, make)
 
     def _pose_key(self, doc: dict[str, Any] | None = None) -> str:
         doc = self.doc if doc is None else doc
@@ -893,7 +872,7 @@ class Session:
             G, bind = example_frames(self.character, clip, [frame])
             return posed_frame(self.context, shown_vertices(self.character, G[0], bind[0]))
 
-        return self._posed.get_or((frame, pose_key), make)
+        return self.cache.get("posed", (frame, pose_key), make)
 
     def _check_xy(self, xy: Any, what: str) -> np.ndarray:
         p = np.asarray(xy if xy is not None else [], dtype=np.float64)
@@ -1055,7 +1034,7 @@ class Session:
         anchors = e.get("anchors")
         key = ("example", k, self._drawing_id(e["drawing"]), isinstance(anchors, list) and len(anchors) > 0)
         size = (self.camera.width, self.camera.height)
-        return self._inks.get_or(key, lambda: example_drawing(shot, k, size))
+        return self.cache.get("drawing", key, lambda: example_drawing(shot, k, size))
 
     def correspondences(self, frame: int, quick: bool = False):
         """Stage 2 at the example frame, on the pose as shown (cached), as the pipeline finds it.
@@ -1126,15 +1105,15 @@ class Session:
             else:
                 dep = self._stylize_key()
             key = (mode, dep, frame, style, round(scale, 3), opaque)
-            if key in self._frames:
-                return self._frames.get_or(key, lambda: b"")
+            if ("frame", key) in self.cache:
+                return self.cache.get("frame", key)
             if mode != "stylized":
                 V = self._vertices(frame, mode)
         if mode == "stylized":  # the first stylized frame solves the whole shot: not under the lock
             V = stylized_vertices(self.character, self.stylized(), np.array([frame]))[0]
         png = _encode_png_fast(self._draw(V, style, scale, opaque))
         with self.lock:
-            return self._frames.get_or(key, lambda: png)
+            return self.cache.keep("frame", key, png)
 
     def _vertices(self, frame: int, mode: str) -> np.ndarray:
         if mode == "original":
@@ -1177,7 +1156,7 @@ class Session:
         key = self._export_key()
         fitter = self._fits.hook(lambda k: (key, k), shot, self.character, self.camera,
                                  lambda k: fit_drawing(shot, k, self.camera))  # fmt: skip
-        return self._clips.get_or(("export", key), lambda: edited_clip(shot, self.character, self.clip,
+        return self.cache.get("clip", ("export", key), lambda: edited_clip(shot, self.character, self.clip,
                                                                        fitter=fitter)), key  # fmt: skip
 
     def stylized(self, progress: Callable[[str], None] | None = None) -> StylizeResult:
@@ -1189,8 +1168,8 @@ class Session:
         """
         with self.lock:
             key = self._stylize_key()
-            if key in self._stylized:
-                return self._stylized.get_or(key, lambda: None)
+            if ("stylized", key) in self.cache:
+                return self.cache.get("stylized", key)
             shot = self._solve_shot()
             export_key = self._export_key()
             fitter = self._fits.hook(lambda k: (export_key, k), shot, self.character, self.camera,
@@ -1199,7 +1178,7 @@ class Session:
         result = stylize(shot, self.character, self.clip, self.camera, context=self._context(shot), correspond=hook,
                          fitter=fitter, progress=progress)  # fmt: skip
         with self.lock:
-            return self._stylized.get_or(key, lambda: result)
+            return self.cache.keep("stylized", key, result)
 
     def keep_stylized(self) -> Callable[[StylizeResult], None]:
         """A callback that keeps a result solved elsewhere for the shot as it is now (the export's solve of the
@@ -1210,7 +1189,7 @@ class Session:
         def keep(result: StylizeResult) -> None:
             with self.lock:
                 if self._stylize_key() == key:  # else the shot changed meanwhile: the result is not of this state
-                    self._stylized.get_or(key, lambda: result)
+                    self.cache.keep("stylized", key, result)
 
         return keep
 
@@ -1255,13 +1234,13 @@ class Session:
         with self.lock:
             self.example_index(frame)
             key = (frame, self._stylize_key(), scale)
-            if key in self._previews:  # the full preview (a quick one is not kept: the full one replaces it)
-                return self._previews.get_or(key, lambda: b"")
+            if ("preview", key) in self.cache:  # the full preview (a quick one is not kept: the full one replaces it)
+                return self.cache.get("preview", key)
         png = _encode_png_fast(self._draw(self.preview_vertices(frame, quick), "toon", scale, False, quick_lines=quick))
         if quick:
             return png
         with self.lock:
-            return self._previews.get_or(key, lambda: png)
+            return self.cache.keep("preview", key, png)
 
     # ------------------------------------------------------------------ saving, re-reading, closing
 
