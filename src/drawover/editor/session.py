@@ -1,18 +1,20 @@
-"""The editor's state and every edit it makes.
+"""The editor's session: one shot open, every request the server passes on, and the state it keeps.
 
-The state is small: the shot as a JSON-ready dict (the canonical form :func:`drawover.io.shot.shot_to_dict`
-writes, paths relative to the shot file), the loaded character and clip, the undo and redo stacks (earlier
-dicts), drawings uploaded but not saved yet (in a temporary folder outside the shot folder), and caches of
-what is slow to recompute (welded topology per character, the posed mesh and its lines at each example
-frame, rendered frames, ink maps, the stylized result). Every edit builds a new dict, checks it with the
-same functions the CLI uses (:func:`~drawover.io.shot.shot_from_dict`, :func:`~drawover.io.shot.validate_shot`)
-and only then replaces the current one, so a refused edit changes nothing. (Anchors are checked where
-they are made: a mesh point comes from snapping to the visible lines and is checked against the mesh's
-triangle edges, indexed once; a drawing point is inside the image.)
+The session wires modules that each hold one concept:
 
-A *gesture* (a drag) sends many updates with the same ``gesture`` id: the first pushes one undo step and
-each update is applied to the state from before the gesture, so a drag is one undo step and its updates
-carry totals, not increments.
+- the shot document and its undo/redo (:class:`~drawover.editor.document.History`): states are JSON-ready dicts
+  (the form :func:`drawover.io.shot.shot_to_dict` writes, paths relative to the shot file), never changed once
+  made; every edit is a pure function from one state to the next (:mod:`drawover.editor.edits`, and the hand
+  pose edits of :mod:`drawover.editor.pose_ops`), checked with the functions the CLI uses
+  (:func:`~drawover.io.shot.shot_from_dict`, :func:`~drawover.io.shot.validate_shot`) before it becomes current,
+  so a refused edit changes nothing. (Anchors are checked where they are made: a mesh point comes from snapping
+  to the visible lines and is checked against the mesh's triangle edges, indexed once; a drawing point is inside
+  the image.) A *gesture* (a drag) sends many updates with the same ``gesture`` id: one undo step, each update
+  applied to the state from before it, so updates carry totals, not increments;
+- the preview, which is the export's own per-example solve (:mod:`drawover.editor.preview`,
+  :func:`drawover.stylize.example.solve_example`);
+- one cache with explicit keys for everything slow to recompute (:mod:`drawover.editor.cache`);
+- drawings uploaded but not saved yet, in a temporary folder outside the shot folder (:attr:`Session.pending`).
 
 "Fit pose to drawing" (:meth:`Session.fit_pose`) runs :func:`~drawover.stylize.pose_fit.fit_pose` outside the
 lock on a snapshot of the example (its drawing, anchors and pose) and writes the result as one edit; a fit
