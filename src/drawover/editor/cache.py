@@ -22,15 +22,21 @@ kind           key                                                              
 
 from __future__ import annotations
 
+import json
 from collections import OrderedDict
 from collections.abc import Callable, Hashable
 from typing import Any
 
-__all__ = ["Cache", "SIZES"]
+__all__ = ["Cache", "SIZES", "key_of"]
 
 SIZES = {"clip": 8, "frame": 96, "posed": 8, "ink": 8, "drawing": 8, "stylized": 1, "preview": 8, "found": 8,
          "found_last": 8, "fit": 8}  # fmt: skip
 """Entries kept per kind."""
+
+
+def key_of(value: Any) -> str:
+    """A JSON spelling of ``value`` (keys sorted): a cache key part for a piece of the shot document."""
+    return json.dumps(value, sort_keys=True, separators=(",", ":"))
 
 
 class Cache:
