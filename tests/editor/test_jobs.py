@@ -227,7 +227,7 @@ def test_a_cancelled_fit_leaves_the_pose_as_it_was(session, monkeypatch, partial
 
 
 def test_after_an_export_the_stylized_frames_need_no_second_solve(session, monkeypatch):
-    import drawover.editor.session as session_module
+    import drawover.editor.preview as preview_module  # where the session stylizes
 
     with TestClient(create_app(session)) as c:
         assert c.post("/api/export").status_code == 200
@@ -237,7 +237,7 @@ def test_after_an_export_the_stylized_frames_need_no_second_solve(session, monke
         def no_second_solve(*args, **kw):
             raise AssertionError("the stylized frame solved the shot again")
 
-        monkeypatch.setattr(session_module, "stylize", no_second_solve)
+        monkeypatch.setattr(preview_module, "stylize", no_second_solve)
         r = c.get("/api/frame.png?frame=30&mode=stylized")
         assert r.status_code == 200, r.text
         assert r.content[:4] == b"\x89PNG"
@@ -282,9 +282,9 @@ def test_the_warm_up_reports_its_slow_steps_and_nothing_when_fast(session):
 
 
 def test_a_whole_shot_solve_for_an_older_state_stops_at_its_next_stage(session, monkeypatch):
-    import drawover.editor.session as session_module
+    import drawover.editor.preview as preview_module  # where the session stylizes
 
-    real, entered, release, stages = session_module.stylize, threading.Event(), threading.Event(), []
+    real, entered, release, stages = preview_module.stylize, threading.Event(), threading.Event(), []
 
     def stylize(*args, progress=None, **kw):
         stages.append("first stage")
@@ -296,7 +296,7 @@ def test_a_whole_shot_solve_for_an_older_state_stops_at_its_next_stage(session, 
             stages.append("first solve went on")
         return real(*args, progress=progress, **kw)
 
-    monkeypatch.setattr(session_module, "stylize", stylize)
+    monkeypatch.setattr(preview_module, "stylize", stylize)
     app = create_app(session)
 
     async def go():

@@ -18,7 +18,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-__all__ = ["History", "copy_doc"]
+__all__ = ["History", "copy_doc", "strip_pairs"]
 
 UNDO_STEPS = 200
 """Undo steps kept."""
@@ -31,6 +31,13 @@ def copy_doc(doc: dict[str, Any]) -> dict[str, Any]:
         if isinstance(e.get("pairs"), list):
             memo[id(e["pairs"])] = e["pairs"]
     return copy.deepcopy(doc, memo)
+
+
+def strip_pairs(doc: dict[str, Any]) -> dict[str, Any]:
+    """``doc`` without the examples' dense ``pairs`` (a shallow copy: checked once when the shot was opened)."""
+    out = dict(doc)
+    out["examples"] = [{k: v for k, v in e.items() if k != "pairs"} for e in doc.get("examples", [])]
+    return out
 
 
 class History:

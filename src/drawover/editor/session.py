@@ -25,7 +25,6 @@ the shot (:mod:`~drawover.editor.safety`), :attr:`Session.read_only` says so and
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import io
 import os
@@ -39,8 +38,6 @@ from typing import Any
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
-from drawover.errors import DrawoverError
-from drawover.geometry.mesh import edge_keys
 from drawover.io.files import atomic_write_bytes
 from drawover.io.load import load_character
 from drawover.io.shot import (
@@ -57,31 +54,22 @@ from drawover.io.shot import (
 )
 from drawover.rig.clip import Clip
 from drawover.rig.fk import global_transforms, local_transforms
-from drawover.rig.skinning import pose_clip
-from drawover.stylize.assemble import example_weights
 from drawover.stylize.example import (
     ExampleContext,
-    PosedFrame,
-    example_drawing,
-    posed_frame,
-    shown_vertices,
-    solve_example,
 )
-from drawover.stylize.example_pose import edited_clip, fit_drawing
-from drawover.stylize.example_warp import mesh_points
+from drawover.stylize.example_pose import edited_clip
 from drawover.stylize.motion_edit import root_joint
-from drawover.stylize.pipeline import StylizeResult, example_frames, stylize, stylized_vertices
 from drawover.view.camera import Camera
-from drawover.view.render import RenderStyle, render_buffers
 
 from . import edits
+from .anchoring import Anchoring
 from .cache import Cache, key_of
-from .document import History, copy_doc
+from .document import History, copy_doc, strip_pairs
 from .errors import EditorError
 from .fitting import PoseFitting
 from .pose_ops import HAND_OPS, PoseView, apply_pose_op, empty_pose, rounded
-from .preview import CorrespondenceCache, FitCache
-from .snap import InkMap, load_ink, snap_to_chains
+from .preview import CorrespondenceCache, FitCache, Previewing
+from .snap import InkMap, load_ink
 from .watch import DiskWatch
 
 __all__ = ["EditorError", "Session", "MAX_UPLOAD_BYTES"]
@@ -92,23 +80,9 @@ MAX_UPLOAD_BYTES = 50 * 1024 * 1024
 DEFAULT_EASE = 6
 """Default ``before`` / ``after`` of a new example, frames (cut to the shot's ends)."""
 
-MESH_SNAP_PX = 30.0
-INK_SNAP_PX = 40.0
 
 
-def _encode_png_fast(image: np.ndarray) -> bytes:
-    buf = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(image)).save(buf, format="PNG", compress_level=1)
-    return buf.getvalue()
-
-
-def _strip_pairs(doc: dict[str, Any]) -> dict[str, Any]:
-    out = dict(doc)
-    out["examples"] = [{k: v for k, v in e.items() if k != "pairs"} for e in doc.get("examples", [])]
-    return out
-
-
-class Session(PoseFitting):
+class Session(PoseFitting, Anchoring, Previewing):
     """One shot open in the editor.
 
     Parameters
@@ -191,7 +165,7 @@ class Session(PoseFitting):
 
     def _shot_of(self, doc: dict[str, Any]) -> Shot:
         """Parse ``doc``; its (unchanged) pairs are taken from the parse made when the shot was opened."""
-        shot = shot_from_dict(_strip_pairs(doc), self.path)
+        shot = shot_from_dict(strip_pairs(doc), self.path)
         if not any("pairs" in e for e in doc["examples"]):
             return shot
         examples = []
@@ -200,7 +174,7 @@ class Session(PoseFitting):
                 known = self._pairs.get(id(e["pairs"]))
                 pairs = known[1] if known is not None and known[0] is e["pairs"] else None
                 if pairs is None:
-                    pairs = shot_from_dict({**_strip_pairs(doc), "examples": [e]}, self.path).examples[0].pairs
+                    pairs = shot_from_dict({**strip_pairs(doc), "examples": [e]}, self.path).examples[0].pairs
                 ex = dataclasses.replace(ex, pairs=pairs)
             examples.append(ex)
         return dataclasses.replace(shot, examples=tuple(examples))
@@ -232,7 +206,7 @@ class Session(PoseFitting):
         of every example (``"all"``), of one example index only, or of none (``None``: the edit did not
         touch anchors, which were checked when they were set); skipping them saves the mesh-edge look-up.
         """
-        d = _strip_pairs(doc)
+        d = strip_pairs(doc)
         if anchors_of != "all":
             d["examples"] = [
                 e if k == anchors_of or e.get("pose") == "auto" or e.get("anchors") == "auto" else {**e, "anchors": []}
@@ -282,7 +256,7 @@ class Session(PoseFitting):
         """What the client shows: the shot (pairs summarised), clip, camera, joints, flags."""
         with self.lock:
             sk = self.character.skeleton
-            doc = _strip_pairs(self.doc)
+            doc = strip_pairs(self.doc)
             doc["examples"] = [copy_doc(e) for e in doc["examples"]]
             examples = []
             for e, full in zip(doc["examples"], self.doc["examples"], strict=True):
@@ -483,7 +457,7 @@ class Session(PoseFitting):
         key = key_of([[e["frame"], e["before"], e["after"], e.get("pose")] for e in doc["examples"]])
 
         def make() -> Clip:
-            d = _strip_pairs(doc)
+            d = strip_pairs(doc)
             # a pose left to automatic fitting (``"auto"``, fitted when stylizing) is shown unchanged
             d["examples"] = [{**e, "pose": {}} if e.get("pose") == "auto" else e for e in d["examples"]]
             return edited_clip(shot_from_dict(d, self.path), self.character, self.clip)
@@ -591,389 +565,6 @@ class Session(PoseFitting):
         self.edit(change, gesture, anchors_of=None)
         return None
 
-    # ------------------------------------------------------------------ anchors
-
-    def _example_frame(self, frame: int) -> PosedFrame:
-        """The posed mesh at ``frame`` as the user sees it, rendered (cached while the pose stays the same)."""
-        return self._posed_at(frame, self.edited(), self._pose_key())
-
-    def _posed_at(self, frame: int, clip: Clip, pose_key: str) -> PosedFrame:
-        """The mesh at ``frame`` of ``clip`` (whose poses ``pose_key`` names) rendered as the pipeline renders it."""
-
-        def make() -> PosedFrame:
-            G, bind = example_frames(self.character, clip, [frame])
-            return posed_frame(self.context, shown_vertices(self.character, G[0], bind[0]))
-
-        return self.cache.get("posed", (frame, pose_key), make)
-
-    def _check_xy(self, xy: Any, what: str) -> np.ndarray:
-        p = np.asarray(xy if xy is not None else [], dtype=np.float64)
-        W, H = self.camera.width, self.camera.height
-        if p.shape != (2,) or not np.all(np.isfinite(p)):
-            raise EditorError(422, f"{what} must be [x, y] in pixels")
-        if not (0 <= p[0] <= W and 0 <= p[1] <= H):
-            raise EditorError(
-                422, f"{what} ({p[0]:g}, {p[1]:g}) is outside the {W}x{H} image; click inside the picture"
-            )
-        return p
-
-    def snap_mesh(self, frame: int, xy: Any) -> dict[str, Any]:
-        """Snap a click to the nearest visible line point of the rendering at ``frame``."""
-        with self.lock:
-            self.example_index(frame)
-            p = self._check_xy(xy, "the click")
-            s = snap_to_chains(self._example_frame(frame).chains, p, MESH_SNAP_PX)
-            if s is None:
-                raise EditorError(422, "no visible line of the character near that click; click on one of its lines")
-            self._check_mesh_point(s.anchor)
-            return {"mesh": s.anchor, "at": [round(s.at[0], 2), round(s.at[1], 2)], "distance": round(s.distance, 2)}
-
-    def _check_mesh_point(self, m: dict[str, Any]) -> None:
-        """What :func:`~drawover.io.shot.validate_shot` checks of a mesh point, with the edges indexed once."""
-        n = self.character.mesh.n_vertices
-        if self._edge_keys is None:
-            self._edge_keys = edge_keys(self.character.mesh.faces, n)
-        ids = [m["vertex"]] if "vertex" in m else list(m["edge"])
-        ok = all(0 <= int(v) < n for v in ids)
-        if ok and "edge" in m:
-            key = min(ids) * n + max(ids)
-            i = int(np.searchsorted(self._edge_keys, key))
-            ok = i < len(self._edge_keys) and self._edge_keys[i] == key and ids[0] != ids[1]
-        if not ok:
-            raise EditorError(422, f"that line point ({m}) is not a point of the mesh; click on another line")
-
-    def snap_ink(self, frame: int, xy: Any) -> dict[str, Any]:
-        """Snap a click to the nearest ink of the drawing at ``frame`` (or keep it if there is none near)."""
-        with self.lock:
-            self.example_index(frame)
-            p = self._check_xy(xy, "the click")
-            q = self._ink(frame).snap(p, INK_SNAP_PX)
-            if q is None:
-                return {"xy": [round(float(p[0]), 2), round(float(p[1]), 2)], "on_ink": False}
-            return {"xy": [q[0], q[1]], "on_ink": True}
-
-    def add_anchor(self, frame: int, mesh_xy: Any, xy: Any) -> int:
-        """Add an anchor: ``mesh_xy`` snaps to a line of the rendering, ``xy`` to the drawing's ink."""
-        with self.lock:
-            k = self.example_index(frame)
-            self._check_xy(mesh_xy, "the point on the rendering")
-            self._check_xy(xy, "the point on the drawing")
-            m = self.snap_mesh(frame, mesh_xy)
-            d = self.snap_ink(frame, xy)
-            entry = {**m["mesh"], "xy": d["xy"]}
-            anchors = self.doc["examples"][k].get("anchors", [])
-            if anchors == "auto":
-                anchors = []
-            if any(_same_point(a, entry) for a in anchors):
-                raise EditorError(409, "that line point already has an anchor; drag the existing one instead")
-
-            # the entry comes from snap_mesh/snap_ink: checked there
-            self.edit(lambda doc: edits.add_anchor(doc, k, entry), anchors_of=None)
-            return len(self.doc["examples"][k]["anchors"]) - 1
-
-    def _anchor_index(self, frame: int, index: Any) -> tuple[int, int]:
-        k = self.example_index(frame)
-        anchors = self.doc["examples"][k].get("anchors", [])
-        if anchors == "auto" or not isinstance(index, int) or not 0 <= index < len(anchors):
-            raise EditorError(404, f"frame {frame} has no anchor {index!r}")
-        return k, index
-
-    def move_anchor(self, frame: int, index: int, mesh_xy: Any = None, xy: Any = None,
-                    gesture: str | None = None) -> bool:  # fmt: skip
-        """Drag an anchor's rendering end (re-snaps to the lines) or drawing end (re-snaps to the ink).
-
-        Returns False, changing nothing, when the ends snap back to where the anchor already is.
-        """
-        with self.lock:
-            k, i = self._anchor_index(frame, index)
-            new: dict[str, Any] = {}
-            if mesh_xy is not None:
-                self._check_xy(mesh_xy, "the dragged end")  # a refusal that names the drag, not a click
-                new.update(self.snap_mesh(frame, mesh_xy)["mesh"])
-            if xy is not None:
-                self._check_xy(xy, "the dragged end")
-                new["xy"] = self.snap_ink(frame, xy)["xy"]
-            if not new:
-                raise EditorError(400, "give mesh_xy (rendering end) or xy (drawing end) to move the anchor to")
-            now = self.doc["examples"][k]["anchors"][i]
-            if all(now.get(f) == v for f, v in new.items()):
-                return False  # snapped back to the same place: no edit, no undo step
-
-            self.edit(lambda doc: edits.move_anchor(doc, k, i, new), gesture, anchors_of=None)  # ditto
-            return True
-
-    def delete_anchor(self, frame: int, index: int) -> None:
-        """Remove one anchor."""
-        with self.lock:
-            k, i = self._anchor_index(frame, index)
-            self.edit(lambda doc: edits.delete_anchor(doc, k, i), anchors_of=None)
-
-    def anchors_view(self, frame: int, curves: bool = True) -> dict[str, Any]:
-        """Each anchor's two ends in the image (the mesh point as posed now, and the drawing point).
-
-        With ``curves`` also the matched curves the correspondence stage traces between consecutive anchors.
-        """
-        with self.lock:
-            k = self.example_index(frame)
-            shot = self.shot
-            ex = shot.examples[k]
-            anchors = list(ex.anchors) if ex.anchors != "auto" else []
-            at = self.camera.project(mesh_points(anchors, self._example_frame(frame).vertices))[0] if anchors else []
-            out = []
-            for a, p in zip(anchors, at, strict=True):
-                mesh = {"vertex": a.vertex} if a.vertex is not None else {"edge": list(a.edge), "t": a.t}
-                out.append({"mesh_at": rounded(p, 2), "xy": list(a.xy), "mesh": mesh})
-        # not under the lock: tracing takes a while and clicks (snaps) and frames must not wait behind it
-        found, notes = self._curves(frame, anchors) if curves and len(anchors) >= 2 else ([], [])
-        return {"frame": frame, "anchors": out, "pairs_count": len(ex.pairs), "curves": found, "notes": notes,
-                "with_curves": curves}  # fmt: skip
-
-    def _drawing_id(self, rel: str) -> str:
-        """Identity of a drawing file's content (path and modification), for cache keys."""
-        p = self.pending.get(rel) or self._resolve(rel)
-        try:
-            st = p.stat()
-        except OSError:
-            return f"{p}:missing"
-        return f"{p}:{st.st_mtime_ns}:{st.st_size}"
-
-    def _describe(self, doc: dict[str, Any]) -> Callable[[int], tuple]:
-        """What example ``k``'s stage 2 depends on in ``doc`` (:class:`.preview.CorrespondenceCache`)."""
-
-        def describe(k: int) -> tuple:
-            e = doc["examples"][k]
-            anchors = e.get("anchors")
-            key = key_of([anchors, e.get("pose") == "auto", id(e.get("pairs"))])
-            return e["frame"], key, self._drawing_id(e["drawing"]), copy.deepcopy(anchors)
-
-        return describe
-
-    def _solve_shot(self) -> Shot:
-        """The current shot with drawings uploaded but not saved yet read from where they wait (under the lock)."""
-        shot = self.shot
-        examples = tuple(dataclasses.replace(ex, drawing=self.pending.get(e["drawing"], ex.drawing))
-                         for ex, e in zip(shot.examples, self.doc["examples"], strict=True))  # fmt: skip
-        return dataclasses.replace(shot, examples=examples)
-
-    def _context(self, shot: Shot) -> ExampleContext:
-        if shot.layers == self.context.layers:
-            return self.context
-        return dataclasses.replace(self.context, layers=shot.layers)
-
-    def _example_drawing(self, shot: Shot, k: int) -> tuple:
-        """:func:`~drawover.stylize.example.example_drawing` of ``shot`` (from :meth:`_solve_shot`), cached."""
-        e = self.doc["examples"][k]
-        anchors = e.get("anchors")
-        key = ("example", k, self._drawing_id(e["drawing"]), isinstance(anchors, list) and len(anchors) > 0)
-        size = (self.camera.width, self.camera.height)
-        return self.cache.get("drawing", key, lambda: example_drawing(shot, k, size))
-
-    def correspondences(self, frame: int, quick: bool = False):
-        """Stage 2 at the example frame, on the pose as shown (cached), as the pipeline finds it.
-
-        Parameters
-        ----------
-        frame : int
-        quick : bool
-            When the full result for the current anchors is not ready, return at once the earlier result
-            with the curves next to changed anchors left out (:func:`~drawover.editor.preview.carry_over`).
-
-        Raises
-        ------
-        BadShotError
-            When the correspondence stage refuses the anchors (no ink near one, two at one place, ...).
-        """
-        with self.lock:
-            k = self.example_index(frame)
-            shot = self._solve_shot()
-            ef = self._example_frame(frame)
-            drawing = self._example_drawing(shot, k)[0]
-            hook = self._found.hook(self._describe(self.doc), quick, self.lock)
-        # tracing takes a while: other requests (scrubbing, posing) go on meanwhile; the inputs are snapshots
-        return hook(self._context(shot), shot, k, ef, drawing)
-
-    def _curves(self, frame: int, anchors: list) -> tuple[list[dict[str, Any]], list[str]]:
-        """Matched curves between consecutive anchors, and what the correspondence stage said about them."""
-        if self.shot.examples[self.example_index(frame)].pairs:
-            return [], ["this drawing brings its own dense pairs, so the lines between anchors are not traced"]
-        try:
-            found = self.correspondences(frame)
-        except DrawoverError as err:
-            return [], [" ".join(str(err).split())]
-        curves = [{"mesh": np.round(c.mesh_curve, 1).tolist(), "ink": np.round(c.drawing_curve, 1).tolist(),
-                   "used": bool(c.used), "anchors": list(c.anchors)} for c in found.curves]  # fmt: skip
-        return curves, [w.message for w in found.warnings]
-
-    # ------------------------------------------------------------------ rendering
-
-    def render_png(self, frame: int, mode: str = "edited", style: str = "toon", scale: float = 1.0,
-                   opaque: bool = False) -> bytes:  # fmt: skip
-        """A frame as PNG bytes.
-
-        Parameters
-        ----------
-        frame : int
-            Clip frame.
-        mode : {"original", "edited", "stylized"}
-            The source clip, the clip with the pose edits (R(t), what one draws over), or the stylized result.
-        style : {"toon", "lines"}
-        scale : float
-            Image size relative to the camera's (0.25..1); the editor renders drags at half size.
-        opaque : bool
-            Toon frames over white (for drawing over) instead of transparent.
-        """
-        frame = self._frame_arg(frame)
-        if mode not in ("original", "edited", "stylized"):
-            raise EditorError(400, f"mode {mode!r}: use original, edited or stylized")
-        if style not in ("toon", "lines"):
-            raise EditorError(400, f"style {style!r}: use toon or lines")
-        if not 0.2 <= scale <= 1.0:
-            raise EditorError(400, f"scale {scale!r}: use a value between 0.2 and 1")
-        with self.lock:
-            if mode == "original":
-                dep = ""
-            elif mode == "edited":
-                dep = self._pose_key()
-            else:
-                dep = self._stylize_key()
-            key = (mode, dep, frame, style, round(scale, 3), opaque)
-            if ("frame", key) in self.cache:
-                return self.cache.get("frame", key)
-            if mode != "stylized":
-                V = self._vertices(frame, mode)
-        if mode == "stylized":  # the first stylized frame solves the whole shot: not under the lock
-            V = stylized_vertices(self.character, self.stylized(), np.array([frame]))[0]
-        png = _encode_png_fast(self._draw(V, style, scale, opaque))
-        with self.lock:
-            return self.cache.keep("frame", key, png)
-
-    def _vertices(self, frame: int, mode: str) -> np.ndarray:
-        if mode == "original":
-            return pose_clip(self.character, self.clip, [frame])[0]
-        return pose_clip(self.character, self.edited(), [frame])[0]
-
-    def _draw(self, V: np.ndarray, style: str, scale: float, opaque: bool, quick_lines: bool = False) -> np.ndarray:
-        mesh = self.character.mesh
-        cam = self.camera
-        if scale != 1.0:
-            cam = cam.with_size(max(16, round(cam.width * scale)), max(16, round(cam.height * scale)))
-        extra: dict[str, Any] = {}
-        if (quick_lines or scale < 1.0) and "line_method" in RenderStyle.__dataclass_fields__:
-            extra["line_method"] = "face-pair"  # drags, playback and the live preview: the renderer's quicker lines
-        st = RenderStyle(lines_only=style == "lines", background=(1.0, 1.0, 1.0, 1.0) if opaque else None, **extra)
-        return render_buffers(cam, V, mesh.faces, mesh.colors, st, weld=self.weld, topology=self.topology).image
-
-    def _stylize_key(self) -> str:
-        doc = _strip_pairs(self.doc)
-        doc["examples"] = [{**e, "drawing": self._drawing_id(e["drawing"]), "pairs": id(full.get("pairs"))}
-                           for e, full in zip(doc["examples"], self.doc["examples"], strict=True)]  # fmt: skip
-        return key_of(doc)
-
-    def _export_key(self) -> str:
-        """What the export's pose-edited clip depends on: every pose, and what the ``"auto"`` ones are fitted to."""
-        return key_of([[e["frame"], e["before"], e["after"], e.get("pose")]
-                     + ([e.get("anchors"), self._drawing_id(e["drawing"])] if e.get("pose") == "auto" else [])
-                     for e in self.doc["examples"]])  # fmt: skip
-
-    def _export_clip(self, shot: Shot) -> tuple[Clip, str]:
-        """The pose-edited clip as the export makes it (``pose: "auto"`` fitted, cached) and its key (under the lock).
-
-        Raises
-        ------
-        SolverError
-            A ``pose: "auto"`` fit that does not converge or explains only part of the drawing.
-        """
-        if not any(e.get("pose") == "auto" for e in self.doc["examples"]):
-            return self.edited(), self._pose_key()
-        key = self._export_key()
-        fitter = self._fits.hook(lambda k: (key, k), shot, self.character, self.camera,
-                                 lambda k: fit_drawing(shot, k, self.camera))  # fmt: skip
-        return self.cache.get("clip", ("export", key), lambda: edited_clip(shot, self.character, self.clip,
-                                                                       fitter=fitter)), key  # fmt: skip
-
-    def stylized(self, progress: Callable[[str], None] | None = None) -> StylizeResult:
-        """The whole shot stylized by :func:`~drawover.stylize.pipeline.stylize` (cached per state).
-
-        Drawings uploaded but not saved yet are used from where they wait; the editor's correspondences and pose
-        fits are reused. The solve runs outside the session's lock, on a snapshot of the shot. ``progress`` gets
-        the pipeline's stage labels; what it raises (a cancelled job) stops the solve.
-        """
-        with self.lock:
-            key = self._stylize_key()
-            if ("stylized", key) in self.cache:
-                return self.cache.get("stylized", key)
-            shot = self._solve_shot()
-            export_key = self._export_key()
-            fitter = self._fits.hook(lambda k: (export_key, k), shot, self.character, self.camera,
-                                     lambda k: fit_drawing(shot, k, self.camera))  # fmt: skip
-            hook = self._found.hook(self._describe(self.doc), False, self.lock)
-        result = stylize(shot, self.character, self.clip, self.camera, context=self._context(shot), correspond=hook,
-                         fitter=fitter, progress=progress)  # fmt: skip
-        with self.lock:
-            return self.cache.keep("stylized", key, result)
-
-    def keep_stylized(self) -> Callable[[StylizeResult], None]:
-        """A callback that keeps a result solved elsewhere for the shot as it is now (the export's solve of the
-        saved shot) as its stylized result: the first stylized frame after an export is drawn at once."""
-        with self.lock:
-            key = self._stylize_key()
-
-        def keep(result: StylizeResult) -> None:
-            with self.lock:
-                if self._stylize_key() == key:  # else the shot changed meanwhile: the result is not of this state
-                    self.cache.keep("stylized", key, result)
-
-        return keep
-
-    def _overlapped(self, k: int) -> bool:
-        """Whether another example's range reaches example ``k``'s frame (then the pipeline solves them together)."""
-        ex = self.doc["examples"]
-        alpha = example_weights(self.clip.n_frames, [(e["frame"], e["before"], e["after"]) for e in ex])
-        others = alpha[ex[k]["frame"]].copy()
-        others[k] = 0.0
-        return bool(np.any(others > 0))
-
-    def preview_vertices(self, frame: int, quick: bool = False) -> np.ndarray:
-        """The stylized mesh at the example frame ``frame``: what the export shows there. ``-> (V, 3)`` world.
-
-        The example is solved by :func:`~drawover.stylize.example.solve_example`, as the pipeline solves it; where
-        another example's range reaches this frame, the whole shot is stylized (:meth:`stylized`). ``quick``: right
-        after an anchor changed, the earlier curves that did not change are used (see :meth:`correspondences`)
-        and the other examples are not solved against this one.
-        """
-        with self.lock:
-            k = self.example_index(frame)
-            if self._overlapped(k) and not quick:
-                whole = True
-            else:
-                whole = False
-                shot = self._solve_shot()
-                clip, key = self._export_clip(shot)
-                G, bind = example_frames(self.character, clip, [frame])
-                posed = self._posed_at(frame, clip, key)
-                drawing = self._example_drawing(shot, k)
-                hook = self._found.hook(self._describe(self.doc), quick, self.lock)
-        if whole:  # the first stylized frame solves the whole shot: not under the lock
-            return stylized_vertices(self.character, self.stylized(), np.array([frame]))[0]
-        sol = solve_example(self._context(shot), shot, k, G[0], bind[0], drawing, frame=posed, correspond=hook)
-        return shown_vertices(self.character, G[0], bind[0] + sol.offsets)
-
-    def preview_png(self, frame: int, scale: float = 1.0, quick: bool = False) -> bytes:
-        """The stylized frame at the example frame ``frame`` (:meth:`preview_vertices`; transparent PNG).
-
-        ``quick`` also draws the quicker face-pair lines; the full preview is drawn as the export renders it.
-        """
-        with self.lock:
-            self.example_index(frame)
-            key = (frame, self._stylize_key(), scale)
-            if ("preview", key) in self.cache:  # the full preview (a quick one is not kept: the full one replaces it)
-                return self.cache.get("preview", key)
-        png = _encode_png_fast(self._draw(self.preview_vertices(frame, quick), "toon", scale, False, quick_lines=quick))
-        if quick:
-            return png
-        with self.lock:
-            return self.cache.keep("preview", key, png)
-
     # ------------------------------------------------------------------ saving, re-reading, closing
 
     def _refuse_if_read_only(self) -> None:
@@ -1078,15 +669,3 @@ class Session(PoseFitting):
             f()
         self.on_close.clear()
         self._pending_dir.cleanup()
-
-
-def _same_point(a: dict[str, Any], b: dict[str, Any]) -> bool:
-    if "vertex" in a and "vertex" in b:
-        return a["vertex"] == b["vertex"]
-    if "edge" in a and "edge" in b:
-        ea, eb = a["edge"], b["edge"]
-        if ea == eb:
-            return abs(a["t"] - b["t"]) < 1e-9
-        if ea == eb[::-1]:
-            return abs(a["t"] - (1 - b["t"])) < 1e-9
-    return False

@@ -14,7 +14,8 @@ import numpy as np
 
 from drawover.rig.skinning import pose_clip
 
-from .session import EditorError, _encode_png_fast
+from .errors import EditorError
+from .preview import encode_png
 
 if TYPE_CHECKING:
     from drawover.view.camera import Camera
@@ -102,4 +103,4 @@ def alternative_png(session: Session, frame: int, index: int, scale: float = 0.3
     sx, sy = w / session.camera.width, h / session.camera.height
     r0, c0 = int(y0 * sy), int(x0 * sx)
     crop = image[r0 : max(r0 + 1, round(y1 * sy)), c0 : max(c0 + 1, round(x1 * sx))]
-    return _encode_png_fast(crop)
+    return encode_png(crop)
