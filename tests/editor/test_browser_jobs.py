@@ -262,7 +262,7 @@ def test_esc_during_a_fit_cancels_it_and_the_pose_stays(served, browser, out_dir
     u.wait_status("Fit cancelled")
     u.page.wait_for_timeout(3500)  # the fit's own work ends meanwhile: it must not write its pose
     assert session.doc["examples"][0].get("pose") == pose and session.fitting is None
-    assert not session.undo_stack and "Fit cancelled" in u.status()[0]
+    assert not session.history.can_undo and "Fit cancelled" in u.status()[0]
 
 
 def test_first_launch_shows_its_progress_instead_of_a_broken_picture(served, browser, out_dir, monkeypatch):
