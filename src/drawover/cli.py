@@ -245,7 +245,7 @@ def cmd_fit_pose(args: argparse.Namespace) -> int:
 def _fit_example(args: argparse.Namespace):
     """Open the shot and fit example ``args.example``'s pose to its drawing. Returns ``(shot, k, FitStart, PoseFit)``.
 
-    The fit starts where the pipeline's and the editor's do (:func:`~drawover.stylize.example_pose.pose_fit_start`):
+    The fit starts where the pipeline's does (:func:`~drawover.stylize.example_pose.pose_fit_start`):
     the other examples' pose edits (earlier ``"auto"`` ones fitted first) and this example's present pose.
     """
     from drawover.io.drawing import load_drawing

@@ -98,6 +98,29 @@ def test_a_step_groups_commits_and_an_error_puts_the_state_back():
     assert h.undo() and h.doc is d0  # nothing of the refused step is left in the history
 
 
+def test_a_step_is_one_step_with_the_undo_list_full():
+    from drawover.editor.document import UNDO_STEPS
+
+    h = History(_doc())
+    for v in range(UNDO_STEPS + 5):
+        h.commit(edits.set_example(h.doc, 0, before=v % 7, after=v))
+    full = h.doc
+    with h.step():
+        h.commit(edits.set_example(h.doc, 0, before=1))
+        h.commit(edits.set_example(h.doc, 0, after=1))
+    assert h.undo() and h.doc is full  # the two commits are one step
+    h.redo()
+    kept = len(h._undo)
+    with pytest.raises(RuntimeError), h.step():
+        h.commit(edits.remove_example(h.doc, 0))
+        raise RuntimeError("refused")
+    assert len(h._undo) == kept == UNDO_STEPS  # nothing of the refused step, and no older step lost
+    oldest = h._undo[0]
+    for _ in range(UNDO_STEPS):
+        h.undo()
+    assert h.doc is oldest
+
+
 def test_saved_state():
     h = History(_doc(), saved=False)
     assert h.dirty  # a new shot is not written yet

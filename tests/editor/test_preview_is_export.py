@@ -28,7 +28,7 @@ def _exported(shot_path, out):
     res = run_shot(shot_path, out, render=False, progress=False)
     back = load_gltf(res.glb)
     first = json.loads(shot_path.read_text())["frames"][0]
-    return pose_clip(back, back.clip("stylized", 24)), first
+    return pose_clip(back, back.clip("stylized", json.loads(shot_path.read_text())["fps"])), first
 
 
 def _image(png: bytes) -> np.ndarray:
@@ -53,27 +53,56 @@ def _assert_preview_is(s: Session, te: int, V_file_te: np.ndarray, height: float
 
 @pytest.fixture
 def overlapping_shot(fixed_camera_shot):
-    """The demo shot traced from its anchors (its dense pairs removed), each ease range reaching the other's frame."""
+    """The demo shot traced from its anchors (its dense pairs removed), its two drawings' ease ranges reaching each
+    other's frames and no further."""
     data = json.loads(fixed_camera_shot.read_text())
-    f0, f1 = data["examples"][0]["frame"], data["examples"][1]["frame"]
-    gap = abs(f1 - f0)
-    for e in data["examples"]:
+    e0, e1 = sorted(data["examples"], key=lambda e: e["frame"])
+    gap = e1["frame"] - e0["frame"]
+    for e in (e0, e1):
         e.pop("pairs", None)
-        e["before"] = e["after"] = gap + 4
+    e0["before"], e0["after"] = 3, gap + 4
+    e1["before"], e1["after"] = gap + 4, 3
+    data["examples"] = [e0, e1]
     fixed_camera_shot.write_text(json.dumps(data))
     return fixed_camera_shot
 
 
+def _drawn_over(s: Session, frame: int) -> bytes:
+    """A draw-over of ``frame`` as the animator would make it: the posed lines as wobbly ink, 3 px to the right."""
+    from drawover.demo.drawing import ink_drawing
+
+    m = s.character.mesh
+    V = pose_clip(s.character, s.edited(), [frame])[0]
+    img = np.roll(ink_drawing(s.camera, V, m.faces, m.colors, weld=s.weld, seed=7), 3, axis=1)
+    buf = io.BytesIO()
+    Image.fromarray(img).save(buf, format="PNG")
+    return buf.getvalue()
+
+
 def test_preview_equals_the_export_where_drawing_ranges_overlap(overlapping_shot, tmp_path):
+    """Two drawings solved together and a third alone in the same shot, its drawing loaded and not saved yet."""
     s = Session(overlapping_shot)
+    lone = s.doc["examples"][-1]["frame"] + 12
+    assert lone + 3 < s.clip.n_frames
+    s.add_example(lone, 3, 3)
+    s.set_auto_anchors(lone, True)
+    s.set_drawing(lone, _drawn_over(s, lone))
+    assert s.doc["examples"][2]["drawing"] in s.pending  # waiting to be saved: the preview reads it from there
+    before_save = s.preview_vertices(lone)
+    s.save()
     frames = [e["frame"] for e in s.doc["examples"]]
     V_file, first = _exported(overlapping_shot, tmp_path / "out")
     height = float(np.ptp(V_file[0][:, 1]))
     for te in frames:
         V_file_te = V_file[te - first]
         _assert_preview_is(s, te, V_file_te, height)
-        # negative control: this example solved alone (what a preview apart from the pipeline showed) is not it
         alone = np.abs(s.preview_vertices(te, quick=True) - V_file_te).max() / height
+        if te == lone:  # nothing else reaches it: solving it alone is the export, and the unsaved drawing was used
+            assert alone <= 1e-5 and np.abs(before_save - V_file_te).max() / height <= 1e-5
+            unedited = pose_clip(s.character, s.edited(), [te])[0]
+            assert np.abs(unedited - V_file_te).max() / height > 1e-3  # the drawing did change it
+            continue
+        # negative control: this example solved alone (what a preview apart from the pipeline showed) is not it
         assert alone > 1e-3, f"frame {te}: solving alone is {alone:.2e} from the export; the test cannot tell"
     s.close()
 

@@ -106,6 +106,16 @@ def test_a_stale_lock_is_taken_over(tmp_path, case):
     lock.release()
 
 
+def test_a_lock_file_being_written_holds_the_shot(tmp_path):
+    """An empty (or unreadable) lock file just made: another editor is between creating and writing it."""
+    shot = tmp_path / "shot.json"
+    lock_path(shot).write_text("")
+    lock = ShotLock(shot)
+    holder = lock.acquire()
+    assert holder is not None and not lock.held  # not this editor's: it must not edit
+    assert "another editor (starting" in holder.describe()
+
+
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc for the process start time")
 def test_a_live_lock_is_respected(tmp_path):
     from drawover.editor.lock import _process_start

@@ -97,7 +97,7 @@ class Anchoring:
                 raise EditorError(409, "that line point already has an anchor; drag the existing one instead")
 
             # the entry comes from snap_mesh/snap_ink: checked there
-            self.edit(lambda doc: edits.add_anchor(doc, k, entry), anchors_of=None)
+            self.edit(lambda doc: edits.add_anchor(doc, self.example_index(frame, doc), entry), anchors_of=None)
             return len(self.doc["examples"][k]["anchors"]) - 1
 
     def _anchor_index(self, frame: int, index: Any) -> tuple[int, int]:
@@ -128,14 +128,15 @@ class Anchoring:
             if all(now.get(f) == v for f, v in new.items()):
                 return False  # snapped back to the same place: no edit, no undo step
 
-            self.edit(lambda doc: edits.move_anchor(doc, k, i, new), gesture, anchors_of=None)  # ditto
+            self.edit(lambda doc: edits.move_anchor(doc, self.example_index(frame, doc), i, new), gesture,
+                      anchors_of=None)  # ditto
             return True
 
     def delete_anchor(self, frame: int, index: int) -> None:
         """Remove one anchor."""
         with self.lock:
             k, i = self._anchor_index(frame, index)
-            self.edit(lambda doc: edits.delete_anchor(doc, k, i), anchors_of=None)
+            self.edit(lambda doc: edits.delete_anchor(doc, self.example_index(frame, doc), i), anchors_of=None)
 
     def anchors_view(self, frame: int, curves: bool = True) -> dict[str, Any]:
         """Each anchor's two ends in the image (the mesh point as posed now, and the drawing point).

@@ -23,6 +23,7 @@ kind           key                                                              
 from __future__ import annotations
 
 import json
+import threading
 from collections import OrderedDict
 from collections.abc import Callable, Hashable
 from typing import Any
@@ -40,7 +41,10 @@ def key_of(value: Any) -> str:
 
 
 class Cache:
-    """Least-recently-used entries by kind (see the module notes). Not locked: callers hold their own lock.
+    """Least-recently-used entries by kind (see the module notes).
+
+    Each read and write is locked (requests, jobs and the warm-up share the cache); ``make`` runs outside the lock,
+    so two requests may make the same entry at once, and the first one kept wins (:meth:`keep`).
 
     Parameters
     ----------
@@ -51,6 +55,7 @@ class Cache:
     def __init__(self, sizes: dict[str, int] | None = None) -> None:
         self.sizes = dict(SIZES if sizes is None else sizes)
         self._entries: dict[str, OrderedDict] = {kind: OrderedDict() for kind in self.sizes}
+        self._lock = threading.Lock()
 
     def _of(self, kind: str) -> OrderedDict:
         try:
@@ -60,31 +65,43 @@ class Cache:
 
     def __contains__(self, item: tuple[str, Hashable]) -> bool:
         kind, key = item
-        return key in self._of(kind)
+        with self._lock:
+            return key in self._of(kind)
 
     def get(self, kind: str, key: Hashable, make: Callable[[], Any] | None = None) -> Any:
         """The entry, or (when missing) ``make()`` kept and returned; None when missing and no ``make``."""
         entries = self._of(kind)
-        if key in entries:
-            entries.move_to_end(key)
-            return entries[key]
+        with self._lock:
+            if key in entries:
+                entries.move_to_end(key)
+                return entries[key]
         if make is None:
             return None
-        return self.put(kind, key, make())
+        return self.keep(kind, key, make())
 
     def put(self, kind: str, key: Hashable, value: Any) -> Any:
         """Keep ``value`` (dropping the least recently used of its kind past the size). Returns it."""
         entries = self._of(kind)
-        entries[key] = value
-        entries.move_to_end(key)
-        while len(entries) > self.sizes[kind]:
-            entries.popitem(last=False)
+        with self._lock:
+            entries[key] = value
+            entries.move_to_end(key)
+            while len(entries) > self.sizes[kind]:
+                entries.popitem(last=False)
         return value
 
     def count(self, kind: str) -> int:
         """Entries of ``kind`` kept now."""
-        return len(self._of(kind))
+        with self._lock:
+            return len(self._of(kind))
 
     def keep(self, kind: str, key: Hashable, value: Any) -> Any:
         """The entry already there (made meanwhile by another request), else ``value`` kept. Returns which."""
-        return self.get(kind, key, lambda: value)
+        entries = self._of(kind)
+        with self._lock:
+            if key in entries:
+                entries.move_to_end(key)
+                return entries[key]
+            entries[key] = value
+            while len(entries) > self.sizes[kind]:
+                entries.popitem(last=False)
+        return value

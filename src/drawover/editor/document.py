@@ -58,6 +58,7 @@ class History:
         self._undo: list[dict[str, Any]] = []
         self._redo: list[dict[str, Any]] = []
         self._gesture: str | None = None
+        self._stepping = 0  # open :meth:`step` blocks: the undo list is trimmed when the outermost ends
 
     @property
     def can_undo(self) -> bool:
@@ -82,7 +83,8 @@ class History:
         """Make ``doc`` the current state: one undo step, or the same step as the gesture going on."""
         if not (gesture is not None and gesture == self._gesture and self._undo):
             self._undo.append(self.doc)
-            del self._undo[:-UNDO_STEPS]
+            if not self._stepping:
+                del self._undo[:-UNDO_STEPS]
         self._gesture = gesture
         self._redo.clear()
         self.doc = doc
@@ -117,6 +119,7 @@ class History:
     def step(self) -> Iterator[None]:
         """Make the commits inside one undo step; on an error, put back the state from before them."""
         before, depth, redo = self.doc, len(self._undo), list(self._redo)
+        self._stepping += 1
         try:
             yield
         except BaseException:
@@ -125,5 +128,10 @@ class History:
                 self._gesture = None
                 self.version += 1
             raise
-        del self._undo[depth + 1:]
-        self._gesture = None
+        else:
+            del self._undo[depth + 1:]
+            self._gesture = None
+        finally:
+            self._stepping -= 1
+            if not self._stepping:
+                del self._undo[:-UNDO_STEPS]

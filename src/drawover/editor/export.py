@@ -54,9 +54,9 @@ class ExportJob:
         export succeeds (the editor keeps it, so its stylized frames need no second solve).
         """
         with self._lock:
-            self._on_result = on_result
             if self.state == "running":
                 raise RuntimeError("an export is already running")
+            self._on_result = on_result  # after the check: a refused second start keeps the first one's
             self.state, self.message, self.started, self.finished = "running", "solving the drawings", time.time(), 0.0
             self._thread = threading.Thread(target=self._run, name="drawover-export", daemon=True)
             self._thread.start()

@@ -77,6 +77,8 @@ class LockHolder:
         since = time.strftime("%H:%M", time.localtime(self.started))
         where = "" if self.host == socket.gethostname() else f" on {self.host}"
         url = f"the editor at http://127.0.0.1:{self.port}/" if self.port else "another editor"
+        if not self.pid:  # its lock file is being written or cannot be read
+            return f"{url} (starting, since {since})"
         return f"{url} (process {self.pid}{where}, since {since})"
 
     def to_json(self) -> str:
@@ -150,7 +152,7 @@ class ShotLock:
             except FileExistsError:
                 other = self.read()
                 if not self._stale(other):
-                    return other
+                    return other or self._unknown()  # a lock being written (or unreadable) still holds
                 self._break(other)
                 continue
             with os.fdopen(fd, "w", encoding="utf-8") as f:
@@ -158,7 +160,15 @@ class ShotLock:
             self.mine = me
             _HELD.add(me.token)
             return None
-        return self.read()
+        return self.read() or self._unknown()
+
+    def _unknown(self) -> LockHolder:
+        """The holder of a lock file that cannot be read yet (another editor is writing it): an editor unknown."""
+        try:
+            since = self.path.stat().st_mtime
+        except OSError:
+            since = time.time()
+        return LockHolder(0, socket.gethostname(), None, since, "")
 
     def set_port(self, port: int) -> None:
         """Write the port the editor listens on into the lock (shown to a second editor)."""

@@ -75,10 +75,6 @@ class CorrespondenceCache:
     def __init__(self, cache: Cache) -> None:
         self.cache = cache  # kinds "found" and "found_last" (the last full result on a mesh and drawing)
 
-    def cached(self, frame: int, anchors_key: str, drawing_id: str, mesh: str) -> Correspondences | None:
-        """The full result for these inputs, when found already."""
-        return self.cache.get("found", (frame, anchors_key, drawing_id, mesh))
-
     def hook(self, describe: Callable[[int], tuple], quick: bool = False, lock=None) -> Correspond:
         """A ``correspond`` callable for :func:`~drawover.stylize.example.solve_example`.
 
@@ -199,15 +195,14 @@ class Previewing:
         return f"{p}:{st.st_mtime_ns}:{st.st_size}"
 
     def _describe(self, doc: dict[str, Any]) -> Callable[[int], tuple]:
-        """What example ``k``'s stage 2 depends on in ``doc`` (:class:`.preview.CorrespondenceCache`)."""
-
-        def describe(k: int) -> tuple:
-            e = doc["examples"][k]
+        """What each example's stage 2 depends on in ``doc`` (:class:`.preview.CorrespondenceCache`), read now
+        (under the lock: a drawing saved or changed on disk later does not change what these keys name)."""
+        described = []
+        for e in doc["examples"]:
             anchors = e.get("anchors")
             key = key_of([anchors, e.get("pose") == "auto", id(e.get("pairs"))])
-            return e["frame"], key, self._drawing_id(e["drawing"]), copy.deepcopy(anchors)
-
-        return describe
+            described.append((e["frame"], key, self._drawing_id(e["drawing"]), copy.deepcopy(anchors)))
+        return described.__getitem__
 
     def _solve_shot(self) -> Shot:
         """The current shot with drawings uploaded but not saved yet read from where they wait (under the lock)."""
@@ -221,13 +216,14 @@ class Previewing:
             return self.context
         return dataclasses.replace(self.context, layers=shot.layers)
 
-    def _example_drawing(self, shot: Shot, k: int) -> tuple:
-        """:func:`~drawover.stylize.example.example_drawing` of ``shot`` (from :meth:`_solve_shot`), cached."""
+    def _example_drawing_of(self, shot: Shot, k: int) -> Callable[[], tuple]:
+        """How to read :func:`~drawover.stylize.example.example_drawing` of ``shot`` (from :meth:`_solve_shot`),
+        keyed now (under the lock); the reading (cached) can run outside it."""
         e = self.doc["examples"][k]
         anchors = e.get("anchors")
         key = ("example", k, self._drawing_id(e["drawing"]), isinstance(anchors, list) and len(anchors) > 0)
         size = (self.camera.width, self.camera.height)
-        return self.cache.get("drawing", key, lambda: example_drawing(shot, k, size))
+        return lambda: self.cache.get("drawing", key, lambda: example_drawing(shot, k, size))
 
     def correspondences(self, frame: int, quick: bool = False):
         """Stage 2 at the example frame, on the pose as shown (cached), as the pipeline finds it.
@@ -247,11 +243,12 @@ class Previewing:
         with self.lock:
             k = self.example_index(frame)
             shot = self._solve_shot()
-            ef = self._example_frame(frame)
-            drawing = self._example_drawing(shot, k)[0]
+            clip, key = self.edited(), self._pose_key()
+            drawing_of = self._example_drawing_of(shot, k)
             hook = self._found.hook(self._describe(self.doc), quick, self.lock)
-        # tracing takes a while: other requests (scrubbing, posing) go on meanwhile; the inputs are snapshots
-        return hook(self._context(shot), shot, k, ef, drawing)
+        # rendering and tracing take a while: other requests (scrubbing, posing) go on meanwhile; the inputs are
+        # snapshots
+        return hook(self._context(shot), shot, k, self._posed_at(frame, clip, key), drawing_of()[0])
 
     def render_png(self, frame: int, mode: str = "edited", style: str = "toon", scale: float = 1.0,
                    opaque: bool = False) -> bytes:  # fmt: skip
@@ -322,21 +319,24 @@ class Previewing:
                      + ([e.get("anchors"), self._drawing_id(e["drawing"])] if e.get("pose") == "auto" else [])
                      for e in self.doc["examples"]])  # fmt: skip
 
-    def _export_clip(self, shot: Shot) -> tuple[Clip, str]:
-        """The pose-edited clip as the export makes it (``pose: "auto"`` fitted, cached) and its key (under the lock).
+    def _fitter(self, shot: Shot):
+        """The pose fits of ``shot`` (from :meth:`_solve_shot`) through the cache, keyed by the state now."""
+        key = self._export_key()
+        return self._fits.hook(lambda k: (key, k), shot, self.character, self.camera,
+                               lambda k: fit_drawing(shot, k, self.camera))  # fmt: skip
 
-        Raises
-        ------
-        SolverError
-            A ``pose: "auto"`` fit that does not converge or explains only part of the drawing.
+    def _export_clip(self, shot: Shot) -> tuple[Callable[[], Clip], str]:
+        """How to make the pose-edited clip as the export makes it, and its key (called under the lock).
+
+        The maker runs the ``pose: "auto"`` fits (seconds each the first time): call it outside the lock. It raises
+        :class:`~drawover.errors.SolverError` for a fit that does not converge or explains only part of the drawing.
         """
         if not any(e.get("pose") == "auto" for e in self.doc["examples"]):
-            return self.edited(), self._pose_key()
-        key = self._export_key()
-        fitter = self._fits.hook(lambda k: (key, k), shot, self.character, self.camera,
-                                 lambda k: fit_drawing(shot, k, self.camera))  # fmt: skip
-        return self.cache.get("clip", ("export", key), lambda: edited_clip(shot, self.character, self.clip,
-                                                                       fitter=fitter)), key  # fmt: skip
+            clip = self.edited()
+            return lambda: clip, self._pose_key()
+        key, fitter = self._export_key(), self._fitter(shot)
+        return lambda: self.cache.get("clip", ("export", key), lambda: edited_clip(shot, self.character, self.clip,
+                                                                                fitter=fitter)), key  # fmt: skip
 
     def stylized(self, progress: Callable[[str], None] | None = None) -> StylizeResult:
         """The whole shot stylized by :func:`~drawover.stylize.pipeline.stylize` (cached per state).
@@ -350,9 +350,7 @@ class Previewing:
             if ("stylized", key) in self.cache:
                 return self.cache.get("stylized", key)
             shot = self._solve_shot()
-            export_key = self._export_key()
-            fitter = self._fits.hook(lambda k: (export_key, k), shot, self.character, self.camera,
-                                     lambda k: fit_drawing(shot, k, self.camera))  # fmt: skip
+            fitter = self._fitter(shot)
             hook = self._found.hook(self._describe(self.doc), False, self.lock)
         result = stylize(shot, self.character, self.clip, self.camera, context=self._context(shot), correspond=hook,
                          fitter=fitter, progress=progress)  # fmt: skip
@@ -395,20 +393,23 @@ class Previewing:
             else:
                 whole = False
                 shot = self._solve_shot()
-                clip, key = self._export_clip(shot)
-                G, bind = example_frames(self.character, clip, [frame])
-                posed = self._posed_at(frame, clip, key)
-                drawing = self._example_drawing(shot, k)
+                make_clip, key = self._export_clip(shot)
+                drawing_of = self._example_drawing_of(shot, k)
                 hook = self._found.hook(self._describe(self.doc), quick, self.lock)
-        if whole:  # the first stylized frame solves the whole shot: not under the lock
+        # fits, rendering, reading the drawing and solving: not under the lock (clicks and frames go on meanwhile)
+        if whole:  # the first stylized frame solves the whole shot
             return stylized_vertices(self.character, self.stylized(), np.array([frame]))[0]
+        clip = make_clip()
+        G, bind = example_frames(self.character, clip, [frame])
+        posed, drawing = self._posed_at(frame, clip, key), drawing_of()
         sol = solve_example(self._context(shot), shot, k, G[0], bind[0], drawing, frame=posed, correspond=hook)
         return shown_vertices(self.character, G[0], bind[0] + sol.offsets)
 
     def preview_png(self, frame: int, scale: float = 1.0, quick: bool = False) -> bytes:
         """The stylized frame at the example frame ``frame`` (:meth:`preview_vertices`; transparent PNG).
 
-        ``quick`` also draws the quicker face-pair lines; the full preview is drawn as the export renders it.
+        ``quick`` (and any ``scale`` below 1) draws the quicker face-pair lines; the full-size full preview is drawn
+        as the export renders it.
         """
         with self.lock:
             self.example_index(frame)

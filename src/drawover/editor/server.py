@@ -345,7 +345,10 @@ def create_app(session: Session) -> FastAPI:
             )
         session.save()
         Safety.of(session).forget()
-        export.start(on_result=session.keep_stylized())
+        try:
+            export.start(on_result=session.keep_stylized())
+        except RuntimeError:  # a second Export pressed while the first was starting
+            raise EditorError(409, "an export is already running; wait for it to finish") from None
         return export.status()
 
     @app.get("/api/export")

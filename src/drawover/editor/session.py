@@ -123,7 +123,7 @@ class Session(PoseFitting, Anchoring, Previewing):
         self.pending: dict[str, Path] = {}  # drawing path (relative, as in the doc) -> uploaded file
         self.camera: Camera = resolve_camera(shot, self.character, self.clip)
         self.context = ExampleContext.of(shot, self.character, self.camera)  # what every example's solve shares
-        self.weld, self.topology, self.weights = self.context.weld, self.context.topology, self.context.weights
+        self.weld, self.topology = self.context.weld, self.context.topology
         self._root = root_joint(self.character.skeleton)
         self._shot_cache: tuple[int, Shot] | None = None
         self.cache = Cache()  # everything kept to avoid recomputing, by kind and explicit key
@@ -320,18 +320,18 @@ class Session(PoseFitting, Anchoring, Previewing):
 
     def remove_example(self, frame: int) -> None:
         """Remove the example at ``frame`` (its drawing file stays on disk)."""
-        k = self.example_index(frame)
-        self.edit(lambda doc: edits.remove_example(doc, k), anchors_of=None)
+        self.example_index(frame)  # 404 when there is none
+        self.edit(lambda doc: edits.remove_example(doc, self.example_index(frame, doc)), anchors_of=None)
 
     def set_range(self, frame: int, before: Any = None, after: Any = None, gesture: str | None = None) -> None:
         """Set the ease-in / ease-out lengths (frames) of the example at ``frame``."""
-        k = self.example_index(frame)
+        self.example_index(frame)  # 404 when there is none
         for name, v in (("before", before), ("after", after)):
             if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < 0):
                 raise EditorError(422, f"{name} = {v!r}: give a whole number of frames, 0 or more")
 
         given = {n: v for n, v in (("before", before), ("after", after)) if v is not None}
-        self.edit(lambda doc: edits.set_example(doc, k, **given), gesture, anchors_of=None)
+        self.edit(lambda doc: edits.set_example(doc, self.example_index(frame, doc), **given), gesture, anchors_of=None)
 
     def set_auto_anchors(self, frame: int, on: Any) -> None:
         """Let drawover find the example's correspondences (``anchors: "auto"``), or go back to none.
@@ -347,7 +347,8 @@ class Session(PoseFitting, Anchoring, Previewing):
             raise EditorError(409, f"frame {frame} has {len(placed)} anchor(s), which guide the match already; "
                                    "delete them to let drawover find the correspondences on its own")  # fmt: skip
 
-        self.edit(lambda doc: edits.set_anchors(doc, k, "auto" if on else []), anchors_of=None)
+        anchors = "auto" if on else []
+        self.edit(lambda doc: edits.set_anchors(doc, self.example_index(frame, doc), anchors), anchors_of=None)
 
     # ------------------------------------------------------------------ drawings
 
@@ -368,7 +369,7 @@ class Session(PoseFitting, Anchoring, Previewing):
         str
             The drawing's path relative to the shot file.
         """
-        k = self.example_index(frame)
+        self.example_index(frame)  # 404 when there is none
         if len(data) > MAX_UPLOAD_BYTES:
             raise EditorError(413, f"the drawing is {len(data) / 2**20:.0f} MB; drawings up to 50 MB are accepted")
         try:
@@ -390,13 +391,22 @@ class Session(PoseFitting, Anchoring, Previewing):
                 "frame and keep its canvas size",
             )
         ext = ".png" if fmt == "PNG" else ".jpg"
-        rel = self._drawing_name(frame, name, ext)
-        tmp = Path(self._pending_dir.name) / f"{len(self.pending)}_{time.monotonic_ns()}{ext}"
-        tmp.write_bytes(data)
-
-        with self.lock:
+        with self.lock:  # the name and the waiting file are chosen under the lock: two uploads never share one
+            rel = self._drawing_name(frame, name, ext)
+            tmp = Path(self._pending_dir.name) / f"{len(self.pending)}_{time.monotonic_ns()}{ext}"
+            tmp.write_bytes(data)
+            before = self.pending.get(rel)
             self.pending[rel] = tmp
-            self.edit(lambda doc: edits.set_example(doc, k, drawing=rel), anchors_of=None)
+            try:
+                self.edit(lambda doc: edits.set_example(doc, self.example_index(frame, doc), drawing=rel),
+                          anchors_of=None)  # fmt: skip
+            except BaseException:  # refused: nothing of the upload stays
+                if before is None:
+                    self.pending.pop(rel, None)
+                else:
+                    self.pending[rel] = before
+                tmp.unlink(missing_ok=True)
+                raise
         return rel
 
     def _drawing_name(self, frame: int, name: str | None, ext: str) -> str:
@@ -454,7 +464,7 @@ class Session(PoseFitting, Anchoring, Previewing):
     def edited(self, doc: dict[str, Any] | None = None) -> Clip:
         """The clip with the pose edits of ``doc`` (default: the current state)."""
         doc = self.doc if doc is None else doc
-        key = key_of([[e["frame"], e["before"], e["after"], e.get("pose")] for e in doc["examples"]])
+        key = self._pose_key(doc)
 
         def make() -> Clip:
             d = strip_pairs(doc)
@@ -528,7 +538,7 @@ class Session(PoseFitting, Anchoring, Previewing):
             For ``fit``: ``{"fit": what the fit reached}`` (see :meth:`fit_pose`); for ``alternative``:
             ``{"alternative": the one applied}``; else None.
         """
-        k = self.example_index(frame)
+        self.example_index(frame)  # 404 when there is none
         op = body.get("op")
         gesture = body.get("gesture")
         sk = self.character.skeleton
@@ -551,6 +561,7 @@ class Session(PoseFitting, Anchoring, Previewing):
                 raise EditorError(422, f"joint {name!r} does not exist in {self.character.source_label}")
 
         def change(doc: dict[str, Any]) -> dict[str, Any]:
+            k = self.example_index(frame, doc)  # in this state (another request may have added an example)
             pose = doc["examples"][k].get("pose")
             if pose == "auto":
                 if op == "reset" and j is None:  # from automatic fitting back to posing by hand

@@ -3,9 +3,11 @@
 A pose fit of example ``k`` (:func:`~drawover.stylize.pose_fit.fit_pose`) starts from one clip, built in one
 place (:func:`pose_fit_start`) for the pipeline, ``drawover fit-pose`` and the editor's Fit button alike:
 
-- every *other* example's pose edit, eased as the export eases it (so the fitted pose is what the frame shows
-  once all the edits are applied); an ``"auto"`` one enters with its fit where it has been fitted already (the
-  pipeline fits examples in shot order), and is left out otherwise;
+- every *other* example's pose edit, eased as the export eases it, so the fitted pose is what the frame shows
+  with the hand-made edits applied; an ``"auto"`` one enters with its fit where the caller has it (the pipeline
+  and ``drawover fit-pose`` fit the ``"auto"`` examples in shot order, so the earlier ones are in), and is left
+  out otherwise (the editor's Fit leaves them out, as Pose mode shows them unfitted; a later ``"auto"`` one whose
+  range reaches this frame is fitted after this one and is not in);
 - this example's own pose edit without the rotations of the joints being fitted: those are where the fit starts
   (``start``), so fitting again from a hand-tuned pose goes on from it, and the lengths, scales and joints that
   are not fitted stay as they are.
