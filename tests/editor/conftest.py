@@ -1,10 +1,14 @@
-"""Fixtures of the editor tests: the demo shot (creature, two drawings) built once, copied per test."""
+"""Fixtures of the editor tests: the demo shot (creature, two drawings) built once, copied per test; the editor
+served in a thread and a headless Chromium for the browser tests."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import shutil
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -74,3 +78,42 @@ def partial_fit(monkeypatch):
     fit = fake_pose_fit({"thigh_L": (0.4, 0.0, 0.0), "shin_L": (0.0, 0.0, 0.3)}, flags, alternatives,
                         root_offset=(0.02, 0.0, 0.0))  # fmt: skip
     return fit, patch_fit_pose(monkeypatch, fit)
+
+
+CHROMIUM = Path("/usr/bin/chromium")
+FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+         "--disable-component-update", "--disable-sync"]  # fmt: skip
+
+
+@contextlib.contextmanager
+def serving(session):
+    """The editor app of ``session`` on a free port of 127.0.0.1, in a thread; yields ``(url, app)``."""
+    import uvicorn
+
+    from drawover.editor.server import create_app, free_port
+
+    app = create_app(session)
+    port = free_port()
+    srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+    th = threading.Thread(target=srv.run, daemon=True)
+    th.start()
+    deadline = time.time() + 30
+    while not srv.started and time.time() < deadline:
+        time.sleep(0.05)
+    try:
+        yield f"http://127.0.0.1:{port}", app
+    finally:
+        srv.should_exit = True
+        th.join(10)
+        app.state.jobs.shutdown()
+
+
+@pytest.fixture
+def browser():
+    """A headless Chromium (Debian's)."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS, headless=True)
+        yield b
+        b.close()

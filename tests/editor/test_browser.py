@@ -14,39 +14,24 @@ import base64
 import json
 import os
 import shutil
-import threading
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
 
-CHROMIUM = Path("/usr/bin/chromium")
-pytestmark = pytest.mark.skipif(not CHROMIUM.exists(), reason="Chromium is not installed (apt-get install chromium)")
+from tests.editor.conftest import CHROMIUM, FLAGS, serving
 
-FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-         "--disable-component-update", "--disable-sync"]  # fmt: skip
+pytestmark = pytest.mark.skipif(not CHROMIUM.exists(), reason="Chromium is not installed (apt-get install chromium)")
 
 
 @pytest.fixture
 def server(demo_shot):
-    import uvicorn
-
-    from drawover.editor.server import create_app, free_port
     from drawover.editor.session import Session
 
     session = Session(demo_shot)
-    port = free_port()
-    srv = uvicorn.Server(uvicorn.Config(create_app(session), host="127.0.0.1", port=port, log_level="warning"))
-    th = threading.Thread(target=srv.run, daemon=True)
-    th.start()
-    deadline = time.time() + 30
-    while not srv.started and time.time() < deadline:
-        time.sleep(0.05)
-    yield session, f"http://127.0.0.1:{port}"
-    srv.should_exit = True
-    th.join(10)
+    with serving(session) as (url, _app):
+        yield session, url
     session.close()
 
 

@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from tests.editor.test_browser import CHROMIUM, FLAGS, server  # noqa: F401 - the server fixture
+from tests.editor.conftest import CHROMIUM, FLAGS
+from tests.editor.test_browser import server  # noqa: F401 - the server fixture
 
 pytestmark = pytest.mark.skipif(not CHROMIUM.exists(), reason="Chromium is not installed (apt-get install chromium)")
 

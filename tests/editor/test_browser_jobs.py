@@ -12,7 +12,8 @@ import time
 import numpy as np
 import pytest
 
-from tests.editor.test_browser import CHROMIUM, FLAGS, _line_points
+from tests.editor.conftest import CHROMIUM, serving
+from tests.editor.test_browser import _line_points
 
 pytestmark = pytest.mark.skipif(not CHROMIUM.exists(), reason="Chromium is not installed (apt-get install chromium)")
 
@@ -22,36 +23,12 @@ F = 30
 @pytest.fixture
 def served(demo_shot):
     """The editor on the demo shot, served in a thread: ``(session, base URL, app)``."""
-    import threading
-
-    import uvicorn
-
-    from drawover.editor.server import create_app, free_port
     from drawover.editor.session import Session
 
     session = Session(demo_shot)
-    app = create_app(session)
-    port = free_port()
-    srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
-    th = threading.Thread(target=srv.run, daemon=True)
-    th.start()
-    while not srv.started:
-        time.sleep(0.05)
-    yield session, f"http://127.0.0.1:{port}", app
-    srv.should_exit = True
-    th.join(10)
-    app.state.jobs.shutdown()
+    with serving(session) as (url, app):
+        yield session, url, app
     session.close()
-
-
-@pytest.fixture
-def browser():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS, headless=True)
-        yield b
-        b.close()
 
 
 class User:

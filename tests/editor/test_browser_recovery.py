@@ -9,11 +9,9 @@ drawing that has anchors asks first. Screenshots go to the test's ``out`` folder
 from __future__ import annotations
 
 import base64
-import contextlib
 import json
 import os
 import signal
-import threading
 import time
 from pathlib import Path
 
@@ -22,41 +20,9 @@ import pytest
 from PIL import Image
 
 from drawover.editor.recovery import recovery_dir
-
-from .test_browser import CHROMIUM, FLAGS
+from tests.editor.conftest import CHROMIUM, serving
 
 pytestmark = pytest.mark.skipif(not CHROMIUM.exists(), reason="Chromium is not installed (apt-get install chromium)")
-
-
-@contextlib.contextmanager
-def serving(session):
-    """The editor app of ``session`` on a free port of 127.0.0.1; yields its URL."""
-    import uvicorn
-
-    from drawover.editor.server import create_app, free_port
-
-    port = free_port()
-    srv = uvicorn.Server(uvicorn.Config(create_app(session), host="127.0.0.1", port=port, log_level="warning"))
-    th = threading.Thread(target=srv.run, daemon=True)
-    th.start()
-    deadline = time.time() + 30
-    while not srv.started and time.time() < deadline:
-        time.sleep(0.05)
-    try:
-        yield f"http://127.0.0.1:{port}"
-    finally:
-        srv.should_exit = True
-        th.join(10)
-
-
-@pytest.fixture
-def browser():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS, headless=True)
-        yield b
-        b.close()
 
 
 @pytest.fixture
@@ -64,7 +30,7 @@ def editor(fixed_camera_shot):
     from drawover.editor.session import Session
 
     s = Session(fixed_camera_shot)
-    with serving(s) as base:
+    with serving(s) as (base, _app):
         yield s, base
     s.close()
 
@@ -117,7 +83,7 @@ def test_a_second_editor_is_read_only_and_says_so(editor, browser, fixed_camera_
 
     first, _ = editor
     second = Session(fixed_camera_shot)
-    with serving(second) as base2:
+    with serving(second) as (base2, _app2):
         page = open_page(browser, base2)
         page.wait_for_selector("#safety-banner:not([hidden])")
         banner = page.locator("#safety-banner").inner_text()

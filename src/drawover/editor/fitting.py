@@ -78,16 +78,7 @@ class PoseFitting:
     def _fit_joints(self, joints: Any, joint: Any, chain: Any) -> list[str] | None:
         """The joint names a fit may turn (None: every skin joint); :class:`EditorError` 422 for bad ones."""
         sk = self.character.skeleton
-
-        def skin_joint(name: Any) -> int:
-            try:
-                j = sk.index(name) if isinstance(name, str) else -1
-            except KeyError:
-                j = -1
-            if j < 0 or not sk.is_joint[j]:
-                raise EditorError(422, f"joint {name!r} does not exist in {self.character.source_label}")
-            return j
-
+        skin_joint = self.skin_joint
         if joint is not None:
             if joints not in (None, "all"):
                 raise EditorError(400, "give either joints (a list of names) or joint and chain, not both")

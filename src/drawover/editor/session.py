@@ -283,6 +283,17 @@ class Session(PoseFitting, Anchoring, Previewing):
                 "fit": self.fit_status(),
             }
 
+    def skin_joint(self, name: Any) -> int:
+        """The node index of skin joint ``name``; :class:`EditorError` 422 naming the character when there is none."""
+        sk = self.character.skeleton
+        try:
+            j = sk.index(name) if isinstance(name, str) else -1
+        except KeyError:
+            j = -1
+        if j < 0 or not sk.is_joint[j]:
+            raise EditorError(422, f"joint {name!r} does not exist in {self.character.source_label}")
+        return j
+
     def _joint_parent(self, j: int) -> str | None:
         sk = self.character.skeleton
         p = int(sk.parents[j])
@@ -552,13 +563,7 @@ class Session(PoseFitting, Anchoring, Previewing):
                                    "or alternative")  # fmt: skip
         j = None
         if op != "root" and (op != "reset" or body.get("joint") is not None):
-            name = body.get("joint")
-            try:
-                j = sk.index(name) if isinstance(name, str) else -1
-            except KeyError:
-                j = -1
-            if j < 0 or not sk.is_joint[j]:
-                raise EditorError(422, f"joint {name!r} does not exist in {self.character.source_label}")
+            j = self.skin_joint(body.get("joint"))
 
         def change(doc: dict[str, Any]) -> dict[str, Any]:
             k = self.example_index(frame, doc)  # in this state (another request may have added an example)
