@@ -131,3 +131,38 @@ def test_preview_equals_the_export_with_pose_and_correspondences_automatic(autom
     shown = pose_clip(s.character, s.edited(), [te])[0]
     assert np.abs(shown - V_file_te).max() / height > 1e-3
     s.close()
+
+
+def test_a_save_keeps_what_the_preview_solved(automatic_shot, monkeypatch):
+    """A drawing loaded and then saved is the same drawing: the pose is not fitted again, nor the lines traced."""
+    import drawover.editor.preview as preview_module
+    import drawover.stylize.pose_fit as pose_fit_module
+
+    calls = {"fit": 0, "trace": 0}
+    real_fit, real_find = pose_fit_module.fit_pose, preview_module.find_correspondences
+
+    def fit(*a, **kw):
+        calls["fit"] += 1
+        return real_fit(*a, **kw)
+
+    def find(*a, **kw):
+        calls["trace"] += 1
+        return real_find(*a, **kw)
+
+    monkeypatch.setattr(pose_fit_module, "fit_pose", fit)
+    monkeypatch.setattr(preview_module, "find_correspondences", find)
+    s = Session(automatic_shot)
+    te = s.doc["examples"][0]["frame"]
+    s.set_drawing(te, s.drawing_file(te).read_bytes())  # loaded again: waiting to be saved
+    first = s.preview_vertices(te)
+    assert calls == {"fit": 1, "trace": 1}
+    s.save()
+    assert np.array_equal(s.preview_vertices(te), first) and calls == {"fit": 1, "trace": 1}
+    # negative control: another drawing is fitted and traced again
+    moved = np.roll(np.asarray(Image.open(s.drawing_file(te)).convert("RGBA")), 2, axis=1)
+    buf = io.BytesIO()
+    Image.fromarray(moved).save(buf, format="PNG")
+    s.set_drawing(te, buf.getvalue())
+    s.preview_vertices(te)
+    assert calls == {"fit": 2, "trace": 2}
+    s.close()

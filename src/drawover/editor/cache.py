@@ -11,12 +11,13 @@ kind           key                                                              
 ``frame``      mode, its state key, frame, style, scale, background (PNG bytes)         96
 ``posed``      frame and the poses' key (the rendered mesh at an example frame)         8
 ``ink``        the drawing file's path and stamp (its ink map and ``Drawing``)          8
-``drawing``    example, drawing stamp, whether it has anchors (as the pipeline reads)   8
+``drawing``    example, drawing digest, whether it has anchors (as the pipeline reads)  8
 ``stylized``   the whole state (the shot stylized)                                      1
 ``preview``    frame, the whole state, scale (PNG bytes)                                8
-``found``      frame, anchors, drawing stamp, posed mesh digest (stage 2)               8
-``found_last`` frame, posed mesh digest, drawing stamp (the last full stage 2 there)    8
+``found``      frame, anchors, drawing digest, posed mesh digest (stage 2)              8
+``found_last`` frame, posed mesh digest, drawing digest (the last full stage 2 there)   8
 ``fit``        the poses' and ``"auto"`` inputs' key, example (a pose fit)               8
+``digest``     a drawing file's path and stamp (the digest of its bytes)                64
 =============  =======================================================================  ====
 """
 
@@ -31,7 +32,7 @@ from typing import Any
 __all__ = ["Cache", "SIZES", "key_of"]
 
 SIZES = {"clip": 8, "frame": 96, "posed": 8, "ink": 8, "drawing": 8, "stylized": 1, "preview": 8, "found": 8,
-         "found_last": 8, "fit": 8}  # fmt: skip
+         "found_last": 8, "fit": 8, "digest": 64}  # fmt: skip
 """Entries kept per kind."""
 
 

@@ -186,13 +186,25 @@ class Previewing:
         return self.cache.get("posed", (frame, pose_key), make)
 
     def _drawing_id(self, rel: str) -> str:
-        """Identity of a drawing file's content (path and modification), for cache keys."""
+        """Identity of a drawing file's content, for cache keys: a digest of its bytes.
+
+        Where the file is does not enter: a drawing waiting to be saved and the same drawing saved beside the shot
+        are one, so a Save keeps every trace, fit and preview made from it. The digest is read once per file stamp
+        (path, modification time, size).
+        """
         p = self.pending.get(rel) or self._resolve(rel)
         try:
             st = p.stat()
         except OSError:
-            return f"{p}:missing"
-        return f"{p}:{st.st_mtime_ns}:{st.st_size}"
+            return f"missing:{rel}"
+
+        def digest() -> str:
+            try:
+                return hashlib.blake2b(p.read_bytes(), digest_size=16).hexdigest()
+            except OSError:
+                return f"missing:{rel}"
+
+        return self.cache.get("digest", (str(p), st.st_mtime_ns, st.st_size), digest)
 
     def _describe(self, doc: dict[str, Any]) -> Callable[[int], tuple]:
         """What each example's stage 2 depends on in ``doc`` (:class:`.preview.CorrespondenceCache`), read now
