@@ -70,6 +70,26 @@ def test_a_newer_job_supersedes_the_older_at_once_and_starts_after_it_stops(runn
     assert old.state == "cancelled" and new.state == "done"
 
 
+def test_a_chain_of_supersessions_holds_no_worker_while_it_waits(runner):
+    """Drag previews supersede each other faster than the first one stops: the workers stay free for the others."""
+    release, started = threading.Event(), threading.Event()
+
+    def slow(job):
+        started.set()
+        release.wait(10)
+        job.check()
+
+    runner.submit("preview", 30, "first", slow)
+    started.wait(5)
+    last = None
+    for i in range(12):  # more than the 4 workers
+        last = runner.submit("preview", 30, f"drag {i}", lambda job, i=i: i)
+    other = runner.submit("fit", 50, "a fit elsewhere", lambda job: "fitted")
+    assert other.future.result(timeout=5) == "fitted"  # a worker was free: the waiting previews hold none
+    release.set()
+    assert last.future.result(timeout=5) == 11  # the newest preview runs once the first one stopped
+
+
 def test_jobs_of_another_key_or_kind_are_not_superseded(runner):
     release = threading.Event()
     a = runner.submit("preview", 30, "a", lambda job: release.wait(10) and "a")

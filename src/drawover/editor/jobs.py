@@ -66,6 +66,7 @@ class Job:
     """Set when its work has returned (a cancelled job's work may go on to its next check)."""
     _stop: threading.Event = field(default_factory=threading.Event, repr=False)
     _reason: str = "cancelled"
+    _then: list = field(default_factory=list, repr=False)  # starts of the jobs waiting for this one to end
 
     @property
     def done(self) -> bool:
@@ -108,7 +109,8 @@ class JobRunner:
     ----------
     workers : int
         Worker threads: enough that a long job (a pose fit, the whole-shot solve) never holds up a short one
-        (a preview), and that a job waiting for the one it superseded to stop holds up nothing else.
+        (a preview). A job that superseded another waits for it to stop without a worker: it is handed to the
+        workers when the other one ends.
     """
 
     def __init__(self, workers: int = 4) -> None:
@@ -134,14 +136,32 @@ class JobRunner:
             self._forget_finished()
         if old is not None and not old.done:
             old.cancel("superseded by a newer request")
-        self._pool.submit(self._run, job, work, old if old is not None and not old.ended.is_set() else None)
+
+        def start() -> None:
+            try:
+                self._pool.submit(self._run, job, work)
+            except RuntimeError:  # the runner was shut down meanwhile
+                job.cancel("the editor is closing")
+                self._end(job)
+
+        with self._lock:  # one at a time per key: the job this one superseded stops at its next check first
+            if old is not None and not old.ended.is_set():
+                old._then.append(start)
+                return job
+        start()
         return job
 
-    def _run(self, job: Job, work: Callable[[Job], Any], before: Job | None) -> None:
-        if before is not None:  # the job this one superseded stops at its next check: one at a time per key
-            before.ended.wait()
-        if job.done:  # superseded itself meanwhile
+    def _end(self, job: Job) -> None:
+        """Mark ``job`` ended and start the jobs that were waiting for it."""
+        with self._lock:
             job.ended.set()
+            then, job._then = job._then, []
+        for start in then:
+            start()
+
+    def _run(self, job: Job, work: Callable[[Job], Any]) -> None:
+        if job.done:  # superseded itself before it started
+            self._end(job)
             return
         job.state, job.started = "running", time.monotonic()
         try:
@@ -154,7 +174,7 @@ class JobRunner:
                 job.state = "done"
         if job.finished is None:
             job.finished = time.monotonic()
-        job.ended.set()
+        self._end(job)
 
     def _forget_finished(self) -> None:
         """Keep the finished jobs of the last minute (for :meth:`get`); drop older ones."""
