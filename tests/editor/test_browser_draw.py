@@ -146,6 +146,11 @@ def test_a_pen_stroke_is_saved_as_ink_where_it_was_drawn(editor):
         assert np.min(np.linalg.norm(ink - p, axis=1)) < 1.0, p
     widths = [_thickness(d.mask, x) for x in (90, 155, 220)]
     assert max(widths) - min(widths) <= 1, widths  # a mouse has no pressure: one width
+    # the new drawing frame and its first stroke are one step: one Undo takes both back
+    editor.key("Control+z")
+    editor.status_has("Undone.")
+    assert not any(e["frame"] == 50 for e in editor.session.doc["examples"])
+    assert not editor.session.history.can_undo
 
 
 def test_pen_pressure_makes_the_line_thicker(editor):

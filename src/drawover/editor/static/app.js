@@ -1164,13 +1164,12 @@ const viewport = new Viewport($("#viewport"), $("#stage"), {
 
 // One stroke's result: the whole layer as the drawing of ``frame`` (a drawing frame is added there if none).
 async function commitStroke(frame, blob) {
-  if (!exampleAt(frame)) {
-    applyState(await send("POST", "/api/examples", { frame }));
-    select(frame, { jump: false });
-  }
+  const fresh = !exampleAt(frame);
   const file = new File([blob], `f${String(frame).padStart(4, "0")}.png`, { type: "image/png" });
-  const s = await upload(`/api/examples/${frame}/drawing`, file);
+  // one request, one undo step: the drawing frame is made here if there is none, its anchors are kept
+  const s = await upload(`/api/frames/${frame}/drawing?anchors=keep`, file);
   applyState(s);
+  if (fresh) select(frame, { jump: false });
   status(`Stroke added to the drawing of frame ${frame} (Undo takes it back; Save writes the drawing beside the shot).`, "ok");
   return s.drawing;
 }
