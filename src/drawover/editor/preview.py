@@ -49,7 +49,7 @@ from .cache import Cache, key_of
 from .document import strip_pairs
 from .errors import EditorError
 
-__all__ = ["CorrespondenceCache", "FitCache", "Previewing", "carry_over", "encode_png", "vertex_key"]
+__all__ = ["CorrespondenceCache", "FitCache", "Previewing", "carry_over", "check_scale", "encode_png", "vertex_key"]
 
 
 def encode_png(image: np.ndarray) -> bytes:
@@ -57,6 +57,12 @@ def encode_png(image: np.ndarray) -> bytes:
     buf = io.BytesIO()
     Image.fromarray(np.ascontiguousarray(image)).save(buf, format="PNG", compress_level=1)
     return buf.getvalue()
+
+
+def check_scale(scale: float) -> None:
+    """:class:`EditorError` 400 unless ``scale`` (a picture's size relative to the camera's) is in 0.2..1."""
+    if not 0.2 <= scale <= 1.0:
+        raise EditorError(400, f"scale {scale!r}: use a value between 0.2 and 1")
 
 
 def vertex_key(vertices: np.ndarray) -> str:
@@ -283,8 +289,7 @@ class Previewing:
             raise EditorError(400, f"mode {mode!r}: use original, edited or stylized")
         if style not in ("toon", "lines"):
             raise EditorError(400, f"style {style!r}: use toon or lines")
-        if not 0.2 <= scale <= 1.0:
-            raise EditorError(400, f"scale {scale!r}: use a value between 0.2 and 1")
+        check_scale(scale)
         with self.lock:
             if mode == "original":
                 dep = ""

@@ -16,7 +16,6 @@ changes and says where in one line.
 from __future__ import annotations
 
 import json
-import os
 import re
 import threading
 import time
@@ -317,7 +316,7 @@ class Safety:
                 return []
             s.history.touch()  # new picture URLs; the caches see new file stamps
             hits = [(e["frame"], e["drawing"]) for e in s.doc["examples"]
-                    if Path(os.path.abspath(s.folder / e["drawing"])) in changed]  # fmt: skip
+                    if s._resolve(e["drawing"]) in changed]  # fmt: skip
         out = []
         w, h = s.camera.width, s.camera.height
         for frame, rel in hits:

@@ -77,6 +77,7 @@ from drawover.errors import DrawoverError
 
 from .export import EXPORT_FILES, ExportJob
 from .jobs import JobCancelled, JobRunner, one_blas_thread
+from .preview import check_scale
 from .safety import Safety
 from .safety_api import add_safety_routes
 from .session import MAX_UPLOAD_BYTES, EditorError, Session
@@ -306,8 +307,7 @@ def create_app(session: Session) -> FastAPI:
 
     @app.get("/api/examples/{frame}/preview.png")
     async def preview(frame: int, scale: float = 1.0, quick: bool = False) -> Response:
-        if not 0.2 <= scale <= 1.0:
-            raise EditorError(400, f"scale {scale!r}: use a value between 0.2 and 1")
+        check_scale(scale)
         label = f"bending frame {frame} to the drawing" + (" (quick)" if quick else "")
         png = await in_job("preview-quick" if quick else "preview", frame, label,
                            lambda job: session.preview_png(frame, scale, quick),

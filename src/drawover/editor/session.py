@@ -301,6 +301,19 @@ class Session(PoseFitting, Anchoring, Previewing):
             p = int(sk.parents[p])
         return sk.names[p] if p >= 0 else None
 
+    def _pending_file(self, data: bytes, suffix: str) -> Path:
+        """A new file of ``data`` in the folder of drawings waiting to be saved."""
+        tmp = Path(self._pending_dir.name) / f"{len(self.pending)}_{time.monotonic_ns()}{suffix}"
+        tmp.write_bytes(data)
+        return tmp
+
+    def _in_folder(self, rel: str, refusal: str) -> Path:
+        """``rel`` resolved; :class:`EditorError` 400 ``refusal`` when it is outside the shot folder."""
+        target = self._resolve(rel)
+        if os.path.commonpath([target, self.folder]) != str(self.folder):
+            raise EditorError(400, refusal)
+        return target
+
     def _resolve(self, rel: str) -> Path:
         return Path(os.path.abspath(self.folder / rel))
 
@@ -404,8 +417,7 @@ class Session(PoseFitting, Anchoring, Previewing):
         ext = ".png" if fmt == "PNG" else ".jpg"
         with self.lock:  # the name and the waiting file are chosen under the lock: two uploads never share one
             rel = self._drawing_name(frame, name, ext)
-            tmp = Path(self._pending_dir.name) / f"{len(self.pending)}_{time.monotonic_ns()}{ext}"
-            tmp.write_bytes(data)
+            tmp = self._pending_file(data, ext)
             before = self.pending.get(rel)
             self.pending[rel] = tmp
             try:
@@ -432,9 +444,7 @@ class Session(PoseFitting, Anchoring, Previewing):
             rel = f"drawings/{stem}{ext}"
         else:
             rel = f"drawings/f{frame:04d}{ext}"
-        target = self._resolve(rel)
-        if os.path.commonpath([target, self.folder]) != str(self.folder):
-            raise EditorError(400, f"drawing name {name!r} leaves the shot folder; give a plain file name")
+        self._in_folder(rel, f"drawing name {name!r} leaves the shot folder; give a plain file name")
         # never overwrite a file on disk (the saved shot or the undo history may point at it): number a new one
         stem = rel[: -len(ext)]
         n = 1
@@ -616,9 +626,7 @@ class Session(PoseFitting, Anchoring, Previewing):
             for e in self.doc["examples"]:
                 src = self.pending.get(e["drawing"])
                 if src is not None:
-                    target = self._resolve(e["drawing"])
-                    if os.path.commonpath([target, self.folder]) != str(self.folder):
-                        raise EditorError(400, f"drawing {e['drawing']!r} would leave the shot folder")
+                    target = self._in_folder(e["drawing"], f"drawing {e['drawing']!r} would leave the shot folder")
                     atomic_write_bytes(target, src.read_bytes())
             save_shot(shot, self.path)
             for e in self.doc["examples"]:
@@ -665,9 +673,7 @@ class Session(PoseFitting, Anchoring, Previewing):
                 if "pairs" in e:  # parsed once here, shared by every later state
                     self._pairs[id(e["pairs"])] = (e["pairs"], ex.pairs)
             for rel, src in (pending or {}).items():
-                tmp = Path(self._pending_dir.name) / f"{len(self.pending)}_{time.monotonic_ns()}{src.suffix}"
-                tmp.write_bytes(src.read_bytes())
-                self.pending[rel] = tmp
+                self.pending[rel] = self._pending_file(src.read_bytes(), src.suffix)
             self.history.commit(doc)
             if saved:
                 self.history.mark_saved()

@@ -15,7 +15,7 @@ import numpy as np
 from drawover.rig.skinning import pose_clip
 
 from .errors import EditorError
-from .preview import encode_png
+from .preview import check_scale, encode_png
 
 if TYPE_CHECKING:
     from drawover.view.camera import Camera
@@ -86,8 +86,7 @@ def alternative_png(session: Session, frame: int, index: int, scale: float = 0.3
         400 a bad ``scale``, 404 no example, 409 no current fit (see
         :meth:`~drawover.editor.session.Session.alternative_docs`), 422 a bad ``index``.
     """
-    if not 0.2 <= scale <= 1.0:
-        raise EditorError(400, f"scale {scale!r}: use a value between 0.2 and 1")
+    check_scale(scale)
     with session.lock:
         docs = session.alternative_docs(frame)
         n = len(docs)
