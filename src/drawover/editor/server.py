@@ -148,6 +148,17 @@ def create_app(session: Session) -> FastAPI:
         """Run ``work(job)`` as the current job of ``kind`` and ``key`` and wait for it (see the module notes)."""
         return await jobs.result(jobs.submit(kind, key, label, work, inputs))
 
+    _add_error_handlers(app)
+    _add_frame_routes(app, session, in_job)
+    _add_example_routes(app, session, in_job)
+    _add_anchor_routes(app, session, in_job)
+    _add_history_routes(app, session, export, jobs, warmup)
+    return app
+
+
+def _add_error_handlers(app: FastAPI) -> None:
+    """Refused requests answer ``{"error": message}`` with their 4xx status (409 for a superseded job)."""
+
     @app.exception_handler(JobCancelled)
     async def _superseded(_request: Request, exc: JobCancelled) -> JSONResponse:
         superseded = exc.reason.startswith("superseded")
@@ -173,10 +184,9 @@ def create_app(session: Session) -> FastAPI:
                  for e in exc.errors()]  # fmt: skip
         return JSONResponse({"error": "bad request: " + "; ".join(parts)}, status_code=400)
 
-    def state() -> dict[str, Any]:
-        return session.state()
 
-    # ---------------------------------------------------------------- app and state
+def _add_frame_routes(app: FastAPI, session: Session, in_job) -> None:
+    """The app, its state and the rendered frames."""
 
     @app.get("/", include_in_schema=False)
     def index() -> FileResponse:
@@ -186,7 +196,7 @@ def create_app(session: Session) -> FastAPI:
 
     @app.get("/api/state")
     def get_state() -> dict[str, Any]:
-        return state()
+        return session.state()
 
     @app.get("/api/frame.png")
     async def frame_png(frame: int, mode: str = "edited", style: str = "toon", scale: float = 1.0,
@@ -208,13 +218,15 @@ def create_app(session: Session) -> FastAPI:
     def skeleton(frame: int) -> dict[str, Any]:
         return session.skeleton_view(frame)
 
-    # ---------------------------------------------------------------- examples
+
+def _add_example_routes(app: FastAPI, session: Session, in_job) -> None:
+    """Drawing frames, their drawings, and their poses (hand edits, the fit, its alternatives)."""
 
     @app.post("/api/examples")
     async def add_example(request: Request) -> dict[str, Any]:
         body = await _read_json(request)
         await run_in_threadpool(session.add_example, body.get("frame"), body.get("before"), body.get("after"))
-        return state()
+        return session.state()
 
     @app.patch("/api/examples/{frame}")
     async def patch_example(frame: int, request: Request) -> dict[str, Any]:
@@ -224,12 +236,12 @@ def create_app(session: Session) -> FastAPI:
         if "before" in body or "after" in body:
             await run_in_threadpool(session.set_range, frame, body.get("before"), body.get("after"),
                                     body.get("gesture"))  # fmt: skip
-        return state()
+        return session.state()
 
     @app.delete("/api/examples/{frame}")
     def delete_example(frame: int) -> dict[str, Any]:
         session.remove_example(frame)
-        return state()
+        return session.state()
 
     @app.get("/api/examples/{frame}/drawing")
     def get_drawing(frame: int) -> FileResponse:
@@ -242,9 +254,7 @@ def create_app(session: Session) -> FastAPI:
         session.example_index(frame)
         data, name = await _read_upload(request)
         rel = await run_in_threadpool(session.set_drawing, frame, data, name)
-        return {**state(), "drawing": rel}
-
-    # ---------------------------------------------------------------- pose
+        return {**session.state(), "drawing": rel}
 
     @app.post("/api/examples/{frame}/pose")
     async def pose(frame: int, request: Request) -> dict[str, Any]:
@@ -268,7 +278,9 @@ def create_app(session: Session) -> FastAPI:
         png = alternative_png(session, frame, index, scale)
         return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
 
-    # ---------------------------------------------------------------- anchors
+
+def _add_anchor_routes(app: FastAPI, session: Session, in_job) -> None:
+    """Snapping, anchors, and the preview."""
 
     @app.post("/api/examples/{frame}/snap")
     async def snap(frame: int, request: Request) -> dict[str, Any]:
@@ -291,19 +303,19 @@ def create_app(session: Session) -> FastAPI:
     async def add_anchor(frame: int, request: Request) -> dict[str, Any]:
         body = await _read_json(request)
         i = await run_in_threadpool(session.add_anchor, frame, body.get("mesh_xy"), body.get("xy"))
-        return {**session.anchors_view(frame, curves=False), "index": i, "state": state()}
+        return {**session.anchors_view(frame, curves=False), "index": i, "state": session.state()}
 
     @app.patch("/api/examples/{frame}/anchors/{index}")
     async def move_anchor(frame: int, index: int, request: Request) -> dict[str, Any]:
         body = await _read_json(request)
         changed = await run_in_threadpool(session.move_anchor, frame, index, body.get("mesh_xy"), body.get("xy"),
                                           body.get("gesture"))  # fmt: skip
-        return {**session.anchors_view(frame, curves=False), "changed": changed, "state": state()}
+        return {**session.anchors_view(frame, curves=False), "changed": changed, "state": session.state()}
 
     @app.delete("/api/examples/{frame}/anchors/{index}")
     def delete_anchor(frame: int, index: int) -> dict[str, Any]:
         session.delete_anchor(frame, index)
-        return {**session.anchors_view(frame, curves=False), "state": state()}
+        return {**session.anchors_view(frame, curves=False), "state": session.state()}
 
     @app.get("/api/examples/{frame}/preview.png")
     async def preview(frame: int, scale: float = 1.0, quick: bool = False) -> Response:
@@ -314,25 +326,27 @@ def create_app(session: Session) -> FastAPI:
                            inputs=(session.version, scale))  # fmt: skip
         return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
 
-    # ---------------------------------------------------------------- history, save, export
+
+def _add_history_routes(app: FastAPI, session: Session, export: ExportJob, jobs: JobRunner, warmup: Warmup) -> None:
+    """Undo and redo, save, export and its files, the jobs and the warm-up."""
 
     @app.post("/api/undo")
     def undo() -> dict[str, Any]:
         if not session.undo():
             raise EditorError(409, "nothing to undo")
-        return state()
+        return session.state()
 
     @app.post("/api/redo")
     def redo() -> dict[str, Any]:
         if not session.redo():
             raise EditorError(409, "nothing to redo")
-        return state()
+        return session.state()
 
     @app.post("/api/save")
     def save(force: bool = False) -> dict[str, Any]:
         saved = session.save(force)
         Safety.of(session).forget()  # the recovery folder's changes are in the shot file now
-        return {**state(), **saved}
+        return {**session.state(), **saved}
 
     @app.post("/api/export")
     def start_export() -> dict[str, Any]:
@@ -379,8 +393,6 @@ def create_app(session: Session) -> FastAPI:
             raise EditorError(404, f"{name} has not been exported yet; press Export first")
         media = {"stylized.glb": "model/gltf-binary", "preview.mp4": "video/mp4"}.get(name, "application/json")
         return FileResponse(p, media_type=media, filename=name)
-
-    return app
 
 
 def free_port(host: str = "127.0.0.1") -> int:
