@@ -79,6 +79,10 @@ def test_edit_prints_its_url_and_serves_on_localhost(fixed_camera_shot):
         state = httpx.get(f"{base}/api/state").json()
         assert state["name"] == "shot.json"
         assert "drawover" in httpx.get(f"{base}/").text
+        # a page on another site that made its name resolve here (DNS rebinding), or posting from elsewhere: refused
+        assert httpx.get(f"{base}/api/state", headers={"host": "evil.example"}).status_code == 403
+        r = httpx.patch(f"{base}/api/examples/30", json={"before": 2}, headers={"origin": "http://evil.example"})
+        assert r.status_code == 403 and httpx.get(f"{base}/api/state").json()["version"] == state["version"]
     finally:
         proc.terminate()
         proc.wait(20)

@@ -75,6 +75,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from drawover.errors import DrawoverError
 
+from .access import add_access_checks, allowed_hosts
 from .export import EXPORT_FILES, ExportJob
 from .jobs import JobCancelled, JobRunner, one_blas_thread
 from .preview import check_scale
@@ -455,6 +456,7 @@ def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=
                         f"cannot listen on {host}:{port} ({e.strerror}); pick another port with --port, or --port 0"
                     ) from None
         app = create_app(session)
+        add_access_checks(app, allowed_hosts(host, port))  # only this computer's browser, at the printed address
         safety.set_port(port)
         safety.start()
         serving = True

@@ -308,9 +308,11 @@ class Session(PoseFitting, Anchoring, Previewing):
         return tmp
 
     def _in_folder(self, rel: str, refusal: str) -> Path:
-        """``rel`` resolved; :class:`EditorError` 400 ``refusal`` when it is outside the shot folder."""
+        """``rel`` resolved; :class:`EditorError` 400 ``refusal`` when it is outside the shot folder, symbolic links
+        followed (a linked ``drawings/`` must not let an upload land elsewhere)."""
         target = self._resolve(rel)
-        if os.path.commonpath([target, self.folder]) != str(self.folder):
+        real, folder = os.path.realpath(target), os.path.realpath(self.folder)
+        if os.path.commonpath([real, folder]) != folder:
             raise EditorError(400, refusal)
         return target
 
