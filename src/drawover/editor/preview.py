@@ -6,10 +6,11 @@ the pipeline's pose-fit callable (:class:`FitCache`). Where another example's ra
 pipeline solves the examples against each other, and the preview is the whole shot's stylized frame; so what
 the editor previews is what export writes.
 
-Keys say what a result depends on: a correspondence on the example's anchors and drawing, and on the posed mesh
-it was found on (a hash of its vertices, so an overlapping pass that moves the mesh finds it again); a pose fit on
-every example's timing and pose and on the anchors and drawing of the ``"auto"`` ones up to it.
+Keys say what a result depends on: a correspondence on the example's anchors and drawing (a digest of its bytes),
+and on the posed mesh it was found on (a digest of its vertices, so an overlapping pass that moves the mesh finds
+it again); a pose fit on every example's timing and pose and on the anchors and drawing of every ``"auto"`` one.
 
+:class:`Previewing` is the session's part that renders frames, previews and the stylized result with them;
 :func:`carry_over` is the quick stand-in for stage 2 while an anchor is dragged.
 """
 
