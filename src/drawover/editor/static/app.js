@@ -1057,20 +1057,17 @@ async function play(range) {
       $("#frame").value = f;
       timeline.setFrame(f);
       syncFitMarks();
-      const asked = performance.now();
       const ok = await showImage(frameURL(f, { mode: showMode, scale: 0.5 }), `Frame ${f} · playing ${showMode === "stylized" ? "stylized" : ""}`, label);
       if (!ok) {
         failed = true; // the status line has the server's reason
         break;
       }
       const now = performance.now();
-      if (t0 === null || now - asked > 2000 / fps) t0 = now - (k * 1000) / fps; // late: the clock waits for it
-      let next = Math.floor(((now - t0) / 1000) * fps);
-      if (next <= k) {
-        await new Promise((r) => setTimeout(r, Math.max(0, t0 + ((k + 1) * 1000) / fps - now)));
-        next = k + 1;
-      }
-      k = next;
+      if (t0 === null) t0 = now - (k * 1000) / fps;
+      const due = t0 + ((k + 1) * 1000) / fps;
+      if (now < due) await new Promise((r) => setTimeout(r, due - now));
+      else t0 = now - ((k + 1) * 1000) / fps; // late: the clock waits for it, no frame is skipped
+      k += 1;
     }
   } finally {
     ui.playing = false;
