@@ -22,8 +22,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script:
 from benchmarks._util import creature_clip_camera, stats
 from drawover.geometry.mesh import weld_by_position
 from drawover.io.drawing import Drawing, ink_from_rgba
-from drawover.io.shot import Anchor
 from drawover.rig.skinning import pose_clip
+from drawover.shot import Anchor
 from drawover.stylize.correspond import chains_from_lines, correspond
 from drawover.view.lines import draw_lines, line_topology
 from drawover.view.render import RenderStyle, render_buffers

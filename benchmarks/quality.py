@@ -245,8 +245,8 @@ def cases(quick: bool):
 def run_case(name: str, cam_name: str, frac: float, loaded: dict, step: int) -> dict:
     from drawover.demo.ground_truth import make_case
     from drawover.geometry.mesh import weld_by_position
-    from drawover.io.shot import PoseEdit
     from drawover.rig.skinning import pose_clip
+    from drawover.shot import PoseEdit
     from drawover.stylize.pipeline import stylize, stylized_vertices
     from drawover.view.sequence import clip_camera
 

@@ -48,7 +48,7 @@ def _cesium_shot(assets, tmp_path, **example) -> Path:
 
 
 def test_stylize_fully_automatic_reports_the_fitted_pose(assets, tmp_path, capsys):
-    from drawover.io.shot import open_shot
+    from drawover.shot import open_shot
 
     shot_path = _cesium_shot(assets, tmp_path, pose="auto", anchors="auto")
     shot = json.loads(shot_path.read_text())
@@ -95,7 +95,7 @@ def test_stylize_refuses_a_drawing_of_something_else(assets, tmp_path, capsys):
 def test_fit_pose_prints_the_alternatives_and_writes_the_one_chosen(assets, tmp_path, capsys, monkeypatch):
     """The real fit: CesiumMan's drawing is explained as well by depth-flipped poses (two, measured)."""
     import drawover.stylize.pose_fit as pf
-    from drawover.io.shot import load_shot
+    from drawover.shot import load_shot
 
     shot_path = _cesium_shot(assets, tmp_path, anchors=[])
     fits = []

@@ -147,8 +147,8 @@ def cmd_render(args: argparse.Namespace) -> int:
 def _render_shot_frame(args: argparse.Namespace) -> int:
     """R(t): one frame of a shot with its pose edits, for an animator to draw over."""
     from drawover.io.images import write_png
-    from drawover.io.shot import open_shot, resolve_camera
     from drawover.rig.skinning import pose_clip
+    from drawover.shot import open_shot, resolve_camera
     from drawover.stylize.example_pose import edited_clip
     from drawover.view.render import RenderStyle, render_frame
 
@@ -212,7 +212,7 @@ def cmd_fit_pose(args: argparse.Namespace) -> int:
     import dataclasses
 
     from drawover.errors import SolverError
-    from drawover.io.shot import save_shot
+    from drawover.shot import save_shot
 
     shot, k, start, fit = _fit_example(args)
     ex = shot.examples[k]
@@ -249,7 +249,7 @@ def _fit_example(args: argparse.Namespace):
     the other examples' pose edits (earlier ``"auto"`` ones fitted first) and this example's present pose.
     """
     from drawover.io.drawing import load_drawing
-    from drawover.io.shot import open_shot, resolve_camera
+    from drawover.shot import open_shot, resolve_camera
     from drawover.stylize.example_pose import fit_auto_poses, fit_example_pose, pose_fit_start
 
     shot, character, clip = open_shot(args.shot)

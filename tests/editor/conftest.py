@@ -45,7 +45,7 @@ def demo_shot(tmp_path, demo_source) -> Path:
 @pytest.fixture
 def fixed_camera_shot(demo_shot) -> Path:
     """The demo shot with its automatic camera written out as the same look-at camera (opens faster)."""
-    from drawover.io.shot import open_shot, resolve_camera
+    from drawover.shot import open_shot, resolve_camera
 
     shot, character, clip = open_shot(demo_shot, check_drawings=False)
     cam = resolve_camera(shot, character, clip)

@@ -14,7 +14,7 @@ from PIL import Image
 from drawover.editor.server import create_app
 from drawover.editor.session import Session
 from drawover.io.gltf_read import load_gltf
-from drawover.io.shot import load_shot, open_shot
+from drawover.shot import load_shot, open_shot
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")  # starlette's note about httpx2

@@ -69,7 +69,7 @@ def test_draw_over_workflow_in_chromium(server, out_dir, tmp_path):
 
     from drawover.editor.snap import load_ink
     from drawover.io.gltf_read import load_gltf
-    from drawover.io.shot import load_shot
+    from drawover.shot import load_shot
 
     session, base = server
     W, H = session.camera.width, session.camera.height

@@ -27,7 +27,7 @@ from drawover.editor.recovery import RecoveryStore, recovery_dir
 from drawover.editor.safety import Safety
 from drawover.editor.server import create_app
 from drawover.editor.session import Session
-from drawover.io.shot import load_shot
+from drawover.shot import load_shot
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")  # starlette's note about httpx2

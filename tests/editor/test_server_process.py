@@ -15,7 +15,7 @@ import httpx
 import pytest
 
 from drawover.cli import build_parser
-from drawover.io.shot import load_shot
+from drawover.shot import load_shot
 
 # Runs `drawover edit` in a child process; with SLOW_SAVE set, the fsync of the shot file's temporary
 # file announces itself in that file and then hangs, so the test can kill the server mid-save.

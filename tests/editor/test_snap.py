@@ -53,7 +53,7 @@ def test_load_ink_reads_the_drawing_as_the_pipeline_does(tmp_path):
 
 def test_carry_over_keeps_the_curves_between_unchanged_anchors():
     from drawover.editor.preview import carry_over
-    from drawover.io.shot import Anchor
+    from drawover.shot import Anchor
     from drawover.stylize.correspond import Correspondences
 
     curve = types.SimpleNamespace  # the fields carry_over reads

@@ -18,8 +18,8 @@ from drawover.demo.dance import dance_animation
 from drawover.errors import BadShotError
 from drawover.geometry.mesh import weld_by_position
 from drawover.io.drawing import Drawing, ink_from_rgba
-from drawover.io.shot import Anchor
 from drawover.rig.skinning import pose_clip
+from drawover.shot import Anchor
 from drawover.stylize.correspond import (
     CorrespondOptions,
     chains_from_lines,

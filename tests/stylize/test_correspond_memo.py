@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 
 import drawover.stylize.correspond as correspond_module
-from drawover.io.shot import Anchor
+from drawover.shot import Anchor
 from tests.stylize.test_correspond import _run, _spread_anchors, scene  # noqa: F401 - scene is a fixture
 
 FIELDS = ("vertex", "bary", "xy", "mesh_xy", "curve", "anchor")

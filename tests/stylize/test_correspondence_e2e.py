@@ -179,7 +179,7 @@ def test_the_truth_of_the_lines_at_te_lies_on_the_drawn_lines(setup):
 
 
 def test_a_written_case_opens_as_a_shot(setup, tmp_path):
-    from drawover.io.shot import open_shot, resolve_camera
+    from drawover.shot import open_shot, resolve_camera
 
     s = setup
     path = write_case(s.character, s.case, s.drawing, tmp_path, s.anchors[:6], variant="scan")

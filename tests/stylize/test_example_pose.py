@@ -63,7 +63,7 @@ def two_drawing_shot(tmp_path):
 
 def _truth(shot_path):
     """By hand: drawing 1's edit eased by the motion edit, and drawing 0's shin length, at drawing 0's frame."""
-    from drawover.io.shot import open_shot
+    from drawover.shot import open_shot
 
     shot, character, clip = open_shot(shot_path, check_drawings=False)
     e0, e1 = shot.examples[:2]
@@ -96,7 +96,7 @@ def test_the_cli_and_the_editor_start_the_fit_from_the_same_clip(two_drawing_sho
     for call in calls:
         _check(character, call, G_truth, te)
     # negative control: without drawing 1's edit the clip at te is not the same
-    from drawover.io.shot import open_shot
+    from drawover.shot import open_shot
 
     _, _, clip = open_shot(two_drawing_shot, check_drawings=False)
     G_raw = forward_kinematics(character.skeleton, clip.frames([te]))[0]
@@ -104,7 +104,7 @@ def test_the_cli_and_the_editor_start_the_fit_from_the_same_clip(two_drawing_sho
 
 
 def test_the_pipeline_starts_an_automatic_pose_from_the_same_clip(two_drawing_shot, calls):
-    from drawover.io.shot import open_shot
+    from drawover.shot import open_shot
     from drawover.stylize.example_pose import edited_clip
 
     data = json.loads(two_drawing_shot.read_text())

@@ -24,8 +24,8 @@ from drawover.geometry.mesh import weld_by_position
 from drawover.io.drawing import load_drawing
 from drawover.io.images import write_png
 from drawover.io.load import load_character
-from drawover.io.shot import Example, Shot
 from drawover.rig.skinning import pose_clip
+from drawover.shot import Example, Shot
 from drawover.stylize.chamfer import chamfer, segment_points, visible_line_segments
 from drawover.stylize.example_pose import edited_clip
 from drawover.stylize.motion_edit import MotionEdit, apply_motion_edits

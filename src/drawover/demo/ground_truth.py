@@ -21,11 +21,11 @@ import numpy as np
 
 from drawover.geometry.mesh import weld_by_position
 from drawover.geometry.sampling import farthest_point_order
-from drawover.io.shot import Anchor, CameraSpec, Example, JointOffset, PoseEdit, Shot
 from drawover.rig.character import Character
 from drawover.rig.clip import Clip
 from drawover.rig.fk import forward_kinematics
 from drawover.rig.skinning import morphed_positions
+from drawover.shot import Anchor, CameraSpec, Example, JointOffset, PoseEdit, Shot
 from drawover.stylize.assemble import example_weights
 from drawover.stylize.example import shown_vertices
 from drawover.stylize.example_pose import edited_clip
@@ -429,7 +429,7 @@ def write_case(
     pathlib.Path
         ``folder/shot.json``.
     """
-    from drawover.io.shot import save_shot
+    from drawover.shot import save_shot
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

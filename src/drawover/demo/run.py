@@ -28,10 +28,10 @@ from drawover.geometry.sampling import farthest_point_order
 from drawover.io.gltf_read import load_gltf
 from drawover.io.gltf_write import write_glb
 from drawover.io.images import write_png
-from drawover.io.shot import Anchor, CameraSpec, Example, JointOffset, PoseEdit, Shot, save_shot
 from drawover.rig.character import Character
 from drawover.rig.clip import Clip
 from drawover.rig.skinning import pose_clip
+from drawover.shot import Anchor, CameraSpec, Example, JointOffset, PoseEdit, Shot, save_shot
 from drawover.stylize.motion_edit import MotionEdit, apply_motion_edits, pose_offset
 from drawover.stylize.run import run_shot
 from drawover.view.camera import Camera

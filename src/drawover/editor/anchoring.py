@@ -58,7 +58,7 @@ class Anchoring:
             return {"mesh": s.anchor, "at": [round(s.at[0], 2), round(s.at[1], 2)], "distance": round(s.distance, 2)}
 
     def _check_mesh_point(self, m: dict[str, Any]) -> None:
-        """What :func:`~drawover.io.shot.validate_shot` checks of a mesh point, with the edges indexed once."""
+        """What :func:`~drawover.shot.validate_shot` checks of a mesh point, with the edges indexed once."""
         n = self.character.mesh.n_vertices
         if self._edge_keys is None:
             self._edge_keys = edge_keys(self.character.mesh.faces, n)

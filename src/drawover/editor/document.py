@@ -1,6 +1,6 @@
 """The shot document through its edits: the current state, undo and redo, and what the file holds.
 
-A state is the shot as a JSON-ready dict (:func:`drawover.io.shot.shot_to_dict`'s form, paths relative to the shot
+A state is the shot as a JSON-ready dict (:func:`drawover.shot.shot_to_dict`'s form, paths relative to the shot
 file). States are never changed once made: an edit is a function from one state to a new one
 (:mod:`drawover.editor.edits`), so undo keeps the earlier states themselves and a reader holding a state (a job
 solving it outside the lock) sees it stay as it was.

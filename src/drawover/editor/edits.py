@@ -1,9 +1,9 @@
 """Every change the editor makes to a shot document, as a pure function: a state in, a new state out.
 
-States follow :func:`drawover.io.shot.shot_to_dict`'s form. A new state shares what did not change with the old one
+States follow :func:`drawover.shot.shot_to_dict`'s form. A new state shares what did not change with the old one
 (the other examples, their pairs), so states must never be changed in place; these functions copy the path down
 to what they change. None of them checks the result against the character: the session does that
-(:func:`drawover.io.shot.validate_shot`) before making it current (:class:`drawover.editor.document.History`).
+(:func:`drawover.shot.validate_shot`) before making it current (:class:`drawover.editor.document.History`).
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from drawover.io.shot import Shot, pose_to_dict
+from drawover.shot import Shot, pose_to_dict
 from drawover.stylize.example_pose import FitStart, fit_example_pose, pose_fit_start
 
 from . import edits

@@ -27,9 +27,9 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
-from drawover.io.shot import Anchor, Shot
 from drawover.rig.clip import Clip
 from drawover.rig.skinning import pose_clip
+from drawover.shot import Anchor, Shot
 from drawover.stylize.assemble import example_weights
 from drawover.stylize.correspond import Correspondences, anchor_mesh_points
 from drawover.stylize.example import (

@@ -3,10 +3,10 @@
 The session wires modules that each hold one concept:
 
 - the shot document and its undo/redo (:class:`~drawover.editor.document.History`): states are JSON-ready dicts
-  (the form :func:`drawover.io.shot.shot_to_dict` writes, paths relative to the shot file), never changed once
+  (the form :func:`drawover.shot.shot_to_dict` writes, paths relative to the shot file), never changed once
   made; every edit is a pure function from one state to the next (:mod:`drawover.editor.edits`, and the hand
   pose edits of :mod:`drawover.editor.pose_ops`), checked with the functions the CLI uses
-  (:func:`~drawover.io.shot.shot_from_dict`, :func:`~drawover.io.shot.validate_shot`) before it becomes current,
+  (:func:`~drawover.shot.shot_from_dict`, :func:`~drawover.shot.validate_shot`) before it becomes current,
   so a refused edit changes nothing. (Anchors are checked where they are made: a mesh point comes from snapping
   to the visible lines and is checked against the mesh's triangle edges, indexed once; a drawing point is inside
   the image.) A *gesture* (a drag) sends many updates with the same ``gesture`` id: one undo step, each update
@@ -40,7 +40,9 @@ from PIL import Image, UnidentifiedImageError
 
 from drawover.io.files import atomic_write_bytes
 from drawover.io.load import load_character
-from drawover.io.shot import (
+from drawover.rig.clip import Clip
+from drawover.rig.fk import global_transforms, local_transforms
+from drawover.shot import (
     FORMAT,
     Shot,
     load_shot,
@@ -52,8 +54,6 @@ from drawover.io.shot import (
     shot_to_dict,
     validate_shot,
 )
-from drawover.rig.clip import Clip
-from drawover.rig.fk import global_transforms, local_transforms
 from drawover.stylize.example import (
     ExampleContext,
 )
@@ -158,7 +158,7 @@ class Session(PoseFitting, Anchoring, Previewing):
 
     @property
     def shot(self) -> Shot:
-        """The current state as a :class:`~drawover.io.shot.Shot` (paths absolute)."""
+        """The current state as a :class:`~drawover.shot.Shot` (paths absolute)."""
         if self._shot_cache is None or self._shot_cache[0] != self.version:
             self._shot_cache = (self.version, self._shot_of(self.doc))
         return self._shot_cache[1]

@@ -52,7 +52,7 @@ import numpy as np
 from drawover.errors import BadShotError
 from drawover.geometry.graph import incidence_csr
 from drawover.io.drawing import Drawing
-from drawover.io.shot import Anchor
+from drawover.shot.model import Anchor
 from drawover.stylize.ink_gaps import bridge_stretches, gap_bound_px, off_ink_stretches, stroke_gaps
 from drawover.view.camera import Camera
 from drawover.view.lines import LineSet, LineTopology, _visible

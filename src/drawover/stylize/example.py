@@ -31,9 +31,9 @@ import numpy as np
 from drawover.errors import BadFileError, BadShotError
 from drawover.geometry.mesh import weld_by_position
 from drawover.io.drawing import Drawing, EmptyDrawingError, load_drawing
-from drawover.io.shot import Anchor, Shot
 from drawover.rig.character import Character
 from drawover.rig.skinning import skin_positions
+from drawover.shot.model import Anchor, Shot
 from drawover.stylize.correspond import (
     Correspondences,
     SnapWarning,

@@ -25,9 +25,9 @@ import numpy as np
 
 from drawover.errors import BadFileError, BadShotError, SolverError
 from drawover.io.drawing import load_drawing
-from drawover.io.shot import JointOffset, PoseEdit, Shot, resolve_camera
 from drawover.rig.character import Character
 from drawover.rig.clip import Clip
+from drawover.shot import JointOffset, PoseEdit, Shot, resolve_camera
 from drawover.stylize.motion_edit import MotionEdit, apply_motion_edits, pose_offset
 
 __all__ = ["FitStart", "PoseFitter", "edited_clip", "fit_auto_poses", "fit_drawing", "fit_example_pose",

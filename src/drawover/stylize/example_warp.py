@@ -16,8 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drawover.io.drawing import Drawing
-from drawover.io.shot import Anchor
 from drawover.rig.character import Character
+from drawover.shot.model import Anchor
 from drawover.stylize.correspond import Correspondences, anchor_mesh_points, ink_centres, interpolate_mesh_points
 from drawover.stylize.guard import frame_lines, guard_example
 from drawover.stylize.interpret import disparity_to_world

@@ -18,11 +18,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drawover.io.shot import Example, Shot
 from drawover.rig.character import Character
 from drawover.rig.clip import Clip
 from drawover.rig.fk import forward_kinematics
 from drawover.rig.skinning import morphed_positions, skin_positions
+from drawover.shot.model import Example, Shot
 from drawover.stylize.assemble import example_weights
 from drawover.stylize.correspond import Correspondences, anchor_mesh_points
 from drawover.stylize.example import (
@@ -103,9 +103,9 @@ def stylize(
 
     Parameters
     ----------
-    shot, character, clip : from :func:`drawover.io.shot.open_shot` (``clip`` at the shot's fps).
+    shot, character, clip : from :func:`drawover.shot.open_shot` (``clip`` at the shot's fps).
     camera : Camera
-        From :func:`drawover.io.shot.resolve_camera`.
+        From :func:`drawover.shot.resolve_camera`.
     options : StylizeOptions
     progress : callable, optional
         Called with a short label as each step starts.

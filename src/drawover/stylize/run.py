@@ -19,8 +19,8 @@ import numpy as np
 from drawover.io.files import atomic_write_text
 from drawover.io.gltf_export import export_stylized
 from drawover.io.images import write_png
-from drawover.io.shot import open_shot, resolve_camera
 from drawover.rig.character import Character
+from drawover.shot import open_shot, resolve_camera
 from drawover.stylize.correspond import correspondence_image
 from drawover.stylize.pipeline import StylizeOptions, StylizeResult, stylize, stylized_vertices
 from drawover.view.render import RenderStyle

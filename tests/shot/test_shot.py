@@ -17,7 +17,7 @@ from PIL import Image
 
 from drawover.errors import BadShotError
 from drawover.io.load import load_character
-from drawover.io.shot import (
+from drawover.shot import (
     FORMAT,
     Anchor,
     CameraSpec,

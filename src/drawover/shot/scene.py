@@ -1,0 +1,123 @@
+"""A shot opened for work: its character and clip loaded, checked together, and its camera resolved."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from drawover.rig.character import Character
+from drawover.rig.clip import Clip
+from drawover.shot.messages import relative_path, shot_error, suggest
+from drawover.shot.model import Shot
+from drawover.shot.reader import load_shot
+from drawover.shot.validate import find_gltf_camera, validate_shot
+from drawover.view.camera import Camera, look_at_camera, orthographic
+
+__all__ = ["open_shot", "resolve_camera", "shot_clip"]
+
+
+def shot_clip(shot: Shot, character: Character) -> Clip:
+    """The shot's clip of ``character``, sampled at the shot's fps.
+
+    Raises
+    ------
+    BadShotError
+        Naming ``character.clip`` if the clip does not exist.
+    """
+    names = list(character.clip_names)
+    if not names:
+        raise shot_error(
+            shot.path,
+            "character.clip",
+            f"{character.source_label} has no animation",
+            "give a character file that has a clip",
+            shot.clip,
+        )
+    if isinstance(shot.clip, int):
+        if shot.clip >= len(names):
+            raise shot_error(
+                shot.path,
+                "character.clip",
+                f"is past the last clip of {character.source_label}",
+                f"give an index 0..{len(names) - 1} or a name from {names}",
+                shot.clip,
+            )
+        index = shot.clip
+    else:
+        if shot.clip not in names:
+            hint = suggest(shot.clip, names)
+            raise shot_error(
+                shot.path,
+                "character.clip",
+                f"is not a clip of {character.source_label}" + (f" ({hint})" if hint else ""),
+                f"choose one of {names}",
+                shot.clip,
+            )
+        index = names.index(shot.clip)
+    return character.clip(index, shot.fps)
+
+
+def open_shot(path: str | Path, check_drawings: bool = True) -> tuple[Shot, Character, Clip]:
+    """Load a shot, its character and clip, and validate them together.
+
+    Returns
+    -------
+    shot : Shot
+    character : Character
+    clip : Clip
+        Sampled at the shot's fps.
+
+    Raises
+    ------
+    BadShotError
+        For any problem with the shot, including a missing character file.
+    BadFileError
+        For a character file that exists but cannot be read.
+    """
+    from drawover.io.load import load_character
+
+    shot = load_shot(path)
+    if not shot.character_path.exists():
+        raise shot_error(
+            shot.path,
+            "character.path",
+            f"file not found (looked for {shot.character_path})",
+            "check the path; it is relative to the shot file's folder",
+            relative_path(shot.character_path, shot.path.parent),
+        )
+    character = load_character(shot.character_path)
+    clip = shot_clip(shot, character)
+    validate_shot(shot, character, clip, check_drawings=check_drawings)
+    return shot, character, clip
+
+
+def resolve_camera(shot: Shot, character: Character, clip: Clip) -> Camera:
+    """The :class:`~drawover.view.camera.Camera` the shot describes.
+
+    ``auto`` frames the shot's frames (``shot.frames``) of the clip, not the whole clip, so a short
+    shot cut from a long take is framed tightly. A glTF camera is placed at clip frame 0.
+    """
+    spec = shot.camera
+    if spec.kind == "perspective":
+        return look_at_camera(spec.eye, spec.target, spec.up, spec.yfov_deg, spec.width, spec.height)
+    if spec.kind == "orthographic":
+        from drawover.geometry.transforms import look_at
+
+        return orthographic(look_at(spec.eye, spec.target, spec.up), spec.width, spec.height, spec.ymag)
+    from drawover.view.sequence import clip_camera
+
+    if spec.kind == "gltf":
+        index = find_gltf_camera(shot, character)
+        name = character.cameras[index].name
+        # clip_camera matches names and indices; pass the name unless another camera has it too
+        ref = name if [c.name for c in character.cameras].count(name) == 1 else str(index)
+        return clip_camera(character, clip, ref, spec.width, spec.height)
+    a, b = shot.frames
+    if not 0 <= a <= b < clip.n_frames:
+        raise shot_error(
+            shot.path,
+            "frames",
+            f"is outside the clip's frames 0..{clip.n_frames - 1}",
+            "use a range inside the clip",
+            list(shot.frames),
+        )
+    return clip_camera(character, clip, "auto", spec.width, spec.height, frames=shot.frame_indices)
