@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from drawover.errors import BadShotError, DrawoverError
+from drawover.shot.reader import MAX_FPS
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -22,13 +23,13 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _positive(text: str) -> float:
+def _fps(text: str) -> float:
     try:
         v = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be positive")
+    if not 0 < v <= MAX_FPS:  # the clip is sampled at this rate over its whole length
+        raise argparse.ArgumentTypeError(f"{text!r} must be a frame rate above 0 and at most {MAX_FPS:g}")
     return v
 
 
@@ -50,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--frame", type=int, default=None, help="shot input: the frame to render (with its pose edits)")
     r.add_argument("--clip", default=None, help="clip name or index (default: the first)")
     r.add_argument("--frames", default=None, help="inclusive frame range A:B at --fps (default: all)")
-    r.add_argument("--fps", type=_positive, default=24.0, help="frames per second to sample the clip at (24)")
+    r.add_argument("--fps", type=_fps, default=24.0, help="frames per second to sample the clip at (24)")
     r.add_argument("--camera", default="auto", help="'auto' (three-quarter front view) or a glTF camera name/index")
     r.add_argument("--size", type=_size, default=(640, 480), help="image size WxH (640x480)")
     r.add_argument("--lines-only", action="store_true", help="black lines on white, for drawing over")

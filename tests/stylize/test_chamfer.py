@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from drawover.errors import DrawoverError
 from drawover.stylize.chamfer import (
     chamfer,
     coverage_mask,
@@ -68,9 +67,9 @@ def test_segment_points_are_dense_and_keep_the_ends():
     step = np.linalg.norm(np.diff(p[:41], axis=0), axis=1)
     np.testing.assert_allclose(step, 0.25)
     assert segment_points(np.zeros((0, 2, 2))).shape == (0, 2)
-    with pytest.raises(DrawoverError, match="shape"):
+    with pytest.raises(ValueError, match="shape"):
         segment_points(np.zeros((3, 2)))
-    with pytest.raises(DrawoverError, match="spacing"):
+    with pytest.raises(ValueError, match="spacing"):
         segment_points(seg, 0.0)
 
 
@@ -82,7 +81,7 @@ def test_mask_chamfer_of_shifted_rasterised_lines():
     assert c.symmetric == pytest.approx(3.0)
     assert mask_chamfer(a, a).symmetric == 0.0
     assert mask_chamfer(a, np.zeros_like(a)).symmetric == np.inf
-    with pytest.raises(DrawoverError, match="shape"):
+    with pytest.raises(ValueError, match="shape"):
         mask_chamfer(a, a[:-1])
 
 
@@ -97,7 +96,7 @@ def test_iou():
     b[:, 3:9] = True
     assert iou(a, b) == pytest.approx(30 / 90)
     assert iou(np.zeros((4, 4), bool), np.zeros((4, 4), bool)) == 1.0
-    with pytest.raises(DrawoverError, match="shape"):
+    with pytest.raises(ValueError, match="shape"):
         iou(a, a[:5])
 
 
@@ -107,7 +106,7 @@ def test_pair_errors():
     e = pair_errors(f, t)
     assert (e.mean, e.max, e.median, e.n) == (pytest.approx(2.0), 5.0, 1.5, 4)
     assert np.isnan(pair_errors(np.zeros((0, 2)), np.zeros((0, 2))).mean)
-    with pytest.raises(DrawoverError, match="found"):
+    with pytest.raises(ValueError, match="found"):
         pair_errors(f[:2], t)
 
 

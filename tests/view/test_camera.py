@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 
-from drawover.errors import BadShotError
 from drawover.view.camera import auto_camera, look_at_camera, orthographic
 
 
@@ -44,7 +43,7 @@ def test_auto_camera_keeps_every_point_in_view_and_is_tight():
 
 
 def test_bad_camera_values_are_named():
-    with pytest.raises(BadShotError, match="yfov"):
+    with pytest.raises(ValueError, match="yfov"):
         look_at_camera([0, 0, 1], [0, 0, 0], yfov_deg=190)
-    with pytest.raises(BadShotError, match="up"):
+    with pytest.raises(ValueError, match="up"):
         look_at_camera([0, 0, 1], [0, 0, 0], up=[0, 0, 1])

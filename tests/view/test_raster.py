@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from drawover.errors import DrawoverError
 from drawover.geometry.transforms import look_at
 from drawover.view.camera import Camera, look_at_camera, orthographic, perspective
 from drawover.view.raster import rasterize
@@ -199,9 +198,9 @@ def test_triangle_fully_behind_camera_is_skipped():
 
 def test_bad_input_raises():
     cam = look_at_camera([0, 0, 3], [0, 0, 0], width=8, height=8)
-    with pytest.raises(DrawoverError, match="faces"):
+    with pytest.raises(ValueError, match="faces"):
         rasterize(cam, np.zeros((3, 3)), np.array([[0, 1, 5]]))
-    with pytest.raises(DrawoverError, match="vertices"):
+    with pytest.raises(ValueError, match="vertices"):
         rasterize(cam, np.zeros((3, 2)), np.array([[0, 1, 2]]))
     empty = rasterize(cam, np.zeros((0, 3)), np.zeros((0, 3), int))
     assert not empty.coverage.any() and empty.bary.shape == (8, 8, 3)

@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from drawover.errors import DrawoverError
 from drawover.geometry.transforms import look_at
 from drawover.view.camera import auto_camera, orthographic, perspective
 from drawover.view.lines import BOUNDARY, CREASE, SILHOUETTE, line_topology
@@ -297,7 +296,7 @@ def test_renderer_draws_chains_by_default_and_keeps_face_pairs(uv_sphere):
     assert a.chains is not None and a.chains.n_chains == 1 and b.chains is None
     assert len(a.lines) > 0 and len(b.lines) > 0  # face-pair segments stay available
     assert np.mean(np.abs(a.line_coverage - b.line_coverage)) < 0.01
-    with pytest.raises(DrawoverError, match="line_method"):
+    with pytest.raises(ValueError, match="line_method"):
         render_buffers(cam, v, f, (1, 1, 1, 1), RenderStyle(line_method="magic"))
 
 
@@ -305,9 +304,9 @@ def test_bad_input_is_reported(uv_sphere):
     cam = cam_on_z()
     v, f = uv_sphere(8, 16)
     rb = rasterize(cam, v, f)
-    with pytest.raises(DrawoverError, match="spacing_px"):
+    with pytest.raises(ValueError, match="spacing_px"):
         extract_chains(cam, v, f, rb, spacing_px=0.0)
-    with pytest.raises(DrawoverError, match="buffers"):
+    with pytest.raises(ValueError, match="buffers"):
         extract_chains(cam_on_z(100, 100), v, f, rb)
-    with pytest.raises(DrawoverError, match="refine"):
+    with pytest.raises(ValueError, match="refine"):
         extract_chains(cam, v, f, rb, refine=0)

@@ -24,6 +24,8 @@ def load_character(path: str | Path) -> Character:
         raise file_error(path, "file not found", "check the path")
     if path.is_dir():
         raise file_error(path, "is a folder, not a character file", f"give a {'/'.join(SUPPORTED)} file")
+    if not path.is_file():  # a FIFO or a device: reading it would block or never end
+        raise file_error(path, "is not a regular file (a pipe or a device)", f"give a {'/'.join(SUPPORTED)} file")
     if suffix in (".glb", ".gltf"):
         from drawover.io.gltf_read import load_gltf
 

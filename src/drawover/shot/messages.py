@@ -16,10 +16,12 @@ MISSING: Any = object()
 
 
 class NonFinite:
-    """Stands in for a JSON ``NaN`` / ``Infinity`` so the number check can name its field."""
+    """Stands in for a JSON number no shot field can hold (``NaN``, ``Infinity``, ``1e400``, a 5,000-digit
+    integer), so the number check can name its field; ``problem`` says what is wrong with it."""
 
-    def __init__(self, text: str) -> None:
-        self.text = text
+    def __init__(self, text: str, problem: str = "is not a finite number") -> None:
+        self.text = text if len(text) <= 40 else text[:37] + "..."
+        self.problem = problem
 
     def __repr__(self) -> str:
         return self.text
@@ -34,8 +36,8 @@ def show_value(value: Any) -> str:
         return json.dumps(str(value))
     try:
         text = json.dumps(value, ensure_ascii=False, default=repr)
-    except (TypeError, ValueError):
-        text = repr(value)
+    except (TypeError, ValueError, RecursionError):
+        text = repr(value)[:80]
     return text if len(text) <= 80 else text[:77] + "..."
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import stat
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
@@ -38,7 +39,18 @@ from drawover.shot.model import (
     Shot,
 )
 
-__all__ = ["load_shot", "pairs_hook", "shot_from_dict"]
+__all__ = ["MAX_DEPTH", "MAX_INT", "MAX_NUMBER", "MAX_SHOT_BYTES", "load_shot", "parse_shot_json", "shot_from_dict"]
+
+MAX_SHOT_BYTES = 64 * 2**20
+"""The largest shot file read (dense ``pairs`` from another program are ~60 bytes each)."""
+MAX_DEPTH = 32
+"""The deepest JSON nesting read; a shot's own fields are at most about 7 levels deep."""
+MAX_INT = 2**31 - 1
+"""The largest whole number of a shot (frames, ranges, vertex indices, sizes)."""
+MAX_NUMBER = 1e9
+"""The largest magnitude of any other number of a shot (offsets, angles, positions, pixels)."""
+MAX_FPS = 1000.0
+"""The highest frame rate a shot may sample its clip at (motion capture runs up to a few hundred Hz)."""
 
 
 class _Obj(dict):
@@ -77,20 +89,26 @@ class _Reader:
         return v
 
     def integer(self, v: Any, where: str, minimum: int | None = None) -> int:
+        if isinstance(v, NonFinite):
+            raise self.fail(where, v.problem, f"write a whole number below {MAX_INT + 1:,}", v)
         if isinstance(v, bool) or not isinstance(v, int):
             raise self.fail(where, f"is a {_json_type(v)}, not a whole number", "write an integer such as 12", v)
         if minimum is not None and v < minimum:
             raise self.fail(where, f"is below {minimum}", f"use a whole number >= {minimum}", v)
+        if abs(v) > MAX_INT:  # frames, indices and sizes: every one fits a 32-bit count
+            raise self.fail(where, "is too large", f"use a whole number below {MAX_INT + 1:,}", v)
         return int(v)
 
     def number(self, v: Any, where: str) -> float:
         if isinstance(v, NonFinite):
-            raise self.fail(where, "is not a finite number", "write an ordinary number", v)
+            raise self.fail(where, v.problem, "write an ordinary number", v)
         if isinstance(v, bool) or not isinstance(v, int | float):
             raise self.fail(where, f"is a {_json_type(v)}, not a number", "write a number", v)
         x = float(v)
         if not math.isfinite(x):
             raise self.fail(where, "is not a finite number", "write an ordinary number", v)
+        if abs(x) > MAX_NUMBER:  # no angle, length, offset or pixel of a shot is this large
+            raise self.fail(where, f"is larger than {MAX_NUMBER:g} in size", "write an ordinary number", v)
         return x
 
     def vec(self, v: Any, where: str, n: int) -> tuple[float, ...]:
@@ -350,6 +368,8 @@ def shot_from_dict(data: Any, path: str | Path) -> Shot:
     fps = r.number(top["fps"], "fps") if "fps" in top else DEFAULT_FPS
     if not fps > 0:
         raise r.fail("fps", "is not positive", "give the frame rate in frames per second, e.g. 24", top["fps"])
+    if fps > MAX_FPS:  # the clip is sampled at this rate over its whole length
+        raise r.fail("fps", f"is above {MAX_FPS:g} frames per second", "give the shot's frame rate, e.g. 24", fps)
     fr = top["frames"]
     if not isinstance(fr, list) or len(fr) != 2:
         raise r.fail("frames", "is not [first, last]", "write the inclusive frame range, e.g. [0, 47]", fr)
@@ -397,6 +417,46 @@ def _parse_float(text: str) -> float | NonFinite:
     return x if math.isfinite(x) else NonFinite(text)  # 1e400 overflows: keep the text for the message
 
 
+def _parse_int(text: str) -> int | NonFinite:
+    # Python refuses to convert integers of over 4,300 digits (and slowly converts long ones): keep the text
+    return int(text) if len(text) <= 24 else NonFinite(text, f"is a {len(text.lstrip('-'))}-digit number, too large")
+
+
+def _check_depth(data: Any, src: Path) -> None:
+    """Refuse JSON nested deeper than any shot is (a shot is at most about 7 levels deep)."""
+    stack = [(data, 0)]
+    while stack:
+        v, d = stack.pop()
+        if d > MAX_DEPTH:
+            raise BadShotError(f"{src}: the JSON is nested more than {MAX_DEPTH} levels deep, deeper than any shot "
+                               "field; check the file is a drawover shot")  # fmt: skip
+        if isinstance(v, dict):
+            stack.extend((x, d + 1) for x in v.values())
+        elif isinstance(v, list):
+            stack.extend((x, d + 1) for x in v)
+
+
+def parse_shot_json(text: str, src: Path) -> Any:
+    """Parse a shot file's text: duplicate keys remembered, non-finite and huge numbers kept for the schema check.
+
+    Raises
+    ------
+    BadShotError
+        For a syntax error (naming the line and column) or nesting deeper than :data:`MAX_DEPTH`.
+    """
+    try:
+        data = json.loads(text, object_pairs_hook=pairs_hook, parse_constant=NonFinite, parse_float=_parse_float,
+                          parse_int=_parse_int)  # fmt: skip
+    except json.JSONDecodeError as e:
+        raise BadShotError(
+            f"{src}: line {e.lineno} column {e.colno}: not valid JSON ({e.msg}); fix the syntax there"
+        ) from None
+    except RecursionError:
+        raise BadShotError(f"{src}: the JSON is nested too deeply to read; check the file is a drawover shot") from None
+    _check_depth(data, src)
+    return data
+
+
 def load_shot(path: str | Path) -> Shot:
     """Read and schema-check a ``drawover.shot/1`` file.
 
@@ -417,19 +477,22 @@ def load_shot(path: str | Path) -> Shot:
     """
     p = Path(os.path.abspath(path))
     try:
-        text = p.read_text(encoding="utf-8")
+        st = os.stat(p)
     except FileNotFoundError:
         raise BadShotError(f"{p}: shot file not found; check the path") from None
-    except IsADirectoryError:
-        raise BadShotError(f"{p}: is a folder, not a shot file; give the .json file") from None
+    except OSError as e:
+        raise BadShotError(f"{p}: cannot be read ({e.strerror}); check its permissions") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise BadShotError(f"{p}: is a folder, not a shot file; give the .json file")
+    if not stat.S_ISREG(st.st_mode):  # a FIFO or a device would block the read or never end
+        raise BadShotError(f"{p}: is not a regular file (a pipe or a device); give the shot's .json file")
+    if st.st_size > MAX_SHOT_BYTES:
+        raise BadShotError(f"{p}: is {st.st_size / 2**20:.0f} MiB, larger than any shot file "
+                           f"({MAX_SHOT_BYTES // 2**20} MiB at most); check it is a drawover shot")  # fmt: skip
+    try:
+        text = p.read_text(encoding="utf-8")
     except UnicodeDecodeError as e:
         raise BadShotError(f"{p}: is not UTF-8 text (byte {e.start}); save it as UTF-8 JSON") from None
     except OSError as e:
         raise BadShotError(f"{p}: cannot be read ({e.strerror}); check its permissions") from None
-    try:
-        data = json.loads(text, object_pairs_hook=pairs_hook, parse_constant=NonFinite, parse_float=_parse_float)
-    except json.JSONDecodeError as e:
-        raise BadShotError(
-            f"{p}: line {e.lineno} column {e.colno}: not valid JSON ({e.msg}); fix the syntax there"
-        ) from None
-    return shot_from_dict(data, p)
+    return shot_from_dict(parse_shot_json(text, p), p)

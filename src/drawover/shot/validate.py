@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -30,9 +31,15 @@ def _drawing_size(shot: Shot, where: str, p: Path) -> tuple[int, int] | None:
     from PIL import Image, UnidentifiedImageError
 
     try:
-        with Image.open(p) as im:
-            return tuple(im.size)  # type: ignore[return-value]
-    except (UnidentifiedImageError, OSError, ValueError) as e:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)  # the size is what we check
+            with Image.open(p) as im:
+                return tuple(im.size)  # type: ignore[return-value]
+    except Image.DecompressionBombError as e:  # the header declares a size no drawing has
+        raise shot_error(shot.path, where, f"declares an image too large to read ({e})",
+                         f"draw at the camera's size ({shot.camera.width}x{shot.camera.height})",
+                         relative_path(p, shot.path.parent)) from None  # fmt: skip
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as e:
         raise shot_error(
             shot.path,
             where,
@@ -235,8 +242,10 @@ def validate_shot(shot: Shot, character: Character, clip: Clip, check_drawings: 
                     "check the path; it is relative to the shot file's folder",
                     shown,
                 )
-            if not e.drawing.is_file():
+            if e.drawing.is_dir():
                 raise shot_error(src, wd, "is a folder, not a drawing", "give the drawing's file", shown)
+            if not e.drawing.is_file():  # a FIFO or a device would block the read
+                raise shot_error(src, wd, "is not a regular file (a pipe or a device)", "give the drawing file", shown)
             size = _drawing_size(shot, wd, e.drawing)
             if size is not None and size != (shot.camera.width, shot.camera.height):
                 raise shot_error(

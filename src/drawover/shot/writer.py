@@ -22,7 +22,7 @@ from drawover.shot.model import (
     RenderOptions,
     Shot,
 )
-from drawover.shot.reader import pairs_hook, shot_from_dict
+from drawover.shot.reader import parse_shot_json, shot_from_dict
 
 __all__ = ["pose_to_dict", "save_shot", "shot_to_dict", "shot_to_json"]
 
@@ -162,5 +162,5 @@ def save_shot(shot: Shot, path: str | Path | None = None) -> None:
     """
     target = Path(os.path.abspath(path if path is not None else shot.path))
     text = shot_to_json(shot, target.parent)
-    shot_from_dict(json.loads(text, object_pairs_hook=pairs_hook), target)  # never write what cannot be read
+    shot_from_dict(parse_shot_json(text, target), target)  # never write what cannot be read
     atomic_write_text(target, text)

@@ -32,7 +32,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drawover.errors import DrawoverError
 from drawover.view.camera import Camera
 
 __all__ = [
@@ -112,9 +111,9 @@ def segment_points(segments: np.ndarray, spacing_px: float = SPACING_PX) -> np.n
     if seg.size == 0:
         return np.zeros((0, 2))
     if seg.ndim != 3 or seg.shape[1:] != (2, 2):
-        raise DrawoverError(f"segment_points: segments must have shape (S, 2, 2), got {seg.shape}")
+        raise ValueError(f"segment_points: segments must have shape (S, 2, 2), got {seg.shape}")
     if not spacing_px > 0:
-        raise DrawoverError(f"segment_points: spacing_px must be positive, got {spacing_px}")
+        raise ValueError(f"segment_points: spacing_px must be positive, got {spacing_px}")
     length = np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1)
     n = np.maximum(1, np.ceil(length / spacing_px)).astype(np.int64) + 1
     sid = np.repeat(np.arange(len(seg)), n)
@@ -170,7 +169,7 @@ def mask_chamfer(a: np.ndarray, b: np.ndarray) -> Chamfer:
     a = np.asarray(a, dtype=bool)
     b = np.asarray(b, dtype=bool)
     if a.shape != b.shape:
-        raise DrawoverError(f"mask_chamfer: masks differ in shape, {a.shape} and {b.shape}")
+        raise ValueError(f"mask_chamfer: masks differ in shape, {a.shape} and {b.shape}")
     if not a.any() and not b.any():
         return Chamfer(0.0, 0.0, 0.0, 0.0, 0.0)
     if not a.any() or not b.any():
@@ -188,7 +187,7 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
     a = np.asarray(a, dtype=bool)
     b = np.asarray(b, dtype=bool)
     if a.shape != b.shape:
-        raise DrawoverError(f"iou: masks differ in shape, {a.shape} and {b.shape}")
+        raise ValueError(f"iou: masks differ in shape, {a.shape} and {b.shape}")
     union = int(np.count_nonzero(a | b))
     return 1.0 if union == 0 else int(np.count_nonzero(a & b)) / union
 
@@ -209,7 +208,7 @@ def pair_errors(found_xy: np.ndarray, true_xy: np.ndarray) -> ErrorStats:
     f = np.asarray(found_xy, dtype=np.float64).reshape(-1, 2)
     t = np.asarray(true_xy, dtype=np.float64).reshape(-1, 2)
     if f.shape != t.shape:
-        raise DrawoverError(f"pair_errors: {len(f)} found positions for {len(t)} true ones")
+        raise ValueError(f"pair_errors: {len(f)} found positions for {len(t)} true ones")
     if len(f) == 0:
         nan = float("nan")
         return ErrorStats(nan, nan, nan, nan, 0)

@@ -6,7 +6,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drawover.errors import BadShotError
 from drawover.geometry.transforms import invert_affine, look_at, transform_points
 
 
@@ -119,7 +118,7 @@ def perspective(
 ) -> Camera:
     """Perspective camera with square pixels and a centred principal point (DESIGN §2)."""
     if not (0.0 < yfov_deg < 180.0):
-        raise BadShotError(f"camera yfov_deg {yfov_deg} is not between 0 and 180 degrees")
+        raise ValueError(f"camera yfov_deg {yfov_deg} is not between 0 and 180 degrees")
     _check_size(width, height)
     f = (height / 2.0) / np.tan(np.radians(yfov_deg) / 2.0)
     return Camera(np.asarray(T_world_camera, np.float64), int(width), int(height), f, f,
@@ -136,7 +135,7 @@ def orthographic(
 ) -> Camera:
     """Orthographic camera whose view spans ``2 * ymag`` world units vertically."""
     if not ymag > 0:
-        raise BadShotError(f"orthographic camera ymag {ymag} must be positive")
+        raise ValueError(f"orthographic camera ymag {ymag} must be positive")
     _check_size(width, height)
     f = (height / 2.0) / ymag
     return Camera(np.asarray(T_world_camera, np.float64), int(width), int(height), f, f,
@@ -150,7 +149,7 @@ def look_at_camera(
     try:
         T = look_at(eye, target, up)
     except ValueError as e:
-        raise BadShotError(f"camera: {e}; move the eye or change 'up'") from None
+        raise ValueError(f"camera: {e}; move the eye or change 'up'") from None
     return perspective(T, width, height, yfov_deg)
 
 
@@ -192,7 +191,7 @@ def auto_camera(
     p = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
     p = p[np.all(np.isfinite(p), axis=1)]
     if len(p) == 0:
-        raise BadShotError("auto camera: there are no finite points to frame")
+        raise ValueError("auto camera: there are no finite points to frame")
     _check_size(width, height)
     lo, hi = p.min(axis=0), p.max(axis=0)
     target = 0.5 * (lo + hi)
@@ -218,6 +217,6 @@ def auto_camera(
 
 def _check_size(width: int, height: int) -> None:
     if int(width) != width or int(height) != height or width < 1 or height < 1:
-        raise BadShotError(f"image size {width}x{height} must be positive whole pixels")
+        raise ValueError(f"image size {width}x{height} must be positive whole pixels")
     if width * height > 8192 * 8192:
-        raise BadShotError(f"image size {width}x{height} is too large; use at most 8192x8192")
+        raise ValueError(f"image size {width}x{height} is too large; use at most 8192x8192")

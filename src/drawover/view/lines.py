@@ -23,7 +23,6 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from drawover.errors import DrawoverError
 from drawover.geometry.mesh import face_normals, unique_edges, weld_by_position
 from drawover.view.camera import Camera
 from drawover.view.raster import RasterBuffers
@@ -114,7 +113,7 @@ def line_topology(vertices: np.ndarray, faces: np.ndarray, weld: np.ndarray | No
     f = np.asarray(faces, dtype=np.int64)
     w = weld_by_position(vertices) if weld is None else np.asarray(weld, dtype=np.int64)
     if len(w) != len(np.asarray(vertices)):
-        raise DrawoverError(f"line_topology: weld has {len(w)} entries for {len(vertices)} vertices")
+        raise ValueError(f"line_topology: weld has {len(w)} entries for {len(vertices)} vertices")
     rep = np.zeros(int(w.max(initial=-1)) + 1, np.int64)
     rep[w[::-1]] = np.arange(len(w))[::-1]  # first vertex of each welded group
     wf = rep[w[f]] if len(f) else f
@@ -356,10 +355,10 @@ def draw_lines(
     seg = segments.segments if isinstance(segments, LineSet) else np.asarray(segments, np.float64)
     H, W = int(shape[0]), int(shape[1])
     if seg.size and (seg.ndim != 3 or seg.shape[1:] != (2, 2)):
-        raise DrawoverError(f"draw_lines: segments must have shape (S, 2, 2), got {seg.shape}")
+        raise ValueError(f"draw_lines: segments must have shape (S, 2, 2), got {seg.shape}")
     width = auto_line_width(W, H) if width_px is None else float(width_px)
     if not width > 0:
-        raise DrawoverError(f"draw_lines: width_px must be positive, got {width_px}")
+        raise ValueError(f"draw_lines: width_px must be positive, got {width_px}")
     out = np.zeros((H, W), np.float32)
     if seg.size:
         _draw(np.ascontiguousarray(seg.reshape(-1, 2, 2), dtype=np.float64), 0.5 * width, out)

@@ -20,7 +20,6 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from drawover.errors import DrawoverError
 from drawover.view.camera import Camera
 
 __all__ = ["RasterBuffers", "rasterize"]
@@ -127,12 +126,12 @@ def _check_mesh(vertices_world: np.ndarray, faces: np.ndarray) -> tuple[np.ndarr
     v = np.asarray(vertices_world, dtype=np.float64)
     f = np.asarray(faces)
     if v.ndim != 2 or v.shape[1] != 3:
-        raise DrawoverError(f"rasterize: vertices must have shape (V, 3), got {v.shape}")
+        raise ValueError(f"rasterize: vertices must have shape (V, 3), got {v.shape}")
     if f.ndim != 2 or f.shape[1] != 3 or (f.size and not np.issubdtype(f.dtype, np.integer)):
-        raise DrawoverError(f"rasterize: faces must be an integer array of shape (F, 3), got {f.shape} {f.dtype}")
+        raise ValueError(f"rasterize: faces must be an integer array of shape (F, 3), got {f.shape} {f.dtype}")
     f = np.ascontiguousarray(f, dtype=np.int64)
     if f.size and (f.min() < 0 or f.max() >= len(v)):
-        raise DrawoverError(f"rasterize: faces index vertices 0..{len(v) - 1} only, found {f.min()}..{f.max()}")
+        raise ValueError(f"rasterize: faces index vertices 0..{len(v) - 1} only, found {f.min()}..{f.max()}")
     return np.ascontiguousarray(v), f
 
 

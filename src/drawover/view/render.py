@@ -8,7 +8,6 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 
-from drawover.errors import DrawoverError
 from drawover.geometry.mesh import vertex_normals, weld_by_position
 from drawover.view.camera import Camera
 from drawover.view.lines import (
@@ -148,13 +147,13 @@ def render_buffers(
     v = np.asarray(vertices_world, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     if v.ndim != 2 or v.shape[1] != 3:
-        raise DrawoverError(f"render: vertices must have shape (V, 3), got {v.shape}")
+        raise ValueError(f"render: vertices must have shape (V, 3), got {v.shape}")
     if style.line_method not in _LINE_METHODS:
-        raise DrawoverError(f"render: line_method {style.line_method!r} is not one of {_LINE_METHODS}")
+        raise ValueError(f"render: line_method {style.line_method!r} is not one of {_LINE_METHODS}")
     if normals_world is not None:
         normals_world = np.asarray(normals_world, dtype=np.float64)
         if normals_world.shape != v.shape:
-            raise DrawoverError(f"render: normals_world must have shape {v.shape}, got {normals_world.shape}")
+            raise ValueError(f"render: normals_world must have shape {v.shape}, got {normals_world.shape}")
     if weld is None and (topology is None or not style.lines_only):
         weld = weld_by_position(v)
     buffers = rasterize(camera, v, f, barycentrics=not style.lines_only)  # only the cel shading reads them

@@ -47,7 +47,6 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from drawover.errors import DrawoverError
 from drawover.geometry.graph import incidence_csr
 from drawover.view.camera import Camera
 from drawover.view.lines import BOUNDARY, CREASE, SILHOUETTE, LineTopology, line_topology
@@ -250,22 +249,22 @@ def extract_chains(
     v = np.ascontiguousarray(vertices_world, dtype=np.float64)
     f = np.ascontiguousarray(faces, dtype=np.int64)
     if v.ndim != 2 or v.shape[1] != 3:
-        raise DrawoverError(f"extract_chains: vertices must have shape (V, 3), got {v.shape}")
+        raise ValueError(f"extract_chains: vertices must have shape (V, 3), got {v.shape}")
     if f.ndim != 2 or f.shape[1] != 3:
-        raise DrawoverError(f"extract_chains: faces must have shape (F, 3), got {f.shape}")
+        raise ValueError(f"extract_chains: faces must have shape (F, 3), got {f.shape}")
     if buffers.shape != (camera.height, camera.width):
-        raise DrawoverError(
+        raise ValueError(
             f"extract_chains: buffers are {buffers.shape}, the camera is {camera.height}x{camera.width}; rasterise"
             " with the same camera"
         )
     if not spacing_px > 0:
-        raise DrawoverError(f"extract_chains: spacing_px must be positive, got {spacing_px}")
+        raise ValueError(f"extract_chains: spacing_px must be positive, got {spacing_px}")
     topo = topology
     if topo is None or topo.face_vertex is None or topo.face_edge is None or len(topo.face_vertex) != len(f):
         topo = line_topology(v, f)
     r = auto_refine(camera, v, topo) if refine is None else int(refine)
     if r < 1:
-        raise DrawoverError(f"extract_chains: refine must be a positive whole number, got {refine}")
+        raise ValueError(f"extract_chains: refine must be a positive whole number, got {refine}")
     if len(topo.edges) == 0 or len(f) == 0:
         return _empty()
 
@@ -281,7 +280,7 @@ def extract_chains(
     else:
         n = np.asarray(normals_world, dtype=np.float64)
         if n.shape != v.shape:
-            raise DrawoverError(f"extract_chains: normals_world must have shape {v.shape}, got {n.shape}")
+            raise ValueError(f"extract_chains: normals_world must have shape {v.shape}, got {n.shape}")
         cn = n[f]
         cn = cn / np.maximum(np.linalg.norm(cn, axis=-1, keepdims=True), 1e-300)
         cn, crease, boundary, smooth, ka, kb = _given_normals(v, fv, edges, foe, cos_crease, np.ascontiguousarray(cn))

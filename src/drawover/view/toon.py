@@ -5,7 +5,6 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from drawover.errors import DrawoverError
 from drawover.geometry.mesh import face_normals
 from drawover.view.camera import Camera
 from drawover.view.raster import RasterBuffers
@@ -68,16 +67,16 @@ def shade(
     f = np.ascontiguousarray(faces, dtype=np.int64)
     n = np.ascontiguousarray(normals_world, dtype=np.float64)
     if n.shape != v.shape:
-        raise DrawoverError(f"shade: normals_world must have the shape of the vertices {v.shape}, got {n.shape}")
+        raise ValueError(f"shade: normals_world must have the shape of the vertices {v.shape}, got {n.shape}")
     if int(bands) < 1:
-        raise DrawoverError(f"shade: bands must be at least 1, got {bands}")
+        raise ValueError(f"shade: bands must be at least 1, got {bands}")
     if not 0.0 < ambient <= 1.0:
-        raise DrawoverError(f"shade: ambient must be in (0, 1], got {ambient}")
+        raise ValueError(f"shade: ambient must be in (0, 1], got {ambient}")
     c = _vertex_colors(colors, len(v))
     light = default_light_dir(camera) if light_dir is None else np.asarray(light_dir, np.float64).reshape(3)
     ln = float(np.linalg.norm(light))
     if not ln > 0:
-        raise DrawoverError("shade: light_dir must be a non-zero vector")
+        raise ValueError("shade: light_dir must be a non-zero vector")
     light = light / ln
     # which faces are seen from behind: their interpolated normals are flipped toward the viewer
     fn = face_normals(v, f, unit=False)
@@ -98,7 +97,7 @@ def _vertex_colors(colors: np.ndarray, n_vertices: int) -> np.ndarray:
     if c.ndim == 1:
         c = np.broadcast_to(c, (n_vertices, c.shape[0]))
     if c.ndim != 2 or c.shape[0] != n_vertices or c.shape[1] not in (3, 4):
-        raise DrawoverError(f"colors must be (V, 4), (V, 3) or (4,) with V = {n_vertices}, got {np.shape(colors)}")
+        raise ValueError(f"colors must be (V, 4), (V, 3) or (4,) with V = {n_vertices}, got {np.shape(colors)}")
     if c.shape[1] == 3:
         c = np.concatenate([c, np.ones((n_vertices, 1))], axis=1)
     return np.ascontiguousarray(np.clip(c, 0.0, 1.0))
