@@ -2,6 +2,7 @@
 
 Writes ``RESULTS.md`` and ``results.json`` into ``--out`` (default: this folder). ``--quick`` runs everything
 at tiny sizes (a smoke test: about a minute or two); the full run is what RESULTS.md is committed from.
+``--fuzz [N]`` runs only the hostile-input fuzz run (N inputs, default 20,000) and merges it the same way.
 ``--only`` reruns the sections named and merges them into the ``results.json`` already in ``--out`` (same
 ``--quick``), the other sections kept as they were; RESULTS.md then says which sections were rerun, and when.
 """
@@ -283,6 +284,11 @@ def write_markdown(res: dict, path: Path) -> None:
 
         L += ["", "## Right in 3D, not only in the drawing (issue 12): witness camera and the eased range", ""]
         L += markdown(res["witness"])
+    if res.get("fuzz"):
+        from benchmarks.fuzz.run import markdown as fuzz_markdown
+
+        L += ["", "## Hostile input (issue 14): mutated files and requests, `python -m benchmarks --fuzz`", ""]
+        L += fuzz_markdown(res["fuzz"])
     if res.get("scripts"):
         L += ["", "## Per-module scripts (`benchmarks/bench_*.py`, output as printed)", ""]
         for s in res["scripts"]:
@@ -317,7 +323,7 @@ def _merge_into_previous(path: Path, new: dict, runners: dict) -> dict:
             rows += new["rows"]
             placed = True
     merged["rows"] = rows if placed else rows + new["rows"]
-    for key in ("quality", "witness", "scripts"):
+    for key in ("quality", "witness", "scripts", "fuzz"):
         if key in new:
             merged[key] = new[key]
     merged.setdefault("section_seconds", {}).update(new.get("section_seconds", {}))
@@ -337,6 +343,9 @@ def main(argv: list[str] | None = None) -> int:
         "--out", type=Path, default=HERE, help="folder for RESULTS.md and results.json (default: benchmarks/)"
     )
     ap.add_argument("--only", nargs="*", choices=SECTIONS, default=None, help="run only these sections")
+    ap.add_argument("--fuzz", nargs="?", type=int, const=20_000, default=None, metavar="N",
+                    help="only the hostile-input fuzz run, N inputs over every kind (default 20,000), merged "
+                    "into the results already in --out")  # fmt: skip
     ap.add_argument(
         "--from-json",
         type=Path,
@@ -363,6 +372,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rewrote {args.out / 'RESULTS.md'} from {args.from_json}")
         return 0
     sections = args.only or list(SECTIONS)
+    if args.fuzz is not None:
+        sections = ["fuzz"]
     args.out.mkdir(parents=True, exist_ok=True)
 
     from benchmarks import _util
@@ -407,6 +418,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[{time.perf_counter() - t0:6.0f} s] witness ...", flush=True)
         res["witness"] = bench_witness.run(args.quick)
         res.setdefault("section_seconds", {})["witness"] = time.perf_counter() - t1
+    if "fuzz" in sections:
+        from benchmarks.fuzz import run as fuzz
+
+        t1 = time.perf_counter()
+        print(f"[{time.perf_counter() - t0:6.0f} s] fuzz ({args.fuzz:,} inputs) ...", flush=True)
+        res["fuzz"] = fuzz.run(args.fuzz)
+        res.setdefault("section_seconds", {})["fuzz"] = time.perf_counter() - t1
     if "scripts" in sections:
         t1 = time.perf_counter()
         print(f"[{time.perf_counter() - t0:6.0f} s] scripts ...", flush=True)
@@ -415,7 +433,7 @@ def main(argv: list[str] | None = None) -> int:
     res["seconds"] = time.perf_counter() - t0
     res["loadavg_end"] = [round(x, 2) for x in os.getloadavg()]
     took = res["seconds"]
-    if args.only:
+    if args.only or args.fuzz is not None:
         res = _merge_into_previous(args.out / "results.json", res, runners)
     (args.out / "results.json").write_text(json.dumps(res, indent=1, default=float) + "\n")
     write_markdown(res, args.out / "RESULTS.md")
