@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from drawover.errors import BadShotError, DrawoverError
-from drawover.shot.reader import MAX_FPS
+from drawover.shot.fields import MAX_FPS
 
 
 def _size(text: str) -> tuple[int, int]:

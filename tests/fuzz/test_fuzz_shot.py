@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 from benchmarks.fuzz import ASSETS, Case, Runner
 
-pytestmark = pytest.mark.skipif(not ASSETS.is_dir(), reason="needs ../shared/assets (the seed shots use its characters)")
+pytestmark = pytest.mark.skipif(not ASSETS.is_dir(), reason="needs ../shared/assets (seed shots use it)")
 
 _json = st.recursive(
     st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=20),

@@ -13,7 +13,7 @@ import pytest
 
 from drawover.errors import BadFileError, BadShotError
 from drawover.shot import FORMAT, load_shot, open_shot
-from drawover.shot.reader import MAX_SHOT_BYTES
+from drawover.shot.fields import MAX_SHOT_BYTES
 
 
 def _shot(**top) -> dict:

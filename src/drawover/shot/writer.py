@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from drawover.io.files import atomic_write_text
+from drawover.shot.fields import parse_shot_json
 from drawover.shot.messages import relative_path
 from drawover.shot.model import (
     DEFAULT_HEIGHT,
@@ -22,7 +23,7 @@ from drawover.shot.model import (
     RenderOptions,
     Shot,
 )
-from drawover.shot.reader import parse_shot_json, shot_from_dict
+from drawover.shot.reader import shot_from_dict
 
 __all__ = ["pose_to_dict", "save_shot", "shot_to_dict", "shot_to_json"]
 
