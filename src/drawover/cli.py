@@ -6,7 +6,10 @@ Every :class:`~drawover.errors.DrawoverError` is printed as one line on stderr, 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 from drawover.errors import BadShotError, DrawoverError
@@ -33,6 +36,12 @@ def _fps(text: str) -> float:
     return v
 
 
+def _out_path(text: str) -> Path:
+    if not text.strip():  # Path("") is the current folder
+        raise argparse.ArgumentTypeError("is empty; name the output folder, e.g. --out out")
+    return Path(text)
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # one line, exit 2, like every other bad input
         self.exit(2, f"drawover: error: {message} (see drawover {self.prog.split()[-1]} --help)\n")
@@ -56,11 +65,14 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--size", type=_size, default=(640, 480), help="image size WxH (640x480)")
     r.add_argument("--lines-only", action="store_true", help="black lines on white, for drawing over")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
-    r.add_argument("--out", type=Path, required=True, help="output folder (shot input: the PNG file)")
+    r.add_argument("--out", type=_out_path, required=True,
+                   help="output folder: frames/, INPUT.mp4, render.json; new, empty or an earlier render's "
+                        "(replaced as a whole). Shot input: the PNG file")  # fmt: skip
 
     st = sub.add_parser("stylize", help="stylize a shot: stylized.glb, frames, preview.mp4, report.json")
     st.add_argument("shot", type=Path, help="shot file (drawover.shot/1 JSON)")
-    st.add_argument("--out", type=Path, required=True, help="output folder")
+    st.add_argument("--out", type=_out_path, required=True,
+                    help="output folder: new, empty or an earlier stylize's (replaced as a whole at the end)")
     st.add_argument("--no-render", action="store_true", help="skip frames and preview.mp4")
     st.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -122,9 +134,52 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
+@contextlib.contextmanager
+def _sigterm_as_exit() -> Iterator[None]:
+    """Turn SIGTERM into an exception for the block, so the half-written output folder is deleted on the way out."""
+
+    def stop(signum, frame):
+        raise _Terminated
+
+    before = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    except _Terminated:
+        print("drawover: terminated; no partial output left", file=sys.stderr)
+        raise SystemExit(128 + signal.SIGTERM) from None
+    finally:
+        signal.signal(signal.SIGTERM, before)
+
+
+class _Terminated(BaseException):
+    """SIGTERM arrived (a BaseException, like KeyboardInterrupt, so that no ``except Exception`` swallows it)."""
+
+
+RENDER_MANIFEST = "render.json"
+
+
+def _render_outputs():
+    import re
+
+    from drawover.io.files import OutputKind
+
+    return OutputKind("drawover render", RENDER_MANIFEST, "drawover.render/1", re.compile(r"[^/]+\.mp4"))
+
+
 def cmd_render(args: argparse.Namespace) -> int:
     if args.input.suffix.lower() == ".json":
         return _render_shot_frame(args)
+    from drawover.io.files import check_output_folder
+
+    check_output_folder(args.out, _render_outputs())  # before any work
+    with _sigterm_as_exit():
+        return _render_clip(args)
+
+
+def _render_clip(args: argparse.Namespace) -> int:
+    import json
+
+    from drawover.io.files import atomic_write_text, output_set
     from drawover.io.load import load_character
     from drawover.rig.clip import rest_clip
     from drawover.view.render import RenderStyle
@@ -139,9 +194,14 @@ def cmd_render(args: argparse.Namespace) -> int:
     w, h = args.size
     cam = clip_camera(c, clip, args.camera, w, h, frames)
     style = RenderStyle(lines_only=args.lines_only)
-    res = render_sequence(c, clip, cam, args.out, frames, style, video_name=f"{args.input.stem}.mp4",
-                          progress=not args.no_progress)  # fmt: skip
-    print(f"wrote {len(res.frames)} frame(s) to {args.out / 'frames'} and {res.video}")
+    video = f"{args.input.stem}.mp4"
+    with output_set(args.out, _render_outputs()) as folder:
+        res = render_sequence(c, clip, cam, folder, frames, style, video_name=video, progress=not args.no_progress)
+        manifest = {"format": "drawover.render/1", "input": str(args.input), "clip": clip.name, "fps": clip.fps,
+                    "frames": [int(frames[0]), int(frames[-1])], "size": [w, h],
+                    "outputs": {"frames": len(res.frames), "video": video}}  # fmt: skip
+        atomic_write_text(folder / RENDER_MANIFEST, json.dumps(manifest, indent=2) + "\n")
+    print(f"wrote {len(res.frames)} frame(s) to {args.out / 'frames'} and {args.out / video}")
     return 0
 
 
@@ -171,7 +231,8 @@ def _render_shot_frame(args: argparse.Namespace) -> int:
 def cmd_stylize(args: argparse.Namespace) -> int:
     from drawover.stylize.run import run_shot
 
-    res = run_shot(args.shot, args.out, render=not args.no_render, progress=not args.no_progress)
+    with _sigterm_as_exit():
+        res = run_shot(args.shot, args.out, render=not args.no_render, progress=not args.no_progress)
     print(f"wrote {res.glb}")
     if res.preview is not None:
         print(f"wrote {len(res.frames)} frames to {args.out / 'frames'} and {res.preview}")

@@ -165,7 +165,7 @@ def run_demo(out_dir: str | Path, size: tuple[int, int] = (640, 480), progress: 
     dance = render_sequence(character, clip, cam, out, style=RenderStyle(), video_name="dance.mp4",
                             progress=progress, frames_dir="dance_frames")  # fmt: skip
     shot_path = make_demo_shot(character, glb, out, size)
-    res = run_shot(shot_path, out, progress=progress)
+    res = run_shot(shot_path, out, progress=progress, whole_folder=False)  # beside the demo's own files
     m = character.mesh
     lines = [
         f"wrote {glb} ({m.n_vertices} vertices, {int(character.skeleton.is_joint.sum())} joints, "

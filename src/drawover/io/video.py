@@ -63,8 +63,12 @@ class VideoWriter:
         self._gen.send(np.ascontiguousarray(rgb))
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        if self._gen is not None:
-            self._gen.close()
+        try:
+            if self._gen is not None:
+                self._gen.close()  # ffmpeg finishes the file; it may fail (a full disk, a killed encoder)
+        except BaseException as e:
+            self._atomic.__exit__(type(e), e, e.__traceback__)  # removes the temporary, then re-raise
+            raise
         self._atomic.__exit__(exc_type, exc, tb)
 
 

@@ -5,18 +5,25 @@ target per example), ``frames/NNNN.png`` (toon renders of the stylized shot, num
 ``preview.mp4`` (original | stylized side by side), ``report.json`` (per example: residuals, the traced
 curves with their pairs and fit to the ink, where each anchor snapped, warnings) and
 ``correspondence_fNNNN.png`` per example (rendering, drawing, anchors and matched curves over each other).
+
+They are written as a set (:func:`~drawover.io.files.output_set`): into a folder beside ``DIR`` that replaces
+``DIR`` at the end, so an interrupted run leaves the previous complete outputs or none, never a mix, and no
+frame of an earlier, longer run stays behind. ``DIR`` must therefore be drawover's alone: missing, empty, or
+an earlier output (:data:`STYLIZE_OUTPUTS`: a ``report.json`` of ``drawover.report/1`` and only the files
+above); any other folder is refused before anything is read or written, so no file of the user's is deleted.
 """
 
 from __future__ import annotations
 
 import json
+import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from drawover.io.files import atomic_write_text
+from drawover.io.files import OutputKind, atomic_write_text, output_set
 from drawover.io.gltf_export import export_stylized
 from drawover.io.images import write_png
 from drawover.rig.character import Character
@@ -25,6 +32,14 @@ from drawover.stylize.correspond import correspondence_image
 from drawover.stylize.pipeline import StylizeOptions, StylizeResult, stylize, stylized_vertices
 from drawover.view.render import RenderStyle
 from drawover.view.sequence import clip_poser, render_sequence
+
+STYLIZE_OUTPUTS = OutputKind(
+    command="drawover stylize",
+    manifest="report.json",
+    format="drawover.report/1",
+    names=re.compile(r"stylized\.glb|preview\.mp4|correspondence_f\d{4,}(_\d+)?\.png"),
+)
+"""What a folder of :func:`run_shot`'s outputs holds (how an earlier output is told from a user's folder)."""
 
 
 @dataclass(frozen=True)
@@ -68,17 +83,47 @@ def run_shot(
     options: StylizeOptions = StylizeOptions(),  # noqa: B008 - frozen
     render: bool = True,
     progress: bool = True,
+    whole_folder: bool = True,
 ) -> RunOutputs:
     """Stylize ``shot_path`` and write every output into ``out_dir``.
+
+    Parameters
+    ----------
+    whole_folder : bool
+        True (the default): ``out_dir`` is drawover's alone and the outputs replace it as a set (see the
+        module notes); a folder holding anything else is refused. False: write the files straight into
+        ``out_dir`` beside whatever is there, for a caller that assembles a folder of its own (the demo);
+        no set guarantee then.
 
     Raises
     ------
     DrawoverError
-        For a bad shot, character or drawing (nothing is written then).
+        For an unusable ``out_dir`` (before the shot is read), or a bad shot, character or drawing
+        (nothing is written then: ``out_dir`` is as it was).
     """
+    if not whole_folder:
+        return _write_outputs(shot_path, Path(out_dir), options, render, progress)
+    with output_set(out_dir, STYLIZE_OUTPUTS) as folder:
+        written = _write_outputs(shot_path, folder, options, render, progress)
+    return _moved(written, folder, Path(out_dir))
+
+
+def _moved(o: RunOutputs, old: Path, new: Path) -> RunOutputs:
+    """``o`` with its paths under ``new`` in place of ``old``."""
+
+    def move(p: Path) -> Path:
+        return new / p.relative_to(old)
+
+    return RunOutputs(move(o.glb), tuple(map(move, o.frames)), o.preview and move(o.preview), move(o.report),
+                      o.result, tuple(map(move, o.correspondence_images)))  # fmt: skip
+
+
+def _write_outputs(
+    shot_path: str | Path, out: Path, options: StylizeOptions, render: bool, progress: bool
+) -> RunOutputs:
+    """:func:`run_shot`'s work: every output written into ``out`` (the report last)."""
     from tqdm import tqdm
 
-    out = Path(out_dir)
     t0 = time.perf_counter()
     shot, character, clip = open_shot(shot_path)
     camera = resolve_camera(shot, character, clip)
