@@ -135,20 +135,30 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 @contextlib.contextmanager
-def _sigterm_as_exit() -> Iterator[None]:
-    """Turn SIGTERM into an exception for the block, so the half-written output folder is deleted on the way out."""
+def _stop_cleanly() -> Iterator[None]:
+    """Turn SIGTERM and SIGINT into exceptions for the block, so a half-written output folder is deleted on the way out.
+
+    Raised inside compiled code the exception may come out as another one (numba's ``SystemError``), so any
+    exception after such a signal counts as the signal: one line, exit status 143 (SIGTERM) or 130 (Ctrl-C).
+    """
+    got: list[int] = []
 
     def stop(signum, frame):
-        raise _Terminated
+        got.append(signum)
+        raise KeyboardInterrupt if signum == signal.SIGINT else _Terminated
 
-    before = signal.signal(signal.SIGTERM, stop)
+    before = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield
-    except _Terminated:
-        print("drawover: terminated; no partial output left", file=sys.stderr)
-        raise SystemExit(128 + signal.SIGTERM) from None
+    except BaseException:
+        if not got:
+            raise
+        what = "interrupted" if got[0] == signal.SIGINT else "terminated"
+        print(f"drawover: {what}; no partial output left", file=sys.stderr)
+        raise SystemExit(128 + got[0]) from None
     finally:
-        signal.signal(signal.SIGTERM, before)
+        for s, handler in before.items():
+            signal.signal(s, signal.SIG_DFL if handler is None else handler)
 
 
 class _Terminated(BaseException):
@@ -172,7 +182,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     from drawover.io.files import check_output_folder
 
     check_output_folder(args.out, _render_outputs())  # before any work
-    with _sigterm_as_exit():
+    with _stop_cleanly():
         return _render_clip(args)
 
 
@@ -231,7 +241,7 @@ def _render_shot_frame(args: argparse.Namespace) -> int:
 def cmd_stylize(args: argparse.Namespace) -> int:
     from drawover.stylize.run import run_shot
 
-    with _sigterm_as_exit():
+    with _stop_cleanly():
         res = run_shot(args.shot, args.out, render=not args.no_render, progress=not args.no_progress)
     print(f"wrote {res.glb}")
     if res.preview is not None:
