@@ -77,7 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     d = sub.add_parser("demo", help="build the demo creature, its dance, and render it (no input needed)")
-    d.add_argument("--out", type=Path, required=True, help="output folder")
+    d.add_argument("--out", type=_out_path, required=True, help="output folder")
     d.add_argument("--size", type=_size, default=(640, 480), help="image size WxH (640x480)")
     d.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_edit_parser(sub)
@@ -177,13 +177,13 @@ def _render_outputs():
 
 
 def cmd_render(args: argparse.Namespace) -> int:
-    if args.input.suffix.lower() == ".json":
-        return _render_shot_frame(args)
     from drawover.io.files import check_output_folder
 
-    check_output_folder(args.out, _render_outputs())  # before any work
-    with _stop_cleanly():
-        return _render_clip(args)
+    shot = args.input.suffix.lower() == ".json"
+    if not shot:
+        check_output_folder(args.out, _render_outputs())  # before any work
+    with _stop_cleanly():  # so that not even a PNG's temporary is left
+        return _render_shot_frame(args) if shot else _render_clip(args)
 
 
 def _render_clip(args: argparse.Namespace) -> int:

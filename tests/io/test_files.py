@@ -207,3 +207,22 @@ def test_sigterm_during_the_swap_waits_until_it_is_done(tmp_path):
         assert got == [signal.SIGTERM] * 2  # the handler is back
     finally:
         signal.signal(signal.SIGTERM, before)
+
+
+def test_an_earlier_output_with_an_older_drawover_s_temporaries_is_accepted_a_symbolic_link_is_not(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    _write_set(out, 2, "old")
+    (out / ".out.bin.k2j3h4.part").write_text("half")  # what a killed older drawover left inside
+    (out / "frames" / ".0001.png.x7y8.part").write_text("half")
+    with output_set(out, KIND) as new:
+        assert files.in_progress(out) == new  # where the editor can read its progress
+        _write_set(new, 1, "new")
+    assert files.in_progress(out) is None and _hashes(out) == {
+        "frames/0000.png": hashlib.sha256(b"new 0").hexdigest(), "manifest.json": _hashes(out)["manifest.json"],
+        "out.bin": hashlib.sha256(b"new").hexdigest()}  # fmt: skip
+    (out / "out.bin").unlink()
+    (out / "out.bin").symlink_to(tmp_path / "elsewhere")
+    with pytest.raises(BadFileError, match="out.bin is a symbolic link"):
+        with output_set(out, KIND):
+            pytest.fail("the body must not run")

@@ -223,6 +223,12 @@ def output_set(out: str | Path, kind: OutputKind) -> Iterator[Path]:
         raise
 
 
+def in_progress(out: str | Path) -> Path | None:
+    """The folder an :func:`output_set` of this process is writing for ``out`` (None if none): to show progress."""
+    path = Path(os.path.abspath(Path(out).expanduser())).resolve()
+    return next(iter(sorted(path.parent.glob(f".{glob.escape(path.name)}.partial-{os.getpid()}-*"))), None)
+
+
 def _sibling(out: Path, kind: str) -> Path:
     return out.parent / f".{out.name}.{kind}-{os.getpid()}-{secrets.token_hex(4)}"
 
