@@ -1,6 +1,8 @@
 """The ``drawover`` command line. Thin: it parses options and calls library functions.
 
-Every :class:`~drawover.errors.DrawoverError` is printed as one line on stderr, exit status 2.
+Every :class:`~drawover.errors.DrawoverError` is printed as one line on stderr, exit status 2. ``stylize`` and
+``render`` write their folder as a set (:func:`drawover.io.files.output_set`); Ctrl-C or SIGTERM while they run
+deletes the half-written folder and exits 130 or 143 with one line.
 """
 
 from __future__ import annotations
@@ -169,6 +171,7 @@ RENDER_MANIFEST = "render.json"
 
 
 def _render_outputs():
+    """What a folder of ``drawover render`` holds: ``frames/``, ``INPUT.mp4`` and ``render.json`` (written last)."""
     import re
 
     from drawover.io.files import OutputKind
