@@ -1,10 +1,12 @@
 """``drawover stylize`` and ``drawover render`` write their outputs as a set (issue 14).
 
-A real ``drawover stylize`` is killed (SIGTERM, SIGKILL) at points of its run: when its folder appears, when
-``stylized.glb`` is written, after some frames, while ``preview.mp4`` is encoded, once ``report.json`` is
-written (just before the swap), and at random times (fixed seed). After each kill the output folder holds
-exactly the previous complete set (every file byte-identical: compared by hash) or nothing; a SIGTERM leaves no
-temporary at all, a SIGKILL only its ``.out.partial-``/``.previous-`` folder, which the next run removes. A
+A real ``drawover stylize`` is stopped (SIGTERM to it, SIGINT or SIGKILL to its process group) at points of its
+run: when its folder appears, when ``stylized.glb`` is written, after some frames, while ``preview.mp4`` is
+encoded, once ``report.json`` is written (just before the swap), and at random times (fixed seed). After each
+kill the output folder holds exactly the previous complete set (every file byte-identical: compared by hash) or
+nothing, or, if the signal came after the swap, this run's own whole set (every file newer than its start); a
+SIGTERM or SIGINT leaves no temporary at all, a SIGKILL only its ``.out.partial-PID-`` folder, which the next
+run removes. A
 shorter run after a longer one leaves none of the longer one's frames. An empty, file or foreign ``--out`` is
 refused with exit status 2 and one line before the shot is read.
 
