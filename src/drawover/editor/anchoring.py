@@ -25,6 +25,7 @@ from . import edits
 from .errors import EditorError
 from .pose_ops import rounded
 from .snap import snap_to_chains
+from .values import brief, numbers
 
 __all__ = ["INK_SNAP_PX", "MESH_SNAP_PX", "Anchoring"]
 
@@ -36,10 +37,10 @@ class Anchoring:
     """The session's anchors (see the module notes)."""
 
     def _check_xy(self, xy: Any, what: str) -> np.ndarray:
-        p = np.asarray(xy if xy is not None else [], dtype=np.float64)
         W, H = self.camera.width, self.camera.height
-        if p.shape != (2,) or not np.all(np.isfinite(p)):
-            raise EditorError(422, f"{what} must be [x, y] in pixels")
+        p = numbers(xy, 2, 1e9)
+        if p is None:
+            raise EditorError(422, f"{what} must be [x, y] in pixels (two numbers), not {brief(xy)}")
         if not (0 <= p[0] <= W and 0 <= p[1] <= H):
             raise EditorError(
                 422, f"{what} ({p[0]:g}, {p[1]:g}) is outside the {W}x{H} image; click inside the picture"

@@ -39,10 +39,18 @@ from drawover.rig.ik import solve_ik
 from drawover.rig.skeleton import Skeleton
 from drawover.view.camera import Camera
 
-__all__ = ["HAND_OPS", "PoseView", "apply_pose_op", "empty_pose", "rounded"]
+from .values import brief, number, numbers
+
+__all__ = ["HAND_OPS", "MAX_PIXELS", "MAX_RADIANS", "PoseView", "apply_pose_op", "empty_pose", "rounded"]
 
 HAND_OPS = ("rotate", "ik", "root", "length", "scale", "reset")
 """The pose operations made by hand (the fit and its alternatives are the session's)."""
+
+MAX_PIXELS = 1e5
+"""Largest pixel value of an ``ik`` target or a ``root`` move (far past any picture; a bigger one is refused)."""
+
+MAX_RADIANS = 1e3
+"""Largest angle of a ``rotate`` (totals of a drag: many turns, never 1e300)."""
 
 
 def empty_pose() -> dict[str, Any]:
@@ -136,9 +144,10 @@ def apply_pose_op(view: PoseView, pose: dict[str, Any], op: str, j: int | None, 
 
 def _root_move(view: PoseView, body: dict[str, Any], refuse: Refuse) -> np.ndarray:
     """World offset that moves the root by ``body["delta"]`` pixels in the picture plane at its depth."""
-    d = np.asarray(body.get("delta", [0, 0]), dtype=np.float64)
-    if d.shape != (2,) or not np.all(np.isfinite(d)):
-        raise refuse("delta must be [dx, dy] pixels")
+    d = numbers(body.get("delta", [0, 0]), 2, MAX_PIXELS)
+    if d is None:
+        raise refuse(f"delta must be [dx, dy] pixels (two numbers up to {MAX_PIXELS:g}), not "
+                     f"{brief(body.get('delta'))}")
     cam = view.camera
     pc = cam.to_camera(view.world[view.root, :3, 3][None])[0]
     size = cam.pixel_size_at(np.array(-pc[2]))
@@ -160,13 +169,10 @@ def _rotate(view: PoseView, pose: dict, j: int, body: dict[str, Any], refuse: Re
     """Turn joint ``j`` by ``angles`` ``{view, right, up}`` (radians) about the camera's axes at its origin."""
     ang = body.get("angles", {})
     if not isinstance(ang, dict):
-        raise refuse("angles must be {view, right, up} in radians")
-    try:
-        a = [float(ang.get(n, 0.0)) for n in ("view", "right", "up")]
-    except (TypeError, ValueError):
-        raise refuse("angles must be numbers (radians)") from None
-    if not np.all(np.isfinite(a)):
-        raise refuse("angles must be finite numbers")
+        raise refuse(f"angles must be {{view, right, up}} in radians, not {brief(ang)}")
+    a = [number(ang.get(n, 0.0), MAX_RADIANS) for n in ("view", "right", "up")]
+    if any(v is None for v in a):
+        raise refuse(f"angles must be numbers (radians, up to {MAX_RADIANS:g}), not {brief(ang)}")
     Tc = view.camera.T_world_camera[:3, :3]
     R_w = rotvec_to_matrix(-Tc[:, 2] * a[0]) @ rotvec_to_matrix(Tc[:, 0] * a[1]) @ rotvec_to_matrix(Tc[:, 1] * a[2])
     p = int(view.skeleton.parents[j])
@@ -177,13 +183,11 @@ def _rotate(view: PoseView, pose: dict, j: int, body: dict[str, Any], refuse: Re
 
 def _ik(view: PoseView, pose: dict, j: int, body: dict[str, Any], refuse: Refuse) -> None:
     """Drag joint ``j`` to pixel ``target`` at its present depth, turning ``chain`` joints above it."""
-    try:
-        tgt = np.asarray(body.get("target", []), dtype=np.float64)
-    except (TypeError, ValueError):
-        tgt = np.zeros(0)
+    tgt = numbers(body.get("target"), 2, MAX_PIXELS)
     n = body.get("chain", 2)
-    if tgt.shape != (2,) or not np.all(np.isfinite(tgt)):
-        raise refuse("target must be [x, y] pixels")
+    if tgt is None:
+        raise refuse(f"target must be [x, y] pixels (two numbers up to {MAX_PIXELS:g}), not "
+                     f"{brief(body.get('target'))}")
     if not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= 8:
         raise refuse(f"chain = {n!r}: give 1 to 8 parents")
     pc = view.camera.to_camera(view.world[j, :3, 3][None])[0]

@@ -224,9 +224,12 @@ class Previewing:
         return described.__getitem__
 
     def _solve_shot(self) -> Shot:
-        """The current shot with drawings uploaded but not saved yet read from where they wait (under the lock)."""
+        """The current shot with drawings uploaded but not saved yet read from where they wait (under the lock).
+
+        A drawing on disk must be inside the shot folder (:meth:`~.session.Session._own_file`, 403 otherwise)."""
         shot = self.shot
-        examples = tuple(dataclasses.replace(ex, drawing=self.pending.get(e["drawing"], ex.drawing))
+        examples = tuple(dataclasses.replace(ex, drawing=self.pending.get(e["drawing"])
+                                             or self._own_file(e["drawing"], e["frame"]))
                          for ex, e in zip(shot.examples, self.doc["examples"], strict=True))  # fmt: skip
         return dataclasses.replace(shot, examples=examples)
 

@@ -53,6 +53,10 @@ GET      ``/api/warmup``                              the first-launch warm-up: 
                                                       elapsed_s}`` (see :mod:`drawover.editor.warmup`)
 =======  ===========================================  =================================================
 
+Who may call them is :mod:`~drawover.editor.access`'s (the host and origin, the session token :func:`serve`
+prints in the address, every ``/api/`` route but none of the page's files); how much a request may send is
+:mod:`~drawover.editor.limits`'s.
+
 The routes of :mod:`~drawover.editor.safety_api` (the page opened, changes on disk, reload, recovery, a drop
 at the playhead) are added too; while the editor is read-only every request that would change the shot is
 refused there with 423.
@@ -60,6 +64,7 @@ refused there with 423.
 
 from __future__ import annotations
 
+import os
 import signal
 import socket
 import threading
@@ -75,9 +80,10 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from drawover.errors import DrawoverError
 
-from .access import add_access_checks, allowed_hosts
+from .access import TOKEN_QUERY, add_access_checks, allowed_hosts, new_token
 from .export import EXPORT_FILES, ExportJob
 from .jobs import JobCancelled, JobRunner, one_blas_thread
+from .limits import BodyLimit
 from .preview import check_scale
 from .safety import Safety
 from .safety_api import add_safety_routes
@@ -100,18 +106,18 @@ def _json_body(body: Any) -> dict[str, Any]:
 async def _read_json(request: Request) -> dict[str, Any]:
     try:
         body = await request.json()
-    except ValueError:
-        raise EditorError(400, "the request body is not valid JSON") from None
+    except (ValueError, RecursionError):  # RecursionError: nested thousands deep
+        raise EditorError(400, "the request body is not valid JSON (or is nested too deep)") from None
     return _json_body(body)
 
 
 async def _read_upload(request: Request) -> tuple[bytes, str | None]:
-    """The drawing file (and the ``name`` field) of a multipart upload, at most :data:`MAX_UPLOAD_BYTES`."""
-    length = request.headers.get("content-length")
-    if length is not None and length.isdigit() and int(length) > MAX_UPLOAD_BYTES + 64 * 1024:
-        raise EditorError(413, f"the upload is {int(length) / 2**20:.0f} MB; drawings up to 50 MB are accepted")
+    """The drawing file (and the ``name`` field) of a multipart upload, at most :data:`MAX_UPLOAD_BYTES`
+    (the body's size is limited as it arrives: :mod:`~drawover.editor.limits`)."""
     try:
         form = await request.form(max_files=1, max_fields=4)
+    except EditorError:  # the body passed its limit
+        raise
     except Exception:  # noqa: BLE001 - any malformed multipart body
         raise EditorError(400, "send the drawing as a multipart form with a 'file' field") from None
     try:
@@ -125,12 +131,17 @@ async def _read_upload(request: Request) -> tuple[bytes, str | None]:
     return data, name if isinstance(name, str) else None
 
 
-def create_app(session: Session) -> FastAPI:
+def create_app(session: Session, token: str | None = None, hosts: frozenset[str] | None = None) -> FastAPI:
     """The editor app for ``session``.
 
     Parameters
     ----------
     session : Session
+    token : str, optional
+        The session token every ``/api/`` request must carry (:mod:`~drawover.editor.access`); :func:`serve`
+        always makes one. None (in-process tests, benchmarks): none is asked for.
+    hosts : frozenset of str, optional
+        The ``Host`` values answered (:func:`~drawover.editor.access.allowed_hosts`); None: any.
 
     Returns
     -------
@@ -138,6 +149,7 @@ def create_app(session: Session) -> FastAPI:
     """
     app = FastAPI(title="drawover editor", docs_url=None, redoc_url=None, openapi_url="/api/openapi.json")
     app.state.session = session
+    app.add_middleware(BodyLimit)  # every body limited as it arrives, before a route reads it
     export = ExportJob(session.path, session.folder / f"{session.path.stem}_export", len(session.shot.frame_indices))
     session.export = export
     add_safety_routes(app, Safety.of(session), _read_json, _read_upload)
@@ -154,6 +166,8 @@ def create_app(session: Session) -> FastAPI:
     _add_example_routes(app, session, in_job)
     _add_anchor_routes(app, session, in_job)
     _add_history_routes(app, session, export, jobs, warmup)
+    if token is not None or hosts is not None:
+        add_access_checks(app, hosts, token)  # outermost: refused requests reach nothing else
     return app
 
 
@@ -390,6 +404,10 @@ def _add_history_routes(app: FastAPI, session: Session, export: ExportJob, jobs:
             status = 404 if "/" not in name and ".." not in name else 400
             raise EditorError(status, f"{name!r} is not an export output; ask for one of {', '.join(EXPORT_FILES)}")
         p = export.out_dir / name
+        real, folder = os.path.realpath(p), os.path.realpath(session.folder)
+        if os.path.commonpath([real, folder]) != folder:
+            raise EditorError(403, f"{p} leads outside the shot folder {folder} (a symbolic link); the editor serves "
+                                   "only the shot's own files: remove the link and export again")  # fmt: skip
         if not p.is_file():
             raise EditorError(404, f"{name} has not been exported yet; press Export first")
         media = {"stylized.glb": "model/gltf-binary", "preview.mp4": "video/mp4"}.get(name, "application/json")
@@ -434,6 +452,7 @@ def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=
     import uvicorn
 
     safety = Safety.of(session)
+    token = new_token()  # only the page opened at the printed address may drive this editor
     previous = None
     serving = False
     app = None
@@ -444,24 +463,27 @@ def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=
             port = free_port(host)
         else:
             with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+                # as the server's own socket: a port left in TIME_WAIT by an editor that was killed is free
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
                 try:
                     sock.bind((host, port))
                 except OSError as e:
                     if safety.holder is not None and safety.holder.port == port:  # the same shot, already open
                         raise DrawoverError(
-                            f"{session.path.name} is already open in {safety.holder.describe()}: open that address "
-                            "in your browser (or add --port 0 to open it here too, read-only)"
+                            f"{session.path.name} is already open in {safety.holder.describe()}: open the address "
+                            "it printed (with its ?token=) in your browser (or add --port 0 to open it here too, "
+                            "read-only)"
                         ) from None
                     raise DrawoverError(
                         f"cannot listen on {host}:{port} ({e.strerror}); pick another port with --port, or --port 0"
                     ) from None
-        app = create_app(session)
-        add_access_checks(app, allowed_hosts(host, port))  # only this computer's browser, at the printed address
+        app = create_app(session, token, allowed_hosts(host, port))  # this computer's browser, the printed address
         safety.set_port(port)
         safety.start()
         serving = True
         shown = "127.0.0.1" if host in ("127.0.0.1", "localhost") else host
-        announce(f"drawover editor: http://{shown}:{port}/  ({session.path.name}; press Ctrl+C to stop)")
+        announce(f"drawover editor: http://{shown}:{port}/?{TOKEN_QUERY}={token}  ({session.path.name}; press "
+                 "Ctrl+C to stop)")
         app.state.warmup.start(warm_report or terminal_reporter())
         if threading.current_thread() is threading.main_thread():
             # uvicorn shuts down on SIGTERM, then raises it again with this handler back in place

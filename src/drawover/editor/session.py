@@ -26,11 +26,10 @@ the shot (:mod:`~drawover.editor.safety`), :attr:`Session.read_only` says so and
 from __future__ import annotations
 
 import dataclasses
+import errno
 import io
 import os
-import tempfile
 import threading
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -42,6 +41,7 @@ from drawover.io.files import atomic_write_bytes
 from drawover.io.load import load_character
 from drawover.io.shot import (
     FORMAT,
+    MAX_IMAGE_SIDE,
     Shot,
     load_shot,
     open_shot,
@@ -70,12 +70,17 @@ from .fitting import PoseFitting
 from .pose_ops import HAND_OPS, PoseView, apply_pose_op, empty_pose, rounded
 from .preview import CorrespondenceCache, FitCache, Previewing
 from .snap import InkMap, load_ink
+from .uploads import PendingFolder
+from .values import brief
 from .watch import DiskWatch
 
 __all__ = ["EditorError", "Session", "MAX_UPLOAD_BYTES"]
 
 MAX_UPLOAD_BYTES = 50 * 1024 * 1024
 """Largest drawing upload accepted (50 MB)."""
+
+MAX_NAME_BYTES = 200
+"""Longest drawing name of an upload (UTF-8 bytes; the file system's limit is 255, and a ``-N`` may be added)."""
 
 DEFAULT_EASE = 6
 """Default ``before`` / ``after`` of a new example, frames (cut to the shot's ends)."""
@@ -119,7 +124,7 @@ class Session(PoseFitting, Anchoring, Previewing):
         for e, ex in zip(self.doc["examples"], shot.examples, strict=True):
             if "pairs" in e:
                 self._pairs[id(e["pairs"])] = (e["pairs"], ex.pairs)
-        self._pending_dir = tempfile.TemporaryDirectory(prefix="drawover-editor-")
+        self._pending_dir = PendingFolder()
         self.pending: dict[str, Path] = {}  # drawing path (relative, as in the doc) -> uploaded file
         self.camera: Camera = resolve_camera(shot, self.character, self.clip)
         self.context = ExampleContext.of(shot, self.character, self.camera)  # what every example's solve shares
@@ -302,10 +307,8 @@ class Session(PoseFitting, Anchoring, Previewing):
         return sk.names[p] if p >= 0 else None
 
     def _pending_file(self, data: bytes, suffix: str) -> Path:
-        """A new file of ``data`` in the folder of drawings waiting to be saved."""
-        tmp = Path(self._pending_dir.name) / f"{len(self.pending)}_{time.monotonic_ns()}{suffix}"
-        tmp.write_bytes(data)
-        return tmp
+        """A new file of ``data`` in the folder of drawings waiting to be saved (507 when it cannot be written)."""
+        return self._pending_dir.write(data, suffix)
 
     def _in_folder(self, rel: str, refusal: str) -> Path:
         """``rel`` resolved; :class:`EditorError` 400 ``refusal`` when it is outside the shot folder, symbolic links
@@ -318,6 +321,17 @@ class Session(PoseFitting, Anchoring, Previewing):
 
     def _resolve(self, rel: str) -> Path:
         return Path(os.path.abspath(self.folder / rel))
+
+    def _own_file(self, rel: str, frame: int) -> Path:
+        """The drawing ``rel`` of the example at ``frame`` on disk; :class:`EditorError` 403 when it resolves
+        (symbolic links followed) outside the shot folder: the editor serves and reads only the shot's own files."""
+        p = self._resolve(rel)
+        real, folder = os.path.realpath(p), os.path.realpath(self.folder)
+        if os.path.commonpath([real, folder]) != folder:
+            raise EditorError(403, f"the drawing of frame {frame}, {brief(rel)}, is outside the shot folder {folder}; "
+                                   "the editor reads only the shot's own files: copy the drawing into the folder "
+                                   "and name it from there")  # fmt: skip
+        return p
 
     def _frame_arg(self, frame: int) -> int:
         if not isinstance(frame, int) or not 0 <= frame < self.clip.n_frames:
@@ -398,25 +412,7 @@ class Session(PoseFitting, Anchoring, Previewing):
         self.example_index(frame)  # 404 when there is none
         if len(data) > MAX_UPLOAD_BYTES:
             raise EditorError(413, f"the drawing is {len(data) / 2**20:.0f} MB; drawings up to 50 MB are accepted")
-        try:
-            with Image.open(io.BytesIO(data)) as im:
-                fmt = im.format
-                im.load()
-                size = im.size
-        except (UnidentifiedImageError, OSError, ValueError, Image.DecompressionBombError):
-            raise EditorError(
-                415, "that file is not a PNG or JPEG image; save the drawing as PNG and try again"
-            ) from None
-        if fmt not in ("PNG", "JPEG"):
-            raise EditorError(415, f"the drawing is a {fmt} image; save it as PNG (or JPEG) and try again")
-        w, h = self.camera.width, self.camera.height
-        if size != (w, h):
-            raise EditorError(
-                422,
-                f"the drawing is {size[0]}x{size[1]} pixels but the frames are {w}x{h}; draw over the downloaded "
-                "frame and keep its canvas size",
-            )
-        ext = ".png" if fmt == "PNG" else ".jpg"
+        ext = ".png" if self._check_image(data) == "PNG" else ".jpg"
         with self.lock:  # the name and the waiting file are chosen under the lock: two uploads never share one
             rel = self._drawing_name(frame, name, ext)
             tmp = self._pending_file(data, ext)
@@ -434,7 +430,34 @@ class Session(PoseFitting, Anchoring, Previewing):
                 raise
         return rel
 
+    def _check_image(self, data: bytes) -> str:
+        """Refuse ``data`` unless it is a PNG or JPEG of the camera's size that decodes; the size is read from
+        its header and checked before the pixels are decoded (a small file can declare 13000x13000).
+
+        Returns ``"PNG"`` or ``"JPEG"``."""
+        bad = EditorError(415, "that file is not a PNG or JPEG image; save the drawing as PNG and try again")
+        w, h = self.camera.width, self.camera.height
+        try:
+            with Image.open(io.BytesIO(data)) as im:  # reads the header only
+                fmt, size = im.format, im.size
+                if fmt not in ("PNG", "JPEG"):
+                    raise EditorError(415, f"the drawing is a {fmt} image; save it as PNG (or JPEG) and try again")
+                if size != (w, h) or max(size) > MAX_IMAGE_SIDE:
+                    raise EditorError(422, f"the drawing is {size[0]}x{size[1]} pixels but the frames are {w}x{h}; "
+                                           "draw over the downloaded frame and keep its canvas size")  # fmt: skip
+                im.load()
+                return fmt
+        except Image.DecompressionBombError:
+            raise EditorError(422, f"the drawing declares far more pixels than the {w}x{h} frames; draw over the "
+                                   "downloaded frame and keep its canvas size") from None  # fmt: skip
+        except (UnidentifiedImageError, OSError, ValueError, SyntaxError):
+            raise bad from None  # SyntaxError: PIL's word for some broken PNG chunks
+
     def _drawing_name(self, frame: int, name: str | None, ext: str) -> str:
+        if name is not None and (len(name.encode("utf-8", "replace")) > MAX_NAME_BYTES
+                                 or any(ord(c) < 32 or ord(c) == 127 for c in name)):  # fmt: skip
+            raise EditorError(400, f"drawing name {brief(name)} is too long ({len(name)} characters) or has control "
+                                   f"characters; give a plain file name of at most {MAX_NAME_BYTES} bytes")
         if name:
             if "/" in name or "\\" in name or name in (".", "..") or name.startswith(".") or ":" in name:
                 raise EditorError(
@@ -460,7 +483,7 @@ class Session(PoseFitting, Anchoring, Previewing):
         with self.lock:
             k = self.example_index(frame)
             rel = self.doc["examples"][k]["drawing"]
-            p = self.pending.get(rel) or self._resolve(rel)
+            p = self.pending.get(rel) or self._own_file(rel, frame)
             if not p.is_file():
                 raise EditorError(404, f"frame {frame} has no drawing yet; upload one (Load drawing)")
             return p
@@ -625,12 +648,20 @@ class Session(PoseFitting, Anchoring, Previewing):
                                        "saved it); reload to take that version, or save anyway to replace it")
             self._check(self.doc)
             shot = self.shot
-            for e in self.doc["examples"]:
-                src = self.pending.get(e["drawing"])
-                if src is not None:
-                    target = self._in_folder(e["drawing"], f"drawing {e['drawing']!r} would leave the shot folder")
-                    atomic_write_bytes(target, src.read_bytes())
-            save_shot(shot, self.path)
+            writing = self.path
+            try:
+                for e in self.doc["examples"]:
+                    src = self.pending.get(e["drawing"])
+                    if src is not None:
+                        writing = self._in_folder(e["drawing"], f"drawing {e['drawing']!r} would leave the shot folder")
+                        atomic_write_bytes(writing, src.read_bytes())
+                writing = self.path
+                save_shot(shot, self.path)
+            except OSError as e:  # each write is atomic: what is on disk is whole, the shot file as it was
+                full = e.errno in (errno.ENOSPC, errno.EDQUOT)
+                raise EditorError(507, f"could not write {writing} ({e.strerror or e}); {self.path.name} on disk is "
+                                       "unchanged and your changes are still here: "
+                                       f"{'free some disk space' if full else 'fix that'} and save again") from None
             for e in self.doc["examples"]:
                 self.pending.pop(e["drawing"], None)
             self.history.mark_saved()
