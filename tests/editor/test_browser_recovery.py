@@ -35,11 +35,11 @@ def editor(fixed_camera_shot):
     s.close()
 
 
-def open_page(browser, base: str):
+def open_page(browser, base: str, path: str = "/"):
     page = browser.new_page(viewport={"width": 1280, "height": 800})
     errors: list[str] = []
     page.on("pageerror", lambda e: errors.append(str(e)))
-    page.goto(base + "/")
+    page.goto(base + path)
     page.wait_for_selector("body[data-ready='1']", timeout=60_000)
     page.errors = errors
     return page
@@ -131,13 +131,12 @@ def test_a_changed_shot_file_is_offered_for_reload_and_asks_before_discarding(ed
 
 
 def test_unsaved_changes_are_offered_after_the_editor_was_killed(fixed_camera_shot, browser, out_dir):
-    import httpx
 
     from .test_server_process import _start
 
-    proc, base = _start(fixed_camera_shot)
+    proc, ed = _start(fixed_camera_shot)
     try:
-        assert httpx.patch(f"{base}/api/examples/30", json={"before": 3}).status_code == 200
+        assert ed.patch("/api/examples/30", json={"before": 3}).status_code == 200
         state = recovery_dir(fixed_camera_shot) / "state.json"
         deadline = time.time() + 30
         while not state.exists() and time.time() < deadline:  # the autosave, a few seconds after the edit
@@ -148,9 +147,9 @@ def test_unsaved_changes_are_offered_after_the_editor_was_killed(fixed_camera_sh
     finally:
         if proc.poll() is None:
             proc.kill()
-    proc, base = _start(fixed_camera_shot)  # its lock is stale: the process is gone
+    proc, ed = _start(fixed_camera_shot)  # its lock is stale: the process is gone
     try:
-        page = open_page(browser, base)
+        page = open_page(browser, ed.base, f"/?token={ed.token}")  # the address it printed
         page.wait_for_selector("dialog#ask[open]")
         text = page.locator("dialog#ask").inner_text()
         assert "Recover unsaved changes from" in text

@@ -190,21 +190,23 @@ def test_a_shot_in_a_folder_that_cannot_be_written_opens_read_only(fixed_camera_
 
 
 def test_a_second_drawover_edit_on_the_shot_says_where_it_is_open(fixed_camera_shot, capsys):
-    import httpx
 
     from drawover.cli import main
     from tests.editor.test_server_process import _start
 
-    proc, base = _start(fixed_camera_shot)
+    proc, ed = _start(fixed_camera_shot)
     try:
-        port = int(base.rsplit(":", 1)[1])
+        port = int(ed.base.rsplit(":", 1)[1])
         assert main(["edit", str(fixed_camera_shot), "--port", str(port)]) == 2  # its port: refused, with where
         err = capsys.readouterr().err
         assert f"already open in the editor at http://127.0.0.1:{port}/" in err and "--port 0" in err
-        second, base2 = _start(fixed_camera_shot)  # another port: opens read-only
+        assert "open the address it printed (with its ?token=)" in err
+        second, ed2 = _start(fixed_camera_shot)  # another port: opens read-only
         try:
-            assert "open in the editor at" in httpx.get(f"{base2}/api/disk").json()["read_only"]
-            assert httpx.patch(f"{base2}/api/examples/30", json={"before": 2}).status_code == 423
+            assert ed2.token != ed.token  # each editor its own
+            assert ed2.get("/api/state", headers={"X-Drawover-Token": ed.token}).status_code == 403
+            assert "open in the editor at" in ed2.get("/api/disk").json()["read_only"]
+            assert ed2.patch("/api/examples/30", json={"before": 2}).status_code == 423
         finally:
             second.send_signal(signal.SIGINT)
             out, _ = second.communicate(timeout=60)
@@ -367,12 +369,10 @@ def test_discarding_the_recovery_deletes_it(fixed_camera_shot):
 def test_stopping_the_server_keeps_unsaved_changes_and_says_where(fixed_camera_shot, sig):
     from tests.editor.test_server_process import _start
 
-    proc, base = _start(fixed_camera_shot)
+    proc, ed = _start(fixed_camera_shot)
     try:
-        import httpx
-
-        assert httpx.patch(f"{base}/api/examples/30", json={"before": 3, "after": 4}).status_code == 200
-        r = httpx.post(f"{base}/api/examples/30/drawing", files={"file": ("again.png", png_bytes())})
+        assert ed.patch("/api/examples/30", json={"before": 3, "after": 4}).status_code == 200
+        r = ed.post("/api/examples/30/drawing", files={"file": ("again.png", png_bytes())})
         assert r.status_code == 200
         proc.send_signal(sig)
         out, _ = proc.communicate(timeout=60)
@@ -394,12 +394,10 @@ def test_stopping_the_server_keeps_unsaved_changes_and_says_where(fixed_camera_s
 def test_stopping_with_everything_saved_leaves_no_recovery(fixed_camera_shot):
     from tests.editor.test_server_process import _start
 
-    proc, base = _start(fixed_camera_shot)
+    proc, ed = _start(fixed_camera_shot)
     try:
-        import httpx
-
-        httpx.patch(f"{base}/api/examples/30", json={"before": 3})
-        assert httpx.post(f"{base}/api/save").status_code == 200
+        ed.patch("/api/examples/30", json={"before": 3})
+        assert ed.post("/api/save").status_code == 200
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=60)
     finally:

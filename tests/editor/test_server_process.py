@@ -37,7 +37,23 @@ sys.exit(main(["edit", sys.argv[1], "--port", "0"]))
 """
 
 
-def _start(shot: Path, env_extra: dict[str, str] | None = None) -> tuple[subprocess.Popen, str]:
+class Editor(httpx.Client):
+    """A client of a running ``drawover edit``, sending the token of the address it printed.
+
+    ``url`` is that address (``http://127.0.0.1:PORT/?token=...``), ``base`` the part before the path, ``token``
+    the token; requests take paths (``ed.get("/api/state")``).
+    """
+
+    def __init__(self, url: str) -> None:
+        from urllib.parse import parse_qs, urlsplit
+
+        parts = urlsplit(url)
+        self.url, self.base = url, f"{parts.scheme}://{parts.netloc}"
+        self.token = parse_qs(parts.query)["token"][0]
+        super().__init__(base_url=self.base, headers={"X-Drawover-Token": self.token}, timeout=10)
+
+
+def _start(shot: Path, env_extra: dict[str, str] | None = None) -> tuple[subprocess.Popen, Editor]:
     env = {**os.environ, **(env_extra or {}), "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen([sys.executable, "-c", CHILD, str(shot)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, env=env)  # fmt: skip
@@ -50,15 +66,15 @@ def _start(shot: Path, env_extra: dict[str, str] | None = None) -> tuple[subproc
             break
         lines.append(line)
         if line.startswith("drawover editor: http://"):  # the URL line (others may name another editor's)
-            url = line.split("http://", 1)[1].split()[0].rstrip("/")
+            url = line.split()[2]
     if url is None:
         proc.kill()
         raise AssertionError("the editor did not print its URL:\n" + "".join(lines))
-    base = f"http://{url}"
+    ed = Editor(url)
     while time.time() < deadline:
         try:
-            if httpx.get(f"{base}/api/state", timeout=2).status_code == 200:
-                return proc, base
+            if ed.get("/api/state", timeout=2).status_code == 200:
+                return proc, ed
         except httpx.HTTPError:
             time.sleep(0.2)
     proc.kill()
@@ -73,16 +89,27 @@ def test_edit_parser_defaults_to_this_computer_only():
 
 
 def test_edit_prints_its_url_and_serves_on_localhost(fixed_camera_shot):
-    proc, base = _start(fixed_camera_shot)
+    proc, ed = _start(fixed_camera_shot)
     try:
-        assert base.startswith("http://127.0.0.1:")
-        state = httpx.get(f"{base}/api/state").json()
+        assert ed.base.startswith("http://127.0.0.1:") and len(ed.token) >= 40  # 32 random bytes, URL-safe
+        state = ed.get("/api/state").json()
         assert state["name"] == "shot.json"
-        assert "drawover" in httpx.get(f"{base}/").text
+        assert "drawover" in httpx.get(f"{ed.base}/").text  # the page loads without the token (and then says so)
         # a page on another site that made its name resolve here (DNS rebinding), or posting from elsewhere: refused
-        assert httpx.get(f"{base}/api/state", headers={"host": "evil.example"}).status_code == 403
-        r = httpx.patch(f"{base}/api/examples/30", json={"before": 2}, headers={"origin": "http://evil.example"})
-        assert r.status_code == 403 and httpx.get(f"{base}/api/state").json()["version"] == state["version"]
+        assert ed.get("/api/state", headers={"host": "evil.example"}).status_code == 403
+        r = ed.patch("/api/examples/30", json={"before": 2}, headers={"origin": "http://evil.example"})
+        assert r.status_code == 403 and ed.get("/api/state").json()["version"] == state["version"]
+        # without the token, or with another: refused, saying which address to open
+        for r in (httpx.get(f"{ed.base}/api/state"), httpx.get(f"{ed.base}/api/state", params={"token": "x" * 43}),
+                  httpx.patch(f"{ed.base}/api/examples/30", json={"before": 2})):  # fmt: skip
+            assert r.status_code == 403 and "open the address the editor printed" in r.json()["error"]
+        assert ed.get("/api/state").json()["version"] == state["version"]
+        # the page opened at the printed address gets the token as a cookie its requests (and <img>s) carry
+        page = httpx.get(ed.url)
+        cookie = page.headers["set-cookie"]
+        assert f"drawover-token-{ed.base.rsplit(':', 1)[1]}={ed.token}" in cookie
+        assert "httponly" in cookie.lower() and "samesite=strict" in cookie.lower()
+        assert httpx.get(f"{ed.base}/api/state", cookies=page.cookies).status_code == 200
     finally:
         proc.terminate()
         proc.wait(20)
@@ -93,14 +120,14 @@ def test_killing_the_server_mid_save_keeps_the_previous_shot(fixed_camera_shot, 
     shot = fixed_camera_shot
     old = shot.read_bytes()
     flag = tmp_path / "saving"
-    proc, base = _start(shot, {"SLOW_SAVE": str(flag)})
+    proc, ed = _start(shot, {"SLOW_SAVE": str(flag)})
     try:
-        r = httpx.patch(f"{base}/api/examples/30", json={"before": 3, "after": 4})
+        r = ed.patch("/api/examples/30", json={"before": 3, "after": 4})
         assert r.status_code == 200
 
         def save() -> None:
             try:
-                httpx.post(f"{base}/api/save", timeout=120)
+                ed.post("/api/save", timeout=120)
             except httpx.HTTPError:
                 pass  # the server is killed before it answers
 

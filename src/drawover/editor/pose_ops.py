@@ -146,8 +146,9 @@ def _root_move(view: PoseView, body: dict[str, Any], refuse: Refuse) -> np.ndarr
     """World offset that moves the root by ``body["delta"]`` pixels in the picture plane at its depth."""
     d = numbers(body.get("delta", [0, 0]), 2, MAX_PIXELS)
     if d is None:
-        raise refuse(f"delta must be [dx, dy] pixels (two numbers up to {MAX_PIXELS:g}), not "
-                     f"{brief(body.get('delta'))}")
+        raise refuse(
+            f"delta must be [dx, dy] pixels (two numbers up to {MAX_PIXELS:g}), not {brief(body.get('delta'))}"
+        )
     cam = view.camera
     pc = cam.to_camera(view.world[view.root, :3, 3][None])[0]
     size = cam.pixel_size_at(np.array(-pc[2]))
@@ -186,8 +187,9 @@ def _ik(view: PoseView, pose: dict, j: int, body: dict[str, Any], refuse: Refuse
     tgt = numbers(body.get("target"), 2, MAX_PIXELS)
     n = body.get("chain", 2)
     if tgt is None:
-        raise refuse(f"target must be [x, y] pixels (two numbers up to {MAX_PIXELS:g}), not "
-                     f"{brief(body.get('target'))}")
+        raise refuse(
+            f"target must be [x, y] pixels (two numbers up to {MAX_PIXELS:g}), not {brief(body.get('target'))}"
+        )
     if not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= 8:
         raise refuse(f"chain = {n!r}: give 1 to 8 parents")
     pc = view.camera.to_camera(view.world[j, :3, 3][None])[0]

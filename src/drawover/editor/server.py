@@ -482,8 +482,10 @@ def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=
         safety.start()
         serving = True
         shown = "127.0.0.1" if host in ("127.0.0.1", "localhost") else host
-        announce(f"drawover editor: http://{shown}:{port}/?{TOKEN_QUERY}={token}  ({session.path.name}; press "
-                 "Ctrl+C to stop)")
+        announce(
+            f"drawover editor: http://{shown}:{port}/?{TOKEN_QUERY}={token}  ({session.path.name}; press "
+            "Ctrl+C to stop)"
+        )
         app.state.warmup.start(warm_report or terminal_reporter())
         if threading.current_thread() is threading.main_thread():
             # uvicorn shuts down on SIGTERM, then raises it again with this handler back in place
