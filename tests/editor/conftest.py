@@ -86,14 +86,17 @@ FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "-
 
 
 @contextlib.contextmanager
-def serving(session):
-    """The editor app of ``session`` on a free port of 127.0.0.1, in a thread; yields ``(url, app)``."""
+def serving(session, token: str | None = None):
+    """The editor app of ``session`` on a free port of 127.0.0.1, in a thread; yields ``(url, app)``.
+
+    With ``token``, the app asks for it and answers only at that address, as ``drawover edit``'s does."""
     import uvicorn
 
+    from drawover.editor.access import allowed_hosts
     from drawover.editor.server import create_app, free_port
 
-    app = create_app(session)
     port = free_port()
+    app = create_app(session, token, allowed_hosts("127.0.0.1", port) if token else None)
     srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
     th = threading.Thread(target=srv.run, daemon=True)
     th.start()
