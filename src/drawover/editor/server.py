@@ -91,7 +91,7 @@ from .session import MAX_UPLOAD_BYTES, EditorError, Session
 from .thumbnails import alternative_png
 from .warmup import Warmup, terminal_reporter
 
-__all__ = ["STATIC", "create_app", "free_port", "serve"]
+__all__ = ["STATIC", "create_app", "free_port", "probe_port", "serve"]
 
 STATIC = Path(__file__).resolve().parent / "static"
 """The client: plain HTML, CSS and ES modules."""
@@ -421,6 +421,17 @@ def free_port(host: str = "127.0.0.1") -> int:
         return int(s.getsockname()[1])
 
 
+def probe_port(host: str, port: int) -> None:
+    """Raise :class:`OSError` when ``host:port`` cannot be listened on now.
+
+    The probe binds as the server's own socket does (``SO_REUSEADDR``): a port whose last connections wait in
+    TIME_WAIT after an editor was killed is free, one another program listens on is not.
+    """
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind((host, port))
+
+
 class _Terminated(Exception):
     """SIGTERM, raised in the main thread like Ctrl+C's KeyboardInterrupt."""
 
@@ -462,21 +473,18 @@ def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=
         if port == 0:
             port = free_port(host)
         else:
-            with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-                # as the server's own socket: a port left in TIME_WAIT by an editor that was killed is free
-                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-                try:
-                    sock.bind((host, port))
-                except OSError as e:
-                    if safety.holder is not None and safety.holder.port == port:  # the same shot, already open
-                        raise DrawoverError(
-                            f"{session.path.name} is already open in {safety.holder.describe()}: open the address "
-                            "it printed (with its ?token=) in your browser (or add --port 0 to open it here too, "
-                            "read-only)"
-                        ) from None
+            try:
+                probe_port(host, port)
+            except OSError as e:
+                if safety.holder is not None and safety.holder.port == port:  # the same shot, already open
                     raise DrawoverError(
-                        f"cannot listen on {host}:{port} ({e.strerror}); pick another port with --port, or --port 0"
+                        f"{session.path.name} is already open in {safety.holder.describe()}: open the address "
+                        "it printed (with its ?token=) in your browser (or add --port 0 to open it here too, "
+                        "read-only)"
                     ) from None
+                raise DrawoverError(
+                    f"cannot listen on {host}:{port} ({e.strerror}); pick another port with --port, or --port 0"
+                ) from None
         app = create_app(session, token, allowed_hosts(host, port))  # this computer's browser, the printed address
         safety.set_port(port)
         safety.start()
