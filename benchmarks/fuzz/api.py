@@ -180,9 +180,7 @@ def _multipart(rng: np.random.Generator) -> tuple[str, bytes, str]:
     elif k == 2:
         parts += [(f'Content-Disposition: form-data; name="f{i}"', b"x") for i in range(10)]
         label += ", many fields"
-    body = b"".join(f"--{boundary}\r\n{head}\r\n\r\n".encode() + content + b"\r\n" for head, content in parts)
-    body += f"--{boundary}--\r\n".encode()
-    ctype = f"multipart/form-data; boundary={boundary}"
+    body, ctype = multipart(parts, boundary)
     if k == 3:
         body = body[: int(rng.integers(1, len(body)))]
         label += ", cut"
@@ -190,6 +188,12 @@ def _multipart(rng: np.random.Generator) -> tuple[str, bytes, str]:
         ctype = "multipart/form-data"
         label += ", no boundary"
     return label, body, ctype
+
+
+def multipart(parts: list[tuple[str, bytes]], boundary: str = "fuzzboundary42") -> tuple[bytes, str]:
+    """A multipart body of ``parts`` (their header lines, their content) and its content type."""
+    body = b"".join(f"--{boundary}\r\n{head}\r\n\r\n".encode() + content + b"\r\n" for head, content in parts)
+    return body + f"--{boundary}--\r\n".encode(), f"multipart/form-data; boundary={boundary}"
 
 
 def _json_body(rng: np.random.Generator, body: dict[str, Any]) -> tuple[str, bytes]:
