@@ -1542,6 +1542,12 @@ async function main() {
     startWatching(opened.disk);
   } catch (err) {
     fail(err);
+    if (err instanceof ApiError && err.status === 403) {
+      // opened without the session token (or from another address): say which address lets this page in
+      $("#no-access-message").textContent = err.message.charAt(0).toUpperCase() + err.message.slice(1);
+      $("#no-access").hidden = false;
+      document.body.dataset.access = "refused";
+    }
   }
 }
 
