@@ -86,6 +86,7 @@ window.result = {};
 @contextlib.contextmanager
 def _evil_site(folder, editor_base: str):
     (folder / "evil.html").write_text(EVIL.replace("EDITOR", editor_base))
+
     class Quiet(http.server.SimpleHTTPRequestHandler):
         def log_message(self, *args) -> None:
             pass
