@@ -454,10 +454,13 @@ class Session(PoseFitting, Anchoring, Previewing):
             raise bad from None  # SyntaxError: PIL's word for some broken PNG chunks
 
     def _drawing_name(self, frame: int, name: str | None, ext: str) -> str:
-        if name is not None and (len(name.encode("utf-8", "replace")) > MAX_NAME_BYTES
-                                 or any(ord(c) < 32 or ord(c) == 127 for c in name)):  # fmt: skip
-            raise EditorError(400, f"drawing name {brief(name)} is too long ({len(name)} characters) or has control "
-                                   f"characters; give a plain file name of at most {MAX_NAME_BYTES} bytes")
+        if name is not None:
+            size = len(name.encode("utf-8", "replace"))
+            odd = any(ord(c) < 32 or ord(c) == 127 or 0xD800 <= ord(c) <= 0xDFFF for c in name)
+            if size > MAX_NAME_BYTES or odd:
+                why = "has control characters" if odd else f"is too long ({size} bytes)"
+                raise EditorError(400, f"drawing name {brief(name)} {why}; give a plain file name of at most "
+                                       f"{MAX_NAME_BYTES} bytes")  # fmt: skip
         if name:
             if "/" in name or "\\" in name or name in (".", "..") or name.startswith(".") or ":" in name:
                 raise EditorError(
