@@ -199,9 +199,11 @@ class Previewing:
         are one, so a Save keeps every trace, fit and preview made from it. The digest is read once per file stamp
         (path, modification time, size).
         """
-        p = self.pending.get(rel) or self._resolve(rel)
         try:
+            p = self.pending.get(rel) or self._own_file(rel, -1)
             st = p.stat()
+        except EditorError:  # outside the shot folder: never read (its solve is refused)
+            return f"outside:{rel}"
         except OSError:
             return f"missing:{rel}"
 

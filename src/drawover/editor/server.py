@@ -443,6 +443,8 @@ def _raise_terminated(_sig: int, _frame: object) -> None:
 def serve(session: Session, host: str = "127.0.0.1", port: int = 8765, announce=print, warm_report=None) -> None:
     """Serve the editor until Ctrl+C or SIGTERM.
 
+    The address printed (``announce``) carries a new session token, ``http://127.0.0.1:PORT/?token=...``:
+    only the page opened there, and clients that send the token, may use the API (:mod:`~.access`).
     The shot's lock is taken first (another editor has it: this one is read-only, and says so); unsaved
     changes found from an earlier run are announced (the page offers them). While serving, unsaved changes are
     autosaved to the recovery folder; on Ctrl+C or SIGTERM they are written there once more and one line says
