@@ -301,13 +301,17 @@ def _demo_source() -> Path:
     import tempfile
 
     if "source" not in _APP:
+        import os
+
         from drawover.demo.creature import build_creature
         from drawover.demo.dance import dance_animation
         from drawover.demo.run import make_demo_shot
+        from drawover.editor.uploads import remove_stale_folders
         from drawover.io.gltf_read import load_gltf
         from drawover.io.gltf_write import write_glb
 
-        _APP["tmp"] = tempfile.TemporaryDirectory(prefix="drawover-fuzz-api-")
+        remove_stale_folders(prefix="drawover-fuzz-api-")  # of workers killed for a hang
+        _APP["tmp"] = tempfile.TemporaryDirectory(prefix=f"drawover-fuzz-api-{os.getpid()}-")
         out = Path(_APP["tmp"].name) / "source"
         out.mkdir()
         creature = build_creature()

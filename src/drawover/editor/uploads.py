@@ -21,7 +21,6 @@ from .errors import EditorError
 __all__ = ["PREFIX", "PendingFolder", "remove_stale_folders"]
 
 PREFIX = "drawover-editor-"
-_NAME = re.compile(rf"^{PREFIX}(\d+)-")
 
 
 def _alive(pid: int) -> bool:
@@ -34,16 +33,17 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def remove_stale_folders(root: str | Path | None = None) -> int:
-    """Remove the upload folders of editor processes that are gone, in ``root`` (the temporary folder).
+def remove_stale_folders(root: str | Path | None = None, prefix: str = PREFIX) -> int:
+    """Remove the folders ``{prefix}{pid}-*`` of processes that are gone, in ``root`` (the temporary folder).
 
     Only folders of this user are touched. Returns how many were removed.
     """
     root = Path(root or tempfile.gettempdir())
+    name = re.compile(rf"^{re.escape(prefix)}(\d+)-")
     removed = 0
     with contextlib.suppress(OSError):
         for p in root.iterdir():
-            m = _NAME.match(p.name)
+            m = name.match(p.name)
             with contextlib.suppress(OSError):
                 if m and p.is_dir() and p.stat().st_uid == os.getuid() and not _alive(int(m.group(1))):
                     shutil.rmtree(p)
