@@ -199,9 +199,11 @@ class Previewing:
         are one, so a Save keeps every trace, fit and preview made from it. The digest is read once per file stamp
         (path, modification time, size).
         """
-        p = self.pending.get(rel) or self._resolve(rel)
         try:
+            p = self.pending.get(rel) or self._own_file(rel, -1)
             st = p.stat()
+        except EditorError:  # outside the shot folder: never read (its solve is refused)
+            return f"outside:{rel}"
         except OSError:
             return f"missing:{rel}"
 
@@ -224,9 +226,12 @@ class Previewing:
         return described.__getitem__
 
     def _solve_shot(self) -> Shot:
-        """The current shot with drawings uploaded but not saved yet read from where they wait (under the lock)."""
+        """The current shot with drawings uploaded but not saved yet read from where they wait (under the lock).
+
+        A drawing on disk must be inside the shot folder (:meth:`~.session.Session._own_file`, 403 otherwise)."""
         shot = self.shot
-        examples = tuple(dataclasses.replace(ex, drawing=self.pending.get(e["drawing"], ex.drawing))
+        examples = tuple(dataclasses.replace(ex, drawing=self.pending.get(e["drawing"])
+                                             or self._own_file(e["drawing"], e["frame"]))
                          for ex, e in zip(shot.examples, self.doc["examples"], strict=True))  # fmt: skip
         return dataclasses.replace(shot, examples=examples)
 
