@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from drawover.errors import DrawoverError
+from drawover.io.files import in_progress
 
 __all__ = ["EXPORT_FILES", "ExportJob"]
 
@@ -93,7 +94,8 @@ class ExportJob:
         progress = 0.0
         message = self.message
         if self.state == "running":
-            frames = self.out_dir / "frames"
+            writing = in_progress(self.out_dir) or self.out_dir  # the run writes beside the folder, then swaps
+            frames = writing / "frames"
             done = 0
             if frames.is_dir():
                 done = sum(1 for p in frames.glob("*.png") if self._fresh(p))
@@ -102,7 +104,7 @@ class ExportJob:
                 message = f"rendering frame {done} of {self.n_frames}"
                 if done >= self.n_frames:
                     message = "writing preview.mp4"
-            elif self._fresh(self.out_dir / "stylized.glb"):
+            elif self._fresh(writing / "stylized.glb"):
                 progress, message = 0.15, "wrote stylized.glb; rendering frames"
             else:
                 progress = 0.05
