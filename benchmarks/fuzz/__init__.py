@@ -37,6 +37,8 @@ from pathlib import Path
 from typing import Any
 
 OUTCOMES = ("accepted", "refused", "crash", "memory", "hang")
+STARTUP_S = 120.0
+"""Extra seconds the first case of a fresh worker may take (imports, numba caches, a kind's own set-up)."""
 ASSETS = Path(__file__).resolve().parents[2].parent / "shared" / "assets"
 
 
@@ -221,10 +223,13 @@ class Runner:
 
     def run(self, case: Case, timeout_s: float | None = None) -> Outcome:
         """Run one case; returns its :class:`Outcome`."""
-        if self._proc is None or not self._proc.is_alive():
+        fresh = self._proc is None or not self._proc.is_alive()
+        if fresh:
             self._start()
         t = time.perf_counter()
         limit = self.timeout_s if timeout_s is None else timeout_s
+        if fresh:
+            limit += STARTUP_S  # a fresh worker imports drawover and builds its kind's fixtures first
         self._conn.send(case)
         if self._conn.poll(limit):
             try:
