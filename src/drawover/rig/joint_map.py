@@ -389,7 +389,7 @@ def _check_name(name: object, skeleton: Skeleton, side: str, where: str) -> int:
         close = difflib.get_close_matches(str(name), skeleton.names, n=3, cutoff=0.5)
         hint = f"close names: {', '.join(close)}" if close else f"see drawover info for the {side}'s joints"
         raise BadFileError(f"{where}: {name!r} is not a joint of the {side}; {hint}")
-    return skeleton.names.index(name)
+    return node_index(skeleton, name)
 
 
 def apply_overrides(
@@ -407,7 +407,7 @@ def apply_overrides(
     """
     if not isinstance(overrides, dict):
         raise BadFileError(f'{where}: a joint map is a JSON object {{"source joint": "target joint", ...}}')
-    pairs = {source.names.index(s): target.names.index(t) for s, t in joint_map.pairs}
+    pairs = {node_index(source, s): node_index(target, t) for s, t in joint_map.pairs}
     for s_name, t_name in overrides.items():
         s = _check_name(s_name, source, "motion", where)
         if t_name is None:
@@ -422,15 +422,24 @@ def apply_overrides(
                     )
                 del pairs[other]
         pairs[s] = t
-    roles = {r: (source.names.index(s), target.names.index(t)) for r, (s, t) in joint_map.roles.items()}
+    roles = {r: (node_index(source, s), node_index(target, t)) for r, (s, t) in joint_map.roles.items()}
     return _make_map(source, target, pairs, roles)
+
+
+def node_index(skeleton: Skeleton, name: str) -> int:
+    """Index of the skin joint called ``name`` (a rigid mesh node may share it), else of any node; ``KeyError``."""
+    hits = [i for i, n in enumerate(skeleton.names) if n == name]
+    if not hits:
+        raise KeyError(name)
+    joints = [i for i in hits if skeleton.is_joint[i]]
+    return (joints or hits)[0]
 
 
 def map_indices(joint_map: JointMap, source: Skeleton, target: Skeleton) -> tuple[np.ndarray, np.ndarray]:
     """The pairs as node indices ``(source (K,), target (K,))``; ``DrawoverError`` for a name that is missing."""
     try:
-        s = np.array([source.index(a) for a, _ in joint_map.pairs], dtype=np.int64)
-        t = np.array([target.index(b) for _, b in joint_map.pairs], dtype=np.int64)
+        s = np.array([node_index(source, a) for a, _ in joint_map.pairs], dtype=np.int64)
+        t = np.array([node_index(target, b) for _, b in joint_map.pairs], dtype=np.int64)
     except KeyError as e:
         raise DrawoverError(f"joint map: {e.args[0]!r} is not a joint of its skeleton") from None
     return s, t

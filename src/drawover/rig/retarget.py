@@ -46,7 +46,7 @@ from drawover.rig.character import Character
 from drawover.rig.clip import Clip
 from drawover.rig.fk import forward_kinematics, global_transforms
 from drawover.rig.foot_contacts import detect_contacts, plant_goals
-from drawover.rig.joint_map import JointMap, build_joint_map, map_indices
+from drawover.rig.joint_map import JointMap, build_joint_map, map_indices, node_index
 from drawover.rig.limb_ik import rotation_between, two_bone_ik
 from drawover.rig.skeleton import Skeleton
 
@@ -215,26 +215,31 @@ def leg_length(skeleton: Skeleton, nodes: dict[str, int]) -> float:
 
 def _role_nodes(jm: JointMap, src: Skeleton, tgt: Skeleton) -> tuple[dict[str, int], dict[str, int]]:
     pairs = set(jm.pairs)
-    rs = {r: src.index(a) for r, (a, b) in jm.roles.items() if (a, b) in pairs}
-    rt = {r: tgt.index(b) for r, (a, b) in jm.roles.items() if (a, b) in pairs}
+    rs = {r: node_index(src, a) for r, (a, b) in jm.roles.items() if (a, b) in pairs}
+    rt = {r: node_index(tgt, b) for r, (a, b) in jm.roles.items() if (a, b) in pairs}
     return rs, rt
 
 
-def _desired_rotations(plan: _Plan, Gs: np.ndarray, Gs0: np.ndarray, Gt0: np.ndarray) -> np.ndarray:
-    """World linear part wanted for every target pair joint, every frame. ``(T, K, 3, 3)``."""
+def _desired_rotations(plan: _Plan, Gs: np.ndarray, Gs0: np.ndarray, Gt0: np.ndarray, moved: np.ndarray) -> np.ndarray:
+    """World linear part wanted for every target pair joint, every frame. ``(T, K, 3, 3)``.
+
+    ``moved`` ``(T, K, 3)`` is how far each source joint is from where its rest offset would put it;
+    it is taken out of the child directions, so a sliding joint does not turn its parent.
+    """
     s = plan.src
     xs = Gs[:, s][..., :3, 3]
+    xc = xs - moved  # where each joint would be, seen from its parent
     Q = _rotation(Gs[:, s, :3, :3]) @ np.swapaxes(_rotation(Gs0[s, :3, :3]), -1, -2)[None]
     D = Q.copy()
     has1 = plan.primary >= 0
     if np.any(has1):
         k1 = np.flatnonzero(has1)
-        p = xs[:, plan.primary[k1]] - xs[:, k1]
+        p = xc[:, plan.primary[k1]] - xs[:, k1]
         r = np.einsum("tkij,kj->tki", Q[:, k1], plan.ref[k1])
         two = plan.secondary[k1] >= 0
         if np.any(two):
             k2 = k1[two]
-            r[:, two] = xs[:, plan.secondary[k2]] - xs[:, k2]
+            r[:, two] = xc[:, plan.secondary[k2]] - xs[:, k2]
         D[:, k1] = _frame(p, r) @ np.swapaxes(plan.F_s0[k1], -1, -2)[None]
     return D @ plan.offset[None] @ Gt0[plan.tgt, :3, :3][None]
 
@@ -344,8 +349,9 @@ def retarget_full(
     k_scale = leg_length(tgt_sk, rt) / leg_length(src_sk, rs)
     Gs, Gs0, Gt0 = forward_kinematics(src_sk, source_clip), _rest_world(src_sk), _rest_world(tgt_sk)
     T = source_clip.n_frames
-    M = _desired_rotations(plan, Gs, Gs0, Gt0)
-    delta = k_scale * _translation_changes(src_sk, source_clip, plan, Gs)
+    moved = _translation_changes(src_sk, source_clip, plan, Gs)
+    M = _desired_rotations(plan, Gs, Gs0, Gt0, moved)
+    delta = k_scale * moved
     feet_s = np.array([rs.get(f"{x}Foot", -1) for x in _SIDES])
     feet_t = np.array([rt.get(f"{x}Foot", -1) for x in _SIDES])
     offset_y = 0.0
@@ -363,6 +369,7 @@ def retarget_full(
         if plant_feet and contacts.any():
             if _plant(plan, rt, tgt_sk, M, G, Gt0, contacts, source_clip.fps):
                 rot, tra, G = _assemble(tgt_sk, plan, M, root_pos, delta, Gt0)
+    morph = target.mesh.morph_default if isinstance(target, Character) else np.zeros(0)
     clip = Clip(
         name=source_clip.name if name is None else name,
         fps=source_clip.fps,
@@ -370,7 +377,7 @@ def retarget_full(
         rotation=rot,
         translation=tra,
         scale=np.broadcast_to(tgt_sk.rest_scale, (T, tgt_sk.n_nodes, 3)).copy(),
-        morph_weights=np.zeros((T, 0)),
+        morph_weights=np.broadcast_to(morph, (T, len(morph))).copy(),
     )
     return Retargeted(clip, jm, float(k_scale), float(offset_y), contacts, feet_s, feet_t)
 
