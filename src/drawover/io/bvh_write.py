@@ -6,9 +6,10 @@ Joints
     One BVH joint per skin joint; a joint's BVH parent is its nearest skin-joint ancestor (helper
     nodes such as a ``Z_UP`` root or an armature carrying a scale are folded into the world
     transforms), except that an IK-style foot hung from the root (the Quaternius rigs) is hung from its
-    shin, so its motion is a small local offset a BVH reader keeps. When the joints form several trees, a ``drawover_root`` joint at the origin
-    holds them. Names have their whitespace replaced by ``_`` (BVH names are one token) and are made
-    unique. Each leaf joint ends in an ``End Site`` half as long as its own bone, pointing the same way.
+    shin, so its motion is a small local offset a BVH reader keeps. When the joints form several
+    trees, a ``drawover_root`` joint at the origin holds them. Names have their whitespace replaced by
+    ``_`` (BVH names are one token) and are made unique. Each leaf joint ends in an ``End Site`` half
+    as long as its own bone, pointing the same way.
 Rest pose and frames
     The BVH rest pose is the character's rest pose with every joint's axes aligned to the world's:
     ``OFFSET`` is the rest world position minus the parent's (the root's is its rest world position),
@@ -32,13 +33,13 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from drawover.geometry.transforms import trs_to_matrix
 from drawover.io.files import atomic_write_text
 from drawover.rig.character import Character
 from drawover.rig.clip import Clip
 from drawover.rig.fk import forward_kinematics, global_transforms
 from drawover.rig.joint_map import find_roles
 from drawover.rig.skeleton import Skeleton
-from drawover.geometry.transforms import trs_to_matrix
 
 __all__ = ["bvh_text", "write_bvh"]
 

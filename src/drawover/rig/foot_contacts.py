@@ -91,7 +91,9 @@ def detect_contacts(
     return mask
 
 
-def plant_goals(free: np.ndarray, contacts: np.ndarray, fps: float, blend: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+def plant_goals(
+    free: np.ndarray, contacts: np.ndarray, fps: float, blend: float = 0.1
+) -> tuple[np.ndarray, np.ndarray]:
     """Where each foot is held, and how strongly, frame by frame.
 
     Parameters

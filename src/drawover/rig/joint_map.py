@@ -148,10 +148,14 @@ class _Tree:
                 self.children[p].append(j)
 
     def ancestors(self, j: int) -> list[int]:
-        out, p = [], int(self.sk.parents[j])
+        return self.ancestors_of(self.sk, j)
+
+    @staticmethod
+    def ancestors_of(sk: Skeleton, j: int) -> list[int]:
+        out, p = [], int(sk.parents[j])
         while p >= 0:
             out.append(p)
-            p = int(self.sk.parents[p])
+            p = int(sk.parents[p])
         return out
 
     def is_ancestor(self, a: int, j: int) -> bool:
@@ -348,7 +352,7 @@ def build_joint_map(source: Skeleton, target: Skeleton, *, label: str = "the mot
     """
     rs, rt = find_roles(source), find_roles(target)
     for sk, roles, what in ((source, rs, label), (target, rt, "the character")):
-        missing = [r for r in ("LeftUpLeg", "RightUpLeg", "LeftLeg", "RightLeg", "LeftFoot", "RightFoot") if r not in roles]
+        missing = [r for r in (s + p for s in ("Left", "Right") for p in ("UpLeg", "Leg", "Foot")) if r not in roles]
         if missing:
             raise BadFileError(
                 f"{what}: its skeleton has no legs that drawover can find ({', '.join(missing)} missing among "
@@ -365,11 +369,15 @@ def build_joint_map(source: Skeleton, target: Skeleton, *, label: str = "the mot
     for k, (s, t) in enumerate(_spine_pairs(spine_s, spine_t)):
         if s not in pairs and t not in pairs.values():
             pairs[s], role_pairs[f"Spine{k}"] = t, (s, t)
-    by_key = {normalise_name(target.names[j]): j for j in target.joint_indices}
-    for s in source.joint_indices:
+    by_key = {normalise_name(target.names[j]): int(j) for j in target.joint_indices}
+    tree_t = _Tree(target)
+    for s in source.joint_indices:  # source order: a joint's ancestors are decided before it
         t = by_key.get(normalise_name(source.names[s]))
-        if t is not None and int(s) not in pairs and t not in pairs.values():
-            pairs[int(s)] = int(t)
+        if t is None or int(s) in pairs or t in pairs.values():
+            continue
+        up = next((pairs[a] for a in _Tree.ancestors_of(source, int(s)) if a in pairs), None)
+        if up is None or tree_t.is_ancestor(up, t):  # same name, same place in the tree (Knight's thumbs are not)
+            pairs[int(s)] = t
     return _make_map(source, target, pairs, role_pairs)
 
 
