@@ -4,7 +4,8 @@ Decisions, written once
 -----------------------
 Bone directions drive
     Each mapped joint (a *pair*, see :mod:`drawover.rig.joint_map`) has children: the pairs whose nearest
-    mapped ancestor on the source is this one (joints at their parent's place skipped). Its *primary*
+    mapped ancestor on the source is this one (joints at their parent's place skipped, and bones the two
+    rest poses point more than 90 degrees apart, which only an odd rig does). Its *primary*
     child is the one that best continues the bone coming in (for the root: the one most up), its
     *secondary* the remaining one most across the primary (a hip joint for the pelvis, a shoulder for
     the chest). A frame ``F(p, r)`` is built from the primary direction ``p`` and the part of ``r`` across
@@ -23,8 +24,10 @@ Positions
     pair is placed at the source's root position scaled by ``k`` = target leg length / source leg length
     (hip to knee to ankle, both sides), about the world origin (captures and glTF characters both stand
     on y = 0 there), then moved up or down by the difference between the target's ankle height and
-    ``k`` times the source's ankle ground level when that exceeds 2 % of the target's height (a rig
-    whose ankle joint sits on its sole, like the Quaternius ones). A mapped joint whose target parent is
+    ``k`` times the source's ankle ground level (5th percentile of its heights) when that exceeds 5 %
+    of the target's leg (a rig whose ankle joint sits on its sole, like the Quaternius ones); smaller
+    differences are what a capture's own ankle height varies by, and are left alone so that a clip
+    exported to BVH and retargeted back comes back unchanged. A mapped joint whose target parent is
     not below its mapped parent (an IK-style foot hung from the root) is placed where its mapped parent
     carries it. A source joint with a moving local offset adds ``k`` times that offset's change.
 Unmapped joints
@@ -159,6 +162,8 @@ def _plan(src_sk: Skeleton, tgt_sk: Skeleton, s: np.ndarray, t: np.ndarray) -> _
         while todo:  # children at the joint's own place hand over to theirs
             c = todo.pop(0)
             (cand.append(c) if long_enough(k, c) else todo.extend(kids[c]))
+        agree = [c for c in cand if _unit(xs[s[c]] - xs[s[k]]) @ _unit(xt[t[c]] - xt[t[k]]) > 0.0]
+        cand = agree or cand  # a bone the rigs point opposite ways (Platformer: Body -> Hips goes down) misleads
         if parent[k] >= 0 and np.linalg.norm(xs[s[k]] - xs[s[parent[k]]]) > 1e-3 * hs:
             incoming = _unit(xs[s[k]] - xs[s[parent[k]]])
         else:
@@ -357,9 +362,8 @@ def retarget_full(
     offset_y = 0.0
     if np.all(feet_s >= 0) and np.all(feet_t >= 0) and T:
         ground_s = float(np.percentile(Gs[:, feet_s, 1, 3], 5))
-        ht = float(np.ptp(Gt0[tgt_sk.is_joint, 1, 3]))
         gap = float(np.mean(Gt0[feet_t, 1, 3])) - k_scale * ground_s
-        offset_y = gap if abs(gap) > 0.02 * ht else 0.0
+        offset_y = gap if abs(gap) > 0.05 * leg_length(tgt_sk, rt) else 0.0
     root_pos = k_scale * Gs[:, s][..., :3, 3]
     root_pos[..., 1] += offset_y
     rot, tra, G = _assemble(tgt_sk, plan, M, root_pos, delta, Gt0)
