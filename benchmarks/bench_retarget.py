@@ -31,8 +31,8 @@ if str(ROOT / "src") not in sys.path:
 
 from drawover.io.load import load_character  # noqa: E402
 from drawover.io.motion import motion_fps  # noqa: E402
-from drawover.rig.foot_contacts import contact_runs, skate  # noqa: E402
 from drawover.rig.fk import forward_kinematics  # noqa: E402
+from drawover.rig.foot_contacts import contact_runs, skate  # noqa: E402
 from drawover.rig.joint_map import node_index  # noqa: E402
 from drawover.rig.retarget import bone_pairs, leg_length, retarget_full  # noqa: E402
 
@@ -152,8 +152,9 @@ def main(argv: list[str] | None = None) -> int:
           f"(median <= 5 deg, p95 <= 15 deg, skate <= source x k, root <= 5 % of stride).")  # fmt: skip
     for r, why in missed:
         print(f"- {r['motion']} -> {r['character']}: {'; '.join(why)}")
-    allang = np.array([r["median_deg"] for r in rows])
-    print(f"\nmedian of the per-pair medians {np.median(allang):.2f} deg; worst p95 {max(r['p95_deg'] for r in rows):.2f} deg")
+    medians = np.array([r["median_deg"] for r in rows])
+    worst = max(r["p95_deg"] for r in rows)
+    print(f"\nmedian of the per-pair medians {np.median(medians):.2f} deg; worst p95 {worst:.2f} deg")
     return 0
 
 

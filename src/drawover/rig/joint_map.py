@@ -214,8 +214,10 @@ def _name_roles(tree: _Tree) -> dict[str, int]:
         sh = sorted(found.get(side + "Shoulder", []), key=lambda j: len(tree.ancestors(j)))
         if len(sh) == 2 and side + "Arm" not in found:  # CMU: Collar -> Shoulder -> Elbow
             found[side + "Shoulder"], found[side + "Arm"] = [sh[0]], [sh[1]]
-        elif len(sh) == 1 and side + "Arm" not in found and any(
-            _joint_parent(tree, f) == sh[0] for f in found.get(side + "ForeArm", [])
+        elif (
+            len(sh) == 1
+            and side + "Arm" not in found
+            and any(_joint_parent(tree, f) == sh[0] for f in found.get(side + "ForeArm", []))
         ):  # a "shoulder" whose child is the elbow is the upper arm
             found[side + "Arm"] = found.pop(side + "Shoulder")
     for role, js in found.items():
