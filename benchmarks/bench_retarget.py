@@ -31,9 +31,9 @@ if str(ROOT / "src") not in sys.path:
 
 from drawover.io.load import load_character  # noqa: E402
 from drawover.io.motion import motion_fps  # noqa: E402
+from drawover.rig.body_roles import node_index  # noqa: E402
 from drawover.rig.fk import forward_kinematics  # noqa: E402
 from drawover.rig.foot_contacts import contact_runs, skate  # noqa: E402
-from drawover.rig.joint_map import node_index  # noqa: E402
 from drawover.rig.retarget import bone_pairs, leg_length, retarget_full  # noqa: E402
 
 ASSETS = ROOT.parent / "shared" / "assets"

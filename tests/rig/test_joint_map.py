@@ -9,7 +9,8 @@ import pytest
 
 from drawover.errors import DrawoverError
 from drawover.io.load import load_character
-from drawover.rig.joint_map import apply_overrides, build_joint_map, find_roles, normalise_name, rest_positions
+from drawover.rig.body_roles import find_roles, normalise_name, rest_positions
+from drawover.rig.joint_map import apply_overrides, build_joint_map
 from drawover.rig.skeleton import Skeleton
 
 TARGETS = {

@@ -33,28 +33,17 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from drawover.geometry.transforms import trs_to_matrix
 from drawover.io.files import atomic_write_text
+from drawover.rig.body_roles import find_roles
 from drawover.rig.character import Character
 from drawover.rig.clip import Clip
-from drawover.rig.fk import forward_kinematics, global_transforms
-from drawover.rig.joint_map import find_roles
+from drawover.rig.fk import forward_kinematics
+from drawover.rig.rest_alignment import polar_rotation, rest_world
 from drawover.rig.skeleton import Skeleton
 
 __all__ = ["bvh_text", "write_bvh"]
 
 _ROOT_NAME = "drawover_root"
-
-
-def _rotations(A: np.ndarray) -> np.ndarray:
-    """Polar factor of ``(..., 3, 3)`` linear parts (drops scale)."""
-    U, _, Vt = np.linalg.svd(A)
-    R = U @ Vt
-    flip = np.linalg.det(R) < 0
-    if np.any(flip):
-        U[flip, :, -1] *= -1
-        R = U @ Vt
-    return R
 
 
 def _names(raw: list[str]) -> list[str]:
@@ -98,6 +87,72 @@ def _hang_feet_on_legs(sk: Skeleton, slot: dict[int, int], parent: list[int]) ->
             parent[f] = s
 
 
+def _joint_parents(sk: Skeleton) -> tuple[list[int], list[int]]:
+    """Skin joints and, for each, its BVH parent's position in that list (-1 for a root)."""
+    joints = [int(j) for j in sk.joint_indices]
+    slot = {j: k for k, j in enumerate(joints)}
+    parent = []
+    for j in joints:  # nearest joint ancestor, a loop over joints and depth
+        p = int(sk.parents[j])
+        while p >= 0 and p not in slot:
+            p = int(sk.parents[p])
+        parent.append(slot.get(p, -1))
+    _hang_feet_on_legs(sk, slot, parent)
+    return joints, parent
+
+
+def _channels(
+    x: np.ndarray, W: np.ndarray, parent: list[int], offsets: np.ndarray, height: float
+) -> tuple[list[np.ndarray], list[str]]:
+    """Motion columns ``(T, C_k)`` and the ``CHANNELS`` line of every joint (module notes)."""
+    columns: list[np.ndarray] = []
+    channels: list[str] = []
+    six = "CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation"
+    for k, p in enumerate(parent):  # a loop over joints; each column block is vectorised over frames
+        R = W[:, k] if p < 0 else np.swapaxes(W[:, p], -1, -2) @ W[:, k]
+        cols, chans = [], six
+        if p < 0:
+            cols.append(x[:, k])
+        else:
+            rel = np.einsum("tji,tj->ti", W[:, p], x[:, k] - x[:, p])
+            if np.abs(rel - offsets[k]).max() > 1e-6 * height:  # an offset that moves: position channels
+                cols.append(rel)
+            else:
+                chans = "CHANNELS 3 Zrotation Xrotation Yrotation"
+        cols.append(Rotation.from_matrix(R).as_euler("ZXY", degrees=True))
+        columns.append(np.concatenate(cols, axis=1))
+        channels.append(chans)
+    return columns, channels
+
+
+def _hierarchy(
+    names: list[str], parent: list[int], offsets: np.ndarray, channels: list[str], height: float
+) -> tuple[list[str], list[int]]:
+    """The ``HIERARCHY`` lines and the order the joints appear in (the motion columns' order)."""
+    lines, order = ["HIERARCHY"], []
+    kids: list[list[int]] = [[] for _ in names]
+    for k, p in enumerate(parent):
+        if p >= 0:
+            kids[p].append(k)
+
+    def emit(k: int, depth: int) -> None:
+        pad = "\t" * depth
+        order.append(k)
+        lines.append(f"{pad}{'ROOT' if parent[k] < 0 else 'JOINT'} {names[k]}")
+        lines.extend([f"{pad}{{", f"{pad}\tOFFSET {_fmt(offsets[k])}", f"{pad}\t{channels[k]}"])
+        for c in kids[k]:
+            emit(c, depth + 1)
+        if not kids[k]:
+            bone = offsets[k] if parent[k] >= 0 and np.linalg.norm(offsets[k]) > 1e-9 else np.array([0, height, 0])
+            lines.extend([f"{pad}\tEnd Site", f"{pad}\t{{", f"{pad}\t\tOFFSET {_fmt(0.5 * bone)}", f"{pad}\t}}"])
+        lines.append(f"{pad}}}")
+
+    for k in range(len(names)):
+        if parent[k] < 0:
+            emit(k, 0)
+    return lines, order
+
+
 def bvh_text(character: Character, clip: Clip) -> str:
     """The BVH file of ``clip`` on ``character`` as text (see the module notes).
 
@@ -112,76 +167,25 @@ def bvh_text(character: Character, clip: Clip) -> str:
     for what, a in (("rotation", clip.rotation), ("translation", clip.translation), ("scale", clip.scale)):
         if not np.all(np.isfinite(a)):
             raise ValueError(f"bvh_text: clip.{what} has NaN/inf values")
-    joints = [int(j) for j in sk.joint_indices]
+    joints, parent = _joint_parents(sk)
     if not joints:
         raise ValueError("bvh_text: the character has no skin joints")
-    slot = {j: k for k, j in enumerate(joints)}
-    parent = []
-    for j in joints:  # nearest joint ancestor, a loop over joints and depth
-        p = int(sk.parents[j])
-        while p >= 0 and p not in slot:
-            p = int(sk.parents[p])
-        parent.append(slot.get(p, -1))
-    _hang_feet_on_legs(sk, slot, parent)
+    T = clip.n_frames
     G = forward_kinematics(sk, clip)[:, joints]  # (T, n, 4, 4)
-    L0 = trs_to_matrix(sk.rest_translation, sk.rest_rotation, sk.rest_scale)
-    G0 = global_transforms(sk, L0[None])[0, joints]
+    G0 = rest_world(sk)[joints]
     x, x0 = G[..., :3, 3], G0[:, :3, 3]
-    W = _rotations(G[..., :3, :3]) @ np.swapaxes(_rotations(G0[:, :3, :3]), -1, -2)[None]
+    W = polar_rotation(G[..., :3, :3]) @ np.swapaxes(polar_rotation(G0[:, :3, :3]), -1, -2)[None]
     names = _names([sk.names[j] for j in joints])
-    n_roots = sum(1 for p in parent if p < 0)
-    virtual = n_roots > 1
-    if virtual:
+    if sum(1 for p in parent if p < 0) > 1:  # several trees: one root at the origin holds them
         names.insert(0, _names([_ROOT_NAME, *names])[0])
         parent = [-1] + [p + 1 if p >= 0 else 0 for p in parent]
-        x = np.concatenate([np.zeros((clip.n_frames, 1, 3)), x], axis=1)
+        x = np.concatenate([np.zeros((T, 1, 3)), x], axis=1)
         x0 = np.concatenate([np.zeros((1, 3)), x0], axis=0)
-        W = np.concatenate([np.broadcast_to(np.eye(3), (clip.n_frames, 1, 3, 3)), W], axis=1)
-    n, T = len(names), clip.n_frames
+        W = np.concatenate([np.broadcast_to(np.eye(3), (T, 1, 3, 3)), W], axis=1)
     height = float(np.ptp(x0[:, 1])) or 1.0
-    offsets = np.array([x0[k] - (x0[parent[k]] if parent[k] >= 0 else 0.0) for k in range(n)])
-    columns: list[np.ndarray] = []
-    channels: list[str] = []
-    for k in range(n):  # a loop over joints; each column block is vectorised over frames
-        p = parent[k]
-        R = W[:, k] if p < 0 else np.swapaxes(W[:, p], -1, -2) @ W[:, k]
-        cols = []
-        if p < 0:
-            cols.append(x[:, k])
-            chans = "CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation"
-        else:
-            rel = np.einsum("tji,tj->ti", W[:, p], x[:, k] - x[:, p])
-            if np.abs(rel - offsets[k]).max() > 1e-6 * height:
-                cols.append(rel)
-                chans = "CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation"
-            else:
-                chans = "CHANNELS 3 Zrotation Xrotation Yrotation"
-        cols.append(Rotation.from_matrix(R).as_euler("ZXY", degrees=True))
-        columns.append(np.concatenate(cols, axis=1))
-        channels.append(chans)
-    lines, order = ["HIERARCHY"], []
-    kids: list[list[int]] = [[] for _ in range(n)]
-    for k, p in enumerate(parent):
-        if p >= 0:
-            kids[p].append(k)
-
-    def emit(k: int, depth: int) -> None:
-        pad = "\t" * depth
-        order.append(k)
-        lines.append(f"{pad}{'ROOT' if parent[k] < 0 else 'JOINT'} {names[k]}")
-        lines.append(f"{pad}{{")
-        lines.append(f"{pad}\tOFFSET {_fmt(offsets[k])}")
-        lines.append(f"{pad}\t{channels[k]}")
-        for c in kids[k]:
-            emit(c, depth + 1)
-        if not kids[k]:
-            bone = offsets[k] if parent[k] >= 0 and np.linalg.norm(offsets[k]) > 1e-9 else np.array([0, height, 0])
-            lines.extend([f"{pad}\tEnd Site", f"{pad}\t{{", f"{pad}\t\tOFFSET {_fmt(0.5 * bone)}", f"{pad}\t}}"])
-        lines.append(f"{pad}}}")
-
-    for k in range(n):
-        if parent[k] < 0:
-            emit(k, 0)
+    offsets = np.array([x0[k] - (x0[p] if p >= 0 else 0.0) for k, p in enumerate(parent)])
+    columns, channels = _channels(x, W, parent, offsets, height)
+    lines, order = _hierarchy(names, parent, offsets, channels, height)
     lines += ["MOTION", f"Frames: {T}", f"Frame Time: {1.0 / clip.fps:.9g}"]
     data = np.concatenate([columns[k] for k in order], axis=1)  # the file's channel order
     body = "\n".join(_fmt(row) for row in data)  # one line per frame

@@ -2,23 +2,9 @@
 
 Decisions, written once
 -----------------------
-Bone directions drive
-    Each mapped joint (a *pair*, see :mod:`drawover.rig.joint_map`) has children: the pairs whose nearest
-    mapped ancestor on the source is this one (joints at their parent's place skipped, and bones the two
-    rest poses point more than 90 degrees apart, which only an odd rig does). Its *primary*
-    child is the one that best continues the bone coming in (for the root: the one most up), its
-    *secondary* the remaining one most across the primary (a hip joint for the pelvis, a shoulder for
-    the chest). A frame ``F(p, r)`` is built from the primary direction ``p`` and the part of ``r`` across
-    it. The source frame ``F_s(t)`` uses the source's directions at frame ``t``; with a secondary child
-    ``r`` is its direction, otherwise ``r`` is a fixed axis carried by the source joint's own rotation, so
-    the twist about the bone is the source's.
-Rest-pose alignment
-    The target joint's world rotation is ``R_t(t) = F_s(t) F_s0^T O R_t0``: ``F_s0`` is the source's rest
-    frame, ``R_t0`` the target's rest world rotation and ``O`` the rest offset, the rotation taking the
-    target's rest bone (frame, with a secondary child) onto the source's. So the target bone points
-    where the source bone points at every frame, a T-pose capture drives an A-pose rig, and an odd bind
-    (joint axes anywhere) does not matter. A leaf pair (a hand, the head) takes the source's world
-    rotation change and its parent's offset, so it keeps its angle to its parent bone.
+Bones and rest offsets
+    See :mod:`drawover.rig.rest_alignment`: each target bone points where its source bone points,
+    through a per-joint rest offset, twist kept from the source.
 Positions
     The target keeps its own bone lengths: positions follow from the rotations down its tree. The root
     pair is placed at the source's root position scaled by ``k`` = target leg length / source leg length
@@ -45,17 +31,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from drawover.geometry.transforms import invert_affine, matrix_to_quat, trs_to_matrix
+from drawover.rig.body_roles import node_index
 from drawover.rig.character import Character
 from drawover.rig.clip import Clip
-from drawover.rig.fk import forward_kinematics, global_transforms
+from drawover.rig.fk import forward_kinematics
 from drawover.rig.foot_contacts import detect_contacts, plant_goals
-from drawover.rig.joint_map import JointMap, build_joint_map, map_indices, node_index
-from drawover.rig.limb_ik import rotation_between, two_bone_ik
+from drawover.rig.joint_map import JointMap, build_joint_map, map_indices
+from drawover.rig.limb_ik import two_bone_ik
+from drawover.rig.rest_alignment import Alignment, align_rest_poses, frame, is_below, polar_rotation, rest_world, unit
 from drawover.rig.skeleton import Skeleton
 
 __all__ = ["Retargeted", "bone_pairs", "leg_length", "retarget", "retarget_full"]
 
-_UP = np.array([0.0, 1.0, 0.0])
 _SIDES = ("Left", "Right")
 
 
@@ -87,127 +74,9 @@ class Retargeted:
     target_feet: np.ndarray
 
 
-def _rest_world(sk: Skeleton) -> np.ndarray:
-    L = trs_to_matrix(sk.rest_translation, sk.rest_rotation, sk.rest_scale)
-    return global_transforms(sk, L[None])[0]
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
-
-
-def _frame(p: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """Rotation with columns ``p``, the part of ``r`` across ``p``, and their cross. ``(..., 3) x2 -> (..., 3, 3)``."""
-    x = _unit(p)
-    y = _unit(r - np.sum(r * x, axis=-1, keepdims=True) * x)
-    return np.stack([x, y, np.cross(x, y)], axis=-1)
-
-
-def _rotation(A: np.ndarray) -> np.ndarray:
-    """Polar factor of ``(..., 3, 3)`` matrices (removes uniform or per-axis scale)."""
-    U, _, Vt = np.linalg.svd(A)
-    R = U @ Vt
-    flip = np.linalg.det(R) < 0
-    if np.any(flip):
-        U[flip, :, -1] *= -1
-        R = U @ Vt
-    return R
-
-
-@dataclass(frozen=True, eq=False)
-class _Plan:
-    """Per pair, everything that depends on the two rest poses only."""
-
-    src: np.ndarray  # (K,) source nodes
-    tgt: np.ndarray  # (K,) target nodes
-    parent: np.ndarray  # (K,) parent pair, -1 for a root pair
-    primary: np.ndarray  # (K,) child pair, -1 for a leaf
-    secondary: np.ndarray  # (K,) child pair or -1
-    ref: np.ndarray  # (K, 3) source rest axis carried for the twist (single child)
-    F_s0: np.ndarray  # (K, 3, 3)
-    offset: np.ndarray  # (K, 3, 3) O
-    placed: np.ndarray  # (K,) bool: position set from the mapped parent, not the target's own tree
-
-
-def _children(parent: np.ndarray) -> list[list[int]]:
-    kids: list[list[int]] = [[] for _ in parent]
-    for k, p in enumerate(parent):
-        if p >= 0:
-            kids[int(p)].append(k)
-    return kids
-
-
-def _plan(src_sk: Skeleton, tgt_sk: Skeleton, s: np.ndarray, t: np.ndarray) -> _Plan:
-    Gs0, Gt0 = _rest_world(src_sk), _rest_world(tgt_sk)
-    xs, xt = Gs0[:, :3, 3], Gt0[:, :3, 3]
-    hs = float(np.ptp(xs[src_sk.is_joint, 1])) or 1.0
-    ht = float(np.ptp(xt[tgt_sk.is_joint, 1])) or 1.0
-    slot = {int(n): k for k, n in enumerate(s)}
-    K = len(s)
-    parent = np.full(K, -1, dtype=np.int64)
-    for k, n in enumerate(s):  # nearest mapped source ancestor (a loop over pairs and depth)
-        p = int(src_sk.parents[n])
-        while p >= 0 and p not in slot:
-            p = int(src_sk.parents[p])
-        parent[k] = slot.get(p, -1)
-    kids = _children(parent)
-
-    def long_enough(k: int, c: int) -> bool:
-        return (np.linalg.norm(xs[s[c]] - xs[s[k]]) > 1e-3 * hs) and (np.linalg.norm(xt[t[c]] - xt[t[k]]) > 1e-3 * ht)
-
-    primary, secondary = np.full(K, -1), np.full(K, -1)
-    ref, F_s0, offset = np.zeros((K, 3)), np.tile(np.eye(3), (K, 1, 1)), np.tile(np.eye(3), (K, 1, 1))
-    for k in range(K):  # a loop over pairs (tens), rest-pose geometry only
-        cand, todo = [], list(kids[k])
-        while todo:  # children at the joint's own place hand over to theirs
-            c = todo.pop(0)
-            (cand.append(c) if long_enough(k, c) else todo.extend(kids[c]))
-        agree = [c for c in cand if _unit(xs[s[c]] - xs[s[k]]) @ _unit(xt[t[c]] - xt[t[k]]) > 0.0]
-        cand = agree or cand  # a bone the rigs point opposite ways (Platformer: Body -> Hips goes down) misleads
-        if parent[k] >= 0 and np.linalg.norm(xs[s[k]] - xs[s[parent[k]]]) > 1e-3 * hs:
-            incoming = _unit(xs[s[k]] - xs[s[parent[k]]])
-        else:
-            incoming = _UP
-        if cand:
-            dirs = _unit(xs[s[cand]] - xs[s[k]])
-            i1 = int(np.argmax(dirs @ incoming))
-            primary[k] = cand[i1]
-            across = np.linalg.norm(np.cross(dirs[i1], dirs), axis=-1)
-            across[i1] = 0.0
-            if across.max(initial=0.0) > 0.2:
-                secondary[k] = cand[int(np.argmax(across))]
-    for k in range(K):  # parents come first in source order, so leaves can inherit their offset
-        c1, c2 = primary[k], secondary[k]
-        if c1 < 0:
-            offset[k] = offset[parent[k]] if parent[k] >= 0 else np.eye(3)
-            continue
-        p_s0, p_t0 = _unit(xs[s[c1]] - xs[s[k]]), _unit(xt[t[c1]] - xt[t[k]])
-        if c2 >= 0:
-            F_s0[k] = _frame(p_s0, xs[s[c2]] - xs[s[k]])
-            offset[k] = F_s0[k] @ _frame(p_t0, xt[t[c2]] - xt[t[k]]).T
-        else:
-            ref[k] = np.eye(3)[int(np.argmin(np.abs(p_s0)))]
-            F_s0[k] = _frame(p_s0, ref[k])
-            offset[k] = rotation_between(p_t0, p_s0)
-    placed = np.zeros(K, dtype=bool)
-    for k in range(K):
-        pk = parent[k]
-        placed[k] = pk < 0 or not _is_below(tgt_sk, int(t[k]), int(t[pk]))
-    return _Plan(s, t, parent, primary, secondary, ref, F_s0, offset, placed)
-
-
-def _is_below(sk: Skeleton, node: int, top: int) -> bool:
-    p = int(sk.parents[node])
-    while p >= 0:
-        if p == top:
-            return True
-        p = int(sk.parents[p])
-    return False
-
-
 def leg_length(skeleton: Skeleton, nodes: dict[str, int]) -> float:
     """Mean over both sides of hip-to-knee plus knee-to-ankle in the rest pose (``nodes``: role -> node)."""
-    x = _rest_world(skeleton)[:, :3, 3]
+    x = rest_world(skeleton)[:, :3, 3]
     out = []
     for side in _SIDES:
         u, k, f = (nodes.get(side + r) for r in ("UpLeg", "Leg", "Foot"))
@@ -225,7 +94,9 @@ def _role_nodes(jm: JointMap, src: Skeleton, tgt: Skeleton) -> tuple[dict[str, i
     return rs, rt
 
 
-def _desired_rotations(plan: _Plan, Gs: np.ndarray, Gs0: np.ndarray, Gt0: np.ndarray, moved: np.ndarray) -> np.ndarray:
+def _desired_rotations(
+    plan: Alignment, Gs: np.ndarray, Gs0: np.ndarray, Gt0: np.ndarray, moved: np.ndarray
+) -> np.ndarray:
     """World linear part wanted for every target pair joint, every frame. ``(T, K, 3, 3)``.
 
     ``moved`` ``(T, K, 3)`` is how far each source joint is from where its rest offset would put it;
@@ -234,7 +105,7 @@ def _desired_rotations(plan: _Plan, Gs: np.ndarray, Gs0: np.ndarray, Gt0: np.nda
     s = plan.src
     xs = Gs[:, s][..., :3, 3]
     xc = xs - moved  # where each joint would be, seen from its parent
-    Q = _rotation(Gs[:, s, :3, :3]) @ np.swapaxes(_rotation(Gs0[s, :3, :3]), -1, -2)[None]
+    Q = polar_rotation(Gs[:, s, :3, :3]) @ np.swapaxes(polar_rotation(Gs0[s, :3, :3]), -1, -2)[None]
     D = Q.copy()
     has1 = plan.primary >= 0
     if np.any(has1):
@@ -245,11 +116,11 @@ def _desired_rotations(plan: _Plan, Gs: np.ndarray, Gs0: np.ndarray, Gt0: np.nda
         if np.any(two):
             k2 = k1[two]
             r[:, two] = xc[:, plan.secondary[k2]] - xs[:, k2]
-        D[:, k1] = _frame(p, r) @ np.swapaxes(plan.F_s0[k1], -1, -2)[None]
+        D[:, k1] = frame(p, r) @ np.swapaxes(plan.F_s0[k1], -1, -2)[None]
     return D @ plan.offset[None] @ Gt0[plan.tgt, :3, :3][None]
 
 
-def _order(tgt_sk: Skeleton, plan: _Plan) -> list[int]:
+def _order(tgt_sk: Skeleton, plan: Alignment) -> list[int]:
     """Target nodes ordered so each comes after its parent and, if placed, after its mapped parent's node."""
     deps = {i: {int(tgt_sk.parents[i])} - {-1} for i in range(tgt_sk.n_nodes)}
     for k in np.flatnonzero(plan.placed & (plan.parent >= 0)):
@@ -266,7 +137,7 @@ def _order(tgt_sk: Skeleton, plan: _Plan) -> list[int]:
 
 
 def _assemble(
-    tgt_sk: Skeleton, plan: _Plan, M: np.ndarray, root_pos: np.ndarray, delta: np.ndarray, Gt0: np.ndarray
+    tgt_sk: Skeleton, plan: Alignment, M: np.ndarray, root_pos: np.ndarray, delta: np.ndarray, Gt0: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Local rotations, translations and world transforms of the target from the wanted world rotations."""
     T, J = M.shape[0], tgt_sk.n_nodes
@@ -292,19 +163,19 @@ def _assemble(
             Gi[:, :3, 3] = (G[:, tp] @ local)[:, :3]
         Gi[:, :3, 3] += delta[:, k]
         L = invert_affine(Gp) @ Gi
-        R = _rotation(L[:, :3, :3] / tgt_sk.rest_scale[i][None, None, :])
+        R = polar_rotation(L[:, :3, :3] / tgt_sk.rest_scale[i][None, None, :])
         rot[:, i] = matrix_to_quat(R)
         tra[:, i] = L[:, :3, 3]
         G[:, i] = Gp @ trs_to_matrix(tra[:, i], rot[:, i], tgt_sk.rest_scale[i])
     return rot, tra, G
 
 
-def _translation_changes(src_sk: Skeleton, clip: Clip, plan: _Plan, Gs: np.ndarray) -> np.ndarray:
+def _translation_changes(src_sk: Skeleton, clip: Clip, plan: Alignment, Gs: np.ndarray) -> np.ndarray:
     """World displacement of each non-root pair joint from where its rest offset would put it. ``(T, K, 3)``."""
     s = plan.src
     out = np.zeros((clip.n_frames, len(s), 3))
     moved = np.abs(clip.translation[:, s] - src_sk.rest_translation[s][None]).max(axis=(0, 2), initial=0.0)
-    h = float(np.ptp(_rest_world(src_sk)[src_sk.is_joint, 1, 3])) or 1.0
+    h = float(np.ptp(rest_world(src_sk)[src_sk.is_joint, 1, 3])) or 1.0
     for k in np.flatnonzero((moved > 1e-7 * h) & (plan.parent >= 0)):  # joints with moving offsets (few)
         n, p = int(s[k]), int(src_sk.parents[s[k]])
         expected = Gs[:, p] @ np.append(src_sk.rest_translation[n], 1.0)
@@ -349,10 +220,10 @@ def retarget_full(
     tgt_sk = target.skeleton if isinstance(target, Character) else target
     jm = build_joint_map(src_sk, tgt_sk) if mapping is None else mapping
     s, t = map_indices(jm, src_sk, tgt_sk)
-    plan = _plan(src_sk, tgt_sk, s, t)
+    plan = align_rest_poses(src_sk, tgt_sk, s, t)
     rs, rt = _role_nodes(jm, src_sk, tgt_sk)
     k_scale = leg_length(tgt_sk, rt) / leg_length(src_sk, rs)
-    Gs, Gs0, Gt0 = forward_kinematics(src_sk, source_clip), _rest_world(src_sk), _rest_world(tgt_sk)
+    Gs, Gs0, Gt0 = forward_kinematics(src_sk, source_clip), rest_world(src_sk), rest_world(tgt_sk)
     T = source_clip.n_frames
     moved = _translation_changes(src_sk, source_clip, plan, Gs)
     M = _desired_rotations(plan, Gs, Gs0, Gt0, moved)
@@ -387,7 +258,7 @@ def retarget_full(
 
 
 def _plant(
-    plan: _Plan, rt: dict[str, int], tgt_sk: Skeleton, M: np.ndarray, G: np.ndarray, Gt0: np.ndarray,
+    plan: Alignment, rt: dict[str, int], tgt_sk: Skeleton, M: np.ndarray, G: np.ndarray, Gt0: np.ndarray,
     contacts: np.ndarray, fps: float,
 ) -> bool:  # fmt: skip
     """Turn each leg's hip and knee (in ``M``, in place) so the ankle holds still through its contacts."""
@@ -395,16 +266,16 @@ def _plant(
     legs = [tuple(rt.get(side + r, -1) for r in ("UpLeg", "Leg", "Foot")) for side in _SIDES]
     if any(min(leg) < 0 for leg in legs) or any(n not in pair_of for leg in legs for n in leg):
         return False
-    lateral = _unit(Gt0[rt["RightUpLeg"], :3, 3] - Gt0[rt["LeftUpLeg"], :3, 3])  # knees bend about it
+    lateral = unit(Gt0[rt["RightUpLeg"], :3, 3] - Gt0[rt["LeftUpLeg"], :3, 3])  # knees bend about it
     goal, weight = plant_goals(G[:, [legs[0][2], legs[1][2]]][..., :3, 3], contacts, fps)
     changed = False
     for f, (u, k, a) in enumerate(legs):  # two legs
         on = weight[:, f] > 0
-        if not on.any() or plan.placed[pair_of[u]] or not _is_below(tgt_sk, k, u):
+        if not on.any() or plan.placed[pair_of[u]] or not is_below(tgt_sk, k, u):
             continue
         pa, pb, pc = G[on, u, :3, 3], G[on, k, :3, 3], G[on, a, :3, 3]
         g = pc + weight[on, f, None] * (goal[on, f] - pc)
-        Ru = _rotation(M[on, pair_of[u]]) @ _rotation(Gt0[u, :3, :3]).T
+        Ru = polar_rotation(M[on, pair_of[u]]) @ polar_rotation(Gt0[u, :3, :3]).T
         R_up, R_low = two_bone_ik(pa, pb, pc, g, Ru @ lateral)
         M[on, pair_of[u]] = R_up @ M[on, pair_of[u]]
         M[on, pair_of[k]] = R_up @ R_low @ M[on, pair_of[k]]
@@ -431,5 +302,5 @@ def bone_pairs(source: Skeleton, target: Skeleton, mapping: JointMap) -> list[tu
     One per mapped joint with a mapped child: the joint and its primary child (module notes).
     """
     s, t = map_indices(mapping, source, target)
-    plan = _plan(source, target, s, t)
+    plan = align_rest_poses(source, target, s, t)
     return [(int(s[k]), int(s[c]), int(t[k]), int(t[c])) for k, c in enumerate(plan.primary) if c >= 0]
