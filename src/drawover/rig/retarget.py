@@ -21,7 +21,9 @@ Unmapped joints
 Feet
     Ankle contacts are found in the source (:func:`drawover.rig.foot_contacts.detect_contacts`) and the
     target's ankles are held at one point per contact with the closed-form two-bone IK of
-    :mod:`drawover.rig.limb_ik` on the hip and knee; the foot keeps its retargeted orientation.
+    :mod:`drawover.rig.limb_ik` on the hip and knee; the foot keeps its retargeted orientation. Where a
+    held ankle is out of its leg's reach the hips are first lowered just enough (eased over 0.1 s, at
+    most 10 % of the leg), so the foot stays put instead of being dragged by a straight leg.
 """
 
 from __future__ import annotations
@@ -241,9 +243,15 @@ def retarget_full(
     contacts = np.zeros((T, 2), dtype=bool)
     if np.all(feet_s >= 0) and np.all(feet_t >= 0) and T:
         contacts = detect_contacts(Gs[:, feet_s][..., :3, 3], source_clip.fps, leg_length(src_sk, rs))
-        if plant_feet and contacts.any():
-            if _plant(plan, rt, tgt_sk, M, G, Gt0, contacts, source_clip.fps):
+        legs = _legs(plan, rt, tgt_sk)
+        if plant_feet and contacts.any() and legs:
+            goal, weight = plant_goals(G[:, [legs[0][2], legs[1][2]]][..., :3, 3], contacts, source_clip.fps)
+            drop = _hip_drop(G, legs, goal, weight, source_clip.fps, leg_length(tgt_sk, rt))
+            if np.any(drop > 0):
+                root_pos[..., 1] -= drop[:, None]
                 rot, tra, G = _assemble(tgt_sk, plan, M, root_pos, delta, Gt0)
+            _plant(plan, rt, legs, M, G, Gt0, goal, weight)
+            rot, tra, G = _assemble(tgt_sk, plan, M, root_pos, delta, Gt0)
     morph = target.mesh.morph_default if isinstance(target, Character) else np.zeros(0)
     clip = Clip(
         name=source_clip.name if name is None else name,
@@ -257,21 +265,53 @@ def retarget_full(
     return Retargeted(clip, jm, float(k_scale), float(offset_y), contacts, feet_s, feet_t)
 
 
-def _plant(
-    plan: Alignment, rt: dict[str, int], tgt_sk: Skeleton, M: np.ndarray, G: np.ndarray, Gt0: np.ndarray,
-    contacts: np.ndarray, fps: float,
-) -> bool:  # fmt: skip
-    """Turn each leg's hip and knee (in ``M``, in place) so the ankle holds still through its contacts."""
+def _legs(plan: Alignment, rt: dict[str, int], tgt_sk: Skeleton) -> list[tuple[int, int, int]]:
+    """``(hip, knee, ankle)`` target nodes of both legs when the IK can turn them, else ``[]``."""
     pair_of = {int(n): k for k, n in enumerate(plan.tgt)}
     legs = [tuple(rt.get(side + r, -1) for r in ("UpLeg", "Leg", "Foot")) for side in _SIDES]
-    if any(min(leg) < 0 for leg in legs) or any(n not in pair_of for leg in legs for n in leg):
-        return False
+    for u, k, a in legs:
+        if min(u, k, a) < 0 or any(n not in pair_of for n in (u, k, a)):
+            return []
+        if plan.placed[pair_of[u]] or not is_below(tgt_sk, k, u):
+            return []
+    return legs  # type: ignore[return-value]
+
+
+def _hip_drop(
+    G: np.ndarray, legs: list, goal: np.ndarray, weight: np.ndarray, fps: float, leg: float
+) -> np.ndarray:  # fmt: skip
+    """How far to lower the hips at each frame so every held ankle is within its leg's reach. ``(T,)``.
+
+    A shorter-legged character doing a long-legged motion cannot reach where its feet are held otherwise.
+    The drop is widened by 0.1 s and smoothed over as long, so the hips ease down and up; at most 30 % of
+    the leg.
+    """
+    from scipy.ndimage import gaussian_filter1d, maximum_filter1d
+
+    need = np.zeros(G.shape[0])
+    for f, (u, k, a) in enumerate(legs):  # two legs
+        pa, pb, pc = G[:, u, :3, 3], G[:, k, :3, 3], G[:, a, :3, 3]
+        reach = 0.999 * (np.linalg.norm(pb - pa, axis=-1) + np.linalg.norm(pc - pb, axis=-1))
+        d = pa - (pc + weight[:, f, None] * (goal[:, f] - pc))
+        across2 = d[:, 0] ** 2 + d[:, 2] ** 2
+        lift = np.sqrt(np.maximum(reach**2 - across2, 0.0))  # the most the hip may sit above the goal
+        need = np.maximum(need, np.where(weight[:, f] > 0, np.clip(d[:, 1] - lift, 0.0, None), 0.0))
+    if not np.any(need > 0):
+        return need
+    n = max(1, round(0.1 * fps))
+    return np.minimum(gaussian_filter1d(maximum_filter1d(need, 2 * n + 1), n), 0.1 * leg)
+
+
+def _plant(
+    plan: Alignment, rt: dict[str, int], legs: list, M: np.ndarray, G: np.ndarray, Gt0: np.ndarray,
+    goal: np.ndarray, weight: np.ndarray,
+) -> None:  # fmt: skip
+    """Turn each leg's hip and knee (in ``M``, in place) so the ankle goes to its goal, as far as ``weight`` says."""
+    pair_of = {int(n): k for k, n in enumerate(plan.tgt)}
     lateral = unit(Gt0[rt["RightUpLeg"], :3, 3] - Gt0[rt["LeftUpLeg"], :3, 3])  # knees bend about it
-    goal, weight = plant_goals(G[:, [legs[0][2], legs[1][2]]][..., :3, 3], contacts, fps)
-    changed = False
     for f, (u, k, a) in enumerate(legs):  # two legs
         on = weight[:, f] > 0
-        if not on.any() or plan.placed[pair_of[u]] or not is_below(tgt_sk, k, u):
+        if not on.any():
             continue
         pa, pb, pc = G[on, u, :3, 3], G[on, k, :3, 3], G[on, a, :3, 3]
         g = pc + weight[on, f, None] * (goal[on, f] - pc)
@@ -279,8 +319,6 @@ def _plant(
         R_up, R_low = two_bone_ik(pa, pb, pc, g, Ru @ lateral)
         M[on, pair_of[u]] = R_up @ M[on, pair_of[u]]
         M[on, pair_of[k]] = R_up @ R_low @ M[on, pair_of[k]]
-        changed = True
-    return changed
 
 
 def retarget(
