@@ -131,3 +131,11 @@ def test_a_motion_without_legs_is_refused_in_one_line(assets):
     with pytest.raises(DrawoverError, match=r"^arms\.bvh: its skeleton has no legs .*LeftUpLeg") as e:
         build_joint_map(_legless(), tgt, label="arms.bvh")
     assert "\n" not in str(e.value)
+
+
+def test_a_quadruped_character_is_refused_naming_it(assets):
+    src = load_character(assets / "bvh_cmu_jumping_jacks/jumping_jacks.bvh").skeleton
+    fox = load_character(assets / "Fox/Fox.glb").skeleton  # its forelegs look like legs; it has no head above them
+    with pytest.raises(DrawoverError, match=r"^Fox\.glb: its skeleton is not an upright biped"):
+        build_joint_map(src, fox, target_label="Fox.glb")
+    build_joint_map(src, load_character(assets / "CesiumMan/CesiumMan.glb").skeleton)  # negative control: a biped

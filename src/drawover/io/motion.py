@@ -109,7 +109,7 @@ def retarget_motion_full(
     """
     src = _open_motion(motion)
     label = str(src.source) if src.source is not None else src.name
-    jm: JointMap = build_joint_map(src.skeleton, target.skeleton, label=label)
+    jm: JointMap = build_joint_map(src.skeleton, target.skeleton, label=label, target_label=target.source_label)
     if joint_map is not None:
         where = str(joint_map) if not isinstance(joint_map, dict) else "joint map"
         overrides = joint_map if isinstance(joint_map, dict) else read_joint_map(joint_map)

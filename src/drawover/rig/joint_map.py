@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from drawover.errors import BadFileError, DrawoverError
-from drawover.rig.body_roles import SkeletonTree, find_roles, node_index, normalise_name
+from drawover.rig.body_roles import SkeletonTree, find_roles, node_index, normalise_name, rest_positions
 from drawover.rig.skeleton import Skeleton
 
 __all__ = ["JointMap", "apply_overrides", "build_joint_map", "map_indices"]
@@ -72,22 +72,37 @@ def _spine_pairs(src: list[int], tgt: list[int]) -> list[tuple[int, int]]:
     return [(src[k], tgt[i]) for k, i in enumerate(idx)]
 
 
-def build_joint_map(source: Skeleton, target: Skeleton, *, label: str = "the motion") -> JointMap:
+def _check_biped(sk: Skeleton, roles: dict[str, int], what: str) -> None:
+    """``DrawoverError`` unless ``roles`` hold two legs under a head (a biped standing in its rest pose)."""
+    missing = [r for r in (s + p for s in ("Left", "Right") for p in ("UpLeg", "Leg", "Foot")) if r not in roles]
+    if missing:
+        raise BadFileError(
+            f"{what}: its skeleton has no legs that drawover can find ({', '.join(missing)} missing among "
+            f"{len(sk.joint_indices)} joints); retarget plays a biped's motion on a biped"
+        )
+    y = rest_positions(sk)[:, 1]
+    leg = abs(y[roles["LeftUpLeg"]] - y[roles["LeftFoot"]])
+    if "Head" not in roles or y[roles["Head"]] < y[roles["LeftUpLeg"]] + 0.4 * leg:
+        raise BadFileError(
+            f"{what}: its skeleton is not an upright biped (no head above the legs {sk.names[roles['LeftUpLeg']]!r} "
+            f"and {sk.names[roles['RightUpLeg']]!r}); retarget plays a biped's motion on a biped"
+        )
+
+
+def build_joint_map(
+    source: Skeleton, target: Skeleton, *, label: str = "the motion", target_label: str = "the character"
+) -> JointMap:
     """The automatic joint map from ``source`` (the motion) to ``target`` (the character).
 
     Raises
     ------
     DrawoverError
-        When the source (``label`` names it) or the target has no legs: nothing could be planted.
+        When the source or the target (``label``, ``target_label`` name them) is not a biped with legs and
+        a head: nothing could be planted.
     """
     rs, rt = find_roles(source), find_roles(target)
-    for sk, roles, what in ((source, rs, label), (target, rt, "the character")):
-        missing = [r for r in (s + p for s in ("Left", "Right") for p in ("UpLeg", "Leg", "Foot")) if r not in roles]
-        if missing:
-            raise BadFileError(
-                f"{what}: its skeleton has no legs that drawover can find ({', '.join(missing)} missing among "
-                f"{len(sk.joint_indices)} joints); retarget needs a biped, or give --map with the leg joints"
-            )
+    _check_biped(source, rs, label)
+    _check_biped(target, rt, target_label)
     pairs: dict[int, int] = {}
     role_pairs: dict[str, tuple[int, int]] = {}
     for role, s in rs.items():
