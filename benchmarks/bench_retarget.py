@@ -7,6 +7,9 @@ from the world positions of both clips (forward kinematics of the source clip an
 * **angle**: per mapped bone (a mapped joint and its primary mapped child, ``rig.retarget.bone_pairs``) and
   frame, the angle between the source bone and the target bone; median and 95th percentile (targets
   <= 5 deg and <= 15 deg);
+* **all bones** (no target, for the record): the same over every mapped joint and its nearest mapped
+  ancestor, which adds the offset bones a branch joint cannot all align (hips to thighs, chest to
+  clavicles: the rigs place those joints differently);
 * **skate**: mean horizontal speed of the ankles over the source's contact frames, the target's against
   the source's times the leg-length scale ``k`` (target: not more);
 * **root**: largest horizontal distance between the target's hips and ``k`` times the source's hips, as a
@@ -66,12 +69,37 @@ def bone_angles(source, source_clip, target, result) -> np.ndarray:
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
+def all_bone_angles(source, source_clip, target, result) -> np.ndarray:
+    """Like :func:`bone_angles` over every mapped joint and its nearest mapped ancestor (offset bones too:
+    hips to thighs, chest to clavicles), skipping bones under 1 % of the height on either side. ``(T, B)``."""
+    sk_s, sk_t = source.skeleton, target.skeleton
+    pairs = {node_index(sk_s, a): node_index(sk_t, b) for a, b in result.joint_map.pairs}
+    xs = forward_kinematics(sk_s, source_clip)[..., :3, 3]
+    xt = forward_kinematics(sk_t, result.clip)[..., :3, 3]
+    hs, ht = np.ptp(xs[0, sk_s.is_joint, 1]), np.ptp(xt[0, sk_t.is_joint, 1])
+    bones = []
+    for s, t in pairs.items():  # nearest mapped ancestor of each mapped joint
+        p = int(sk_s.parents[s])
+        while p >= 0 and p not in pairs:
+            p = int(sk_s.parents[p])
+        if p >= 0:
+            bones.append((p, s, pairs[p], t))
+    b = np.array(bones)
+    u = xs[:, b[:, 1]] - xs[:, b[:, 0]]
+    v = xt[:, b[:, 3]] - xt[:, b[:, 2]]
+    keep = (np.linalg.norm(u[0], axis=-1) > 0.01 * hs) & (np.linalg.norm(v[0], axis=-1) > 0.01 * ht)
+    u, v = u[:, keep], v[:, keep]
+    cos = np.sum(u * v, -1) / np.maximum(np.linalg.norm(u, axis=-1) * np.linalg.norm(v, axis=-1), 1e-12)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
 def measure(source, source_clip, target, *, plant_feet: bool = True) -> dict:
     """Retarget ``source_clip`` onto ``target`` and measure it (see the module notes). Returns a dict of numbers."""
     t0 = time.perf_counter()
     res = retarget_full(source, source_clip, target, plant_feet=plant_feet)
     seconds = time.perf_counter() - t0
     ang = bone_angles(source, source_clip, target, res)
+    every = all_bone_angles(source, source_clip, target, res)
     xs = forward_kinematics(source.skeleton, source_clip)[..., :3, 3]
     xt = forward_kinematics(target.skeleton, res.clip)[..., :3, 3]
     fps, k = source_clip.fps, res.scale
@@ -94,6 +122,8 @@ def measure(source, source_clip, target, *, plant_feet: bool = True) -> dict:
         "median_deg": float(np.median(ang)),
         "p95_deg": float(np.percentile(ang, 95)),
         "max_deg": float(ang.max()),
+        "all_bones_median_deg": float(np.median(every)),
+        "all_bones_p95_deg": float(np.percentile(every, 95)),
         "skate_source": skate_src,
         "skate_target": skate_tgt,
         "contact_fraction": float(res.contacts.mean()),
@@ -125,13 +155,14 @@ def run(fps: float | None = None) -> list[dict]:
 
 
 def table(rows: list[dict]) -> str:
-    head = ("| motion | character | frames | k | bones | median deg | p95 deg | skate target / source (units/s) "
-            "| root % stride | s |")  # fmt: skip
-    lines = [head, "|" + "---|" * 10]
+    head = ("| motion | character | frames | k | bones | median deg | p95 deg | all bones median / p95 deg "
+            "| skate target / source (units/s) | root % stride | s |")  # fmt: skip
+    lines = [head, "|" + "---|" * 11]
     for r in rows:
         lines.append(
             f"| {r['motion']} | {r['character']} | {r['frames']} @ {r['fps']:g} | {r['scale']:.2f} | {r['bones']} | "
-            f"{r['median_deg']:.2f} | {r['p95_deg']:.2f} | {r['skate_target']:.4f} / {r['skate_source']:.4f} | "
+            f"{r['median_deg']:.2f} | {r['p95_deg']:.2f} | {r['all_bones_median_deg']:.2f} / "
+            f"{r['all_bones_p95_deg']:.2f} | {r['skate_target']:.4f} / {r['skate_source']:.4f} | "
             f"{r['root_pct']:.2f} | {r['seconds']:.2f} |"
         )
     return "\n".join(lines)
