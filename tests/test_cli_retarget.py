@@ -72,6 +72,7 @@ def test_retarget_with_a_map_and_a_clip_name(assets, tmp_path, capsys):
         ('{"Hipz": "leg_joint_L_1"}', "'Hipz' is not a joint of the motion; close names: Hips"),
         ('{"Hips": "torso"}', "'torso' is not a joint of the character; close names: torso_joint_3"),
         ("{nope", "is not valid JSON"),
+        ('{"LeftKnee": "leg_joint_L_1", "LeftHip": "leg_joint_L_2"}', "'leg_joint_L_1' would follow 'leg_joint_L_2'"),
     ],
 )
 def test_a_bad_map_is_one_line_exit_2(assets, tmp_path, capsys, content, needle):

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drawover.errors import BadFileError, file_error
+from drawover.errors import BadFileError, BadShotError, file_error
 from drawover.io.gltf_export import clip_to_animation
 from drawover.io.load import load_character
 from drawover.rig.character import Character
@@ -119,7 +119,12 @@ def retarget_motion_full(
     rate = motion_fps(src) if fps is None else float(fps)
     clip = src.clip(None, rate)
     name = clip_name or src.name
-    result = retarget_full(src, clip, target, jm, plant_feet=plant_feet, name=name)
+    try:
+        result = retarget_full(src, clip, target, jm, plant_feet=plant_feet, name=name)
+    except BadShotError as e:  # a map that cannot be played names the map file
+        if joint_map is None or isinstance(joint_map, dict):
+            raise
+        raise BadShotError(f"{joint_map}: {e}") from None
     anim = clip_to_animation(result.clip, target.skeleton, name=name)
     return dataclasses.replace(target, animations=(anim,)), result
 

@@ -161,19 +161,22 @@ def apply_overrides(
     if not isinstance(overrides, dict):
         raise BadFileError(f'{where}: a joint map is a JSON object {{"source joint": "target joint", ...}}')
     pairs = {node_index(source, s): node_index(target, t) for s, t in joint_map.pairs}
+    parsed: dict[int, int | None] = {}
+    taken: dict[int, int] = {}
     for s_name, t_name in overrides.items():
         s = _check_name(s_name, source, "motion", where)
-        if t_name is None:
-            pairs.pop(s, None)
-            continue
-        t = _check_name(t_name, target, "character", where)
-        for other, tt in list(pairs.items()):
-            if tt == t and other != s:
-                if source.names[other] in overrides:
-                    raise BadFileError(
-                        f"{where}: {source.names[other]!r} and {s_name!r} both drive {t_name!r}; keep one"
-                    )
-                del pairs[other]
+        parsed[s] = None if t_name is None else _check_name(t_name, target, "character", where)
+    for s, t in parsed.items():  # the overrides' own joints leave the automatic map first
+        pairs.pop(s, None)
+        if t is not None and t in taken:
+            raise BadFileError(
+                f"{where}: {source.names[taken[t]]!r} and {source.names[s]!r} both drive {target.names[t]!r}; keep one"
+            )
+        if t is not None:
+            taken[t] = s
+    for t, s in taken.items():  # an automatic pair onto an overridden target joint gives way
+        for other in [o for o, tt in pairs.items() if tt == t]:
+            del pairs[other]
         pairs[s] = t
     roles = {r: (node_index(source, s), node_index(target, t)) for r, (s, t) in joint_map.roles.items()}
     return _make_map(source, target, pairs, roles)

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from drawover.errors import BadShotError
 from drawover.geometry.transforms import invert_affine, matrix_to_quat, trs_to_matrix
 from drawover.rig.body_roles import node_index
 from drawover.rig.character import Character
@@ -131,8 +132,14 @@ def _order(tgt_sk: Skeleton, plan: Alignment) -> list[int]:
     seen: set[int] = set()
     while len(done) < tgt_sk.n_nodes:  # Kahn's order over nodes (tens)
         ready = [i for i in range(tgt_sk.n_nodes) if i not in seen and deps[i] <= seen]
-        if not ready:
-            raise ValueError("retarget: the joint map makes a node depend on its own descendant")
+        if not ready:  # a placed joint would hang from a joint below it: only a nonsense map does that
+            stuck = [k for k in np.flatnonzero(plan.placed & (plan.parent >= 0)) if int(plan.tgt[k]) not in seen]
+            k = int(stuck[0]) if stuck else 0
+            child, parent = tgt_sk.names[plan.tgt[k]], tgt_sk.names[plan.tgt[plan.parent[k]]]
+            raise BadShotError(
+                f"joint map: {child!r} would follow {parent!r}, which hangs below it in the character; "
+                "map each motion joint below its parent's character joint (see the printed map)"
+            )
         done.extend(ready)
         seen.update(ready)
     return done
