@@ -197,3 +197,21 @@ def test_retarget_motion_refuses_a_bad_map_naming_the_file(assets, tmp_path):
     bad.write_text("[1, 2]")
     with pytest.raises(DrawoverError, match=r"map\.json: must be one JSON object"):
         retarget_motion(tgt, assets / "bvh_cmu_jumping_jacks/jumping_jacks.bvh", joint_map=bad)
+
+
+def test_joints_sitting_on_a_mapped_sibling_turn_with_it(assets):
+    # RobotExpressive has three palms at one place under each forearm; one is the hand, the others carry fingers
+    tgt = load_character(assets / "RobotExpressive/RobotExpressive.glb")
+    src = load_character(assets / "bvh_cmu_jumping_jacks/jumping_jacks.bvh")
+    res = retarget_full(src, src.clip(None, 30.0), tgt)
+    follow = dict(res.joint_map.followers)
+    assert follow["Palm1.L"] == follow["Palm2.L"] == "Palm3.L" and "Palm1.L" not in res.joint_map.target_unmapped
+    sk = tgt.skeleton
+    G = forward_kinematics(sk, res.clip)
+    G0 = forward_kinematics(sk, Clip("rest", 30.0, 0.0, sk.rest_rotation[None], sk.rest_translation[None],
+                                     sk.rest_scale[None], np.zeros((1, tgt.mesh.n_morph))))[0]  # fmt: skip
+    a, b = sk.names.index("Palm1.L"), sk.names.index("Palm3.L")
+    change_a = G[:, a, :3, :3] @ np.linalg.inv(G0[a, :3, :3])
+    change_b = G[:, b, :3, :3] @ np.linalg.inv(G0[b, :3, :3])
+    np.testing.assert_allclose(change_a, change_b, atol=1e-9)
+    assert np.abs(change_b - np.eye(3)).max() > 0.1  # negative control: the hand does turn

@@ -37,12 +37,16 @@ class JointMap:
         Role (``"Hips"``, ``"LeftFoot"``, ``"Spine0"`` ...) -> its pair.
     source_unmapped, target_unmapped : tuple of str
         Skin joints left out on either side (target ones keep their bind pose).
+    followers : tuple of (str, str)
+        ``(target joint, mapped target joint)``: an unmapped joint at the same place as a mapped sibling
+        (RobotExpressive's three palms) turns with it, so what hangs from it moves with the hand.
     """
 
     pairs: tuple[tuple[str, str], ...]
     roles: dict[str, tuple[str, str]]
     source_unmapped: tuple[str, ...] = ()
     target_unmapped: tuple[str, ...] = ()
+    followers: tuple[tuple[str, str], ...] = ()
 
     def as_dict(self) -> dict[str, str]:
         """``{source joint: target joint}``, the form a ``--map`` JSON file takes."""
@@ -53,6 +57,9 @@ class JointMap:
         role_of = {p: r for r, p in self.roles.items()}
         w = max((len(s) for s, _ in self.pairs), default=0)
         lines = [f"  {s:<{w}} -> {t}" + (f"  ({role_of[(s, t)]})" if (s, t) in role_of else "") for s, t in self.pairs]
+        if self.followers:
+            lines.append("  target joints that turn with a mapped sibling at their place: "
+                         + ", ".join(f"{a} (with {b})" for a, b in self.followers))  # fmt: skip
         if self.target_unmapped:
             lines.append(f"  target joints kept in their bind pose: {', '.join(self.target_unmapped)}")
         if self.source_unmapped:
@@ -126,14 +133,34 @@ def build_joint_map(
     return _make_map(source, target, pairs, role_pairs)
 
 
+def _followers(target: Skeleton, used: set[int]) -> dict[int, int]:
+    """Unmapped target joint -> the mapped sibling it sits on (same parent, same rest position)."""
+    x0 = rest_positions(target)
+    height = float(np.ptp(x0[target.is_joint, 1])) or 1.0
+    out = {}
+    for j in target.joint_indices:  # a loop over joints and their mapped siblings
+        j = int(j)
+        if j in used:
+            continue
+        for i in sorted(used):
+            if target.parents[i] == target.parents[j] and np.linalg.norm(x0[i] - x0[j]) < 1e-3 * height:
+                out[j] = i
+                break
+    return out
+
+
 def _make_map(source: Skeleton, target: Skeleton, pairs: dict[int, int], role_pairs: dict) -> JointMap:
     ordered = sorted(pairs.items())
     used_t = set(pairs.values())
+    follow = _followers(target, used_t)
     return JointMap(
         pairs=tuple((source.names[s], target.names[t]) for s, t in ordered),
         roles={r: (source.names[s], target.names[t]) for r, (s, t) in role_pairs.items() if pairs.get(s) == t},
         source_unmapped=tuple(source.names[j] for j in source.joint_indices if int(j) not in pairs),
-        target_unmapped=tuple(target.names[j] for j in target.joint_indices if int(j) not in used_t),
+        target_unmapped=tuple(
+            target.names[j] for j in target.joint_indices if int(j) not in used_t and int(j) not in follow
+        ),
+        followers=tuple((target.names[j], target.names[i]) for j, i in follow.items()),
     )
 
 

@@ -28,6 +28,7 @@ Feet
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -121,6 +122,37 @@ def _desired_rotations(
             r[:, two] = xc[:, plan.secondary[k2]] - xs[:, k2]
         D[:, k1] = frame(p, r) @ np.swapaxes(plan.F_s0[k1], -1, -2)[None]
     return D @ plan.offset[None] @ Gt0[plan.tgt, :3, :3][None]
+
+
+def _with_followers(
+    jm: JointMap, tgt_sk: Skeleton, plan: Alignment, M: np.ndarray, delta: np.ndarray, Gt0: np.ndarray
+) -> tuple[Alignment, np.ndarray, np.ndarray]:
+    """The map's followers as extra pairs that take their leader's world rotation change and offset motion."""
+    slot = {int(n): k for k, n in enumerate(plan.tgt)}
+    lead, follow = [], []
+    for a, b in jm.followers:
+        k = slot.get(node_index(tgt_sk, b))
+        if k is not None and plan.parent[k] >= 0 and not plan.placed[k]:
+            lead.append(k)
+            follow.append(node_index(tgt_sk, a))
+    if not follow:
+        return plan, M, delta
+    lead_a, follow_a, none = np.array(lead), np.array(follow), np.full(len(follow), -1)
+    change = M[:, lead_a] @ np.linalg.inv(Gt0[plan.tgt[lead_a], :3, :3])[None]  # world change of each leader
+    M = np.concatenate([M, change @ Gt0[follow_a, :3, :3][None]], axis=1)
+    delta = np.concatenate([delta, delta[:, lead_a]], axis=1)
+    grow = {
+        "src": np.concatenate([plan.src, plan.src[lead_a]]),
+        "tgt": np.concatenate([plan.tgt, follow_a]),
+        "parent": np.concatenate([plan.parent, plan.parent[lead_a]]),
+        "primary": np.concatenate([plan.primary, none]),
+        "secondary": np.concatenate([plan.secondary, none]),
+        "ref": np.concatenate([plan.ref, plan.ref[lead_a]]),
+        "F_s0": np.concatenate([plan.F_s0, plan.F_s0[lead_a]]),
+        "offset": np.concatenate([plan.offset, plan.offset[lead_a]]),
+        "placed": np.concatenate([plan.placed, np.zeros(len(follow), dtype=bool)]),
+    }
+    return dataclasses.replace(plan, **grow), M, delta
 
 
 def _order(tgt_sk: Skeleton, plan: Alignment) -> list[int]:
@@ -237,6 +269,7 @@ def retarget_full(
     moved = _translation_changes(src_sk, source_clip, plan, Gs)
     M = _desired_rotations(plan, Gs, Gs0, Gt0, moved)
     delta = k_scale * moved
+    plan, M, delta = _with_followers(jm, tgt_sk, plan, M, delta, Gt0)
     feet_s = np.array([rs.get(f"{x}Foot", -1) for x in _SIDES])
     feet_t = np.array([rt.get(f"{x}Foot", -1) for x in _SIDES])
     offset_y = 0.0
