@@ -102,3 +102,21 @@ def test_export_bvh_and_its_bad_output_name(assets, tmp_path, capsys):
     assert "end it in .bvh" in err and err.count("\n") == 1
     assert main(["retarget", str(assets / JACKS), str(assets / CESIUM), "--out", str(tmp_path / "x.gltf")]) == 2
     assert "end it in .glb" in capsys.readouterr().err
+
+
+def test_export_bvh_then_retarget_back_through_the_files(assets, tmp_path):
+    # the round trip as a user runs it: glb -> BVH file -> retarget (no planting) -> glb file (float32 keys)
+    from drawover.io.load import load_character
+    from drawover.rig.fk import forward_kinematics
+
+    bvh, out = tmp_path / "walk.bvh", tmp_path / "back.glb"
+    assert main(["export-bvh", str(assets / CESIUM), "--out", str(bvh)]) == 0
+    assert main(["retarget", str(bvh), str(assets / CESIUM), "--out", str(out), "--no-plant"]) == 0
+    orig, back = load_character(assets / CESIUM), load_gltf(out)
+    a, b = orig.clip(None, 24.0), back.clip(None, 24.0)
+    n = min(a.n_frames, b.n_frames)
+    assert n >= a.n_frames - 1  # float32 key times may lose the last frame when sampled (rig.animation)
+    J = orig.skeleton.joint_indices
+    xa = forward_kinematics(orig.skeleton, a.frames(slice(0, n)))[:, J][..., :3, 3]
+    xb = forward_kinematics(back.skeleton, b.frames(slice(0, n)))[:, J][..., :3, 3]
+    assert np.abs(xa - xb).max() <= 1e-4 * float(np.ptp(xa[0, :, 1]))
