@@ -12,8 +12,9 @@ Positions
     on y = 0 there), then moved up or down by the difference between the target's ankle height and
     ``k`` times the source's ankle ground level (5th percentile of its heights) when that exceeds 5 %
     of the target's leg (a rig whose ankle joint sits on its sole, like the Quaternius ones); smaller
-    differences are what a capture's own ankle height varies by, and are left alone so that a clip
-    exported to BVH and retargeted back comes back unchanged. A mapped joint whose target parent is
+    differences are what a capture's own ankle height varies by, and are left alone so that a standing
+    or walking clip exported to BVH and retargeted back comes back unchanged (a clip whose ankles sink
+    far below their rest height, such as a fall, would be lifted). A mapped joint whose target parent is
     not below its mapped parent (an IK-style foot hung from the root) is placed where its mapped parent
     carries it. A source joint with a moving local offset adds ``k`` times that offset's change.
 Unmapped joints
