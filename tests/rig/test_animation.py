@@ -65,3 +65,15 @@ def test_clip_starting_after_zero_keeps_its_start():
     np.testing.assert_allclose(clip.translation[-1, 0], [1, 0, 0])
     # the undriven joint keeps its rest pose
     np.testing.assert_allclose(clip.rotation[:, 1], np.tile([0, 0, 0, 1.0], (48, 1)))
+
+
+def test_float32_key_times_keep_the_last_frame():
+    # a glTF clip of 125 frames at 30 fps: its last key, 124/30 s, is stored as float32
+    last = float(np.float32(124 / 30))
+    assert last * 30 < 124  # the rounding that dropped the last frame
+    ch = Channel(0, "translation", "LINEAR", np.array([0.0, last]), np.array([[0.0, 0, 0], [1.0, 0, 0]]))
+    t = frame_times(Animation("walk", (ch,)), 30)
+    assert len(t) == 125 and abs(t[-1] - last) < 1e-5
+    # the negative control: a clip a tenth of a frame short of 125 frames has 124
+    ch = Channel(0, "translation", "LINEAR", np.array([0.0, 123.9 / 30]), np.array([[0.0, 0, 0], [1.0, 0, 0]]))
+    assert len(frame_times(Animation("walk", (ch,)), 30)) == 124

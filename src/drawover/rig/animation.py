@@ -107,7 +107,8 @@ def frame_times(animation: Animation, fps: float) -> np.ndarray:
     """Sample times ``start + k / fps`` covering the animation. ``(T,) float64`` seconds."""
     if not fps > 0:
         raise ValueError(f"fps must be positive, got {fps}")
-    n = int(np.floor(animation.duration * fps + 1e-6)) + 1
+    # a thousandth of a frame of slack: glTF key times are float32, so 124/30 s reads back as 123.99999 frames
+    n = int(np.floor(animation.duration * fps + 1e-3)) + 1
     return animation.start + np.arange(n) / fps
 
 
