@@ -8,7 +8,7 @@ shot with its character and clip and resolves its camera.
 
 from drawover.shot.model import FORMAT, Anchor, CameraSpec, Example, JointOffset, PoseEdit, RenderOptions, Shot
 from drawover.shot.reader import load_shot, shot_from_dict
-from drawover.shot.scene import open_shot, resolve_camera, shot_clip
+from drawover.shot.scene import open_shot, resolve_camera, shot_character, shot_clip
 from drawover.shot.validate import validate_shot
 from drawover.shot.writer import pose_to_dict, save_shot, shot_to_dict, shot_to_json
 
@@ -26,6 +26,7 @@ __all__ = [
     "pose_to_dict",
     "resolve_camera",
     "save_shot",
+    "shot_character",
     "shot_clip",
     "shot_from_dict",
     "shot_to_dict",

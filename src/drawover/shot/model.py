@@ -201,7 +201,8 @@ class Shot:
     character_path : pathlib.Path
         Absolute path of the character file (``.glb``, ``.gltf`` or ``.bvh``).
     clip : str or int
-        Clip name or index in the character file.
+        Clip name or index in the character file; with ``motion_path``, of the retargeted character (which
+        has one clip, the motion's).
     fps : float
         Frames per second at which the clip is sampled; all frame numbers use it.
     frames : (2,) tuple of int
@@ -211,6 +212,11 @@ class Shot:
     layers : {"layered", "single"}
         One warp per bone (the method) or one warp for all correspondences (for comparison).
     render : RenderOptions
+    motion_path : pathlib.Path or None
+        Absolute path of a motion file (``.bvh``, or a glTF's first clip) the character plays, retargeted
+        onto its skeleton (:func:`drawover.io.motion.retarget_motion`); None: the character's own clip.
+    joint_map_path : pathlib.Path or None
+        A JSON ``{"motion joint": "character joint" or null}`` file overriding the automatic joint mapping.
     """
 
     path: Path
@@ -223,6 +229,8 @@ class Shot:
     examples: tuple[Example, ...] = ()
     layers: Literal["layered", "single"] = "layered"
     render: RenderOptions = field(default_factory=RenderOptions)
+    motion_path: Path | None = None
+    joint_map_path: Path | None = None
 
     @property
     def frame_indices(self) -> np.ndarray:

@@ -246,8 +246,13 @@ def shot_from_dict(data: Any, path: str | Path) -> Shot:
                 fmt,
             )
         raise r.fail("format", "is not a drawover shot file format", f'write "format": "{FORMAT}"', fmt)
-    ch = r.obj(top["character"], "character", ("path",), ("clip",))
+    ch = r.obj(top["character"], "character", ("path",), ("clip", "motion", "map"))
     character_path = _read_path(r, ch["path"], "character.path", folder)
+    motion = _read_path(r, ch["motion"], "character.motion", folder) if "motion" in ch else None
+    joint_map = _read_path(r, ch["map"], "character.map", folder) if "map" in ch else None
+    if joint_map is not None and motion is None:
+        raise r.fail("character.map", "maps the joints of a motion, but no motion is given",
+                     'add "motion": "walk.bvh", or remove map', ch["map"])  # fmt: skip
     clip: str | int = 0
     if "clip" in ch:
         c = ch["clip"]
@@ -290,7 +295,8 @@ def shot_from_dict(data: Any, path: str | Path) -> Shot:
                 e.frame,
             )
         first[e.frame] = i
-    return Shot(shot_path, FORMAT, character_path, clip, fps, (a, b), camera, examples, layers, render)  # type: ignore[arg-type]
+    return Shot(shot_path, FORMAT, character_path, clip, fps, (a, b), camera, examples, layers, render, motion,
+                joint_map)  # fmt: skip  # type: ignore[arg-type]
 
 
 def load_shot(path: str | Path) -> Shot:

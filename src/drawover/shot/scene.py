@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from drawover.errors import BadFileError, BadShotError
 from drawover.rig.character import Character
 from drawover.rig.clip import Clip
 from drawover.shot.messages import relative_path, shot_error, suggest
@@ -12,7 +13,7 @@ from drawover.shot.reader import load_shot
 from drawover.shot.validate import find_gltf_camera, validate_shot
 from drawover.view.camera import Camera, look_at_camera, orthographic
 
-__all__ = ["open_shot", "resolve_camera", "shot_clip"]
+__all__ = ["open_shot", "resolve_camera", "shot_character", "shot_clip"]
 
 
 def shot_clip(shot: Shot, character: Character) -> Clip:
@@ -56,6 +57,44 @@ def shot_clip(shot: Shot, character: Character) -> Clip:
     return character.clip(index, shot.fps)
 
 
+def _must_exist(shot: Shot, where: str, p: Path) -> None:
+    if not p.exists():
+        raise shot_error(shot.path, where, f"file not found (looked for {p})",
+                         "check the path; it is relative to the shot file's folder",
+                         relative_path(p, shot.path.parent))  # fmt: skip
+
+
+def shot_character(shot: Shot) -> Character:
+    """The shot's character: its file loaded, and playing the shot's motion when it names one.
+
+    With ``character.motion`` the motion is retargeted onto the character's skeleton at the shot's fps
+    (:func:`drawover.io.motion.retarget_motion`, joints mapped by name and by the tree, ``character.map``
+    overriding): the character keeps its skin and gets one clip, the motion's.
+
+    Raises
+    ------
+    BadShotError
+        For a missing file, or a motion that cannot drive the character (naming ``character.motion``).
+    BadFileError
+        For a character file that exists but cannot be read.
+    """
+    from drawover.io.load import load_character
+
+    _must_exist(shot, "character.path", shot.character_path)
+    character = load_character(shot.character_path)
+    if shot.motion_path is None:
+        return character
+    from drawover.io.motion import retarget_motion
+
+    _must_exist(shot, "character.motion", shot.motion_path)
+    if shot.joint_map_path is not None:
+        _must_exist(shot, "character.map", shot.joint_map_path)
+    try:
+        return retarget_motion(character, shot.motion_path, joint_map=shot.joint_map_path, fps=shot.fps)
+    except (BadShotError, BadFileError) as e:
+        raise BadShotError(f"{shot.path}: character.motion: {e}") from None
+
+
 def open_shot(path: str | Path, check_drawings: bool = True) -> tuple[Shot, Character, Clip]:
     """Load a shot, its character and clip, and validate them together.
 
@@ -73,18 +112,8 @@ def open_shot(path: str | Path, check_drawings: bool = True) -> tuple[Shot, Char
     BadFileError
         For a character file that exists but cannot be read.
     """
-    from drawover.io.load import load_character
-
     shot = load_shot(path)
-    if not shot.character_path.exists():
-        raise shot_error(
-            shot.path,
-            "character.path",
-            f"file not found (looked for {shot.character_path})",
-            "check the path; it is relative to the shot file's folder",
-            relative_path(shot.character_path, shot.path.parent),
-        )
-    character = load_character(shot.character_path)
+    character = shot_character(shot)
     clip = shot_clip(shot, character)
     validate_shot(shot, character, clip, check_drawings=check_drawings)
     return shot, character, clip

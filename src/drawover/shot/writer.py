@@ -76,6 +76,15 @@ def _example_to_dict(e: Example, folder: Path) -> dict[str, Any]:
     return d
 
 
+def _character_to_dict(shot: Shot, base: Path) -> dict[str, Any]:
+    d: dict[str, Any] = {"path": relative_path(shot.character_path, base), "clip": shot.clip}
+    if shot.motion_path is not None:
+        d["motion"] = relative_path(shot.motion_path, base)
+    if shot.joint_map_path is not None:
+        d["map"] = relative_path(shot.joint_map_path, base)
+    return d
+
+
 def shot_to_dict(shot: Shot, folder: str | Path | None = None) -> dict[str, Any]:
     """The canonical JSON-ready form of a shot.
 
@@ -94,7 +103,7 @@ def shot_to_dict(shot: Shot, folder: str | Path | None = None) -> dict[str, Any]
     base = Path(os.path.abspath(folder)) if folder is not None else shot.path.parent
     d: dict[str, Any] = {
         "format": FORMAT,
-        "character": {"path": relative_path(shot.character_path, base), "clip": shot.clip},
+        "character": _character_to_dict(shot, base),
         "fps": shot.fps,
         "frames": list(shot.frames),
         "camera": _camera_to_dict(shot.camera),
