@@ -24,6 +24,7 @@ from __future__ import annotations
 import base64
 import io
 import json
+import os
 import struct
 from pathlib import Path
 from urllib.parse import unquote
@@ -33,7 +34,17 @@ import pygltflib
 
 from drawover.errors import BadFileError, file_error
 from drawover.geometry.transforms import matrix_to_trs, quat_normalize, trs_residual
-from drawover.rig.animation import INTERPOLATIONS, Animation, Channel
+from drawover.io.gltf_checks import (
+    ARRAYS,
+    MAX_ABS,
+    MAX_BUFFER_BYTES,
+    MAX_DEPTH,
+    MAX_SCALE,
+    check_accessor_bounds,
+    check_document,
+    json_depth,
+)
+from drawover.rig.animation import PATHS, Animation, Channel
 from drawover.rig.character import Character, GltfCamera, Part, SkinnedMesh
 from drawover.rig.skeleton import Skeleton
 
@@ -45,7 +56,15 @@ _COMPONENT = {
     5125: (np.uint32, None),
     5126: (np.float32, None),
 }
+_COMPONENT_NAMES = {5120: "BYTE", 5121: "UNSIGNED_BYTE", 5122: "SHORT", 5123: "UNSIGNED_SHORT",
+                    5125: "UNSIGNED_INT", 5126: "FLOAT"}  # fmt: skip
 _N_COMPONENTS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
+MAX_TEXTURE_PIXELS = 4096 * 4096  # float64 RGBA: 512 MiB
+MAX_VERTICES = 2**22  # of all mesh instances together
+MAX_MORPH_VALUES = 2**24  # morph targets x vertices: the (M, V, 3) float64 deltas stay under 400 MiB
+MAX_CLIP_SECONDS = 3600.0  # key times lie in [-MAX, MAX]
+MAX_NODE_SECONDS = 2**18  # a clip's duration x skeleton nodes: sampled at 24 fps, 6.3M node poses (500 MiB)
+_VEC3, _VEC4, _UINTS = ("VEC3",), ("VEC4",), (5121, 5123, 5125)
 _GLB_MAGIC = b"glTF"
 _CHUNK_JSON = 0x4E4F534A
 _CHUNK_BIN = 0x004E4942
@@ -96,18 +115,29 @@ def _read_document(path: Path) -> tuple[pygltflib.GLTF2, dict, bytes | None]:
     try:
         text = json_bytes.decode("utf-8-sig")
         raw = json.loads(text)
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise file_error(path, f"the glTF JSON cannot be parsed ({e})", "export the file again") from None
+    except (UnicodeDecodeError, ValueError) as e:  # ValueError: bad JSON, or an integer of 4,300+ digits
+        raise file_error(path, f"the glTF JSON cannot be parsed ({_first_line(e)})", "export the file again") from None
+    except RecursionError:
+        raise file_error(path, "the glTF JSON is nested too deeply to be a glTF document", "export it again") from None
     if not isinstance(raw, dict) or "asset" not in raw:
         raise file_error(path, "this JSON is not a glTF document (no 'asset' field)", "give a glTF 2.0 file")
-    version = str(raw.get("asset", {}).get("version", ""))
-    if not version.startswith("2"):
-        raise file_error(path, f"asset.version is {version!r}, only glTF 2.0 is supported", "re-export as glTF 2.0")
+    if json_depth(raw) > MAX_DEPTH:
+        raise file_error(path, f"the glTF JSON is nested more than {MAX_DEPTH} levels deep", "export it again")
+    check_document(path, raw)
     try:
         doc = pygltflib.GLTF2.from_json(text)
-    except Exception as e:  # pygltflib raises assorted errors on malformed documents
-        raise file_error(path, f"the glTF document is malformed ({type(e).__name__}: {e})", "re-export it") from None
+    except Exception as e:  # pygltflib raises assorted errors on malformed documents (RecursionError too)
+        raise file_error(path, f"the glTF document is malformed ({type(e).__name__}: {_first_line(e)})",
+                         "re-export it") from None  # fmt: skip
+    for name in ARRAYS:  # an absent or null array is empty, in both views of the document
+        raw[name] = raw.get(name) or []
+        setattr(doc, name, getattr(doc, name) or [])
     return doc, raw, blob
+
+
+def _first_line(e: BaseException) -> str:
+    text = str(e).splitlines()
+    return text[0][:200] if text else type(e).__name__
 
 
 def _split_glb(path: Path, data: bytes) -> tuple[bytes, bytes | None]:
@@ -155,93 +185,116 @@ class _Reader:
     def buffer(self, index: int) -> bytes:
         if index in self._buffers:
             return self._buffers[index]
-        if not (0 <= index < len(self.doc.buffers)):
-            raise self.fail(f"buffers[{index}] does not exist")
-        buf = self.doc.buffers[index]
-        uri = buf.uri
+        buf = self.raw["buffers"][index]  # index and byteLength checked by check_document
+        uri, length = buf.get("uri"), buf["byteLength"]
+        where = f"buffers[{index}]"
         if uri is None:
             if self.blob is None or index != 0:
-                raise self.fail(f"buffers[{index}] has no uri and there is no GLB binary chunk")
+                raise self.fail(f"{where} has no uri and there is no GLB binary chunk")
             data = self.blob
         elif uri.startswith("data:"):
-            try:
-                data = base64.b64decode(uri.split(",", 1)[1])
-            except (IndexError, ValueError):
-                raise self.fail(f"buffers[{index}] has a malformed data URI") from None
+            data = self._data_uri(uri, length, where)
         else:
-            file = self.path.parent / unquote(uri)
+            file = self.local_file(uri, where)
             if not file.is_file():
-                raise self.fail(f"buffers[{index}] refers to {uri!r}, which is missing next to the file",
+                raise self.fail(f"{where} refers to {uri!r}, which is missing next to the file",
                                 f"put {file.name} beside {self.path.name}")  # fmt: skip
-            data = file.read_bytes()
-        if buf.byteLength is not None and len(data) < buf.byteLength:
-            raise self.fail(f"buffers[{index}] is {len(data)} bytes but byteLength says {buf.byteLength} (truncated?)")
+            with open(file, "rb") as f:  # only the declared bytes: a huge side file costs nothing
+                data = f.read(length)
+        if len(data) < length:
+            raise self.fail(f"{where} is {len(data)} bytes but byteLength says {length} (truncated?)")
         self._buffers[index] = data
         return data
 
+    def local_file(self, uri: str, where: str) -> Path:
+        """The file a relative ``uri`` names, which must lie in the glTF's own folder (or below it)."""
+        keep = f"keep the .bin and texture files next to {self.path.name} and refer to them by relative paths"
+        name = unquote(uri)
+        if "://" in uri or uri.startswith("file:") or os.path.isabs(name) or "\0" in name:
+            raise self.fail(f"{where}.uri {uri[:80]!r} is not a relative path", keep)
+        folder = os.path.realpath(self.path.parent)
+        file = os.path.realpath(os.path.join(folder, name))
+        if os.path.commonpath([folder, file]) != folder:
+            raise self.fail(f"{where}.uri {uri[:80]!r} points outside the glTF's folder", keep)
+        return Path(file)
+
+    def _data_uri(self, uri: str, limit: int, where: str) -> bytes:
+        """Decode a base64 data URI whose content may be at most ``limit`` bytes (checked before decoding)."""
+        head, sep, payload = uri.partition(",")
+        if not sep or not head.endswith(";base64"):
+            raise self.fail(f"{where} has a data URI that is not base64", "embed the data as base64")
+        if len(payload) * 3 // 4 > limit + 3 * 4096:  # base64 of the declared bytes, some slack for line breaks
+            raise self.fail(f"{where} has a data URI of about {len(payload) * 3 // 4} bytes for {limit} declared")
+        try:
+            return base64.b64decode(payload)
+        except ValueError:  # binascii.Error
+            raise self.fail(f"{where} has a malformed data URI") from None
+
     def buffer_view(self, index: int) -> tuple[bytes, int, int, int | None]:
-        if index is None or not (0 <= index < len(self.doc.bufferViews)):
-            raise self.fail(f"bufferViews[{index}] does not exist")
-        bv = self.doc.bufferViews[index]
-        data = self.buffer(bv.buffer)
-        start = bv.byteOffset or 0
-        if start + bv.byteLength > len(data):
-            raise self.fail(
-                f"bufferViews[{index}] spans bytes {start}..{start + bv.byteLength} "
-                f"but buffers[{bv.buffer}] has only {len(data)}"
-            )
-        return data, start, bv.byteLength, bv.byteStride
+        """(buffer bytes, start, length, stride) of a view; its bounds in the buffer are checked already."""
+        bv = self.raw["bufferViews"][index]
+        return self.buffer(bv["buffer"]), bv.get("byteOffset") or 0, bv["byteLength"], bv.get("byteStride")
 
-    def accessor(self, index: int | None, what: str) -> np.ndarray:
-        """Accessor data as ``(count, n_components)`` (float64 if normalised or float)."""
-        if index is None or not (0 <= index < len(self.doc.accessors)):
-            raise self.fail(f"accessors[{index}] ({what}) does not exist")
-        acc = self.doc.accessors[index]
-        if acc.componentType not in _COMPONENT or acc.type not in _N_COMPONENTS:
-            raise self.fail(f"accessors[{index}] ({what}) has componentType {acc.componentType} / type {acc.type!r}")
-        dtype, norm = _COMPONENT[acc.componentType]
-        n_comp = _N_COMPONENTS[acc.type]
-        count = acc.count
+    def accessor_spec(self, index: int | None, what: str, types: tuple[str, ...] | None = None,
+                      components: tuple[int, ...] | None = None, count: int | None = None) -> dict:  # fmt: skip
+        """The accessor's JSON after checking it is what ``what`` needs (type, componentType, count)."""
+        if index is None:
+            raise self.fail(f"{what} has no accessor")
+        acc = self.raw["accessors"][index]
+        if types is not None and acc["type"] not in types:
+            raise self.fail(f"accessors[{index}] ({what}) is a {acc['type']}, not {' or '.join(types)}")
+        if components is not None and acc["componentType"] not in components:
+            names = ", ".join(_COMPONENT_NAMES[c] for c in components)
+            raise self.fail(f"accessors[{index}] ({what}) has componentType {acc['componentType']}, not {names}")
+        if count is not None and acc["count"] != count:
+            raise self.fail(f"accessors[{index}] ({what}) has {acc['count']} elements where {count} are needed")
+        check_accessor_bounds(self.path, self.raw, index, what)
+        return acc
+
+    def accessor(self, index: int | None, what: str, types: tuple[str, ...] | None = None,
+                 components: tuple[int, ...] | None = None, count: int | None = None,
+                 finite: bool = True, bound: float = MAX_ABS) -> np.ndarray:  # fmt: skip
+        """Accessor data as ``(count, n_components)`` (float64 if normalised or float).
+
+        ``types``, ``components`` and ``count`` are what ``what`` allows (checked before reading); with
+        ``finite`` a float accessor holding NaN/inf or values beyond ``bound`` is refused.
+        """
+        acc = self.accessor_spec(index, what, types, components, count)
+        dtype, norm = _COMPONENT[acc["componentType"]]
+        n_comp = _N_COMPONENTS[acc["type"]]
+        count = acc["count"]
         item = np.dtype(dtype).itemsize * n_comp
-        if acc.bufferView is None:
-            out = np.zeros((count, n_comp), dtype=dtype)
+        if acc.get("bufferView") is None:
+            out = np.zeros((count, n_comp), dtype=dtype)  # the spec's zeros; count capped by check_document
         else:
-            data, start, length, stride = self.buffer_view(acc.bufferView)
+            data, start, _, stride = self.buffer_view(acc["bufferView"])
             stride = stride or item
-            offset = acc.byteOffset or 0
-            nbytes = (count - 1) * stride + item if count else 0
-            need = offset + nbytes
-            if need > length:
-                raise self.fail(
-                    f"accessors[{index}] ({what}) is out of bounds: it needs {need} bytes of "
-                    f"bufferViews[{acc.bufferView}], which has {length}"
-                )
-            raw = np.frombuffer(data, dtype=np.uint8, count=nbytes, offset=start + offset) if count else np.zeros(0)
-            if stride == item:
-                out = raw.view(dtype).reshape(count, n_comp).copy() if count else np.zeros((0, n_comp), dtype)
-            else:
-                rows = np.lib.stride_tricks.as_strided(raw, shape=(count, item), strides=(stride, 1))
-                out = np.ascontiguousarray(rows).view(dtype).reshape(count, n_comp)
-        if acc.sparse is not None and acc.sparse.count:
+            nbytes = (count - 1) * stride + item  # inside the view: check_document
+            raw = np.frombuffer(data, dtype=np.uint8, count=nbytes, offset=start + (acc.get("byteOffset") or 0))
+            rows = np.lib.stride_tricks.as_strided(raw, shape=(count, item), strides=(stride, 1), writeable=False)
+            out = np.ascontiguousarray(rows).view(dtype).reshape(count, n_comp)
+        sp = acc.get("sparse")
+        if sp is not None:
             out = out.copy()
-            sp = acc.sparse
-            idx = self._sparse_part(sp.indices, sp.count, 1, what).ravel().astype(np.int64)
-            vals = self._sparse_part(sp.values, sp.count, n_comp, what, dtype)
-            if idx.size and (idx.min() < 0 or idx.max() >= count):
-                raise self.fail(f"accessors[{index}] ({what}) has sparse indices out of range")
+            idx = self._sparse_part(sp["indices"], sp["count"], 1, _COMPONENT[sp["indices"]["componentType"]][0])
+            vals = self._sparse_part(sp["values"], sp["count"], n_comp, dtype)
+            idx = idx.ravel().astype(np.int64)
+            if idx.max() >= count:
+                raise self.fail(f"accessors[{index}] ({what}) has sparse index {int(idx.max())} of {count} elements")
             out[idx] = vals
-        if norm is not None and acc.normalized:
+        if norm is not None and acc.get("normalized"):
             return np.maximum(out.astype(np.float64) / norm, -1.0)
-        return out.astype(np.float64) if dtype == np.float32 else out
+        if dtype == np.float32:
+            out = out.astype(np.float64)
+            if finite and not np.all(np.abs(out) <= bound):  # NaN fails too
+                bad = int(np.flatnonzero(~np.all(np.abs(out) <= bound, axis=1))[0])
+                raise self.fail(f"accessors[{index}] ({what}) has NaN/inf or values beyond ±{bound:g} (element {bad})")
+        return out
 
-    def _sparse_part(self, part, count: int, n_comp: int, what: str, dtype=None) -> np.ndarray:
-        data, start, length, _ = self.buffer_view(part.bufferView)
-        dt = np.dtype(dtype if dtype is not None else _COMPONENT[part.componentType][0])
-        offset = part.byteOffset or 0
-        need = offset + count * n_comp * dt.itemsize
-        if need > length:
-            raise self.fail(f"sparse accessor data for {what} is out of bounds")
-        return np.frombuffer(data, dtype=dt, count=count * n_comp, offset=start + offset).reshape(count, n_comp)
+    def _sparse_part(self, part: dict, count: int, n_comp: int, dtype) -> np.ndarray:
+        data, start, _, _ = self.buffer_view(part["bufferView"])  # bounds: check_document
+        offset = start + (part.get("byteOffset") or 0)
+        return np.frombuffer(data, dtype=np.dtype(dtype), count=count * n_comp, offset=offset).reshape(count, n_comp)
 
     def image(self, index: int) -> np.ndarray | None:
         """Decoded image ``(H, W, 4)`` float64 in [0, 1] (sRGB-encoded), or None if unreadable."""
@@ -249,37 +302,44 @@ class _Reader:
             return self._images[index]
         from PIL import Image
 
-        img = self.doc.images[index]
+        img = self.raw["images"][index]
+        where = f"images[{index}]"
+        uri = img.get("uri")
+        if img.get("bufferView") is not None:
+            data, start, length, _ = self.buffer_view(img["bufferView"])
+            raw = data[start : start + length]
+        elif uri and uri.startswith("data:"):
+            raw = self._data_uri(uri, MAX_BUFFER_BYTES, where)
+        elif uri:
+            file = self.local_file(uri, where)
+            if not file.is_file():
+                raise self.fail(f"{where} refers to {uri!r}, which is missing",
+                                f"put {file.name} beside {self.path.name}")  # fmt: skip
+            raw = file.read_bytes()
+        else:
+            return None
         try:
-            if img.bufferView is not None:
-                data, start, length, _ = self.buffer_view(img.bufferView)
-                raw = data[start : start + length]
-            elif img.uri and img.uri.startswith("data:"):
-                raw = base64.b64decode(img.uri.split(",", 1)[1])
-            elif img.uri:
-                file = self.path.parent / unquote(img.uri)
-                if not file.is_file():
-                    raise self.fail(f"images[{index}] refers to {img.uri!r}, which is missing",
-                                    f"put {file.name} beside {self.path.name}")  # fmt: skip
-                raw = file.read_bytes()
-            else:
-                return None
-            pixels = np.asarray(Image.open(io.BytesIO(raw)).convert("RGBA"), dtype=np.float64) / 255.0
+            with Image.open(io.BytesIO(raw)) as im:
+                w, h = im.size
+                if w * h > MAX_TEXTURE_PIXELS:  # checked before the pixels are decoded
+                    raise self.fail(f"{where} is {w}x{h} pixels, over the limit of {MAX_TEXTURE_PIXELS} pixels",
+                                    "resize the texture to at most 4096x4096")  # fmt: skip
+                pixels = np.asarray(im.convert("RGBA"), dtype=np.float64) / 255.0
         except BadFileError:
             raise
-        except Exception as e:  # a broken texture should not stop the character loading
-            raise self.fail(f"images[{index}] cannot be decoded ({e})") from None
+        except Exception as e:  # PIL raises assorted errors (and DecompressionBombError) on broken images
+            raise self.fail(f"{where} cannot be decoded ({_first_line(e)})") from None
         self._images[index] = pixels
         return pixels
 
     # -- structure
 
     def character(self) -> Character:
-        doc = self.doc
+        doc, raw = self.doc, self.raw
         n_nodes = len(doc.nodes)
-        scene_index = doc.scene if doc.scene is not None else 0
-        if doc.scenes and 0 <= scene_index < len(doc.scenes):
-            roots = list(doc.scenes[scene_index].nodes or [])
+        scene_index = raw.get("scene") or 0
+        if raw["scenes"]:
+            roots = list(raw["scenes"][scene_index].get("nodes") or [])
         else:
             children = {c for n in doc.nodes for c in (n.children or [])}
             roots = [i for i in range(n_nodes) if i not in children]
@@ -303,8 +363,8 @@ class _Reader:
         # nodes that matter: joints, mesh/camera holders, and their ancestors
         wanted = np.zeros(n_nodes, dtype=bool)
         joint_nodes: set[int] = set()
-        for skin in doc.skins:
-            joint_nodes.update(skin.joints or [])
+        for skin in raw["skins"]:
+            joint_nodes.update(skin["joints"])
         for i in order:
             n = doc.nodes[i]
             if n.mesh is not None or n.camera is not None or i in joint_nodes:
@@ -344,12 +404,15 @@ class _Reader:
             n = self.doc.nodes[g]
             names.append(n.name if n.name else f"node{g}")
             if n.matrix is not None and len(n.matrix) == 16:
-                M = np.asarray(n.matrix, dtype=np.float64).reshape(4, 4).T  # column-major in the file
-                if not np.all(np.isfinite(M)):
-                    raise self.fail(f"nodes[{g}].matrix has non-finite values")
+                M = np.asarray(n.matrix, dtype=np.float64).reshape(4, 4).T  # column-major, finite: check_document
+                if np.abs(M[3] - [0.0, 0.0, 0.0, 1.0]).max() > 1e-6:
+                    raise self.fail(f"nodes[{g}].matrix is not affine (its last row is not 0 0 0 1)")
                 if trs_residual(M) > 1e-4 * max(1.0, np.abs(M).max()):
                     raise self.fail(f"nodes[{g}].matrix is sheared and cannot be split into translation/rotation/scale")
                 t[k], r[k], s[k] = matrix_to_trs(M)
+                if not np.all(np.abs(s[k]) > 1e-12):
+                    raise self.fail(f"nodes[{g}].matrix has a zero scale, which collapses the node",
+                                    "use a small nonzero scale to hide a part")  # fmt: skip
             else:
                 if n.translation is not None:
                     t[k] = n.translation
@@ -371,6 +434,7 @@ class _Reader:
     def _mesh(self, kept: list[int], skel_of: dict[int, int], skeleton: Skeleton) -> SkinnedMesh:
         doc = self.doc
         instances = sorted((doc.nodes[g].mesh, g) for g in kept if doc.nodes[g].mesh is not None)
+        self._check_mesh_budget([m for m, _ in instances])
         bones: dict[tuple[int, bytes], int] = {}
         bone_node: list[int] = []
         bone_ibm: list[np.ndarray] = []
@@ -399,43 +463,43 @@ class _Reader:
             if node.skin is not None:
                 if not (0 <= node.skin < len(doc.skins)):
                     raise self.fail(f"nodes[{g}].skin = {node.skin} does not exist")
-                skin = doc.skins[node.skin]
-                jl = list(skin.joints or [])
-                if skin.inverseBindMatrices is not None:
-                    ibm = self.accessor(skin.inverseBindMatrices, f"skins[{node.skin}].inverseBindMatrices")
-                    if ibm.shape != (len(jl), 16):
-                        raise self.fail(f"skins[{node.skin}].inverseBindMatrices has {ibm.shape[0]} matrices "
-                                        f"for {len(jl)} joints")  # fmt: skip
-                    ibm = ibm.reshape(-1, 4, 4).transpose(0, 2, 1)
-                else:
-                    ibm = np.tile(np.eye(4), (len(jl), 1, 1))
+                skin = self.raw["skins"][node.skin]
+                jl = list(skin["joints"])
+                for k, j in enumerate(jl):
+                    if j not in skel_of:
+                        raise self.fail(f"skins[{node.skin}].joints[{k}] = nodes[{j}] is not in the scene",
+                                        "export the skeleton with the mesh, all joints under a scene root")  # fmt: skip
+                ibm = self._inverse_binds(node.skin, skin, len(jl))
                 skin_bones = np.array([bone_id(skel_of[j], ibm[k]) for k, j in enumerate(jl)], dtype=np.int64)
             n_targets = 0
             mesh_deltas: list[np.ndarray] = []
             mesh_start = v_count
+            raw_prims = self.raw["meshes"][mesh_index]["primitives"]
             for p_index, prim in enumerate(gm.primitives):
                 where = f"meshes[{mesh_index}].primitives[{p_index}]"
-                attrs = {k: v for k, v in vars(prim.attributes).items() if v is not None}
-                if "POSITION" not in attrs:
-                    raise self.fail(f"{where} has no POSITION attribute")
-                P = self.accessor(attrs["POSITION"], f"{where}.POSITION").astype(np.float64)
-                if not np.all(np.isfinite(P)):
-                    bad = int(np.flatnonzero(~np.all(np.isfinite(P), axis=1))[0])
-                    raise self.fail(
-                        f"{where}.POSITION has NaN/inf values (vertex {bad})", "fix the mesh and export again"
-                    )
+                attrs = dict(raw_prims[p_index]["attributes"])  # names and indices checked by check_document
+                P = self.accessor(attrs["POSITION"], f"{where}.POSITION", _VEC3, finite=False).astype(np.float64)
+                for ok, problem in (
+                    (np.isfinite(P), "NaN/inf values"),
+                    (np.abs(P) <= MAX_ABS, f"values beyond ±{MAX_ABS:g}"),
+                ):
+                    if not np.all(ok):
+                        bad = int(np.flatnonzero(~np.all(ok, axis=1))[0])
+                        raise self.fail(
+                            f"{where}.POSITION has {problem} (vertex {bad})", "fix the mesh and export again"
+                        )
                 n = len(P)
                 F = self._faces(prim, n, where)
                 if F is None:
                     continue  # points or lines: nothing to render
                 if "NORMAL" in attrs:
-                    nrm.append(self.accessor(attrs["NORMAL"], f"{where}.NORMAL"))
+                    nrm.append(self.accessor(attrs["NORMAL"], f"{where}.NORMAL", _VEC3, count=n))
                 else:
                     has_normals = False
                     nrm.append(np.zeros((n, 3)))
-                tex = self._uv(prim, attrs, where)
+                tex = self._uv(prim, attrs, n, where)
                 if "TEXCOORD_0" in attrs:
-                    uv.append(self.accessor(attrs["TEXCOORD_0"], f"{where}.TEXCOORD_0"))
+                    uv.append(self.accessor(attrs["TEXCOORD_0"], f"{where}.TEXCOORD_0", ("VEC2",), count=n))
                 else:
                     has_uv = False
                     uv.append(np.zeros((n, 2)))
@@ -449,15 +513,14 @@ class _Reader:
                     bwt = np.ones((n, 1))
                 bidx.append(bi)
                 bw.append(bwt)
-                targets = prim.targets or []
+                targets = raw_prims[p_index].get("targets") or []
                 if p_index == 0:
                     n_targets = len(targets)
                     mesh_deltas = [[] for _ in range(n_targets)]
                 for ti in range(n_targets):
-                    tgt = targets[ti] if ti < len(targets) else {}
-                    acc_i = tgt.get("POSITION") if isinstance(tgt, dict) else getattr(tgt, "POSITION", None)
+                    acc_i = targets[ti].get("POSITION") if ti < len(targets) else None
                     d = (
-                        self.accessor(acc_i, f"{where}.targets[{ti}].POSITION")
+                        self.accessor(acc_i, f"{where}.targets[{ti}].POSITION", _VEC3, count=n)
                         if acc_i is not None
                         else np.zeros((n, 3))
                     )
@@ -481,7 +544,8 @@ class _Reader:
                 v_count += n
                 f_count += len(F)
             if n_targets:
-                names = list((gm.extras or {}).get("targetNames", [])) if isinstance(gm.extras, dict) else []
+                names = gm.extras.get("targetNames", []) if isinstance(gm.extras, dict) else []
+                names = names if isinstance(names, list) else []
                 names = [str(x) for x in names[:n_targets]]
                 names += [f"{gm.name or 'mesh' + str(mesh_index)}_{i}" for i in range(len(names), n_targets)]
                 default = np.zeros(n_targets)
@@ -529,10 +593,45 @@ class _Reader:
             parts=tuple(parts),
         )
 
+    def _check_mesh_budget(self, instances: list[int]) -> None:
+        """Refuse, before reading any vertex, a scene whose instanced meshes add up past the limits."""
+        meshes, accessors = self.raw["meshes"], self.raw["accessors"]
+        vertices = corners = targets = 0
+        for m in instances:
+            prims = meshes[m]["primitives"]
+            for prim in prims:
+                n = accessors[prim["attributes"]["POSITION"]]["count"]
+                vertices += n
+                corners += accessors[prim["indices"]]["count"] if prim.get("indices") is not None else n
+            targets += len(prims[0].get("targets") or [])
+        if vertices > MAX_VERTICES or corners > 3 * MAX_VERTICES:
+            raise self.fail(f"the scene's mesh instances add up to {vertices} vertices and {corners} corners, over "
+                            f"the limit of {MAX_VERTICES} vertices", "give a lighter character")  # fmt: skip
+        if targets * vertices > MAX_MORPH_VALUES:
+            raise self.fail(f"the scene has {targets} morph targets over {vertices} vertices, over the limit of "
+                            f"{MAX_MORPH_VALUES} target vertices", "remove unused morph targets")  # fmt: skip
+
+    def _inverse_binds(self, s_index: int, skin: dict, n_joints: int) -> np.ndarray:
+        """``(n_joints, 4, 4)`` inverse bind matrices, refused unless finite, affine and invertible."""
+        where = f"skins[{s_index}].inverseBindMatrices"
+        if skin.get("inverseBindMatrices") is None:
+            return np.tile(np.eye(4), (n_joints, 1, 1))
+        ibm = self.accessor(skin["inverseBindMatrices"], where, ("MAT4",), (5126,), n_joints)
+        ibm = ibm.reshape(-1, 4, 4).transpose(0, 2, 1)  # column-major in the file
+        affine = np.abs(ibm[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(axis=1) <= 1e-6
+        sv = np.linalg.svd(ibm[:, :3, :3], compute_uv=False)  # (n, 3), descending
+        invertible = (sv[:, 2] > 1e-9 * sv[:, 0]) & (sv[:, 0] > 0)
+        bad = np.flatnonzero(~(affine & invertible))
+        if bad.size:
+            k = int(bad[0])
+            why = "is not affine (last row not 0 0 0 1)" if not affine[k] else "is singular (cannot be inverted)"
+            raise self.fail(f"{where}: the matrix of joint {k} {why}", "re-export the skin with its bind pose")
+        return ibm
+
     def _faces(self, prim, n: int, where: str) -> np.ndarray | None:
         mode = 4 if prim.mode is None else prim.mode
         if prim.indices is not None:
-            idx = self.accessor(prim.indices, f"{where}.indices").ravel().astype(np.int64)
+            idx = self.accessor(prim.indices, f"{where}.indices", ("SCALAR",), _UINTS).ravel().astype(np.int64)
         else:
             idx = np.arange(n, dtype=np.int64)
         if idx.size and (idx.min() < 0 or idx.max() >= n):
@@ -557,8 +656,9 @@ class _Reader:
         for s in sets:
             if f"WEIGHTS_{s}" not in attrs:
                 continue
-            js.append(self.accessor(attrs[f"JOINTS_{s}"], f"{where}.JOINTS_{s}").astype(np.int64))
-            w = self.accessor(attrs[f"WEIGHTS_{s}"], f"{where}.WEIGHTS_{s}")
+            j = self.accessor(attrs[f"JOINTS_{s}"], f"{where}.JOINTS_{s}", _VEC4, (5121, 5123), n)
+            js.append(j.astype(np.int64))
+            w = self.accessor(attrs[f"WEIGHTS_{s}"], f"{where}.WEIGHTS_{s}", _VEC4, (5126, 5121, 5123), n)
             ws.append(np.asarray(w, dtype=np.float64))
         J = np.concatenate(js, axis=1)
         W = np.concatenate(ws, axis=1)
@@ -583,7 +683,7 @@ class _Reader:
             return ""
         return self.doc.materials[index].name or f"material{index}"
 
-    def _uv(self, prim, attrs: dict, where: str):
+    def _uv(self, prim, attrs: dict, n: int, where: str):
         """(image, uv (n, 2), wrap modes) of the primitive's base-colour texture, or None."""
         if prim.material is None or not (0 <= prim.material < len(self.doc.materials)):
             return None
@@ -605,7 +705,7 @@ class _Reader:
         if tex.sampler is not None and 0 <= tex.sampler < len(self.doc.samplers):
             smp = self.doc.samplers[tex.sampler]
             wrap = (smp.wrapS or 10497, smp.wrapT or 10497)
-        return img, self.accessor(attrs[key], f"{where}.{key}"), wrap
+        return img, self.accessor(attrs[key], f"{where}.{key}", ("VEC2",), count=n), wrap
 
     def _colors(self, prim, attrs: dict, tex, n: int, where: str) -> np.ndarray:
         lin = np.ones((n, 4))
@@ -619,7 +719,7 @@ class _Reader:
             lin[:, :3] *= srgb_to_linear(s[:, :3])
             lin[:, 3] *= s[:, 3]
         if "COLOR_0" in attrs:
-            c = self.accessor(attrs["COLOR_0"], f"{where}.COLOR_0")
+            c = self.accessor(attrs["COLOR_0"], f"{where}.COLOR_0", ("VEC3", _VEC4[0]), (5126, 5121, 5123), n)
             lin[:, : c.shape[1]] *= c
         out = lin.copy()
         out[:, :3] = linear_to_srgb(np.clip(lin[:, :3], 0.0, 1.0))
@@ -630,50 +730,53 @@ class _Reader:
         for node in np.unique(mesh.morph_node):
             morph_of_node[int(node)] = np.flatnonzero(mesh.morph_node == node)
         out = []
-        for a_index, anim in enumerate(self.doc.animations):
+        for a_index, anim in enumerate(self.raw["animations"]):
             where = f"animations[{a_index}]"
             channels = []
-            for c_index, ch in enumerate(anim.channels):
-                tgt = ch.target
-                if tgt is None or tgt.node is None or tgt.node not in skel_of:
-                    continue  # drives a node that does not affect the character
-                if not (0 <= ch.sampler < len(anim.samplers)):
-                    raise self.fail(f"{where}.channels[{c_index}].sampler = {ch.sampler} does not exist")
-                smp = anim.samplers[ch.sampler]
-                interp = (smp.interpolation or "LINEAR").upper()
-                if interp not in INTERPOLATIONS:
-                    raise self.fail(f"{where}.samplers[{ch.sampler}].interpolation {interp!r} is unknown")
-                times = self.accessor(smp.input, f"{where}.samplers[{ch.sampler}].input").ravel().astype(np.float64)
-                vals = self.accessor(smp.output, f"{where}.samplers[{ch.sampler}].output").astype(np.float64)
-                if len(times) == 0:
+            for ch in anim["channels"]:  # indices checked by check_document
+                tgt = ch["target"]
+                node_g, path = tgt.get("node"), tgt["path"]
+                if node_g is None or node_g not in skel_of or path not in PATHS:
+                    continue  # drives a node that does not affect the character, or a property we do not use
+                node = skel_of[node_g]
+                targets = morph_of_node.get(node) if path == "weights" else None
+                if path == "weights" and targets is None:
                     continue
-                if not np.all(np.isfinite(times)) or np.any(np.diff(times) < 0):
-                    raise self.fail(f"{where}.samplers[{ch.sampler}].input times are not increasing")
-                node = skel_of[tgt.node]
-                targets = None
-                per_key = 3 if interp == "CUBICSPLINE" else 1
-                if tgt.path == "weights":
-                    targets = morph_of_node.get(node)
-                    if targets is None:
-                        continue
-                    vals = vals.reshape(len(times) * per_key, -1)
-                    width = vals.size // (len(times) * per_key)
-                    vals = vals.reshape(len(times), per_key, width) if per_key == 3 else vals.reshape(len(times), width)
-                elif tgt.path in ("translation", "rotation", "scale"):
-                    width = 4 if tgt.path == "rotation" else 3
-                    if vals.size != len(times) * per_key * width:
-                        raise self.fail(
-                            f"{where}.samplers[{ch.sampler}].output has {vals.size} values for "
-                            f"{len(times)} keys of {tgt.path}"
-                        )
-                    vals = vals.reshape((len(times), 3, width) if per_key == 3 else (len(times), width))
-                else:
-                    continue
-                if not np.all(np.isfinite(vals)):
-                    raise self.fail(f"{where}.samplers[{ch.sampler}].output has NaN/inf values")
-                channels.append(Channel(node, tgt.path, interp, times, vals, targets))
-            out.append(Animation(name=anim.name or f"animation{a_index}", channels=tuple(channels)))
+                ch_where = f"{where}.samplers[{ch['sampler']}]"
+                times, vals, interp = self._sampler(anim["samplers"][ch["sampler"]], ch_where, path,
+                                                    len(targets) if targets is not None else 0)  # fmt: skip
+                channels.append(Channel(node, path, interp, times, vals, targets))
+            name = anim.get("name") or f"animation{a_index}"
+            animation = Animation(name=name, channels=tuple(channels))
+            if animation.duration * len(skel_of) > MAX_NODE_SECONDS:
+                raise self.fail(f"{where} lasts {animation.duration:.6g} s over {len(skel_of)} nodes, over the limit "
+                                f"of {MAX_NODE_SECONDS} node-seconds", "shorten the clip")  # fmt: skip
+            out.append(animation)
         return tuple(out)
+
+    def _sampler(self, smp: dict, where: str, path: str, n_targets: int) -> tuple[np.ndarray, np.ndarray, str]:
+        """Key times ``(K,)``, values ``(K, C)`` or ``(K, 3, C)`` and interpolation of one sampler."""
+        interp = smp.get("interpolation") or "LINEAR"
+        per_key = 3 if interp == "CUBICSPLINE" else 1
+        n_keys = self.accessor_spec(smp["input"], f"{where}.input", ("SCALAR",), (5126,))["count"]
+        width = {"translation": 3, "rotation": 4, "scale": 3}.get(path, 1)
+        out_acc = self.accessor_spec(smp["output"], f"{where}.output", (("SCALAR",) if path == "weights"
+                                     else ("VEC4",) if path == "rotation" else _VEC3))  # fmt: skip
+        need = n_keys * per_key * (n_targets if path == "weights" else 1)
+        if out_acc["count"] != need:
+            raise self.fail(f"{where}.output has {out_acc['count']} values for {n_keys} {interp} keys of {path}"
+                            f"{f' ({n_targets} targets)' if path == 'weights' else ''}; it needs {need}")  # fmt: skip
+        times = self.accessor(smp["input"], f"{where}.input").ravel()
+        if np.any(np.diff(times) < 0) or np.abs(times).max() > MAX_CLIP_SECONDS:
+            raise self.fail(f"{where}.input times are not increasing seconds within ±{MAX_CLIP_SECONDS:g}")
+        vals = self.accessor(smp["output"], f"{where}.output", bound=MAX_SCALE if path == "scale" else MAX_ABS)
+        if path == "weights":
+            width = n_targets
+        vals = vals.reshape((n_keys, 3, width) if per_key == 3 else (n_keys, width))
+        if path == "scale" and np.any((vals[:, 1] if per_key == 3 else vals) == 0):
+            raise self.fail(f"{where}.output has a zero scale key, which collapses the node",
+                            "use a small nonzero scale to hide a part")  # fmt: skip
+        return times, vals, interp
 
     def _cameras(self, kept: list[int], skel_of: dict[int, int]) -> tuple[GltfCamera, ...]:
         out = []
