@@ -139,6 +139,7 @@ _FIELD_CASES = [
     ("translation-huge", "nodes.2.translation", [0, 1e30, 0], r"nodes\[2\]\.translation\[1\] = 1e\+30 is not a finite"),
     ("scale-zero", "nodes.2.scale", [1, 0, 1], r"nodes\[2\]\.scale = \[1, 0, 1\] has a zero"),
     ("rotation-zero", "nodes.2.rotation", [0, 0, 0, 0], r"nodes\[2\]\.rotation is a zero quaternion"),
+    ("nodes-null", "nodes", None, r"\.node = 2 is not an index of nodes \(it has 0\)"),
     ("nodes-null-entry", "nodes.0", None, r"nodes\[0\] must be a JSON object, not null"),
     ("asset-string", "asset", "2.0", r"asset must be a JSON object"),
     ("negative-byteOffset", "bufferViews.1.byteOffset", -1, r"bufferViews\[1\]\.byteOffset = -1 is outside 0\.\."),
@@ -317,3 +318,23 @@ def test_every_asset_still_loads_with_its_counts(assets):
         c = load_gltf(assets / rel)
         assert c.mesh.n_vertices == n, rel
         assert np.all(np.isfinite(c.mesh.inverse_bind)) and c.animations
+
+
+def test_key_times_beyond_an_hour_are_refused(assets, tmp_path, capsys):
+    doc = _simple_skin(assets)
+    view = doc["bufferViews"][doc["accessors"][5]["bufferView"]]
+    _patch_buffer(doc, view["buffer"], view.get("byteOffset", 0) + 4 * 11, struct.pack("<f", 1e6))  # last key
+    p = tmp_path / "long.gltf"
+    p.write_text(json.dumps(doc))
+    _expect(p, r"samplers\[0\]\.input times are not increasing seconds within ±3600", capsys)
+
+
+def test_texture_over_the_pixel_limit_is_refused_before_decoding(assets, tmp_path, capsys):
+    from PIL import Image
+
+    src = assets / "Fox" / "glTF"
+    for name in ("Fox.gltf", "Fox.bin"):
+        shutil.copy(src / name, tmp_path / name)
+    Image.new("L", (5000, 5000)).save(tmp_path / "Texture.png")  # 25 Mpx in a few kilobytes
+    assert (tmp_path / "Texture.png").stat().st_size < 100_000
+    _expect(tmp_path / "Fox.gltf", r"images\[0\] is 5000x5000 pixels, over the limit of 16777216 pixels", capsys)
