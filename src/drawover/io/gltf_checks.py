@@ -72,12 +72,12 @@ class _Checker:
         v = d.get(key)
         if v is None:
             if required:
-                raise self.fail(f"{where}.{key}", "is missing")
+                raise self.fail(_at(where, key), "is missing")
             return None
         if isinstance(v, bool) or not isinstance(v, int):
-            raise self.fail(f"{where}.{key}", f"must be an integer, not {_kind(v)}")
+            raise self.fail(_at(where, key), f"must be an integer, not {_kind(v)}")
         if not lo <= v <= hi:
-            raise self.fail(f"{where}.{key}", f"= {_short(v)} is outside {lo}..{hi}")
+            raise self.fail(_at(where, key), f"= {_short(v)} is outside {lo}..{hi}")
         return v
 
     def index(self, d: dict, key: str, where: str, array: str, required: bool = False):
@@ -86,7 +86,7 @@ class _Checker:
         if v is None and not required:
             return None
         if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < n:
-            raise self.fail(f"{where}.{key}", f"= {_short(v)} is not an index of {array} (it has {n})")
+            raise self.fail(_at(where, key), f"= {_short(v)} is not an index of {array} (it has {n})")
         return v
 
     def indices(self, d: dict, key: str, where: str, array: str, required: bool = False) -> list[int]:
@@ -94,13 +94,13 @@ class _Checker:
         if v is None and not required:
             return []
         if not isinstance(v, list) or (required and not v):
-            raise self.fail(f"{where}.{key}", f"must be a non-empty list of {array} indices, not {_kind(v)}")
+            raise self.fail(_at(where, key), f"must be a non-empty list of {array} indices, not {_kind(v)}")
         n = len(self.raw.get(array) or [])
         for i, x in enumerate(v):
             if isinstance(x, bool) or not isinstance(x, int) or not 0 <= x < n:
-                raise self.fail(f"{where}.{key}[{i}]", f"= {_short(x)} is not an index of {array} (it has {n})")
+                raise self.fail(f"{_at(where, key)}[{i}]", f"= {_short(x)} is not an index of {array} (it has {n})")
         if len(set(v)) != len(v):
-            raise self.fail(f"{where}.{key}", "lists an index twice")
+            raise self.fail(_at(where, key), "lists an index twice")
         return v
 
     def numbers(self, d: dict, key: str, where: str, length: int | None = None, bound: float = math.inf):
@@ -109,18 +109,18 @@ class _Checker:
             return None
         if not isinstance(v, list) or (length is not None and len(v) != length):
             want = f"a list of {length} numbers" if length else "a list of numbers"
-            raise self.fail(f"{where}.{key}", f"must be {want}, not {_kind(v)}")
+            raise self.fail(_at(where, key), f"must be {want}, not {_kind(v)}")
         for i, x in enumerate(v):
-            self._finite(x, f"{where}.{key}[{i}]", bound)
+            self._finite(x, f"{_at(where, key)}[{i}]", bound)
         return v
 
     def number(self, d: dict, key: str, where: str, required: bool = False, bound: float = MAX_ABS):
         v = d.get(key)
         if v is None:
             if required:
-                raise self.fail(f"{where}.{key}", "is missing")
+                raise self.fail(_at(where, key), "is missing")
             return None
-        return self._finite(v, f"{where}.{key}", bound)
+        return self._finite(v, _at(where, key), bound)
 
     def _finite(self, x, where: str, bound: float) -> float:
         if isinstance(x, bool) or not isinstance(x, (int, float)):
@@ -134,18 +134,18 @@ class _Checker:
         if v is None and not required:
             return None
         if not isinstance(v, str):
-            raise self.fail(f"{where}.{key}", f"must be a string, not {_kind(v)}")
+            raise self.fail(_at(where, key), f"must be a string, not {_kind(v)}")
         if allowed is not None and v not in allowed:
-            raise self.fail(f"{where}.{key}", f"= {_short(v)} is not one of {', '.join(allowed)}")
+            raise self.fail(_at(where, key), f"= {_short(v)} is not one of {', '.join(allowed)}")
         return v
 
     def sub(self, d: dict, key: str, where: str, check: Callable[[dict, str], None], required: bool = False):
         v = d.get(key)
         if v is None:
             if required:
-                raise self.fail(f"{where}.{key}", "is missing")
+                raise self.fail(_at(where, key), "is missing")
             return
-        check(self.obj(v, f"{where}.{key}"), f"{where}.{key}")
+        check(self.obj(v, _at(where, key)), _at(where, key))
 
     # -- the document
 
@@ -158,7 +158,7 @@ class _Checker:
                              "re-export as glTF 2.0")  # fmt: skip
         for name in ARRAYS:
             self.items(raw.get(name), name)
-        self.index(raw, "scene", "the document", "scenes")
+        self.index(raw, "scene", "", "scenes")
         for name in ARRAYS:
             check = getattr(self, f"_{name}")
             for i, item in enumerate(raw.get(name) or []):
@@ -277,7 +277,7 @@ class _Checker:
             if key.startswith(("JOINTS_", "WEIGHTS_", "TEXCOORD_", "COLOR_")):
                 set_no = key.split("_", 1)[1]
                 if not (set_no.isascii() and set_no.isdigit() and len(set_no) <= 2):
-                    raise self.fail(f"{where}.{key}", "is not a valid attribute name (NAME_n, n a set number)")
+                    raise self.fail(_at(where, key), "is not a valid attribute name (NAME_n, n a set number)")
 
     def _skins(self, s: dict, where: str) -> None:
         self.indices(s, "joints", where, "nodes", required=True)
@@ -347,7 +347,7 @@ class _Checker:
     def _orthographic(self, o: dict, where: str) -> None:
         for key in ("xmag", "ymag"):
             if self.number(o, key, where, required=True) == 0:
-                raise self.fail(f"{where}.{key}", "is zero")
+                raise self.fail(_at(where, key), "is zero")
         self._near_far(o, where, positive_near=False)
 
     def _near_far(self, d: dict, where: str, positive_near: bool) -> None:
@@ -418,3 +418,8 @@ def _short(v) -> str:
         return f"an integer of about {int(abs(v).bit_length() * 0.30103) + 1} digits"  # str() refuses 4,300+
     text = repr(v)
     return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _at(where: str, key: str) -> str:
+    """The path of field ``key`` of the object at ``where`` (a top-level field: just its name)."""
+    return f"{where}.{key}" if where else key

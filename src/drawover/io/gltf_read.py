@@ -1,8 +1,19 @@
 """glTF 2.0 reader for skinned, animated characters (.glb, .gltf + .bin, embedded data URIs).
 
-The document model comes from pygltflib; buffers, accessors and the GLB container are read and
-checked here so that every problem is reported as a :class:`~drawover.errors.BadFileError` naming the
-file and the offending field.
+Every malformed file is refused with one :class:`~drawover.errors.BadFileError` line naming the file and
+the offending field, and nothing is allocated from a size before it is checked:
+
+- :mod:`drawover.io.gltf_checks` checks the JSON first (types, required fields, indices in range, finite
+  and bounded numbers, buffer views inside their buffers, JSON depth);
+- :mod:`drawover.io.gltf_data` reads the bytes (GLB chunks against the file size, buffers only from the
+  glTF's own folder or data URIs, accessors inside their views and of the type their use needs, textures
+  under a pixel limit);
+- here the structure: skin joints must be in the scene and their inverse bind matrices affine and
+  invertible, scales nonzero, indices below the vertex count, animation outputs as many as their keys
+  need, and the scene's total vertices, morph targets and clip length under :data:`MAX_VERTICES`,
+  :data:`MAX_MORPH_VALUES`, :data:`MAX_CLIP_SECONDS` and :data:`MAX_NODE_SECONDS`.
+
+The document model comes from pygltflib, read after those checks.
 
 What becomes of the file (see docs/conventions.md):
 
@@ -58,8 +69,9 @@ def load_gltf(path: str | Path) -> Character:
     Raises
     ------
     BadFileError
-        When the file is missing, truncated, not glTF 2.0, refers to missing or too-short buffers,
-        has accessors out of bounds, non-finite positions, or no mesh.
+        When the file is missing, truncated, not glTF 2.0, malformed in any field, refers to missing,
+        too-short or outside-the-folder buffers, has accessors out of bounds or of the wrong type,
+        non-finite or out-of-range numbers, singular inverse bind matrices, sizes over the limits, or no mesh.
     """
     path = Path(path)
     doc, raw, blob = read_document(path)
