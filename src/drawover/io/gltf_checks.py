@@ -14,7 +14,8 @@ Limits (a character this tool can animate is far below each):
   zeros (its count is then not backed by any byte of the file, so it is capped: 2**24 values, 128 MiB as float64);
 - :data:`MAX_ARRAY`: entries of any array of the document (nodes, accessors ...);
 - :data:`MAX_ABS`: magnitude of a node's translation or matrix entry, a camera number, and (in the reader) of
-  any float an accessor holds (1e7: ten kilometres in millimetres), :data:`MAX_SCALE` of a node's scale (1e4),
+  any float an accessor holds (1e7: ten kilometres in millimetres), :data:`MAX_SCALE` of a node's scale (1e4,
+  and at least :data:`MIN_SCALE`, 1e-6, so its matrix stays invertible for the normals),
   so that posed vertices stay in a range where float64 framing and rasterising keep their precision.
 """
 
@@ -31,6 +32,7 @@ MAX_VIRTUAL_VALUES = 2**24
 MAX_ARRAY = 2**20
 MAX_ABS = 1e7
 MAX_SCALE = 1e4
+MIN_SCALE = 1e-6
 MAX_DEPTH = 64
 
 COMPONENT_SIZE = {5120: 1, 5121: 1, 5122: 2, 5123: 2, 5125: 4, 5126: 4}
@@ -249,14 +251,14 @@ class _Checker:
         if r is not None and not sum(x * x for x in r) > 1e-12:
             raise self.fail(f"{where}.rotation", "is a zero quaternion", "write a unit quaternion (x, y, z, w)")
         s = self.numbers(n, "scale", where, 3, MAX_SCALE)
-        if s is not None and 0 in s:
-            raise self.fail(f"{where}.scale", f"= {s} has a zero, which collapses the node (a singular matrix)",
-                            "use a small nonzero scale to hide a part")  # fmt: skip
-        self.numbers(n, "weights", where)
+        if s is not None and min(abs(x) for x in s) < MIN_SCALE:
+            raise self.fail(f"{where}.scale", f"= {s} has a component near zero, which collapses the node",
+                            f"hide a part with a scale of at least {MIN_SCALE:g}")  # fmt: skip
+        self.numbers(n, "weights", where, bound=MAX_ABS)
 
     def _meshes(self, m: dict, where: str) -> None:
         self.string(m, "name", where)
-        self.numbers(m, "weights", where)
+        self.numbers(m, "weights", where, bound=MAX_ABS)
         for p, prim in enumerate(self.items(m.get("primitives"), f"{where}.primitives", required=True)):
             w = f"{where}.primitives[{p}]"
             self._attributes(prim.get("attributes"), f"{w}.attributes", required=True)

@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from drawover.geometry.transforms import matrix_to_trs, quat_normalize, trs_residual
-from drawover.io.gltf_checks import MAX_ABS, MAX_SCALE
+from drawover.io.gltf_checks import MAX_ABS, MAX_SCALE, MIN_SCALE
 from drawover.io.gltf_data import _GLB_MAGIC, GltfData, read_document, split_glb
 from drawover.rig.animation import PATHS, Animation, Channel
 from drawover.rig.character import Character, GltfCamera, Part, SkinnedMesh
@@ -159,9 +159,9 @@ class _Reader(GltfData):
                 if trs_residual(M) > 1e-4 * max(1.0, np.abs(M).max()):
                     raise self.fail(f"nodes[{g}].matrix is sheared and cannot be split into translation/rotation/scale")
                 t[k], r[k], s[k] = matrix_to_trs(M)
-                if not np.all(np.abs(s[k]) > 1e-12):
-                    raise self.fail(f"nodes[{g}].matrix has a zero scale, which collapses the node",
-                                    "use a small nonzero scale to hide a part")  # fmt: skip
+                if not np.all(np.abs(s[k]) >= MIN_SCALE):
+                    raise self.fail(f"nodes[{g}].matrix has a scale near zero, which collapses the node",
+                                    f"hide a part with a scale of at least {MIN_SCALE:g}")  # fmt: skip
             else:
                 if n.translation is not None:
                     t[k] = n.translation
@@ -522,9 +522,9 @@ class _Reader(GltfData):
         if path == "weights":
             width = n_targets
         vals = vals.reshape((n_keys, 3, width) if per_key == 3 else (n_keys, width))
-        if path == "scale" and np.any((vals[:, 1] if per_key == 3 else vals) == 0):
-            raise self.fail(f"{where}.output has a zero scale key, which collapses the node",
-                            "use a small nonzero scale to hide a part")  # fmt: skip
+        if path == "scale" and np.any(np.abs(vals[:, 1] if per_key == 3 else vals) < MIN_SCALE):
+            raise self.fail(f"{where}.output has a scale key near zero, which collapses the node",
+                            f"hide a part with a scale of at least {MIN_SCALE:g}")  # fmt: skip
         return times, vals, interp
 
     def _cameras(self, kept: list[int], skel_of: dict[int, int]) -> tuple[GltfCamera, ...]:
