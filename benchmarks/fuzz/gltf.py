@@ -1,7 +1,8 @@
 """Fuzz kind ``gltf``: mutated copies of the shared glTF/glb characters, read and posed as ``drawover`` would.
 
 Mutations (one to three per case) of the small real assets (SimpleSkin, RiggedSimple as .glb and as
-.gltf + .bin, RiggedFigure, Fox as .gltf + .bin + .png; CesiumMan and RobotExpressive now and then):
+.gltf + .bin, RiggedFigure, Fox as .gltf + .bin + .png; CesiumMan, RobotExpressive and the two Quaternius
+characters now and then):
 
 - ``truncate``: the file cut at a random byte;
 - ``flip-json`` / ``flip-bin``: random bytes overwritten inside the JSON (chunk) or the binary chunk / ``.bin``;
@@ -41,7 +42,9 @@ _SOURCES = (
     ("Fox/glTF/Fox.gltf", ("Fox.bin", "Texture.png"), 1),
     ("CesiumMan/CesiumMan.glb", (), 1),
     ("RobotExpressive/RobotExpressive.glb", (), 1),
-)
+    ("Quaternius_Knight/KnightCharacter.glb", (), 1),
+    ("Quaternius_PlatformerCharacter/Character.glb", (), 1),
+)  # RecursiveSkeletons is left out: its 924 nodes take pygltflib seconds to parse
 _HUGE_INT = "__huge_int__"
 _DEEP = "__deep__"
 _INDEX_KEYS = {
