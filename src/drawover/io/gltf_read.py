@@ -1,8 +1,19 @@
 """glTF 2.0 reader for skinned, animated characters (.glb, .gltf + .bin, embedded data URIs).
 
-The document model comes from pygltflib; buffers, accessors and the GLB container are read and
-checked here so that every problem is reported as a :class:`~drawover.errors.BadFileError` naming the
-file and the offending field.
+Every malformed file is refused with one :class:`~drawover.errors.BadFileError` line naming the file and
+the offending field, and nothing is allocated from a size before it is checked:
+
+- :mod:`drawover.io.gltf_checks` checks the JSON first (types, required fields, indices in range, finite
+  and bounded numbers, buffer views inside their buffers, JSON depth);
+- :mod:`drawover.io.gltf_data` reads the bytes (GLB chunks against the file size, buffers only from the
+  glTF's own folder or data URIs, accessors inside their views and of the type their use needs, textures
+  under a pixel limit);
+- here the structure: skin joints must be in the scene and their inverse bind matrices affine and
+  invertible, scales nonzero, indices below the vertex count, animation outputs as many as their keys
+  need, and the scene's total vertices, morph targets and clip length under :data:`MAX_VERTICES`,
+  :data:`MAX_MORPH_VALUES`, :data:`MAX_CLIP_SECONDS` and :data:`MAX_NODE_SECONDS`.
+
+The document model comes from pygltflib, read after those checks.
 
 What becomes of the file (see docs/conventions.md):
 
@@ -21,34 +32,25 @@ What becomes of the file (see docs/conventions.md):
 
 from __future__ import annotations
 
-import base64
-import io
-import json
-import struct
 from pathlib import Path
-from urllib.parse import unquote
 
 import numpy as np
-import pygltflib
 
-from drawover.errors import BadFileError, file_error
 from drawover.geometry.transforms import matrix_to_trs, quat_normalize, trs_residual
-from drawover.rig.animation import INTERPOLATIONS, Animation, Channel
+from drawover.io.gltf_checks import MAX_ABS, MAX_SCALE, MIN_SCALE
+from drawover.io.gltf_data import _GLB_MAGIC, GltfData, read_document, split_glb
+from drawover.rig.animation import PATHS, Animation, Channel
 from drawover.rig.character import Character, GltfCamera, Part, SkinnedMesh
 from drawover.rig.skeleton import Skeleton
 
-_COMPONENT = {
-    5120: (np.int8, 127.0),
-    5121: (np.uint8, 255.0),
-    5122: (np.int16, 32767.0),
-    5123: (np.uint16, 65535.0),
-    5125: (np.uint32, None),
-    5126: (np.float32, None),
-}
-_N_COMPONENTS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
-_GLB_MAGIC = b"glTF"
-_CHUNK_JSON = 0x4E4F534A
-_CHUNK_BIN = 0x004E4942
+__all__ = ["load_gltf", "srgb_to_linear", "linear_to_srgb", "_GLB_MAGIC", "_Reader", "_split_glb"]
+_split_glb = split_glb  # the exporter reads GLB containers through these names
+
+MAX_VERTICES = 2**22  # of all mesh instances together
+MAX_MORPH_VALUES = 2**24  # morph targets x vertices: the (M, V, 3) float64 deltas stay under 400 MiB
+MAX_CLIP_SECONDS = 3600.0  # key times lie in [-MAX, MAX]
+MAX_NODE_SECONDS = 2**18  # a clip's duration x skeleton nodes: sampled at 24 fps, 6.3M node poses (500 MiB)
+_VEC3, _VEC4, _UINTS = ("VEC3",), ("VEC4",), (5121, 5123, 5125)
 
 
 def load_gltf(path: str | Path) -> Character:
@@ -67,219 +69,26 @@ def load_gltf(path: str | Path) -> Character:
     Raises
     ------
     BadFileError
-        When the file is missing, truncated, not glTF 2.0, refers to missing or too-short buffers,
-        has accessors out of bounds, non-finite positions, or no mesh.
+        When the file is missing, truncated, not glTF 2.0, malformed in any field, refers to missing,
+        too-short or outside-the-folder buffers, has accessors out of bounds or of the wrong type,
+        non-finite or out-of-range numbers, singular inverse bind matrices, sizes over the limits, or no mesh.
     """
     path = Path(path)
-    doc, raw, blob = _read_document(path)
+    doc, raw, blob = read_document(path)
     return _Reader(path, doc, raw, blob).character()
 
 
-# ----------------------------------------------------------------------------- container
-
-
-def _read_document(path: Path) -> tuple[pygltflib.GLTF2, dict, bytes | None]:
-    if not path.is_file():
-        raise file_error(path, "file not found", "check the path")
-    data = path.read_bytes()
-    if len(data) == 0:
-        raise file_error(path, "the file is empty", "export the character again")
-    blob: bytes | None = None
-    if data[:4] == _GLB_MAGIC:
-        json_bytes, blob = _split_glb(path, data)
-    elif path.suffix.lower() == ".glb":
-        raise file_error(
-            path, f"not a binary glTF: the file starts with {data[:4]!r}, not b'glTF'", "export it as glTF 2.0 (.glb)"
-        )
-    else:
-        json_bytes = data
-    try:
-        text = json_bytes.decode("utf-8-sig")
-        raw = json.loads(text)
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise file_error(path, f"the glTF JSON cannot be parsed ({e})", "export the file again") from None
-    if not isinstance(raw, dict) or "asset" not in raw:
-        raise file_error(path, "this JSON is not a glTF document (no 'asset' field)", "give a glTF 2.0 file")
-    version = str(raw.get("asset", {}).get("version", ""))
-    if not version.startswith("2"):
-        raise file_error(path, f"asset.version is {version!r}, only glTF 2.0 is supported", "re-export as glTF 2.0")
-    try:
-        doc = pygltflib.GLTF2.from_json(text)
-    except Exception as e:  # pygltflib raises assorted errors on malformed documents
-        raise file_error(path, f"the glTF document is malformed ({type(e).__name__}: {e})", "re-export it") from None
-    return doc, raw, blob
-
-
-def _split_glb(path: Path, data: bytes) -> tuple[bytes, bytes | None]:
-    if len(data) < 20:
-        raise file_error(path, f"truncated GLB: {len(data)} bytes is shorter than the 20-byte header", "re-export it")
-    _, version, length = struct.unpack_from("<4sII", data, 0)
-    if version != 2:
-        raise file_error(path, f"GLB container version {version}, only 2 is supported", "re-export as glTF 2.0")
-    if length > len(data):
-        raise file_error(
-            path, f"truncated GLB: the header says {length} bytes but the file has {len(data)}", "download it again"
-        )
-    offset, json_bytes, blob = 12, None, None
-    while offset + 8 <= length:
-        chunk_len, chunk_type = struct.unpack_from("<II", data, offset)
-        start, stop = offset + 8, offset + 8 + chunk_len
-        if stop > length:
-            raise file_error(path, f"truncated GLB: a chunk at byte {offset} runs past the end", "download it again")
-        if chunk_type == _CHUNK_JSON and json_bytes is None:
-            json_bytes = data[start:stop]
-        elif chunk_type == _CHUNK_BIN and blob is None:
-            blob = data[start:stop]
-        offset = stop + (-chunk_len % 4)
-    if json_bytes is None:
-        raise file_error(path, "GLB has no JSON chunk", "re-export it")
-    return json_bytes, blob
-
-
-# ----------------------------------------------------------------------------- reader
-
-
-class _Reader:
+class _Reader(GltfData):
     """One pass over a glTF document; private, use :func:`load_gltf`."""
-
-    def __init__(self, path: Path, doc: pygltflib.GLTF2, raw: dict, blob: bytes | None) -> None:
-        self.path, self.doc, self.raw, self.blob = path, doc, raw, blob
-        self._buffers: dict[int, bytes] = {}
-        self._images: dict[int, np.ndarray] = {}
-
-    # -- raw data
-
-    def fail(self, problem: str, fix: str = "re-export the file from your DCC tool") -> BadFileError:
-        return file_error(self.path, problem, fix)
-
-    def buffer(self, index: int) -> bytes:
-        if index in self._buffers:
-            return self._buffers[index]
-        if not (0 <= index < len(self.doc.buffers)):
-            raise self.fail(f"buffers[{index}] does not exist")
-        buf = self.doc.buffers[index]
-        uri = buf.uri
-        if uri is None:
-            if self.blob is None or index != 0:
-                raise self.fail(f"buffers[{index}] has no uri and there is no GLB binary chunk")
-            data = self.blob
-        elif uri.startswith("data:"):
-            try:
-                data = base64.b64decode(uri.split(",", 1)[1])
-            except (IndexError, ValueError):
-                raise self.fail(f"buffers[{index}] has a malformed data URI") from None
-        else:
-            file = self.path.parent / unquote(uri)
-            if not file.is_file():
-                raise self.fail(f"buffers[{index}] refers to {uri!r}, which is missing next to the file",
-                                f"put {file.name} beside {self.path.name}")  # fmt: skip
-            data = file.read_bytes()
-        if buf.byteLength is not None and len(data) < buf.byteLength:
-            raise self.fail(f"buffers[{index}] is {len(data)} bytes but byteLength says {buf.byteLength} (truncated?)")
-        self._buffers[index] = data
-        return data
-
-    def buffer_view(self, index: int) -> tuple[bytes, int, int, int | None]:
-        if index is None or not (0 <= index < len(self.doc.bufferViews)):
-            raise self.fail(f"bufferViews[{index}] does not exist")
-        bv = self.doc.bufferViews[index]
-        data = self.buffer(bv.buffer)
-        start = bv.byteOffset or 0
-        if start + bv.byteLength > len(data):
-            raise self.fail(
-                f"bufferViews[{index}] spans bytes {start}..{start + bv.byteLength} "
-                f"but buffers[{bv.buffer}] has only {len(data)}"
-            )
-        return data, start, bv.byteLength, bv.byteStride
-
-    def accessor(self, index: int | None, what: str) -> np.ndarray:
-        """Accessor data as ``(count, n_components)`` (float64 if normalised or float)."""
-        if index is None or not (0 <= index < len(self.doc.accessors)):
-            raise self.fail(f"accessors[{index}] ({what}) does not exist")
-        acc = self.doc.accessors[index]
-        if acc.componentType not in _COMPONENT or acc.type not in _N_COMPONENTS:
-            raise self.fail(f"accessors[{index}] ({what}) has componentType {acc.componentType} / type {acc.type!r}")
-        dtype, norm = _COMPONENT[acc.componentType]
-        n_comp = _N_COMPONENTS[acc.type]
-        count = acc.count
-        item = np.dtype(dtype).itemsize * n_comp
-        if acc.bufferView is None:
-            out = np.zeros((count, n_comp), dtype=dtype)
-        else:
-            data, start, length, stride = self.buffer_view(acc.bufferView)
-            stride = stride or item
-            offset = acc.byteOffset or 0
-            nbytes = (count - 1) * stride + item if count else 0
-            need = offset + nbytes
-            if need > length:
-                raise self.fail(
-                    f"accessors[{index}] ({what}) is out of bounds: it needs {need} bytes of "
-                    f"bufferViews[{acc.bufferView}], which has {length}"
-                )
-            raw = np.frombuffer(data, dtype=np.uint8, count=nbytes, offset=start + offset) if count else np.zeros(0)
-            if stride == item:
-                out = raw.view(dtype).reshape(count, n_comp).copy() if count else np.zeros((0, n_comp), dtype)
-            else:
-                rows = np.lib.stride_tricks.as_strided(raw, shape=(count, item), strides=(stride, 1))
-                out = np.ascontiguousarray(rows).view(dtype).reshape(count, n_comp)
-        if acc.sparse is not None and acc.sparse.count:
-            out = out.copy()
-            sp = acc.sparse
-            idx = self._sparse_part(sp.indices, sp.count, 1, what).ravel().astype(np.int64)
-            vals = self._sparse_part(sp.values, sp.count, n_comp, what, dtype)
-            if idx.size and (idx.min() < 0 or idx.max() >= count):
-                raise self.fail(f"accessors[{index}] ({what}) has sparse indices out of range")
-            out[idx] = vals
-        if norm is not None and acc.normalized:
-            return np.maximum(out.astype(np.float64) / norm, -1.0)
-        return out.astype(np.float64) if dtype == np.float32 else out
-
-    def _sparse_part(self, part, count: int, n_comp: int, what: str, dtype=None) -> np.ndarray:
-        data, start, length, _ = self.buffer_view(part.bufferView)
-        dt = np.dtype(dtype if dtype is not None else _COMPONENT[part.componentType][0])
-        offset = part.byteOffset or 0
-        need = offset + count * n_comp * dt.itemsize
-        if need > length:
-            raise self.fail(f"sparse accessor data for {what} is out of bounds")
-        return np.frombuffer(data, dtype=dt, count=count * n_comp, offset=start + offset).reshape(count, n_comp)
-
-    def image(self, index: int) -> np.ndarray | None:
-        """Decoded image ``(H, W, 4)`` float64 in [0, 1] (sRGB-encoded), or None if unreadable."""
-        if index in self._images:
-            return self._images[index]
-        from PIL import Image
-
-        img = self.doc.images[index]
-        try:
-            if img.bufferView is not None:
-                data, start, length, _ = self.buffer_view(img.bufferView)
-                raw = data[start : start + length]
-            elif img.uri and img.uri.startswith("data:"):
-                raw = base64.b64decode(img.uri.split(",", 1)[1])
-            elif img.uri:
-                file = self.path.parent / unquote(img.uri)
-                if not file.is_file():
-                    raise self.fail(f"images[{index}] refers to {img.uri!r}, which is missing",
-                                    f"put {file.name} beside {self.path.name}")  # fmt: skip
-                raw = file.read_bytes()
-            else:
-                return None
-            pixels = np.asarray(Image.open(io.BytesIO(raw)).convert("RGBA"), dtype=np.float64) / 255.0
-        except BadFileError:
-            raise
-        except Exception as e:  # a broken texture should not stop the character loading
-            raise self.fail(f"images[{index}] cannot be decoded ({e})") from None
-        self._images[index] = pixels
-        return pixels
 
     # -- structure
 
     def character(self) -> Character:
-        doc = self.doc
+        doc, raw = self.doc, self.raw
         n_nodes = len(doc.nodes)
-        scene_index = doc.scene if doc.scene is not None else 0
-        if doc.scenes and 0 <= scene_index < len(doc.scenes):
-            roots = list(doc.scenes[scene_index].nodes or [])
+        scene_index = raw.get("scene") or 0
+        if raw["scenes"]:
+            roots = list(raw["scenes"][scene_index].get("nodes") or [])
         else:
             children = {c for n in doc.nodes for c in (n.children or [])}
             roots = [i for i in range(n_nodes) if i not in children]
@@ -303,8 +112,8 @@ class _Reader:
         # nodes that matter: joints, mesh/camera holders, and their ancestors
         wanted = np.zeros(n_nodes, dtype=bool)
         joint_nodes: set[int] = set()
-        for skin in doc.skins:
-            joint_nodes.update(skin.joints or [])
+        for skin in raw["skins"]:
+            joint_nodes.update(skin["joints"])
         for i in order:
             n = doc.nodes[i]
             if n.mesh is not None or n.camera is not None or i in joint_nodes:
@@ -344,12 +153,15 @@ class _Reader:
             n = self.doc.nodes[g]
             names.append(n.name if n.name else f"node{g}")
             if n.matrix is not None and len(n.matrix) == 16:
-                M = np.asarray(n.matrix, dtype=np.float64).reshape(4, 4).T  # column-major in the file
-                if not np.all(np.isfinite(M)):
-                    raise self.fail(f"nodes[{g}].matrix has non-finite values")
+                M = np.asarray(n.matrix, dtype=np.float64).reshape(4, 4).T  # column-major, finite: check_document
+                if np.abs(M[3] - [0.0, 0.0, 0.0, 1.0]).max() > 1e-6:
+                    raise self.fail(f"nodes[{g}].matrix is not affine (its last row is not 0 0 0 1)")
                 if trs_residual(M) > 1e-4 * max(1.0, np.abs(M).max()):
                     raise self.fail(f"nodes[{g}].matrix is sheared and cannot be split into translation/rotation/scale")
                 t[k], r[k], s[k] = matrix_to_trs(M)
+                if not np.all(np.abs(s[k]) >= MIN_SCALE):
+                    raise self.fail(f"nodes[{g}].matrix has a scale near zero, which collapses the node",
+                                    f"hide a part with a scale of at least {MIN_SCALE:g}")  # fmt: skip
             else:
                 if n.translation is not None:
                     t[k] = n.translation
@@ -371,6 +183,7 @@ class _Reader:
     def _mesh(self, kept: list[int], skel_of: dict[int, int], skeleton: Skeleton) -> SkinnedMesh:
         doc = self.doc
         instances = sorted((doc.nodes[g].mesh, g) for g in kept if doc.nodes[g].mesh is not None)
+        self._check_mesh_budget([m for m, _ in instances])
         bones: dict[tuple[int, bytes], int] = {}
         bone_node: list[int] = []
         bone_ibm: list[np.ndarray] = []
@@ -399,43 +212,43 @@ class _Reader:
             if node.skin is not None:
                 if not (0 <= node.skin < len(doc.skins)):
                     raise self.fail(f"nodes[{g}].skin = {node.skin} does not exist")
-                skin = doc.skins[node.skin]
-                jl = list(skin.joints or [])
-                if skin.inverseBindMatrices is not None:
-                    ibm = self.accessor(skin.inverseBindMatrices, f"skins[{node.skin}].inverseBindMatrices")
-                    if ibm.shape != (len(jl), 16):
-                        raise self.fail(f"skins[{node.skin}].inverseBindMatrices has {ibm.shape[0]} matrices "
-                                        f"for {len(jl)} joints")  # fmt: skip
-                    ibm = ibm.reshape(-1, 4, 4).transpose(0, 2, 1)
-                else:
-                    ibm = np.tile(np.eye(4), (len(jl), 1, 1))
+                skin = self.raw["skins"][node.skin]
+                jl = list(skin["joints"])
+                for k, j in enumerate(jl):
+                    if j not in skel_of:
+                        raise self.fail(f"skins[{node.skin}].joints[{k}] = nodes[{j}] is not in the scene",
+                                        "export the skeleton with the mesh, all joints under a scene root")  # fmt: skip
+                ibm = self._inverse_binds(node.skin, skin, len(jl))
                 skin_bones = np.array([bone_id(skel_of[j], ibm[k]) for k, j in enumerate(jl)], dtype=np.int64)
             n_targets = 0
             mesh_deltas: list[np.ndarray] = []
             mesh_start = v_count
+            raw_prims = self.raw["meshes"][mesh_index]["primitives"]
             for p_index, prim in enumerate(gm.primitives):
                 where = f"meshes[{mesh_index}].primitives[{p_index}]"
-                attrs = {k: v for k, v in vars(prim.attributes).items() if v is not None}
-                if "POSITION" not in attrs:
-                    raise self.fail(f"{where} has no POSITION attribute")
-                P = self.accessor(attrs["POSITION"], f"{where}.POSITION").astype(np.float64)
-                if not np.all(np.isfinite(P)):
-                    bad = int(np.flatnonzero(~np.all(np.isfinite(P), axis=1))[0])
-                    raise self.fail(
-                        f"{where}.POSITION has NaN/inf values (vertex {bad})", "fix the mesh and export again"
-                    )
+                attrs = dict(raw_prims[p_index]["attributes"])  # names and indices checked by check_document
+                P = self.accessor(attrs["POSITION"], f"{where}.POSITION", _VEC3, finite=False).astype(np.float64)
+                for ok, problem in (
+                    (np.isfinite(P), "NaN/inf values"),
+                    (np.abs(P) <= MAX_ABS, f"values beyond ±{MAX_ABS:g}"),
+                ):
+                    if not np.all(ok):
+                        bad = int(np.flatnonzero(~np.all(ok, axis=1))[0])
+                        raise self.fail(
+                            f"{where}.POSITION has {problem} (vertex {bad})", "fix the mesh and export again"
+                        )
                 n = len(P)
                 F = self._faces(prim, n, where)
                 if F is None:
                     continue  # points or lines: nothing to render
                 if "NORMAL" in attrs:
-                    nrm.append(self.accessor(attrs["NORMAL"], f"{where}.NORMAL"))
+                    nrm.append(self.accessor(attrs["NORMAL"], f"{where}.NORMAL", _VEC3, count=n))
                 else:
                     has_normals = False
                     nrm.append(np.zeros((n, 3)))
-                tex = self._uv(prim, attrs, where)
+                tex = self._uv(prim, attrs, n, where)
                 if "TEXCOORD_0" in attrs:
-                    uv.append(self.accessor(attrs["TEXCOORD_0"], f"{where}.TEXCOORD_0"))
+                    uv.append(self.accessor(attrs["TEXCOORD_0"], f"{where}.TEXCOORD_0", ("VEC2",), count=n))
                 else:
                     has_uv = False
                     uv.append(np.zeros((n, 2)))
@@ -449,15 +262,14 @@ class _Reader:
                     bwt = np.ones((n, 1))
                 bidx.append(bi)
                 bw.append(bwt)
-                targets = prim.targets or []
+                targets = raw_prims[p_index].get("targets") or []
                 if p_index == 0:
                     n_targets = len(targets)
                     mesh_deltas = [[] for _ in range(n_targets)]
                 for ti in range(n_targets):
-                    tgt = targets[ti] if ti < len(targets) else {}
-                    acc_i = tgt.get("POSITION") if isinstance(tgt, dict) else getattr(tgt, "POSITION", None)
+                    acc_i = targets[ti].get("POSITION") if ti < len(targets) else None
                     d = (
-                        self.accessor(acc_i, f"{where}.targets[{ti}].POSITION")
+                        self.accessor(acc_i, f"{where}.targets[{ti}].POSITION", _VEC3, count=n)
                         if acc_i is not None
                         else np.zeros((n, 3))
                     )
@@ -481,7 +293,8 @@ class _Reader:
                 v_count += n
                 f_count += len(F)
             if n_targets:
-                names = list((gm.extras or {}).get("targetNames", [])) if isinstance(gm.extras, dict) else []
+                names = gm.extras.get("targetNames", []) if isinstance(gm.extras, dict) else []
+                names = names if isinstance(names, list) else []
                 names = [str(x) for x in names[:n_targets]]
                 names += [f"{gm.name or 'mesh' + str(mesh_index)}_{i}" for i in range(len(names), n_targets)]
                 default = np.zeros(n_targets)
@@ -529,10 +342,45 @@ class _Reader:
             parts=tuple(parts),
         )
 
+    def _check_mesh_budget(self, instances: list[int]) -> None:
+        """Refuse, before reading any vertex, a scene whose instanced meshes add up past the limits."""
+        meshes, accessors = self.raw["meshes"], self.raw["accessors"]
+        vertices = corners = targets = 0
+        for m in instances:
+            prims = meshes[m]["primitives"]
+            for prim in prims:
+                n = accessors[prim["attributes"]["POSITION"]]["count"]
+                vertices += n
+                corners += accessors[prim["indices"]]["count"] if prim.get("indices") is not None else n
+            targets += len(prims[0].get("targets") or [])
+        if vertices > MAX_VERTICES or corners > 3 * MAX_VERTICES:
+            raise self.fail(f"the scene's mesh instances add up to {vertices} vertices and {corners} corners, over "
+                            f"the limit of {MAX_VERTICES} vertices", "give a lighter character")  # fmt: skip
+        if targets * vertices > MAX_MORPH_VALUES:
+            raise self.fail(f"the scene has {targets} morph targets over {vertices} vertices, over the limit of "
+                            f"{MAX_MORPH_VALUES} target vertices", "remove unused morph targets")  # fmt: skip
+
+    def _inverse_binds(self, s_index: int, skin: dict, n_joints: int) -> np.ndarray:
+        """``(n_joints, 4, 4)`` inverse bind matrices, refused unless finite, affine and invertible."""
+        where = f"skins[{s_index}].inverseBindMatrices"
+        if skin.get("inverseBindMatrices") is None:
+            return np.tile(np.eye(4), (n_joints, 1, 1))
+        ibm = self.accessor(skin["inverseBindMatrices"], where, ("MAT4",), (5126,), n_joints)
+        ibm = ibm.reshape(-1, 4, 4).transpose(0, 2, 1)  # column-major in the file
+        affine = np.abs(ibm[:, 3] - [0.0, 0.0, 0.0, 1.0]).max(axis=1) <= 1e-6
+        sv = np.linalg.svd(ibm[:, :3, :3], compute_uv=False)  # (n, 3), descending
+        invertible = (sv[:, 2] > 1e-9 * sv[:, 0]) & (sv[:, 0] > 0)
+        bad = np.flatnonzero(~(affine & invertible))
+        if bad.size:
+            k = int(bad[0])
+            why = "is not affine (last row not 0 0 0 1)" if not affine[k] else "is singular (cannot be inverted)"
+            raise self.fail(f"{where}: the matrix of joint {k} {why}", "re-export the skin with its bind pose")
+        return ibm
+
     def _faces(self, prim, n: int, where: str) -> np.ndarray | None:
         mode = 4 if prim.mode is None else prim.mode
         if prim.indices is not None:
-            idx = self.accessor(prim.indices, f"{where}.indices").ravel().astype(np.int64)
+            idx = self.accessor(prim.indices, f"{where}.indices", ("SCALAR",), _UINTS).ravel().astype(np.int64)
         else:
             idx = np.arange(n, dtype=np.int64)
         if idx.size and (idx.min() < 0 or idx.max() >= n):
@@ -557,8 +405,9 @@ class _Reader:
         for s in sets:
             if f"WEIGHTS_{s}" not in attrs:
                 continue
-            js.append(self.accessor(attrs[f"JOINTS_{s}"], f"{where}.JOINTS_{s}").astype(np.int64))
-            w = self.accessor(attrs[f"WEIGHTS_{s}"], f"{where}.WEIGHTS_{s}")
+            j = self.accessor(attrs[f"JOINTS_{s}"], f"{where}.JOINTS_{s}", _VEC4, (5121, 5123), n)
+            js.append(j.astype(np.int64))
+            w = self.accessor(attrs[f"WEIGHTS_{s}"], f"{where}.WEIGHTS_{s}", _VEC4, (5126, 5121, 5123), n)
             ws.append(np.asarray(w, dtype=np.float64))
         J = np.concatenate(js, axis=1)
         W = np.concatenate(ws, axis=1)
@@ -583,7 +432,7 @@ class _Reader:
             return ""
         return self.doc.materials[index].name or f"material{index}"
 
-    def _uv(self, prim, attrs: dict, where: str):
+    def _uv(self, prim, attrs: dict, n: int, where: str):
         """(image, uv (n, 2), wrap modes) of the primitive's base-colour texture, or None."""
         if prim.material is None or not (0 <= prim.material < len(self.doc.materials)):
             return None
@@ -605,7 +454,7 @@ class _Reader:
         if tex.sampler is not None and 0 <= tex.sampler < len(self.doc.samplers):
             smp = self.doc.samplers[tex.sampler]
             wrap = (smp.wrapS or 10497, smp.wrapT or 10497)
-        return img, self.accessor(attrs[key], f"{where}.{key}"), wrap
+        return img, self.accessor(attrs[key], f"{where}.{key}", ("VEC2",), count=n), wrap
 
     def _colors(self, prim, attrs: dict, tex, n: int, where: str) -> np.ndarray:
         lin = np.ones((n, 4))
@@ -619,7 +468,7 @@ class _Reader:
             lin[:, :3] *= srgb_to_linear(s[:, :3])
             lin[:, 3] *= s[:, 3]
         if "COLOR_0" in attrs:
-            c = self.accessor(attrs["COLOR_0"], f"{where}.COLOR_0")
+            c = self.accessor(attrs["COLOR_0"], f"{where}.COLOR_0", ("VEC3", _VEC4[0]), (5126, 5121, 5123), n)
             lin[:, : c.shape[1]] *= c
         out = lin.copy()
         out[:, :3] = linear_to_srgb(np.clip(lin[:, :3], 0.0, 1.0))
@@ -630,50 +479,53 @@ class _Reader:
         for node in np.unique(mesh.morph_node):
             morph_of_node[int(node)] = np.flatnonzero(mesh.morph_node == node)
         out = []
-        for a_index, anim in enumerate(self.doc.animations):
+        for a_index, anim in enumerate(self.raw["animations"]):
             where = f"animations[{a_index}]"
             channels = []
-            for c_index, ch in enumerate(anim.channels):
-                tgt = ch.target
-                if tgt is None or tgt.node is None or tgt.node not in skel_of:
-                    continue  # drives a node that does not affect the character
-                if not (0 <= ch.sampler < len(anim.samplers)):
-                    raise self.fail(f"{where}.channels[{c_index}].sampler = {ch.sampler} does not exist")
-                smp = anim.samplers[ch.sampler]
-                interp = (smp.interpolation or "LINEAR").upper()
-                if interp not in INTERPOLATIONS:
-                    raise self.fail(f"{where}.samplers[{ch.sampler}].interpolation {interp!r} is unknown")
-                times = self.accessor(smp.input, f"{where}.samplers[{ch.sampler}].input").ravel().astype(np.float64)
-                vals = self.accessor(smp.output, f"{where}.samplers[{ch.sampler}].output").astype(np.float64)
-                if len(times) == 0:
+            for ch in anim["channels"]:  # indices checked by check_document
+                tgt = ch["target"]
+                node_g, path = tgt.get("node"), tgt["path"]
+                if node_g is None or node_g not in skel_of or path not in PATHS:
+                    continue  # drives a node that does not affect the character, or a property we do not use
+                node = skel_of[node_g]
+                targets = morph_of_node.get(node) if path == "weights" else None
+                if path == "weights" and targets is None:
                     continue
-                if not np.all(np.isfinite(times)) or np.any(np.diff(times) < 0):
-                    raise self.fail(f"{where}.samplers[{ch.sampler}].input times are not increasing")
-                node = skel_of[tgt.node]
-                targets = None
-                per_key = 3 if interp == "CUBICSPLINE" else 1
-                if tgt.path == "weights":
-                    targets = morph_of_node.get(node)
-                    if targets is None:
-                        continue
-                    vals = vals.reshape(len(times) * per_key, -1)
-                    width = vals.size // (len(times) * per_key)
-                    vals = vals.reshape(len(times), per_key, width) if per_key == 3 else vals.reshape(len(times), width)
-                elif tgt.path in ("translation", "rotation", "scale"):
-                    width = 4 if tgt.path == "rotation" else 3
-                    if vals.size != len(times) * per_key * width:
-                        raise self.fail(
-                            f"{where}.samplers[{ch.sampler}].output has {vals.size} values for "
-                            f"{len(times)} keys of {tgt.path}"
-                        )
-                    vals = vals.reshape((len(times), 3, width) if per_key == 3 else (len(times), width))
-                else:
-                    continue
-                if not np.all(np.isfinite(vals)):
-                    raise self.fail(f"{where}.samplers[{ch.sampler}].output has NaN/inf values")
-                channels.append(Channel(node, tgt.path, interp, times, vals, targets))
-            out.append(Animation(name=anim.name or f"animation{a_index}", channels=tuple(channels)))
+                ch_where = f"{where}.samplers[{ch['sampler']}]"
+                times, vals, interp = self._sampler(anim["samplers"][ch["sampler"]], ch_where, path,
+                                                    len(targets) if targets is not None else 0)  # fmt: skip
+                channels.append(Channel(node, path, interp, times, vals, targets))
+            name = anim.get("name") or f"animation{a_index}"
+            animation = Animation(name=name, channels=tuple(channels))
+            if animation.duration * len(skel_of) > MAX_NODE_SECONDS:
+                raise self.fail(f"{where} lasts {animation.duration:.6g} s over {len(skel_of)} nodes, over the limit "
+                                f"of {MAX_NODE_SECONDS} node-seconds", "shorten the clip")  # fmt: skip
+            out.append(animation)
         return tuple(out)
+
+    def _sampler(self, smp: dict, where: str, path: str, n_targets: int) -> tuple[np.ndarray, np.ndarray, str]:
+        """Key times ``(K,)``, values ``(K, C)`` or ``(K, 3, C)`` and interpolation of one sampler."""
+        interp = smp.get("interpolation") or "LINEAR"
+        per_key = 3 if interp == "CUBICSPLINE" else 1
+        n_keys = self.accessor_spec(smp["input"], f"{where}.input", ("SCALAR",), (5126,))["count"]
+        width = {"translation": 3, "rotation": 4, "scale": 3}.get(path, 1)
+        out_acc = self.accessor_spec(smp["output"], f"{where}.output", (("SCALAR",) if path == "weights"
+                                     else ("VEC4",) if path == "rotation" else _VEC3))  # fmt: skip
+        need = n_keys * per_key * (n_targets if path == "weights" else 1)
+        if out_acc["count"] != need:
+            raise self.fail(f"{where}.output has {out_acc['count']} values for {n_keys} {interp} keys of {path}"
+                            f"{f' ({n_targets} targets)' if path == 'weights' else ''}; it needs {need}")  # fmt: skip
+        times = self.accessor(smp["input"], f"{where}.input").ravel()
+        if np.any(np.diff(times) < 0) or np.abs(times).max() > MAX_CLIP_SECONDS:
+            raise self.fail(f"{where}.input times are not increasing seconds within ±{MAX_CLIP_SECONDS:g}")
+        vals = self.accessor(smp["output"], f"{where}.output", bound=MAX_SCALE if path == "scale" else MAX_ABS)
+        if path == "weights":
+            width = n_targets
+        vals = vals.reshape((n_keys, 3, width) if per_key == 3 else (n_keys, width))
+        if path == "scale" and np.any(np.abs(vals[:, 1] if per_key == 3 else vals) < MIN_SCALE):
+            raise self.fail(f"{where}.output has a scale key near zero, which collapses the node",
+                            f"hide a part with a scale of at least {MIN_SCALE:g}")  # fmt: skip
+        return times, vals, interp
 
     def _cameras(self, kept: list[int], skel_of: dict[int, int]) -> tuple[GltfCamera, ...]:
         out = []
