@@ -137,7 +137,6 @@ _FIELD_CASES = [
     ("rotation-three", "nodes.2.rotation", [0, 0, 1], r"nodes\[2\]\.rotation must be a list of 4 numbers"),
     ("scale-empty", "nodes.2.scale", [], r"nodes\[2\]\.scale must be a list of 3 numbers"),
     ("translation-huge", "nodes.2.translation", [0, 1e30, 0], r"nodes\[2\]\.translation\[1\] = 1e\+30 is not a finite"),
-    ("scale-zero", "nodes.2.scale", [1, 0, 1], r"nodes\[2\]\.scale = \[1, 0, 1\] has a component near zero"),
     ("rotation-zero", "nodes.2.rotation", [0, 0, 0, 0], r"nodes\[2\]\.rotation is a zero quaternion"),
     ("nodes-null", "nodes", None, r"\.node = 2 is not an index of nodes \(it has 0\)"),
     ("nodes-null-entry", "nodes.0", None, r"nodes\[0\] must be a JSON object, not null"),
@@ -340,8 +339,12 @@ def test_texture_over_the_pixel_limit_is_refused_before_decoding(assets, tmp_pat
     _expect(tmp_path / "Fox.gltf", r"images\[0\] is 5000x5000 pixels, over the limit of 16777216 pixels", capsys)
 
 
-def test_a_scale_key_near_zero_is_refused(assets, tmp_path, capsys):
-    """A key of 8e-28 (a flipped byte) made the skinned normals' matrices singular: LinAlgError at render."""
+def test_a_part_hidden_with_scale_zero_loads_and_renders(assets, tmp_path):
+    """Files hide parts with a scale of 0 (8e-28 from a flipped byte, too): it loads, and its normals are finite
+    (a LinAlgError at render before); the rotations of the clip read exactly as in the file."""
+    from drawover.rig.fk import forward_kinematics
+    from drawover.rig.skinning import skin_normals
+
     src = assets / "RiggedSimple" / "glTF"
     doc = json.loads((src / "RiggedSimple.gltf").read_text())
     anim = doc["animations"][0]
@@ -349,7 +352,13 @@ def test_a_scale_key_near_zero_is_refused(assets, tmp_path, capsys):
     acc = doc["accessors"][anim["samplers"][ch["sampler"]]["output"]]
     view = doc["bufferViews"][acc["bufferView"]]
     data = bytearray((src / "RiggedSimple0.bin").read_bytes())
-    struct.pack_into("<f", data, view.get("byteOffset", 0) + acc.get("byteOffset", 0) + 4, 8e-28)  # key 0, y
+    base = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
+    struct.pack_into("<f", data, base + 4, 8e-28)  # key 0: a near-zero y
+    struct.pack_into("<fff", data, base + 12, 0.0, 0.0, 0.0)  # key 1: a whole scale of 0
     (tmp_path / "RiggedSimple0.bin").write_bytes(bytes(data))
     (tmp_path / "RiggedSimple.gltf").write_text(json.dumps(doc))
-    _expect(tmp_path / "RiggedSimple.gltf", rf"samplers\[{ch['sampler']}\]\.output has a scale key near zero", capsys)
+    c = load_gltf(tmp_path / "RiggedSimple.gltf")
+    clip = c.clip(0, 24)
+    n = skin_normals(c.mesh, forward_kinematics(c.skeleton, clip), c.mesh.normals)
+    assert np.isfinite(n).all() and np.allclose(np.linalg.norm(n, axis=-1)[n.any(axis=-1)], 1.0)
+    np.testing.assert_array_equal(clip.rotation, load_gltf(src / "RiggedSimple.gltf").clip(0, 24).rotation)

@@ -129,3 +129,32 @@ def test_many_vertices_and_frames_match_the_dense_blend():
     p = big.positions[None] + alpha[:, :, None] * offsets
     want = np.einsum("tvij,tvj->tvi", S[..., :3, :3], p) + S[..., :3, 3]
     np.testing.assert_allclose(skin_positions(big, G, big.positions, offsets, alpha), want, atol=1e-12)
+
+
+def test_skinned_normals_are_the_inverse_transpose_and_survive_a_zero_scale():
+    """Against a plain inverse-transpose per vertex (invertible case), a mirror, and a collapsed axis."""
+    from types import SimpleNamespace
+
+    from drawover.rig import skinning
+
+    rng = np.random.default_rng(7)
+    M = rng.normal(size=(2, 5, 3, 3)) + 3 * np.eye(3)
+    M[1, 0] = np.diag([1.0, -1.0, 1.0])  # a mirror: the normal flips with the surface, not twice
+    M[1, 1] = np.diag([1.0, 0.0, 1.0])  # a part squashed flat along y
+    normals = rng.normal(size=(5, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    A = np.zeros((2, 5, 3, 4))  # blended affine matrices, (T, V, 3, 4)
+    A[..., :3, :3] = M
+    orig = skinning.blended_matrices, skinning.skinning_matrices
+    try:
+        skinning.blended_matrices = lambda mesh, S: S
+        skinning.skinning_matrices = lambda mesh, T: T
+        n = skinning.skin_normals(SimpleNamespace(), A, normals)
+    finally:
+        skinning.blended_matrices, skinning.skinning_matrices = orig
+    ref = np.stack([np.linalg.inv(M[0, v]).T @ normals[v] for v in range(5)])  # the plain reference
+    np.testing.assert_allclose(n[0], ref / np.linalg.norm(ref, axis=-1, keepdims=True), atol=1e-12)
+    np.testing.assert_allclose(n[1, 0], normals[0] * [1, -1, 1], atol=1e-12)
+    assert np.isfinite(n).all()
+    # flattened along y, a surface keeps only its normal along y (the x/z parts of it have no area left)
+    np.testing.assert_allclose(np.abs(n[1, 1]), [0, 1, 0], atol=1e-12)

@@ -14,9 +14,10 @@ Limits (a character this tool can animate is far below each):
   zeros (its count is then not backed by any byte of the file, so it is capped: 2**24 values, 128 MiB as float64);
 - :data:`MAX_ARRAY`: entries of any array of the document (nodes, accessors ...);
 - :data:`MAX_ABS`: magnitude of a node's translation or matrix entry, a camera number, and (in the reader) of
-  any float an accessor holds (1e7: ten kilometres in millimetres), :data:`MAX_SCALE` of a node's scale (1e4,
-  and at least :data:`MIN_SCALE`, 1e-6, so its matrix stays invertible for the normals),
-  so that posed vertices stay in a range where float64 framing and rasterising keep their precision.
+  any float an accessor holds (1e7: ten kilometres in millimetres), :data:`MAX_SCALE` of a node's scale (1e4;
+  0 is allowed, as files hide parts with it; a node *matrix* must keep every scale above :data:`MIN_SCALE`,
+  1e-6, to be split into translation, rotation and scale), so that posed vertices stay in a range where
+  float64 framing and rasterising keep their precision.
 """
 
 from __future__ import annotations
@@ -250,10 +251,7 @@ class _Checker:
         r = self.numbers(n, "rotation", where, 4, 1e3)
         if r is not None and not sum(x * x for x in r) > 1e-12:
             raise self.fail(f"{where}.rotation", "is a zero quaternion", "write a unit quaternion (x, y, z, w)")
-        s = self.numbers(n, "scale", where, 3, MAX_SCALE)
-        if s is not None and min(abs(x) for x in s) < MIN_SCALE:
-            raise self.fail(f"{where}.scale", f"= {s} has a component near zero, which collapses the node",
-                            f"hide a part with a scale of at least {MIN_SCALE:g}")  # fmt: skip
+        self.numbers(n, "scale", where, 3, MAX_SCALE)  # 0 is allowed: files hide parts with it
         self.numbers(n, "weights", where, bound=MAX_ABS)
 
     def _meshes(self, m: dict, where: str) -> None:

@@ -9,7 +9,7 @@ the offending field, and nothing is allocated from a size before it is checked:
   glTF's own folder or data URIs, accessors inside their views and of the type their use needs, textures
   under a pixel limit);
 - here the structure: skin joints must be in the scene and their inverse bind matrices affine and
-  invertible, scales nonzero, indices below the vertex count, animation outputs as many as their keys
+  invertible, node matrices with scales nonzero, indices below the vertex count, animation outputs as many as their keys
   need, and the scene's total vertices, morph targets and clip length under :data:`MAX_VERTICES`,
   :data:`MAX_MORPH_VALUES`, :data:`MAX_CLIP_SECONDS` and :data:`MAX_NODE_SECONDS`.
 
@@ -522,9 +522,6 @@ class _Reader(GltfData):
         if path == "weights":
             width = n_targets
         vals = vals.reshape((n_keys, 3, width) if per_key == 3 else (n_keys, width))
-        if path == "scale" and np.any(np.abs(vals[:, 1] if per_key == 3 else vals) < MIN_SCALE):
-            raise self.fail(f"{where}.output has a scale key near zero, which collapses the node",
-                            f"hide a part with a scale of at least {MIN_SCALE:g}")  # fmt: skip
         return times, vals, interp
 
     def _cameras(self, kept: list[int], skel_of: dict[int, int]) -> tuple[GltfCamera, ...]:

@@ -163,10 +163,20 @@ def _lbs_kernel(M, idx, w, P, D, A, out, frames_per_task):  # pragma: no cover -
 
 
 def skin_normals(mesh: SkinnedMesh, T_world_node: np.ndarray, normals: np.ndarray) -> np.ndarray:
-    """World unit normals: the inverse transpose of each vertex's blended matrix. ``(V, 3) -> (T, V, 3)``."""
+    """World unit normals: the inverse transpose of each vertex's blended matrix. ``(V, 3) -> (T, V, 3)``.
+
+    The inverse transpose is taken as the cofactor matrix times the sign of the determinant: the same direction
+    where the matrix is invertible, and still defined where it is not (a part hidden with a scale of 0, two
+    bones blended half and half across 180°), where it leaves the normal the surface still has, or zero.
+    """
     S = blended_matrices(mesh, skinning_matrices(mesh, T_world_node))[..., :3]
-    n = np.einsum("tvji,vj->tvi", np.linalg.inv(S), np.asarray(normals, dtype=np.float64))
-    return n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
+    a, b, c = S[..., :, 0], S[..., :, 1], S[..., :, 2]  # the columns: cof(S) has columns b×c, c×a, a×b
+    bc, ca, ab = np.cross(b, c), np.cross(c, a), np.cross(a, b)
+    nrm = np.asarray(normals, dtype=np.float64)
+    n = nrm[:, 0, None] * bc + nrm[:, 1, None] * ca + nrm[:, 2, None] * ab
+    n *= np.where(np.einsum("...i,...i->...", a, bc) < 0, -1.0, 1.0)[..., None]  # a mirroring matrix: keep the side
+    # a nearly collapsed part has a tiny cofactor: still a direction; only an exact zero stays zero
+    return n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), np.finfo(np.float64).tiny)
 
 
 def pose_clip(character, clip, frames: np.ndarray | slice | None = None) -> np.ndarray:
