@@ -29,6 +29,10 @@ SEEDS = (
     ("bvh_animdrawings_zombie/zombie.bvh", 60),
 )
 SHOT_FPS = 24.0  # the shot default (drawover.io.shot.DEFAULT_FPS)
+ROOT6 = (
+    "HIERARCHY\nROOT r\n{\nOFFSET 0 0 0\n"
+    "CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n"
+)
 
 ABSURD_NUMBERS = ("nan", "inf", "-inf", "1e308", "-1e308", "1e30", "5e-324", "0", "-0", "x", "", "1e", "0x10",
                   "9" * 400, "1_000", "--1", "1e-300")  # fmt: skip
@@ -128,7 +132,7 @@ def _motion_block(channels: int, frames: int, frame_time: str = "0.0333333") -> 
 
 def _deep(rng, _text: str):
     n = int(rng.choice((100, 1000, 5000)))
-    head = "HIERARCHY\nROOT r\n{\nOFFSET 0 0 0\nCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n"
+    head = ROOT6
     head += "".join(f"JOINT j{i}\n{{\nOFFSET 0 1 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n" for i in range(n))
     head += "End Site\n{\nOFFSET 0 1 0\n}\n" + "}\n" * (n + 1)
     return f"deep×{n}", head + _motion_block(6 + 3 * n, 2)
@@ -136,7 +140,7 @@ def _deep(rng, _text: str):
 
 def _siblings(rng, _text: str):
     n = int(rng.choice((300, 1100, 2000)))
-    head = "HIERARCHY\nROOT r\n{\nOFFSET 0 0 0\nCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n"
+    head = ROOT6
     head += "".join(f"JOINT j{i}\n{{\nOFFSET {np.cos(i):.3f} {1 + np.sin(i):.3f} 0\nCHANNELS 0\n}}\n" for i in range(n))
     return f"siblings×{n}", head + "}\n" + _motion_block(6, 2)
 

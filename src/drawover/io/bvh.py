@@ -51,7 +51,6 @@ Frame time
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -59,6 +58,7 @@ import numpy as np
 
 from drawover.errors import file_error
 from drawover.geometry.transforms import quat_multiply, quat_normalize, trs_to_matrix
+from drawover.io.bvh_parse import Node, parse_bvh
 from drawover.rig.animation import Animation, Channel
 from drawover.rig.character import Character, default_name
 from drawover.rig.fk import global_transforms
@@ -162,293 +162,6 @@ class BvhInfo:
         return (self.n_frames - 1) * self.frame_time
 
 
-@dataclass
-class _Node:
-    name: str
-    parent: int
-    offset: np.ndarray  # (3,) file units
-    line: int
-    is_joint: bool
-    channels: list[str] = field(default_factory=list)  # canonical spelling
-    column: int = 0  # first motion column
-
-
-# ----------------------------------------------------------------------------------------------------------------------
-# hierarchy
-
-
-class _Tokens:
-    """Whitespace tokens of the hierarchy with their 1-based line numbers."""
-
-    def __init__(self, path: Path, lines: list[str], first_line: int = 1) -> None:
-        self.path = path
-        self.items: list[tuple[str, int]] = []
-        for i, line in enumerate(lines):  # hierarchy lines: a few hundred at most
-            self.items.extend((tok, first_line + i) for tok in line.split())
-        self.pos = 0
-
-    def peek(self) -> tuple[str, int] | None:
-        return self.items[self.pos] if self.pos < len(self.items) else None
-
-    def take(self, what: str) -> tuple[str, int]:
-        item = self.peek()
-        if item is None:
-            last = self.items[-1][1] if self.items else 1
-            raise file_error(
-                self.path,
-                f"the HIERARCHY ends after line {last} while {what} was expected",
-                "the file is truncated or a '}' is missing; re-export it",
-            )
-        self.pos += 1
-        return item
-
-    def expect(self, word: str, what: str) -> int:
-        tok, line = self.take(what)
-        if tok != word:
-            raise file_error(self.path, f"line {line}: expected {what} but found {tok!r}", "re-export the file")
-        return line
-
-    def rest_of_line(self, line: int) -> list[str]:
-        out = []
-        while (item := self.peek()) is not None and item[1] == line and item[0] != "{":
-            out.append(item[0])
-            self.pos += 1
-        return out
-
-
-def _parse_floats(path: Path, toks: _Tokens, n: int, keyword: str) -> np.ndarray:
-    vals = []
-    for _ in range(n):
-        tok, line = toks.take(f"a number after {keyword}")
-        try:
-            v = float(tok)
-        except ValueError:
-            raise file_error(
-                path, f"line {line}: {keyword} needs {n} numbers but has {tok!r}", "fix the line"
-            ) from None
-        if not np.isfinite(v):
-            raise file_error(path, f"line {line}: {keyword} has a non-finite value {tok!r}", "fix the line")
-        vals.append(v)
-    return np.array(vals)
-
-
-def _parse_channels(path: Path, toks: _Tokens, line: int) -> list[str]:
-    count_tok, count_line = toks.take("the channel count after CHANNELS")
-    names = toks.rest_of_line(count_line)
-    try:
-        count = int(count_tok)
-    except ValueError:
-        raise file_error(
-            path, f"line {line}: CHANNELS count {count_tok!r} is not a whole number", "write e.g. 'CHANNELS 3 ...'"
-        ) from None
-    if count < 0 or count > 6 or count != len(names):
-        raise file_error(
-            path,
-            f"line {line}: bad CHANNELS count {count} with {len(names)} channel names {names}",
-            "a joint has 3 (rotations) or 6 (positions and rotations) channels and the count must match the names",
-        )
-    canon = []
-    for nm in names:
-        key = nm.lower()
-        if key not in _CHANNEL_SPELLING:
-            raise file_error(
-                path,
-                f"line {line}: unknown channel {nm!r}",
-                "channels are Xposition Yposition Zposition Xrotation Yrotation Zrotation",
-            )
-        canon.append(_CHANNEL_SPELLING[key])
-    if len(set(canon)) != len(canon):
-        raise file_error(path, f"line {line}: a channel is listed twice in {names}", "list each channel once")
-    return canon
-
-
-def _parse_node(path: Path, toks: _Tokens, nodes: list[_Node], parent: int, keyword: str, line: int) -> None:
-    name_toks = toks.rest_of_line(line)
-    if not name_toks:
-        raise file_error(path, f"line {line}: {keyword} has no name", f"write '{keyword} <name>'")
-    node = _Node(" ".join(name_toks), parent, np.zeros(3), line, True)
-    index = len(nodes)
-    nodes.append(node)
-    toks.expect("{", f"'{{' after {keyword} {node.name}")
-    have_offset = False
-    while True:
-        tok, tline = toks.take(f"OFFSET, CHANNELS, JOINT, End Site or '}}' in {node.name}")
-        if tok == "OFFSET":
-            node.offset = _parse_floats(path, toks, 3, "OFFSET")
-            have_offset = True
-        elif tok == "CHANNELS":
-            node.channels = _parse_channels(path, toks, tline)
-        elif tok == "JOINT":
-            _parse_node(path, toks, nodes, index, "JOINT", tline)
-        elif tok == "End":
-            toks.expect("Site", "'Site' after 'End'")
-            toks.expect("{", "'{' after End Site")
-            toks.expect("OFFSET", "OFFSET in End Site")
-            offset = _parse_floats(path, toks, 3, "OFFSET")
-            toks.expect("}", "'}' closing End Site")
-            nodes.append(_Node(f"{node.name}_end", index, offset, tline, False))
-        elif tok == "}":
-            break
-        else:
-            raise file_error(
-                path,
-                f"line {tline}: unknown keyword {tok!r} in joint {node.name}",
-                "expected OFFSET, CHANNELS, JOINT, End Site or '}'; re-export the file",
-            )
-    if not have_offset:
-        raise file_error(path, f"line {line}: {keyword} {node.name} has no OFFSET", "add 'OFFSET x y z'")
-
-
-def _parse_hierarchy(path: Path, lines: list[str]) -> list[_Node]:
-    toks = _Tokens(path, lines)
-    first = toks.peek()
-    if first is None:
-        raise file_error(path, "the file is empty", "export the motion again")
-    if first[0] != "HIERARCHY":
-        raise file_error(
-            path,
-            f"line {first[1]}: no HIERARCHY section (the file starts with {first[0]!r})",
-            "this is not a BVH file; a BVH file starts with 'HIERARCHY'",
-        )
-    toks.take("HIERARCHY")
-    nodes: list[_Node] = []
-    while toks.peek() is not None:
-        tok, line = toks.take("ROOT")
-        if tok != "ROOT":
-            raise file_error(
-                path, f"line {line}: unknown keyword {tok!r} where ROOT or MOTION was expected", "re-export the file"
-            )
-        _parse_node(path, toks, nodes, -1, "ROOT", line)
-    if not nodes:
-        raise file_error(path, "the HIERARCHY has no ROOT joint", "re-export the file")
-    return nodes
-
-
-# ----------------------------------------------------------------------------------------------------------------------
-# motion
-
-_FRAMES_RE = re.compile(r"^\s*Frames\s*:\s*(\S*)\s*$", re.IGNORECASE)
-_FRAME_TIME_RE = re.compile(r"^\s*Frame\s*Time\s*:\s*(\S*)\s*$", re.IGNORECASE)
-_WHITESPACE = np.zeros(256, dtype=bool)
-_WHITESPACE[[9, 10, 11, 12, 13, 32]] = True
-
-
-def _snap_frame_time(text: str, value: float) -> float:
-    """``1/n`` when ``text`` is ``1/n`` rounded to its written digits, else ``value``."""
-    n = round(1.0 / value)
-    if n < 1:
-        return value
-    mantissa = text.lower().split("e")[0]
-    decimals = len(mantissa.split(".")[1]) if "." in mantissa and "e" not in text.lower() else None
-    tol = 0.5 * 10.0 ** (-decimals) if decimals is not None else 1e-6 * value
-    return 1.0 / n if abs(value - 1.0 / n) <= tol * (1 + 1e-9) else value
-
-
-def _parse_motion_header(path: Path, lines: list[str], base: int) -> tuple[int, float, float, int]:
-    """Frames, frame time (used, written) and the index of the first data line.
-
-    ``lines[0]`` is the MOTION line, at 1-based line number ``base`` of the file.
-    """
-    i = 1
-    found: list[tuple[str, int]] = []
-    while i < len(lines) and len(found) < 2:  # two header lines (blank lines skipped)
-        if lines[i].strip():
-            found.append((lines[i], i))
-        i += 1
-    if not found:
-        raise file_error(path, f"line {base}: MOTION has no 'Frames:' line", "add 'Frames: <count>'")
-    m = _FRAMES_RE.match(found[0][0])
-    if m is None:
-        raise file_error(
-            path, f"line {base + found[0][1]}: expected 'Frames: <count>' after MOTION", "add the Frames line"
-        )
-    try:
-        n_frames = int(m.group(1))
-    except ValueError:
-        raise file_error(
-            path, f"line {base + found[0][1]}: Frames count {m.group(1)!r} is not a whole number", "fix the Frames line"
-        ) from None
-    if n_frames < 1:
-        raise file_error(
-            path, f"line {base + found[0][1]}: Frames is {n_frames}; the file has no motion", "export frames"
-        )
-    if len(found) < 2 or (m2 := _FRAME_TIME_RE.match(found[1][0])) is None:
-        where = base + found[1][1] if len(found) > 1 else base + found[0][1] + 1
-        raise file_error(
-            path, f"line {where}: missing 'Frame Time: <seconds>' after Frames", "add e.g. 'Frame Time: 0.0333333'"
-        )
-    text = m2.group(1)
-    try:
-        written = float(text)
-    except ValueError:
-        written = float("nan")
-    if not (np.isfinite(written) and written > 0):
-        raise file_error(
-            path,
-            f"line {base + found[1][1]}: Frame Time {text!r} must be a positive number of seconds",
-            "write e.g. 'Frame Time: 0.0333333' for 30 fps",
-        )
-    return n_frames, _snap_frame_time(text, written), written, found[1][1] + 1
-
-
-def _parse_motion(path: Path, data: str, first_line: int, n_frames: int, columns: list[tuple[str, str]]) -> np.ndarray:
-    """Channel values ``(T, C)`` float64 from the text after ``Frame Time:``, in one vectorised pass."""
-    n_ch = len(columns)
-    raw = data.encode("utf-8", "replace")
-    b = np.frombuffer(raw, dtype=np.uint8)
-    ws = _WHITESPACE[b]
-    starts = ~ws & np.concatenate([[True], ws[:-1]]) if len(b) else np.zeros(0, bool)
-    line_of_byte = np.cumsum(b == 10) - (b == 10)
-    n_lines = int(line_of_byte[-1]) + 1 if len(b) else 0
-    per_line = np.bincount(line_of_byte[starts], minlength=n_lines)
-    frame_lines = np.flatnonzero(per_line)
-    counts = per_line[frame_lines]
-    bad = np.flatnonzero(counts != n_ch)
-    if len(bad):
-        k = int(bad[0])
-        c = int(counts[k])
-        problem = "too few" if c < n_ch else "too many"
-        raise file_error(
-            path,
-            f"frame {k} (line {first_line + int(frame_lines[k])}) has {problem} channel values: {c} where the "
-            f"HIERARCHY declares {n_ch}",
-            "the file is truncated or corrupt; re-export it" if c < n_ch else "re-export the file",
-        )
-    if len(frame_lines) != n_frames:
-        raise file_error(
-            path,
-            f"'Frames: {n_frames}' but the MOTION block holds {len(frame_lines)} frames",
-            f"set 'Frames: {len(frame_lines)}' if the data is complete, or re-export the file",
-        )
-    tokens = raw.split()
-    try:
-        values = np.array(tokens, dtype=np.float64)
-    except ValueError:
-        for i, tok in enumerate(tokens):  # error path only: find the first bad value to name it
-            try:
-                float(tok)
-            except ValueError:
-                k, c = divmod(i, n_ch)
-                raise file_error(
-                    path,
-                    f"frame {k} (line {first_line + int(frame_lines[k])}): value {tok.decode(errors='replace')!r} of "
-                    f"{columns[c][0]} {columns[c][1]} is not a number",
-                    "fix or re-export the file",
-                ) from None
-        raise
-    values = values.reshape(n_frames, n_ch)
-    finite = np.isfinite(values)
-    if not finite.all():
-        k, c = (int(v) for v in np.argwhere(~finite)[0])
-        raise file_error(
-            path,
-            f"frame {k} (line {first_line + int(frame_lines[k])}): {columns[c][0]} {columns[c][1]} is "
-            f"{values[k, c]} (NaN or infinite)",
-            "repair the capture (fill the gap) and export it again",
-        )
-    return values
-
-
 # ----------------------------------------------------------------------------------------------------------------------
 # conversion
 
@@ -495,7 +208,7 @@ def _sign_continuous(q: np.ndarray) -> np.ndarray:
     return out
 
 
-def _rest_positions(nodes: list[_Node]) -> np.ndarray:
+def _rest_positions(nodes: list[Node]) -> np.ndarray:
     pos = np.zeros((len(nodes), 3))
     for i, n in enumerate(nodes):  # hierarchy loop over nodes
         pos[i] = n.offset + (pos[n.parent] if n.parent >= 0 else 0.0)
@@ -542,7 +255,7 @@ def _choose_units(height: float, units: str | float) -> tuple[float, str, bool, 
                 True,
                 f"units auto: rest height {height:.4g} file units is {h:.3f} m in {name} (x{UNIT_SCALES[name]:g})",
             )
-    if height <= 0:
+    if height <= 1e-6:  # no height to scale by (1.7 m / 1e-300 would overflow): the numbers as metres
         return 1.0, "m", True, "units auto: the rest pose has no height; kept the file's numbers as metres"
     scale = _NOMINAL_HEIGHT / height
     return (
@@ -552,19 +265,6 @@ def _choose_units(height: float, units: str | float) -> tuple[float, str, bool, 
         f"units auto: rest height {height:.4g} file units fits no known unit; scaled x{scale:.5g} to a "
         f"{_NOMINAL_HEIGHT} m figure (pass units= to override)",
     )
-
-
-def _unique_names(nodes: list[_Node]) -> tuple[str, ...]:
-    seen: dict[str, int] = {}
-    out = []
-    for n in nodes:  # hierarchy loop over nodes
-        name = n.name
-        if name in seen:
-            seen[name] += 1
-            name = f"{name}_{seen[n.name]}"
-        seen.setdefault(name, 0)
-        out.append(name)
-    return tuple(out)
 
 
 def read_bvh(
@@ -610,32 +310,9 @@ def read_bvh(
     up_key = up.lower().lstrip("+")
     if up_key not in ("auto", "y", "z"):
         raise ValueError(f"up must be 'auto', 'y' or 'z', got {up!r}")
-    try:
-        raw = path.read_bytes()
-    except OSError as e:
-        raise file_error(path, f"cannot read the file ({e.strerror or e})", "check the path") from None
-    text = raw.decode("utf-8", errors="replace")
-    m = re.search(r"^[ \t]*MOTION\b", text, re.MULTILINE)
-    head_text = text[: m.start()] if m else text
-    head_lines = head_text.split("\n")
-    nodes = _parse_hierarchy(path, head_lines)
-    if m is None:
-        raise file_error(path, "no MOTION section after the HIERARCHY", "the file is truncated; re-export it")
-    motion_line = head_text.count("\n")  # 0-based line index of MOTION
-    tail = text[m.start() :]
-    tail_lines = tail.split("\n", 4)  # MOTION, Frames, Frame Time (+ up to one blank line) and the rest
-    n_frames, frame_time, frame_time_written, data_index = _parse_motion_header(path, tail_lines[:4], motion_line + 1)
-    data = "\n".join(tail_lines[data_index:])
-
-    columns: list[tuple[str, str]] = []
-    names = _unique_names(nodes)
-    for node, name in zip(nodes, names, strict=True):  # hierarchy loop
-        node.column = len(columns)
-        columns.extend((name, ch) for ch in node.channels)
-    if not columns:
-        raise file_error(path, "the HIERARCHY declares no channels", "a BVH joint needs CHANNELS")
-    values = _parse_motion(path, data, motion_line + data_index + 1, n_frames, columns)
-
+    parsed = parse_bvh(path)
+    nodes, names, columns, n_frames = parsed.nodes, parsed.names, parsed.columns, parsed.n_frames
+    frame_time, frame_time_written, values = parsed.frame_time, parsed.frame_time_written, parsed.values
     n_t, n_j = n_frames, len(nodes)
     times = np.arange(n_t, dtype=np.float64) * frame_time
     offsets = np.array([n.offset for n in nodes])  # (J, 3) file units
@@ -794,12 +471,30 @@ def load_bvh(path: str | Path, *, units: str | float = "auto", up: str = "auto",
     Raises
     ------
     BadFileError
-        As :func:`read_bvh`.
+        As :func:`read_bvh`; also for a skeleton a body cannot be generated for (more than
+        :data:`drawover.rig.body.MAX_BODY_NODES` nodes, or no bone of non-zero length).
     """
-    from drawover.rig.body import build_body  # generated body lives with the rig
+    from drawover.rig.body import MAX_BODY_NODES, build_body  # generated body lives with the rig
 
     skeleton, animation, _info = read_bvh(path, units=units, up=up, rest=rest)
-    mesh = build_body(skeleton, rest_world_transforms(skeleton), None)
+    if skeleton.n_nodes > MAX_BODY_NODES:
+        raise file_error(
+            path,
+            f"the skeleton has {skeleton.n_nodes} joints and End Sites; a body is generated for at most "
+            f"{MAX_BODY_NODES}",
+            "re-export a simpler skeleton, or give the motion a glTF character",
+        )
+    rest_world = rest_world_transforms(skeleton)
+    P = rest_world[:, :3, 3]
+    extent = max(float(np.max(np.ptp(P, axis=0))), 1e-3)  # as build_body measures the figure
+    child = np.flatnonzero((skeleton.parents >= 0) & skeleton.is_joint[np.maximum(skeleton.parents, 0)])
+    if not np.any(np.linalg.norm(P[child] - P[skeleton.parents[child]], axis=1) > 1e-4 * extent):
+        raise file_error(
+            path,
+            "the skeleton has no bone of non-zero length (its OFFSETs are all zero)",
+            "re-export the file with its skeleton",
+        )
+    mesh = build_body(skeleton, rest_world, None)
     return Character(
         name=default_name(Path(path)),
         source=Path(path),

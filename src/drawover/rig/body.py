@@ -28,6 +28,10 @@ from drawover.rig.character import Part, SkinnedMesh
 from drawover.rig.skeleton import Skeleton
 
 DEFAULT_COLOR = (0.78, 0.80, 0.84, 1.0)
+#: Most skeleton nodes a body is generated for: the primitive-connection tables grow as the cube of the
+#: node count and the field's cost as nodes x grid points (256 sibling bones: about 15 s and 1.5 GB).
+MAX_BODY_NODES = 256
+_CARVE_FLOATS = 2**22  # (points, primitives) distances per carve chunk: ~100 MB of float64 temporaries
 
 
 @dataclass(frozen=True)
@@ -574,9 +578,16 @@ def build_body(
         distance field, smooth across the marching-cubes facets), colours, ``K``
         influences per vertex on the joint nodes (bones ordered as ``skeleton.joint_indices``),
         inverse bind = inverse rest world transform, no morph targets.
+
+    Raises
+    ------
+    ValueError
+        A skeleton of more than :data:`MAX_BODY_NODES` nodes, or one with no bone of non-zero length.
     """
     T = np.asarray(T_world_node_rest, dtype=np.float64)
     n = skeleton.n_nodes
+    if n > MAX_BODY_NODES:
+        raise ValueError(f"build_body: {n} nodes; a generated body supports at most {MAX_BODY_NODES}")
     if T.shape != (n, 4, 4):
         raise ValueError(f"build_body: T_world_node_rest must be ({n}, 4, 4), got {T.shape}")
     P = T[:, :3, 3]
@@ -596,8 +607,9 @@ def build_body(
         gap = 2.0 * step
         if connected is not None:  # the carve only raises the field, and by at most gap / 2
             near = np.flatnonzero(field.ravel() < 0.5 * gap)
-            for c0 in range(0, len(near), 65536):  # chunks bound the (points, primitives) distances
-                idx = np.unravel_index(near[c0 : c0 + 65536], field.shape)
+            chunk = max(1024, _CARVE_FLOATS // (prims.n_seg + len(prims.blob_owner)))
+            for c0 in range(0, len(near), chunk):  # chunks bound the (points, primitives) distances
+                idx = np.unravel_index(near[c0 : c0 + chunk], field.shape)
                 pts = np.stack([axes[0][idx[0]], axes[1][idx[1]], axes[2][idx[2]]], axis=1)
                 field[idx] = _carve(field[idx], _primitive_distances(prims, pts), connected, gap)
         verts, faces, _, _ = marching_cubes(field, level=0.0, spacing=(step,) * 3, allow_degenerate=False)
