@@ -23,7 +23,6 @@ ships it compiled, no system libraries), at their own size, or at the camera's w
 
 from __future__ import annotations
 
-import io
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,7 +30,7 @@ import numpy as np
 
 from drawover.errors import BadFileError, BadShotError
 
-__all__ = ["Drawing", "EmptyDrawingError", "ink_from_rgba", "load_drawing"]
+__all__ = ["MAX_DRAWING_SIDE", "Drawing", "EmptyDrawingError", "ink_from_rgba", "load_drawing"]
 
 RASTER_SUFFIXES = (".png", ".jpg", ".jpeg")
 VECTOR_SUFFIXES = (".svg",)
@@ -39,6 +38,8 @@ VECTOR_SUFFIXES = (".svg",)
 _MIN_CONTRAST = 0.08  # a stroke must darken its paper by at least this fraction in some channel
 _NOISE_MADS = 6.0  # ... and stand this many robust deviations above the paper's noise
 _MIN_SPECK_PX = 4  # connected ink blobs smaller than this are dust, not strokes
+#: Largest drawing side, pixels: the largest camera image (``drawover.io.shot.MAX_IMAGE_SIDE``).
+MAX_DRAWING_SIDE = 8192
 
 
 class EmptyDrawingError(BadFileError):
@@ -177,34 +178,20 @@ def ink_from_rgba(rgba: np.ndarray, background_px: int = 21) -> tuple[np.ndarray
     threshold : float
         Contrast (relative darkening) of the threshold; ``inf`` when the image has no ink.
     """
-    from scipy import ndimage
-
     a = np.asarray(rgba)
-    img = a.astype(np.float32) / 255.0 if a.dtype == np.uint8 else a.astype(np.float32)
-    if img.ndim != 3 or img.shape[2] not in (3, 4):
+    if a.ndim != 3 or a.shape[2] not in (3, 4):
         raise BadFileError(f"ink_from_rgba: expected an (H, W, 3|4) image, got shape {a.shape}")
-    rgb = img[..., :3]
-    if img.shape[2] == 4:  # over white: a stroke's strength becomes alpha x its contrast
-        alpha = img[..., 3:4]
-        rgb = rgb * alpha + (1.0 - alpha)
-    H, W = rgb.shape[:2]
-    # paper: a closing (max then min) removes the dark strokes; done at half resolution, then smoothed
-    f = 2 if min(H, W) >= 64 else 1
-    small = rgb[: H - H % f, : W - W % f].reshape(H // f, f, W // f, f, 3).max(axis=(1, 3)) if f > 1 else rgb
-    win = max(3, int(round(background_px / f)) | 1)
-    paper = ndimage.grey_closing(small, size=(win, win, 1))
-    paper = ndimage.gaussian_filter(paper, sigma=(win / 2.0, win / 2.0, 0), mode="nearest")
-    if f > 1:
-        paper = np.repeat(np.repeat(paper, f, axis=0), f, axis=1)
-        paper = np.pad(paper, ((0, H - paper.shape[0]), (0, W - paper.shape[1]), (0, 0)), mode="edge")
-    paper = np.maximum(paper, rgb)  # the paper is never darker than what is on it
-    contrast = np.max((paper - rgb) / np.maximum(paper, 0.05), axis=2)
+    contrast = _contrast(a, background_px)
+    H, W = contrast.shape
     threshold = _threshold(contrast)
     if not np.isfinite(threshold):
         return np.zeros((H, W), np.float32), float("inf")
-    ink = np.clip(contrast * (0.5 / threshold), 0.0, 1.0).astype(np.float32)
+    ink = contrast  # scaled in place: at 8192 x 8192 each float32 image is 256 MiB
+    ink *= np.float32(0.5 / threshold)
+    np.clip(ink, 0.0, 1.0, out=ink)
     mask = ink >= 0.5
     if mask.any():
+        from scipy import ndimage
         from skimage.morphology import remove_small_objects
 
         keep = remove_small_objects(mask, max_size=_MIN_SPECK_PX - 1, connectivity=2)
@@ -213,6 +200,64 @@ def ink_from_rgba(rgba: np.ndarray, background_px: int = 21) -> tuple[np.ndarray
             # zero the specks and the faint halo around them
             ink[ndimage.binary_dilation(specks, np.ones((3, 3), bool)) & ~keep] = 0.0
     return ink, float(threshold)
+
+
+def _channel(a: np.ndarray, c: int, alpha: np.ndarray | None) -> np.ndarray:
+    """Channel ``c`` of ``a`` as float32 in [0, 1], composited over white when ``alpha`` is given."""
+    ch = a[..., c].astype(np.float32)
+    if a.dtype == np.uint8:
+        ch *= np.float32(1.0 / 255.0)
+    if alpha is not None:  # over white: ch * alpha + (1 - alpha), without a (1 - alpha) temporary
+        ch -= 1.0
+        ch *= alpha
+        ch += 1.0
+    return ch
+
+
+def _contrast(a: np.ndarray, background_px: int) -> np.ndarray:
+    """The largest relative darkening of the paper over the channels, ``(H, W)`` float32.
+
+    One channel at a time, in place, so an 8192 x 8192 drawing needs about five float32 images (1.3 GB)
+    rather than a dozen RGB ones.
+    """
+    from scipy import ndimage
+
+    H, W = a.shape[:2]
+    alpha = None
+    if a.shape[2] == 4:
+        alpha = a[..., 3].astype(np.float32)
+        if a.dtype == np.uint8:
+            alpha *= np.float32(1.0 / 255.0)
+    # paper: a closing (max then min) removes the dark strokes; done at half resolution, then smoothed
+    f = 2 if min(H, W) >= 64 else 1  # 2 or 1: the block maximum below assumes it
+    h2, w2 = H // f, W // f
+    win = max(3, int(round(background_px / f)) | 1)
+    contrast = np.zeros((H, W), np.float32)
+    paper = np.empty((H, W), np.float32)
+    for c in range(3):  # three channels, each vectorised over the image
+        ch = _channel(a, c, alpha)
+        if f > 1:  # the 2 x 2 block maximum, from four strided views (a reduce over axes (1, 3) is slower)
+            e = ch[: h2 * f, : w2 * f]
+            small = np.maximum(e[0::2, 0::2], e[0::2, 1::2])
+            np.maximum(small, e[1::2, 0::2], out=small)
+            np.maximum(small, e[1::2, 1::2], out=small)
+        else:
+            small = ch
+        small = ndimage.grey_closing(small, size=(win, win))
+        small = ndimage.gaussian_filter(small, sigma=win / 2.0, mode="nearest")
+        if f > 1:  # back to full size by repeating each value f x f, the odd last row/column as the edge
+            paper[: h2 * f, : w2 * f].reshape(h2, f, w2, f)[...] = small[:, None, :, None]
+            paper[h2 * f :, : w2 * f] = paper[h2 * f - 1 : h2 * f, : w2 * f]
+            paper[:, w2 * f :] = paper[:, w2 * f - 1 : w2 * f]
+        else:
+            paper[...] = small
+        np.maximum(paper, ch, out=paper)  # the paper is never darker than what is on it
+        np.subtract(paper, ch, out=ch)  # ch: the darkening
+        np.maximum(paper, 0.05, out=paper)
+        ch /= paper
+        np.maximum(contrast, ch, out=contrast)
+        del ch
+    return contrast
 
 
 def _threshold(contrast: np.ndarray) -> float:
@@ -238,11 +283,26 @@ def _threshold(contrast: np.ndarray) -> float:
     return t
 
 
+def _check_size(p: Path, width: int, height: int, what: str) -> None:
+    """Refuse a drawing whose declared size is empty or over :data:`MAX_DRAWING_SIDE`, before decoding it."""
+    if not (1 <= width <= MAX_DRAWING_SIDE and 1 <= height <= MAX_DRAWING_SIDE):
+        raise BadFileError(
+            f"{p}: the {what} is {width}x{height} pixels; a drawing is 1 to {MAX_DRAWING_SIDE} pixels a side "
+            "(the largest camera image); export it at the camera's size"
+        )
+
+
 def _read_raster(p: Path) -> np.ndarray:
+    import struct
+    import zlib
+
     from PIL import Image, ImageOps, UnidentifiedImageError
 
+    broken = (UnidentifiedImageError, OSError, ValueError, SyntaxError, EOFError, IndexError, TypeError,
+              struct.error, zlib.error, Image.DecompressionBombError)  # what a damaged file raises inside Pillow
     try:
-        with Image.open(p) as im:
+        with Image.open(p) as im:  # lazy: only the header is read here
+            _check_size(p, *im.size, what="image")
             im = ImageOps.exif_transpose(im)
             if im.mode in ("I;16", "I;16B", "I;16L", "I"):
                 arr = np.asarray(im, dtype=np.float64)
@@ -250,22 +310,17 @@ def _read_raster(p: Path) -> np.ndarray:
                 arr = np.round(np.clip(arr / scale, 0.0, 1.0) * 255.0)
                 im = Image.fromarray(arr.astype(np.uint8), "L")
             rgba = np.asarray(im.convert("RGBA"), dtype=np.uint8)
-    except (UnidentifiedImageError, OSError, ValueError) as e:
-        raise BadFileError(f"{p}: cannot be read as an image ({e}); export it again as PNG or JPEG") from None
+    except broken as e:
+        msg = str(e).splitlines()[0][:200] if str(e) else type(e).__name__
+        raise BadFileError(f"{p}: cannot be read as an image ({msg}); export it again as PNG or JPEG") from None
     return np.ascontiguousarray(rgba)
 
 
 def _rasterise_svg(p: Path, size: tuple[int, int] | None) -> np.ndarray:
-    import resvg_py
-    from PIL import Image
+    from drawover.io.drawing_svg import rasterise_svg  # checked as XML first, rasterised in a child process
 
-    try:
-        kw = {"width": int(size[0]), "height": int(size[1])} if size is not None else {}
-        png = resvg_py.svg_to_bytes(svg_path=str(p), **kw)
-        with Image.open(io.BytesIO(bytes(png))) as im:
-            rgba = np.asarray(im.convert("RGBA"), dtype=np.uint8)
-    except (ValueError, OSError) as e:
-        raise BadFileError(f"{p}: cannot be read as an SVG drawing ({e}); save it again as plain SVG") from None
+    rgba = rasterise_svg(p, size)
+    _check_size(p, rgba.shape[1], rgba.shape[0], what="rasterised SVG")
     if size is not None and (rgba.shape[1], rgba.shape[0]) != (int(size[0]), int(size[1])):
         rgba = _resize(rgba, size)  # resvg keeps the aspect ratio; stretch the rest
     return np.ascontiguousarray(rgba)
