@@ -23,6 +23,7 @@ ships it compiled, no system libraries), at their own size, or at the camera's w
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -301,7 +302,18 @@ def _read_raster(p: Path) -> np.ndarray:
     broken = (UnidentifiedImageError, OSError, ValueError, SyntaxError, EOFError, IndexError, TypeError,
               struct.error, zlib.error, Image.DecompressionBombError)  # what a damaged file raises inside Pillow
     try:
-        with Image.open(p) as im:  # lazy: only the header is read here
+        with warnings.catch_warnings():  # Pillow's bomb warning: the size is checked here, before decoding
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            im = Image.open(p)  # lazy: only the header is read here
+    except Image.DecompressionBombError:  # the header declares over twice Pillow's limit (179 million pixels)
+        raise BadFileError(
+            f"{p}: the image declares over 179 million pixels; a drawing is at most {MAX_DRAWING_SIDE} pixels a "
+            "side (the largest camera image); export it at the camera's size"
+        ) from None
+    except broken as e:
+        raise _unreadable(p, e) from None
+    try:
+        with im:
             _check_size(p, *im.size, what="image")
             im = ImageOps.exif_transpose(im)
             if im.mode in ("I;16", "I;16B", "I;16L", "I"):
@@ -311,9 +323,13 @@ def _read_raster(p: Path) -> np.ndarray:
                 im = Image.fromarray(arr.astype(np.uint8), "L")
             rgba = np.asarray(im.convert("RGBA"), dtype=np.uint8)
     except broken as e:
-        msg = str(e).splitlines()[0][:200] if str(e) else type(e).__name__
-        raise BadFileError(f"{p}: cannot be read as an image ({msg}); export it again as PNG or JPEG") from None
+        raise _unreadable(p, e) from None
     return np.ascontiguousarray(rgba)
+
+
+def _unreadable(p: Path, e: BaseException) -> BadFileError:
+    msg = str(e).splitlines()[0][:200] if str(e) else type(e).__name__
+    return BadFileError(f"{p}: cannot be read as an image ({msg}); export it again as PNG or JPEG")
 
 
 def _rasterise_svg(p: Path, size: tuple[int, int] | None) -> np.ndarray:
