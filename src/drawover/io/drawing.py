@@ -305,10 +305,10 @@ def _read_raster(p: Path) -> np.ndarray:
         with warnings.catch_warnings():  # Pillow's bomb warning: the size is checked here, before decoding
             warnings.simplefilter("ignore", Image.DecompressionBombWarning)
             im = Image.open(p)  # lazy: only the header is read here
-    except Image.DecompressionBombError:  # the header declares over twice Pillow's limit (179 million pixels)
+    except Image.DecompressionBombError:  # the header declares over twice Pillow's limit
         raise BadFileError(
-            f"{p}: the image declares over 179 million pixels; a drawing is at most {MAX_DRAWING_SIDE} pixels a "
-            "side (the largest camera image); export it at the camera's size"
+            f"{p}: the image declares over {2 * (Image.MAX_IMAGE_PIXELS or 0) / 1e6:.0f} million pixels; a drawing "
+            f"is at most {MAX_DRAWING_SIDE} pixels a side (the largest camera image); export it at the camera's size"
         ) from None
     except broken as e:
         raise _unreadable(p, e) from None
