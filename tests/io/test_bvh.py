@@ -372,3 +372,107 @@ def test_bad_input(tmp_path, case_name):
 def test_missing_file(tmp_path):
     with pytest.raises(BadFileError, match="cannot read"):
         read_bvh(tmp_path / "nope.bvh")
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# hostile files (issue 14): each refused with one line naming the file and the line, frame or limit
+
+
+def _chain(n: int, frames: int = 2) -> str:
+    """A ROOT and ``n`` nested JOINTs, each 1 unit above its parent, and an End Site."""
+    head = "HIERARCHY\nROOT r\n{\nOFFSET 0 0 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n"
+    head += "".join(f"JOINT j{i}\n{{\nOFFSET 0 1 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n" for i in range(n))
+    head += "End Site\n{\nOFFSET 0 1 0\n}\n" + "}\n" * (n + 1)
+    row = " ".join(["0"] * (3 + 3 * n))
+    return head + f"MOTION\nFrames: {frames}\nFrame Time: 0.04\n" + f"{row}\n" * frames
+
+
+def _siblings(n: int) -> str:
+    head = "HIERARCHY\nROOT r\n{\nOFFSET 0 0 0\nCHANNELS 3 Zrotation Xrotation Yrotation\n"
+    head += "".join(f"JOINT j{i}\n{{\nOFFSET {i % 7} 1 0\nCHANNELS 0\n}}\n" for i in range(n))
+    return head + "}\nMOTION\nFrames: 2\nFrame Time: 0.04\n0 0 0\n0 0 0\n"
+
+
+def _refused(path: Path, pattern: str, reader=read_bvh) -> str:
+    with pytest.raises(BadFileError, match=pattern) as e:
+        reader(path)
+    msg = str(e.value)
+    assert msg.startswith(f"{path}: ") and "; " in msg and "\n" not in msg
+    return msg
+
+
+def test_a_chain_a_thousand_joints_deep_is_read_without_recursion(tmp_path):
+    # used to be a RecursionError; the parser is iterative now and the chain's geometry is exact
+    sk, _, info = read_bvh(_write(tmp_path, _chain(1000)), units="m")
+    assert sk.n_nodes == 1002 and list(sk.parents[1:]) == list(range(1001))
+    np.testing.assert_allclose(rest_world_transforms(sk)[-1, :3, 3], [0.0, 1001.0, 0.0])
+    # ... but no body is generated for it (the body's cost grows as the cube of the node count)
+    _refused(_write(tmp_path, _chain(1000), "deep.bvh"), r"1002 joints and End Sites; a body .* at most 256", load_bvh)
+
+
+def test_more_joints_than_the_limit_are_refused_before_anything_is_built(tmp_path):
+    msg = _refused(_write(tmp_path, _siblings(2000)), r"line \d+: the HIERARCHY has more than 1024 joints")
+    assert "1024" in msg
+    _refused(_write(tmp_path, _chain(5000), "deep.bvh"), r"more than 1024 joints")
+
+
+def test_a_skeleton_with_no_length_gets_no_body(tmp_path):
+    text = re.sub(r"OFFSET \S+ \S+ \S+", "OFFSET 0 0 0", GOOD)
+    read_bvh(_write(tmp_path, text))  # a skeleton, and its motion, can be read ...
+    _refused(_write(tmp_path, text, "flat.bvh"), r"no bone of non-zero length", load_bvh)  # ... not given a body
+
+
+@pytest.mark.parametrize("value", ["5e-324", "1e-300", "0.00001", "1e300", "100", "3600", "1e9", "nan", "inf"])
+def test_absurd_frame_times_are_refused(tmp_path, value):
+    p = _write(tmp_path, GOOD.replace(".0083333", value))
+    _refused(p, rf"line 18: Frame Time '{re.escape(value)}' must be a positive number of seconds, 0.0001 to 1")
+
+
+@pytest.mark.parametrize("value", ["1e9", "1000000000", "9" * 400, "-5", "2.0"])
+def test_a_frame_count_the_file_does_not_hold_is_refused(tmp_path, value):
+    p = _write(tmp_path, GOOD.replace("Frames: 2", f"Frames: {value}"))
+    _refused(p, r"line 17: Frames count .* not a whole number|'Frames: 1000000000' at .* over the limit|Frames is -5")
+    # a count the limit allows but the data does not have
+    _refused(_write(tmp_path, GOOD.replace("Frames: 2", "Frames: 3000"), "c.bvh"), r"'Frames: 3000' but .* holds 2")
+
+
+def test_a_clip_too_long_to_sample_is_refused_before_its_values_are_read(tmp_path):
+    # 1000 nested joints for 200 frames of 1 s: 199 s x 1002 nodes = 199,398 joint-seconds (accepted);
+    # 250 frames: 249,498 (refused, whatever the values are: here they are not even numbers)
+    ok = _chain(1000, frames=200).replace("Frame Time: 0.04", "Frame Time: 1")
+    assert read_bvh(_write(tmp_path, ok), units="m")[2].duration == 199.0
+    bad = _chain(1000, frames=250).replace("Frame Time: 0.04", "Frame Time: 1")
+    bad = bad.replace("\n0 0 0 ", "\nx 0 0 ")
+    _refused(_write(tmp_path, bad, "long.bvh"), r"249 s long with 1002 joints and End Sites, over the limit of 200000")
+
+
+@pytest.mark.parametrize("value", ["1e308", "-1e30", "1e8"])
+def test_offsets_and_values_beyond_any_capture_are_refused(tmp_path, value):
+    _refused(_write(tmp_path, GOOD.replace("OFFSET 0 10 0", f"OFFSET 0 {value} 0")), r"line 8: OFFSET value .* beyond")
+    p = _write(tmp_path, GOOD.replace("10 20 30", f"10 {value} 30"), "v.bvh")
+    _refused(p, r"frame 0 \(line 19\): Spine Xrotation is .*beyond 1e\+07")
+    read_bvh(_write(tmp_path, GOOD.replace("10 20 30", "10 9999999 30"), "ok.bvh"))  # the limit itself is fine
+
+
+def test_a_file_over_the_size_limit_is_refused_unread(tmp_path):
+    p = tmp_path / "huge.bvh"
+    with p.open("wb") as f:  # sparse: the size is what counts, the reader must not get to the content
+        f.truncate(128 * 2**20 + 1)
+    _refused(p, r"the file is 128 MiB, over the 128 MiB")
+
+
+def test_a_file_without_motion_is_not_tokenised_whole(tmp_path):
+    p = _write(tmp_path, GOOD.split("MOTION")[0] + "0 1 2 3\n" * 20_000)
+    _refused(p, r"line 1\d\d\d\d: the HIERARCHY goes on past 40960 words")
+
+
+def test_repeated_names_stay_unique(tmp_path):
+    text = GOOD.replace("JOINT Spine", "JOINT Hips_1").replace("End Site", "JOINT Hips\n{\nOFFSET 0 1 0\n}\nEnd Site")
+    sk, _, _ = read_bvh(_write(tmp_path, text))
+    assert sk.names == ("Hips", "Hips_1", "Hips_2", "Hips_1_end")
+
+
+def test_the_real_clips_are_within_every_limit(assets):
+    # negative control for the limits above: every shared clip still reads, with its README frame count
+    for key, (rel, _, n_frames, *_rest) in FILES.items():
+        assert read_bvh(assets / rel)[2].n_frames == n_frames, key
