@@ -126,7 +126,10 @@ def _check_data_uri(uri: str) -> None:
         raw = base64.b64decode(re.sub(r"\s+", "", payload), validate=True) if ";base64" in head.lower() else b""
         with Image.open(io.BytesIO(raw)) as im:
             w, h = im.size
-    except (binascii.Error, ValueError, OSError, SyntaxError, Image.DecompressionBombError):
+    except Image.DecompressionBombError:
+        raise _Refused(f"it embeds an image of over {2 * (Image.MAX_IMAGE_PIXELS or 0) / 1e6:.0f} million pixels; "
+                       f"at most {MAX_DRAWING_SIDE} a side", "embed a smaller one") from None  # fmt: skip
+    except (binascii.Error, ValueError, OSError, SyntaxError):
         raise _Refused("it embeds an image that cannot be read (not base64 PNG, JPEG, GIF or WebP)",
                        _EMBED_FIX) from None  # fmt: skip
     if not (1 <= w <= MAX_DRAWING_SIDE and 1 <= h <= MAX_DRAWING_SIDE):
