@@ -259,7 +259,7 @@ def test_ink_matches_the_float64_formula_and_takes_a_few_images_of_memory():
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     image = h * w * 4  # one float32 image
-    assert ink.dtype == np.float32 and peak < 6.5 * image, peak / image  # was ~20 images (float RGB copies)
+    assert ink.dtype == np.float32 and peak < 5 * image, peak / image  # was 21 images (float RGB copies)
 
 
 SVG_HEAD = '<svg xmlns="http://www.w3.org/2000/svg" xmlns:xlink="http://www.w3.org/1999/xlink"'

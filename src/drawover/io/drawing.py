@@ -41,6 +41,7 @@ _NOISE_MADS = 6.0  # ... and stand this many robust deviations above the paper's
 _MIN_SPECK_PX = 4  # connected ink blobs smaller than this are dust, not strokes
 #: Largest drawing side, pixels: the largest camera image (``drawover.io.shot.MAX_IMAGE_SIDE``).
 MAX_DRAWING_SIDE = 8192
+_BAND = 512  # rows per band of the full-size ink work (even: whole 2 x 2 blocks)
 
 
 class EmptyDrawingError(BadFileError):
@@ -193,71 +194,78 @@ def ink_from_rgba(rgba: np.ndarray, background_px: int = 21) -> tuple[np.ndarray
     mask = ink >= 0.5
     if mask.any():
         from scipy import ndimage
-        from skimage.morphology import remove_small_objects
 
-        keep = remove_small_objects(mask, max_size=_MIN_SPECK_PX - 1, connectivity=2)
-        specks = mask & ~keep
+        # specks: 8-connected blobs of under _MIN_SPECK_PX pixels (int32 labels: half of skimage's int64)
+        labels, _ = ndimage.label(mask, structure=np.ones((3, 3), bool), output=np.int32)
+        small = np.bincount(labels.ravel()) < _MIN_SPECK_PX
+        small[0] = False  # the background
+        specks = small[labels]
+        del labels
         if specks.any():
+            keep = mask & ~specks
             # zero the specks and the faint halo around them
             ink[ndimage.binary_dilation(specks, np.ones((3, 3), bool)) & ~keep] = 0.0
     return ink, float(threshold)
 
 
-def _channel(a: np.ndarray, c: int, alpha: np.ndarray | None) -> np.ndarray:
-    """Channel ``c`` of ``a`` as float32 in [0, 1], composited over white when ``alpha`` is given."""
+def _channel(a: np.ndarray, c: int) -> np.ndarray:
+    """Channel ``c`` of the rows ``a`` as float32 in [0, 1], composited over white when ``a`` has alpha."""
     ch = a[..., c].astype(np.float32)
     if a.dtype == np.uint8:
         ch *= np.float32(1.0 / 255.0)
-    if alpha is not None:  # over white: ch * alpha + (1 - alpha), without a (1 - alpha) temporary
+    if a.shape[2] == 4:  # over white: ch * alpha + (1 - alpha) = (ch - 1) * alpha + 1, without temporaries
+        alpha = a[..., 3].astype(np.float32)
+        if a.dtype == np.uint8:
+            alpha *= np.float32(1.0 / 255.0)
         ch -= 1.0
         ch *= alpha
         ch += 1.0
     return ch
 
 
-def _contrast(a: np.ndarray, background_px: int) -> np.ndarray:
-    """The largest relative darkening of the paper over the channels, ``(H, W)`` float32.
-
-    One channel at a time, in place, so an 8192 x 8192 drawing needs about five float32 images (1.3 GB)
-    rather than a dozen RGB ones.
-    """
+def _paper(a: np.ndarray, c: int, f: int, win: int) -> np.ndarray:
+    """Channel ``c``'s paper at ``1/f`` resolution: a closing (max then min) that removes the dark strokes,
+    smoothed; the ``f x f`` block maximum is taken band by band. ``(H // f, W // f)`` float32."""
     from scipy import ndimage
 
     H, W = a.shape[:2]
-    alpha = None
-    if a.shape[2] == 4:
-        alpha = a[..., 3].astype(np.float32)
-        if a.dtype == np.uint8:
-            alpha *= np.float32(1.0 / 255.0)
-    # paper: a closing (max then min) removes the dark strokes; done at half resolution, then smoothed
-    f = 2 if min(H, W) >= 64 else 1  # 2 or 1: the block maximum below assumes it
-    h2, w2 = H // f, W // f
+    if f == 1:
+        small = _channel(a, c)
+    else:  # f == 2: the block maximum of four strided views (a reduce over axes (1, 3) is slower)
+        h2, w2 = H // 2, W // 2
+        small = np.empty((h2, w2), np.float32)
+        for r0 in range(0, 2 * h2, _BAND):  # bands of rows bound the full-size temporaries
+            e = _channel(a[r0 : min(r0 + _BAND, 2 * h2), : 2 * w2], c)
+            s = small[r0 // 2 : r0 // 2 + len(e) // 2]
+            np.maximum(e[0::2, 0::2], e[0::2, 1::2], out=s)
+            np.maximum(s, e[1::2, 0::2], out=s)
+            np.maximum(s, e[1::2, 1::2], out=s)
+    small = ndimage.grey_closing(small, size=(win, win))
+    return ndimage.gaussian_filter(small, sigma=win / 2.0, mode="nearest")
+
+
+def _contrast(a: np.ndarray, background_px: int) -> np.ndarray:
+    """The largest relative darkening of the paper over the channels, ``(H, W)`` float32.
+
+    One channel at a time and the full-size work in bands of rows, so an 8192 x 8192 drawing needs the
+    result, the quarter-size paper and a band (about two float32 images, 0.5 GB) beyond its pixels.
+    """
+    H, W = a.shape[:2]
+    f = 2 if min(H, W) >= 64 else 1  # 2 or 1: _paper's block maximum assumes it
     win = max(3, int(round(background_px / f)) | 1)
     contrast = np.zeros((H, W), np.float32)
-    paper = np.empty((H, W), np.float32)
+    cols = np.minimum(np.arange(W) // f, W // f - 1)  # full-size column -> paper column (odd last one: the edge)
     for c in range(3):  # three channels, each vectorised over the image
-        ch = _channel(a, c, alpha)
-        if f > 1:  # the 2 x 2 block maximum, from four strided views (a reduce over axes (1, 3) is slower)
-            e = ch[: h2 * f, : w2 * f]
-            small = np.maximum(e[0::2, 0::2], e[0::2, 1::2])
-            np.maximum(small, e[1::2, 0::2], out=small)
-            np.maximum(small, e[1::2, 1::2], out=small)
-        else:
-            small = ch
-        small = ndimage.grey_closing(small, size=(win, win))
-        small = ndimage.gaussian_filter(small, sigma=win / 2.0, mode="nearest")
-        if f > 1:  # back to full size by repeating each value f x f, the odd last row/column as the edge
-            paper[: h2 * f, : w2 * f].reshape(h2, f, w2, f)[...] = small[:, None, :, None]
-            paper[h2 * f :, : w2 * f] = paper[h2 * f - 1 : h2 * f, : w2 * f]
-            paper[:, w2 * f :] = paper[:, w2 * f - 1 : w2 * f]
-        else:
-            paper[...] = small
-        np.maximum(paper, ch, out=paper)  # the paper is never darker than what is on it
-        np.subtract(paper, ch, out=ch)  # ch: the darkening
-        np.maximum(paper, 0.05, out=paper)
-        ch /= paper
-        np.maximum(contrast, ch, out=contrast)
-        del ch
+        small = _paper(a, c, f, win)
+        for r0 in range(0, H, _BAND):
+            r1 = min(r0 + _BAND, H)
+            ch = _channel(a[r0:r1], c)
+            paper = small[np.minimum(np.arange(r0, r1) // f, H // f - 1)][:, cols]  # back to full size
+            np.maximum(paper, ch, out=paper)  # the paper is never darker than what is on it
+            np.subtract(paper, ch, out=ch)  # ch: the darkening
+            np.maximum(paper, 0.05, out=paper)
+            ch /= paper
+            np.maximum(contrast[r0:r1], ch, out=contrast[r0:r1])
     return contrast
 
 
