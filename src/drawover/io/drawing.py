@@ -18,7 +18,15 @@ noisy), in any stroke colour, or an SVG. :func:`load_drawing` turns all of them 
    a few pixels are dropped. The skeleton is :func:`skimage.morphology.skeletonize` of the mask.
 
 SVG drawings are rasterised with `resvg <https://github.com/linebender/resvg>`_ (the ``resvg-py`` wheel
-ships it compiled, no system libraries), at their own size, or at the camera's with ``scale_to_camera``.
+ships it compiled, no system libraries), at their own size, or at the camera's with ``scale_to_camera``;
+:mod:`drawover.io.drawing_svg` checks them as XML first (depth, size, entities, references outside the
+file) and runs resvg in a child process with time and memory limits.
+
+Hostile files are refused with one :class:`~drawover.errors.BadFileError` line: a raster's size is read
+from its header and checked against :data:`MAX_DRAWING_SIDE` before any pixel is decoded (a 160 KB PNG
+can decode to 13000 x 13000), and whatever a damaged PNG or JPEG makes Pillow raise becomes that line. The
+ink is computed one channel and one band of rows at a time in float32, so the largest drawing (8192 x
+8192) needs about 0.6 GB beyond its pixels.
 """
 
 from __future__ import annotations
