@@ -267,6 +267,51 @@ def _choose_units(height: float, units: str | float) -> tuple[float, str, bool, 
     )
 
 
+def _local_motion(
+    nodes: list[Node], names: tuple[str, ...], values: np.ndarray, size: float
+) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray], list[tuple[str, str]], list[str]]:
+    """Per node, its ``(T, 4)`` rotations and used ``(T, 3)`` translations in the file's frame and units.
+
+    Also the Euler order of each rotated joint and the joints whose position channels were ignored (far from
+    their OFFSET, see the module notes; ``size`` is the rest pose's extent in file units).
+    """
+    rotation_orders: list[tuple[str, str]] = []
+    groups: dict[str, list[int]] = {}
+    translations: dict[int, np.ndarray] = {}
+    ignored: list[str] = []
+    for i, node in enumerate(nodes):  # hierarchy loop over nodes: collect columns, no per-frame work
+        order = "".join(_ROTATION_AXES[c.lower()] for c in node.channels if c.lower() in _ROTATION_AXES)
+        if order:
+            groups.setdefault(order, []).append(i)
+            rotation_orders.append((names[i], order))
+        pos_cols = [
+            (node.column + k, _POSITION_AXES[c.lower()])
+            for k, c in enumerate(node.channels)
+            if c.lower() in _POSITION_AXES
+        ]
+        if not pos_cols:
+            continue
+        p = np.broadcast_to(node.offset, (len(values), 3)).copy()
+        cols, axes = zip(*pos_cols, strict=True)
+        p[:, list(axes)] = values[:, list(cols)]
+        if node.parent >= 0:
+            dev = float(np.max(np.linalg.norm(p - node.offset, axis=1)))
+            if dev > 0.5 * float(np.linalg.norm(node.offset)) + 0.05 * size:
+                ignored.append(names[i])
+                continue
+        translations[i] = p
+    rotations: dict[int, np.ndarray] = {}
+    for order, idx in groups.items():  # one vectorised conversion per Euler order
+        cols = np.array(
+            [[nodes[i].column + k for k, c in enumerate(nodes[i].channels) if c.lower() in _ROTATION_AXES] for i in idx]
+        )  # (n, len(order))
+        q = _sign_continuous(euler_to_quat(values[:, cols], order))  # (T, n, 4)
+        for k, i in enumerate(idx):
+            rotations[i] = q[:, k]
+
+    return rotations, translations, rotation_orders, ignored
+
+
 def read_bvh(
     path: str | Path, *, units: str | float = "auto", up: str = "auto", rest: str = "auto"
 ) -> tuple[Skeleton, Animation, BvhInfo]:
@@ -329,40 +374,7 @@ def read_bvh(
     )
     size = float(np.linalg.norm(np.ptp(_rest_positions(nodes), axis=0)))  # file units, any pose-free scale
 
-    # rotations, per Euler order, in the file's frame
-    rotation_orders: list[tuple[str, str]] = []
-    groups: dict[str, list[int]] = {}
-    translations: dict[int, np.ndarray] = {}
-    ignored: list[str] = []
-    for i, node in enumerate(nodes):  # hierarchy loop over nodes: collect columns, no per-frame work
-        order = "".join(_ROTATION_AXES[c.lower()] for c in node.channels if c.lower() in _ROTATION_AXES)
-        if order:
-            groups.setdefault(order, []).append(i)
-            rotation_orders.append((names[i], order))
-        pos_cols = [
-            (node.column + k, _POSITION_AXES[c.lower()])
-            for k, c in enumerate(node.channels)
-            if c.lower() in _POSITION_AXES
-        ]
-        if not pos_cols:
-            continue
-        p = np.broadcast_to(node.offset, (n_t, 3)).copy()
-        cols, axes = zip(*pos_cols, strict=True)
-        p[:, list(axes)] = values[:, list(cols)]
-        if node.parent >= 0:
-            dev = float(np.max(np.linalg.norm(p - node.offset, axis=1)))
-            if dev > 0.5 * float(np.linalg.norm(node.offset)) + 0.05 * size:
-                ignored.append(names[i])
-                continue
-        translations[i] = p
-    rotations: dict[int, np.ndarray] = {}
-    for order, idx in groups.items():  # one vectorised conversion per Euler order
-        cols = np.array(
-            [[nodes[i].column + k for k, c in enumerate(nodes[i].channels) if c.lower() in _ROTATION_AXES] for i in idx]
-        )  # (n, len(order))
-        q = _sign_continuous(euler_to_quat(values[:, cols], order))  # (T, n, 4)
-        for k, i in enumerate(idx):
-            rotations[i] = q[:, k]
+    rotations, translations, rotation_orders, ignored = _local_motion(nodes, names, values, size)
 
     # rest pose, up axis and units (never from frame 0, which may be far from the rest, as in zombie.bvh)
     offset_pos = _rest_positions(nodes)
