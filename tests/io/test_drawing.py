@@ -358,3 +358,17 @@ def test_too_many_elements_and_malformed_xml(tmp_path):
     p = tmp_path / "n.svg"
     p.write_text('<html xmlns="http://www.w3.org/1999/xhtml"/>')
     _refused(p, r"root element is <html>, not <svg>")
+
+
+def test_what_is_rendered_is_the_text_that_was_checked(tmp_path):
+    import gzip
+
+    # resvg would decompress a gzip file from a path (.svgz) and render SVG the XML check never saw
+    inner = f"{SVG_HEAD} width='{W}' height='{H}'><image href='/etc/passwd' width='9' height='9'/>{LINE}</svg>"
+    p = tmp_path / "z.svg"
+    p.write_bytes(gzip.compress(inner.encode()))
+    _refused(p, r"z\.svg: not a well-formed SVG")
+    p = tmp_path / "latin.svg"
+    p.write_bytes(f"<?xml version='1.0' encoding='latin-1'?>{SVG_HEAD} width='{W}' height='{H}'><desc>\xe9</desc>"
+                  f"{LINE}</svg>".encode("latin-1"))  # fmt: skip
+    _refused(p, r"latin\.svg: the SVG is not UTF-8 text")

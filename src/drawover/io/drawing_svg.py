@@ -208,22 +208,33 @@ class _Checker:
         raise _Refused("it refers to an external entity", _EMBED_FIX)
 
 
-def check_svg(p: Path) -> tuple[float, float]:
-    """Read and check an SVG file (see the module notes); returns its declared size in pixels.
+def _read(p: Path) -> bytes:
+    try:
+        n = p.stat().st_size
+        if n > MAX_SVG_BYTES:
+            raise BadFileError(f"{p}: the SVG is {n / 2**20:.0f} MiB, over {MAX_SVG_BYTES // 2**20} MiB; "
+                               "simplify the drawing or export it as PNG")  # fmt: skip
+        return p.read_bytes()
+    except OSError as e:
+        raise BadFileError(f"{p}: cannot read the drawing ({e.strerror or e}); check the path") from None
+
+
+def check_svg(p: Path, data: bytes | None = None) -> tuple[float, float]:
+    """Check an SVG file (see the module notes); returns its declared size in pixels.
+
+    Parameters
+    ----------
+    p : pathlib.Path
+        The file, read unless ``data`` is given (then only named in messages).
+    data : bytes, optional
+        Its content.
 
     Raises
     ------
     BadFileError
         The file is missing, too large, not well-formed XML, or refused; the message says why and what to do.
     """
-    try:
-        n = p.stat().st_size
-        if n > MAX_SVG_BYTES:
-            raise BadFileError(f"{p}: the SVG is {n / 2**20:.0f} MiB, over {MAX_SVG_BYTES // 2**20} MiB; "
-                               "simplify the drawing or export it as PNG")  # fmt: skip
-        data = p.read_bytes()
-    except OSError as e:
-        raise BadFileError(f"{p}: cannot read the drawing ({e.strerror or e}); check the path") from None
+    data = _read(p) if data is None else data
     c = _Checker()
     parser = expat.ParserCreate(namespace_separator=" ")
     parser.SetParamEntityParsing(expat.XML_PARAM_ENTITY_PARSING_NEVER)
@@ -248,20 +259,20 @@ def check_svg(p: Path) -> tuple[float, float]:
     return c.size
 
 
-# The child process: resvg on the file, the PNG on stdout. Limits are set first, so a runaway allocation
+# The child process: resvg on the SVG text from stdin, the PNG on stdout. Limits are set first, so a runaway allocation
 # fails there (an abort) instead of taking this process or the machine with it.
 _CHILD = """
 import sys
 try:
     import resource
-    lim = int(sys.argv[4])
+    lim = int(sys.argv[3])
     resource.setrlimit(resource.RLIMIT_AS, (lim, lim))
 except (ImportError, ValueError, OSError):
     pass
 import resvg_py
-kw = {"width": int(sys.argv[2]), "height": int(sys.argv[3])} if sys.argv[2] != "-" else {}
+kw = {"width": int(sys.argv[1]), "height": int(sys.argv[2])} if sys.argv[1] != "-" else {}
 try:
-    png = resvg_py.svg_to_bytes(svg_path=sys.argv[1], **kw)
+    png = resvg_py.svg_to_bytes(svg_string=sys.stdin.buffer.read().decode("utf-8"), **kw)
 except BaseException as e:
     sys.stderr.write(str(e).splitlines()[0][:300] if str(e) else type(e).__name__)
     sys.exit(3)
@@ -291,12 +302,17 @@ def rasterise_svg(p: Path, size: tuple[int, int] | None) -> np.ndarray:
     """
     from PIL import Image
 
-    check_svg(p)
+    data = _read(p)
+    check_svg(p, data)
+    try:  # the text checked is the text rendered (not the path: no second read, no .svgz decompression)
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise BadFileError(f"{p}: the SVG is not UTF-8 text (byte {e.start}); save it again as UTF-8") from None
     args = [str(int(size[0])), str(int(size[1]))] if size is not None else ["-", "-"]
-    cmd = [sys.executable, "-I", "-c", _CHILD, str(p), *args, str(SVG_MEMORY_BYTES)]
+    cmd = [sys.executable, "-I", "-c", _CHILD, *args, str(SVG_MEMORY_BYTES)]
     fix = "simplify the drawing (fewer nested references, patterns, masks and filters) or export it as PNG"
     try:
-        run = subprocess.run(cmd, capture_output=True, timeout=SVG_TIMEOUT_S, check=False)
+        run = subprocess.run(cmd, input=text.encode("utf-8"), capture_output=True, timeout=SVG_TIMEOUT_S, check=False)
     except subprocess.TimeoutExpired:
         raise BadFileError(f"{p}: rasterising the SVG took more than {SVG_TIMEOUT_S:g} s; {fix}") from None
     if run.returncode != 0:
