@@ -7,7 +7,8 @@ declared sizes), JPEG frame sizes, and the hostile structures seen in issue 14: 
 60000x60000, a small PNG that decodes to 13000x13000, the documented maximum (an 8192x8192 drawing, which
 must be accepted), SVGs nested thousands deep, declaring 100000 px or inches, with entity expansions,
 external references (``/etc/passwd``, ``file:`` images, CSS ``url()``), many elements, huge filters and
-stroke widths, gradients with many stops and chains of ``<use>``.
+stroke widths, gradients with many stops, chains of ``<use>``, masks, clip paths and patterns, and (rarely,
+each costs the rasteriser's time limit) the runaways that pass every static check.
 
 The target is :func:`drawover.io.drawing.load_drawing` with the camera's size and ``allow_empty=True``, as
 ``drawover fit`` and the editor's ink snapping call it. The camera is the seed's size unless the case
@@ -215,10 +216,59 @@ def _svg(body: str, size: str = f'width="{W}" height="{H}"', head: str = "") -> 
 _STROKE = '<path d="M 10 10 L 200 150" stroke="black" stroke-width="3"/>'
 
 
-def _svg_bomb(rng):
-    op = str(rng.choice(("deep-g", "deep-svg", "deep-mixed", "size", "entities", "external-entity", "image-file",
-                         "image-passwd", "use-external", "css-url", "many", "use-chain", "blur", "stroke",
-                         "stops", "data-image", "malformed", "pattern-nest")))  # fmt: skip
+SVG_BOMBS = ("deep-g", "deep-svg", "deep-mixed", "size", "entities", "external-entity", "image-file", "image-passwd",
+             "use-external", "css-url", "many", "use-chain", "blur", "stroke", "stops", "data-image", "data-bomb",
+             "malformed", "pattern-nest", "reference-chain")  # fmt: skip
+#: Structures that pass every static check and make resvg itself crash or run for minutes (found by fuzzing
+#: resvg directly): each costs the rasteriser's time limit, so they are drawn rarely.
+SVG_RUNAWAYS = ("turbulence", "use-fan", "pattern-fan", "dashed-wide-stroke")
+
+
+def _svg_bomb(rng, ops: tuple[str, ...] | None = None):
+    if ops is None:
+        ops = SVG_RUNAWAYS if rng.random() < 0.04 else SVG_BOMBS
+    op = str(rng.choice(ops))
+    if op == "turbulence":
+        flt = '<filter id="f"><feTurbulence baseFrequency="0.01" numOctaves="1000000"/></filter>'
+        return "svg:turbulence", _svg(f"<defs>{flt}</defs><rect width='{W}' height='{H}' filter='url(#f)'/>")
+    if op == "use-fan":  # 10^5 copies: under resvg's node limit, minutes to draw
+        defs = '<g id="l0">' + _STROKE + "</g>" + "".join(
+            f'<g id="l{i + 1}">' + f'<use href="#l{i}"/>' * 10 + "</g>" for i in range(5)
+        )
+        return "svg:use-fan", _svg(f"<defs>{defs}</defs><use href='#l5'/>")
+    if op == "pattern-fan":  # each pattern filled twice with the next: 2^60 tiles
+        pats = "".join(
+            f'<pattern id="p{i}" width="10" height="10" patternUnits="userSpaceOnUse"><rect width="5" height="5" '
+            f'fill="url(#p{i + 1})"/><rect x="5" width="5" height="5" fill="url(#p{i + 1})"/></pattern>'
+            for i in range(60)
+        )
+        return "svg:pattern-fan", _svg(f"<defs>{pats}</defs><rect width='{W}' height='{H}' fill='url(#p0)'/>")
+    if op == "dashed-wide-stroke":
+        return "svg:dashed-wide-stroke", _svg(
+            '<path d="M 10 10 L 200 150" stroke="black" stroke-width="1e6" stroke-dasharray="0.001"/>'
+        )
+    if op == "reference-chain":  # masks or clip paths each using the next: resvg recurses (and crashed at 1000)
+        n = int(rng.choice((100, 1000, 3000)))
+        kind = str(rng.choice(("mask", "clipPath", "pattern")))
+        if kind == "mask":
+            defs = "".join(f'<mask id="m{i}"><rect width="99" height="99" fill="white" mask="url(#m{i + 1})"/></mask>'
+                           for i in range(n))  # fmt: skip
+            use = f"<rect width='{W}' height='{H}' mask='url(#m0)'/>"
+        elif kind == "clipPath":
+            defs = "".join(f'<clipPath id="c{i}" clip-path="url(#c{i + 1})"><rect width="99" height="99"/></clipPath>'
+                           for i in range(n))  # fmt: skip
+            use = f"<rect width='{W}' height='{H}' clip-path='url(#c0)'/>"
+        else:
+            defs = "".join(f'<pattern id="p{i}" width="1" height="1" patternUnits="userSpaceOnUse">'
+                           f'<rect width="1" height="1" fill="url(#p{i + 1})"/></pattern>'
+                           for i in range(n))  # fmt: skip
+            use = f"<rect width='{W}' height='{H}' fill='url(#p0)'/>"
+        return f"svg:{kind}-chain×{n}", _svg(f"<defs>{defs}</defs>{use}")
+    if op == "data-bomb":  # an embedded PNG whose header declares 60000 x 60000
+        from base64 import b64encode
+
+        uri = "data:image/png;base64," + b64encode(_png_size(60000, 60000, _png(_strokes((8, 8))))).decode()
+        return "svg:data-bomb", _svg(f'<image href="{uri}" width="{W}" height="{H}"/>')
     if op in ("deep-g", "deep-svg", "deep-mixed"):
         n = int(rng.choice((80, 1000, 20000)))
         tags = {"deep-g": ["g"], "deep-svg": ["svg"], "deep-mixed": ["g", "a", "svg", "switch"]}[op]

@@ -64,7 +64,7 @@ def test_chunk_and_header_damage(runner, seed, rng_seed, op):
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(rng_seed=st.integers(0, 2**32))
 def test_hostile_svgs(runner, rng_seed):
-    label, data = kind._svg_bomb(np.random.default_rng(rng_seed))
+    label, data = kind._svg_bomb(np.random.default_rng(rng_seed), kind.SVG_BOMBS)  # runaways: see tests/io
     _check(runner, Case(label, data, ".svg"))
 
 
