@@ -372,3 +372,13 @@ def test_what_is_rendered_is_the_text_that_was_checked(tmp_path):
     p.write_bytes(f"<?xml version='1.0' encoding='latin-1'?>{SVG_HEAD} width='{W}' height='{H}'><desc>\xe9</desc>"
                   f"{LINE}</svg>".encode("latin-1"))  # fmt: skip
     _refused(p, r"latin\.svg: the SVG is not UTF-8 text")
+
+
+def test_only_png_and_jpeg_content_is_decoded(tmp_path):
+    # a file named .png is decoded only if it is a PNG or JPEG: not every decoder Pillow has (EPS runs Ghostscript)
+    p = tmp_path / "gif.png"
+    Image.fromarray(np.zeros((8, 8), np.uint8)).save(p, format="GIF")
+    _refused(p, r"gif\.png: cannot be read as an image .*; export it again as PNG or JPEG")
+    q = tmp_path / "jpeg.png"  # a JPEG with the wrong suffix is still a JPEG
+    _save(q, np.repeat(1.0 - 0.9 * _coverage(3.0)[..., None], 3, axis=2), format="JPEG")
+    assert load_drawing(q, (W, H)).mask.any()

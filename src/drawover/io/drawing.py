@@ -49,6 +49,8 @@ _NOISE_MADS = 6.0  # ... and stand this many robust deviations above the paper's
 _MIN_SPECK_PX = 4  # connected ink blobs smaller than this are dust, not strokes
 #: Largest drawing side, pixels: the largest camera image (``drawover.io.shot.MAX_IMAGE_SIDE``).
 MAX_DRAWING_SIDE = 8192
+# what a .png/.jpg may hold (JPEG includes phone cameras' MPO); not every format Pillow knows (EPS runs Ghostscript)
+_RASTER_FORMATS = ("PNG", "JPEG")
 _BAND = 512  # rows per band of the full-size ink work (even: whole 2 x 2 blocks)
 
 
@@ -320,7 +322,7 @@ def _read_raster(p: Path) -> np.ndarray:
     try:
         with warnings.catch_warnings():  # Pillow's bomb warning: the size is checked here, before decoding
             warnings.simplefilter("ignore", Image.DecompressionBombWarning)
-            im = Image.open(p)  # lazy: only the header is read here
+            im = Image.open(p, formats=_RASTER_FORMATS)  # lazy: only the header is read here
     except Image.DecompressionBombError:  # the header declares over twice Pillow's limit
         raise BadFileError(
             f"{p}: the image declares over {2 * (Image.MAX_IMAGE_PIXELS or 0) / 1e6:.0f} million pixels; a drawing "
