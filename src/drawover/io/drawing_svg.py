@@ -260,13 +260,15 @@ def check_svg(p: Path, data: bytes | None = None) -> tuple[float, float]:
 
 
 # The child process: resvg on the SVG text from stdin, the PNG on stdout. Limits are set first, so a runaway allocation
-# fails there (an abort) instead of taking this process or the machine with it.
+# fails there (an abort) instead of taking this process or the machine with it, and a runaway computation ends
+# even when the parent was killed before its timeout.
 _CHILD = """
 import sys
 try:
     import resource
-    lim = int(sys.argv[3])
+    lim, cpu = int(sys.argv[3]), int(sys.argv[4])
     resource.setrlimit(resource.RLIMIT_AS, (lim, lim))
+    resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu))  # ends it even if its parent is gone
 except (ImportError, ValueError, OSError):
     pass
 import resvg_py
@@ -309,7 +311,7 @@ def rasterise_svg(p: Path, size: tuple[int, int] | None) -> np.ndarray:
     except UnicodeDecodeError as e:
         raise BadFileError(f"{p}: the SVG is not UTF-8 text (byte {e.start}); save it again as UTF-8") from None
     args = [str(int(size[0])), str(int(size[1]))] if size is not None else ["-", "-"]
-    cmd = [sys.executable, "-I", "-c", _CHILD, *args, str(SVG_MEMORY_BYTES)]
+    cmd = [sys.executable, "-I", "-c", _CHILD, *args, str(SVG_MEMORY_BYTES), str(int(SVG_TIMEOUT_S) + 5)]
     fix = "simplify the drawing (fewer nested references, patterns, masks and filters) or export it as PNG"
     try:
         run = subprocess.run(cmd, input=text.encode("utf-8"), capture_output=True, timeout=SVG_TIMEOUT_S, check=False)
