@@ -29,10 +29,7 @@ SEEDS = (
     ("bvh_animdrawings_zombie/zombie.bvh", 60),
 )
 SHOT_FPS = 24.0  # the shot default (drawover.io.shot.DEFAULT_FPS)
-ROOT6 = (
-    "HIERARCHY\nROOT r\n{\nOFFSET 0 0 0\n"
-    "CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n"
-)
+ROOT6 = "HIERARCHY\nROOT r\n{\nOFFSET 0 0 0\nCHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n"
 
 ABSURD_NUMBERS = ("nan", "inf", "-inf", "1e308", "-1e308", "1e30", "5e-324", "0", "-0", "x", "", "1e", "0x10",
                   "9" * 400, "1_000", "--1", "1e-300")  # fmt: skip

@@ -232,8 +232,11 @@ def _svg_bomb(rng, ops: tuple[str, ...] | None = None):
         flt = '<filter id="f"><feTurbulence baseFrequency="0.01" numOctaves="1000000"/></filter>'
         return "svg:turbulence", _svg(f"<defs>{flt}</defs><rect width='{W}' height='{H}' filter='url(#f)'/>")
     if op == "use-fan":  # 10^5 copies: under resvg's node limit, minutes to draw
-        defs = '<g id="l0">' + _STROKE + "</g>" + "".join(
-            f'<g id="l{i + 1}">' + f'<use href="#l{i}"/>' * 10 + "</g>" for i in range(5)
+        defs = (
+            '<g id="l0">'
+            + _STROKE
+            + "</g>"
+            + "".join(f'<g id="l{i + 1}">' + f'<use href="#l{i}"/>' * 10 + "</g>" for i in range(5))
         )
         return "svg:use-fan", _svg(f"<defs>{defs}</defs><use href='#l5'/>")
     if op == "pattern-fan":  # each pattern filled twice with the next: 2^60 tiles
@@ -302,8 +305,11 @@ def _svg_bomb(rng, ops: tuple[str, ...] | None = None):
         return f"svg:many×{n}", _svg("<g/>" * n + _STROKE)
     if op == "use-chain":  # each level uses the previous one ten times: 10^k copies
         k = int(rng.choice((3, 9)))
-        defs = '<g id="l0">' + _STROKE + "</g>" + "".join(
-            f'<g id="l{i + 1}">' + f'<use href="#l{i}"/>' * 10 + "</g>" for i in range(k)
+        defs = (
+            '<g id="l0">'
+            + _STROKE
+            + "</g>"
+            + "".join(f'<g id="l{i + 1}">' + f'<use href="#l{i}"/>' * 10 + "</g>" for i in range(k))
         )
         return f"svg:use-chain×{k}", _svg(f"<defs>{defs}</defs><use href='#l{k}'/>")
     if op == "blur":
@@ -326,7 +332,8 @@ def _svg_bomb(rng, ops: tuple[str, ...] | None = None):
     if op == "pattern-nest":
         pats = "".join(
             f'<pattern id="p{i}" width="1" height="1" patternUnits="userSpaceOnUse">'
-            f'<rect width="1" height="1" fill="url(#p{i + 1})"/></pattern>' for i in range(200)
+            f'<rect width="1" height="1" fill="url(#p{i + 1})"/></pattern>'
+            for i in range(200)
         )
         return "svg:pattern-nest", _svg(f"<defs>{pats}</defs><rect width='{W}' height='{H}' fill='url(#p0)'/>")
     return "svg:malformed", _svg("<g><path d='M 0 0 L 10 10'</g><<>>&nope;")

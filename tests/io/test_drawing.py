@@ -307,14 +307,19 @@ def test_entity_declarations_are_refused(tmp_path):
     assert load_drawing(_svg(tmp_path, LINE, head=head, name="ok.svg"), (W, H)).mask.any()
 
 
-@pytest.mark.parametrize("body", ['<image href="/etc/passwd" width="9" height="9"/>',
-                                  '<image xlink:href="file:///etc/hostname" width="9" height="9"/>',
-                                  '<image href="private.png" width="9" height="9"/>',
-                                  '<use href="other.svg#lines"/>',
-                                  '<rect width="9" height="9" style="fill: url(/etc/passwd#x)"/>',
-                                  "<style>rect { filter: url('http://example.com/f.svg#f') }</style>",
-                                  "<style>@import 'x.css';</style>",
-                                  '<image href="data:image/svg+xml;base64,PHN2Zy8+" width="9" height="9"/>'])
+@pytest.mark.parametrize(
+    "body",
+    [
+        '<image href="/etc/passwd" width="9" height="9"/>',
+        '<image xlink:href="file:///etc/hostname" width="9" height="9"/>',
+        '<image href="private.png" width="9" height="9"/>',
+        '<use href="other.svg#lines"/>',
+        '<rect width="9" height="9" style="fill: url(/etc/passwd#x)"/>',
+        "<style>rect { filter: url('http://example.com/f.svg#f') }</style>",
+        "<style>@import 'x.css';</style>",
+        '<image href="data:image/svg+xml;base64,PHN2Zy8+" width="9" height="9"/>',
+    ],
+)
 def test_external_references_are_refused_and_nothing_outside_is_read(tmp_path, body):
     (tmp_path / "private.png").write_bytes(_save(tmp_path / "x.png", np.zeros((4, 4, 3))).read_bytes())
     msg = _refused(_svg(tmp_path, body + LINE), r"SVG refused: .*; embed images as data: URIs")

@@ -317,8 +317,9 @@ def _read_raster(p: Path) -> np.ndarray:
 
     from PIL import Image, ImageOps, UnidentifiedImageError
 
+    # what a damaged file makes Pillow raise
     broken = (UnidentifiedImageError, OSError, ValueError, SyntaxError, EOFError, IndexError, TypeError,
-              struct.error, zlib.error, Image.DecompressionBombError)  # what a damaged file raises inside Pillow
+              struct.error, zlib.error, Image.DecompressionBombError)  # fmt: skip
     try:
         with warnings.catch_warnings():  # Pillow's bomb warning: the size is checked here, before decoding
             warnings.simplefilter("ignore", Image.DecompressionBombWarning)
