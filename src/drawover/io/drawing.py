@@ -18,12 +18,20 @@ noisy), in any stroke colour, or an SVG. :func:`load_drawing` turns all of them 
    a few pixels are dropped. The skeleton is :func:`skimage.morphology.skeletonize` of the mask.
 
 SVG drawings are rasterised with `resvg <https://github.com/linebender/resvg>`_ (the ``resvg-py`` wheel
-ships it compiled, no system libraries), at their own size, or at the camera's with ``scale_to_camera``.
+ships it compiled, no system libraries), at their own size, or at the camera's with ``scale_to_camera``;
+:mod:`drawover.io.drawing_svg` checks them as XML first (depth, size, entities, references outside the
+file) and runs resvg in a child process with time and memory limits.
+
+Hostile files are refused with one :class:`~drawover.errors.BadFileError` line: a raster's size is read
+from its header and checked against :data:`MAX_DRAWING_SIDE` before any pixel is decoded (a 160 KB PNG
+can decode to 13000 x 13000), and whatever a damaged PNG or JPEG makes Pillow raise becomes that line. The
+ink is computed one channel and one band of rows at a time in float32, so the largest drawing (8192 x
+8192) needs about 0.6 GB beyond its pixels.
 """
 
 from __future__ import annotations
 
-import io
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,7 +39,7 @@ import numpy as np
 
 from drawover.errors import BadFileError, BadShotError
 
-__all__ = ["Drawing", "EmptyDrawingError", "ink_from_rgba", "load_drawing"]
+__all__ = ["MAX_DRAWING_SIDE", "Drawing", "EmptyDrawingError", "ink_from_rgba", "load_drawing"]
 
 RASTER_SUFFIXES = (".png", ".jpg", ".jpeg")
 VECTOR_SUFFIXES = (".svg",)
@@ -39,6 +47,11 @@ VECTOR_SUFFIXES = (".svg",)
 _MIN_CONTRAST = 0.08  # a stroke must darken its paper by at least this fraction in some channel
 _NOISE_MADS = 6.0  # ... and stand this many robust deviations above the paper's noise
 _MIN_SPECK_PX = 4  # connected ink blobs smaller than this are dust, not strokes
+#: Largest drawing side, pixels: the largest camera image (``drawover.io.shot.MAX_IMAGE_SIDE``).
+MAX_DRAWING_SIDE = 8192
+# what a .png/.jpg may hold (JPEG includes phone cameras' MPO); not every format Pillow knows (EPS runs Ghostscript)
+_RASTER_FORMATS = ("PNG", "JPEG")
+_BAND = 512  # rows per band of the full-size ink work (even: whole 2 x 2 blocks)
 
 
 class EmptyDrawingError(BadFileError):
@@ -177,42 +190,93 @@ def ink_from_rgba(rgba: np.ndarray, background_px: int = 21) -> tuple[np.ndarray
     threshold : float
         Contrast (relative darkening) of the threshold; ``inf`` when the image has no ink.
     """
-    from scipy import ndimage
-
     a = np.asarray(rgba)
-    img = a.astype(np.float32) / 255.0 if a.dtype == np.uint8 else a.astype(np.float32)
-    if img.ndim != 3 or img.shape[2] not in (3, 4):
+    if a.ndim != 3 or a.shape[2] not in (3, 4):
         raise BadFileError(f"ink_from_rgba: expected an (H, W, 3|4) image, got shape {a.shape}")
-    rgb = img[..., :3]
-    if img.shape[2] == 4:  # over white: a stroke's strength becomes alpha x its contrast
-        alpha = img[..., 3:4]
-        rgb = rgb * alpha + (1.0 - alpha)
-    H, W = rgb.shape[:2]
-    # paper: a closing (max then min) removes the dark strokes; done at half resolution, then smoothed
-    f = 2 if min(H, W) >= 64 else 1
-    small = rgb[: H - H % f, : W - W % f].reshape(H // f, f, W // f, f, 3).max(axis=(1, 3)) if f > 1 else rgb
-    win = max(3, int(round(background_px / f)) | 1)
-    paper = ndimage.grey_closing(small, size=(win, win, 1))
-    paper = ndimage.gaussian_filter(paper, sigma=(win / 2.0, win / 2.0, 0), mode="nearest")
-    if f > 1:
-        paper = np.repeat(np.repeat(paper, f, axis=0), f, axis=1)
-        paper = np.pad(paper, ((0, H - paper.shape[0]), (0, W - paper.shape[1]), (0, 0)), mode="edge")
-    paper = np.maximum(paper, rgb)  # the paper is never darker than what is on it
-    contrast = np.max((paper - rgb) / np.maximum(paper, 0.05), axis=2)
+    contrast = _contrast(a, background_px)
+    H, W = contrast.shape
     threshold = _threshold(contrast)
     if not np.isfinite(threshold):
         return np.zeros((H, W), np.float32), float("inf")
-    ink = np.clip(contrast * (0.5 / threshold), 0.0, 1.0).astype(np.float32)
+    ink = contrast  # scaled in place: at 8192 x 8192 each float32 image is 256 MiB
+    ink *= np.float32(0.5 / threshold)
+    np.clip(ink, 0.0, 1.0, out=ink)
     mask = ink >= 0.5
     if mask.any():
-        from skimage.morphology import remove_small_objects
+        from scipy import ndimage
 
-        keep = remove_small_objects(mask, max_size=_MIN_SPECK_PX - 1, connectivity=2)
-        specks = mask & ~keep
+        # specks: 8-connected blobs of under _MIN_SPECK_PX pixels (int32 labels: half of skimage's int64)
+        labels, _ = ndimage.label(mask, structure=np.ones((3, 3), bool), output=np.int32)
+        small = np.bincount(labels.ravel()) < _MIN_SPECK_PX
+        small[0] = False  # the background
+        specks = small[labels]
+        del labels
         if specks.any():
+            keep = mask & ~specks
             # zero the specks and the faint halo around them
             ink[ndimage.binary_dilation(specks, np.ones((3, 3), bool)) & ~keep] = 0.0
     return ink, float(threshold)
+
+
+def _channel(a: np.ndarray, c: int) -> np.ndarray:
+    """Channel ``c`` of the rows ``a`` as float32 in [0, 1], composited over white when ``a`` has alpha."""
+    ch = a[..., c].astype(np.float32)
+    if a.dtype == np.uint8:
+        ch *= np.float32(1.0 / 255.0)
+    if a.shape[2] == 4:  # over white: ch * alpha + (1 - alpha) = (ch - 1) * alpha + 1, without temporaries
+        alpha = a[..., 3].astype(np.float32)
+        if a.dtype == np.uint8:
+            alpha *= np.float32(1.0 / 255.0)
+        ch -= 1.0
+        ch *= alpha
+        ch += 1.0
+    return ch
+
+
+def _paper(a: np.ndarray, c: int, f: int, win: int) -> np.ndarray:
+    """Channel ``c``'s paper at ``1/f`` resolution: a closing (max then min) that removes the dark strokes,
+    smoothed; the ``f x f`` block maximum is taken band by band. ``(H // f, W // f)`` float32."""
+    from scipy import ndimage
+
+    H, W = a.shape[:2]
+    if f == 1:
+        small = _channel(a, c)
+    else:  # f == 2: the block maximum of four strided views (a reduce over axes (1, 3) is slower)
+        h2, w2 = H // 2, W // 2
+        small = np.empty((h2, w2), np.float32)
+        for r0 in range(0, 2 * h2, _BAND):  # bands of rows bound the full-size temporaries
+            e = _channel(a[r0 : min(r0 + _BAND, 2 * h2), : 2 * w2], c)
+            s = small[r0 // 2 : r0 // 2 + len(e) // 2]
+            np.maximum(e[0::2, 0::2], e[0::2, 1::2], out=s)
+            np.maximum(s, e[1::2, 0::2], out=s)
+            np.maximum(s, e[1::2, 1::2], out=s)
+    small = ndimage.grey_closing(small, size=(win, win))
+    return ndimage.gaussian_filter(small, sigma=win / 2.0, mode="nearest")
+
+
+def _contrast(a: np.ndarray, background_px: int) -> np.ndarray:
+    """The largest relative darkening of the paper over the channels, ``(H, W)`` float32.
+
+    One channel at a time and the full-size work in bands of rows, so an 8192 x 8192 drawing needs the
+    result, the quarter-size paper and a band (about two float32 images, 0.5 GB) beyond its pixels.
+    """
+    H, W = a.shape[:2]
+    f = 2 if min(H, W) >= 64 else 1  # 2 or 1: _paper's block maximum assumes it
+    win = max(3, int(round(background_px / f)) | 1)
+    contrast = np.zeros((H, W), np.float32)
+    cols = np.minimum(np.arange(W) // f, W // f - 1)  # full-size column -> paper column (odd last one: the edge)
+    for c in range(3):  # three channels, each vectorised over the image
+        small = _paper(a, c, f, win)
+        for r0 in range(0, H, _BAND):
+            r1 = min(r0 + _BAND, H)
+            ch = _channel(a[r0:r1], c)
+            paper = small[np.minimum(np.arange(r0, r1) // f, H // f - 1)][:, cols]  # back to full size
+            np.maximum(paper, ch, out=paper)  # the paper is never darker than what is on it
+            np.subtract(paper, ch, out=ch)  # ch: the darkening
+            np.maximum(paper, 0.05, out=paper)
+            ch /= paper
+            np.maximum(contrast[r0:r1], ch, out=contrast[r0:r1])
+    return contrast
 
 
 def _threshold(contrast: np.ndarray) -> float:
@@ -238,11 +302,38 @@ def _threshold(contrast: np.ndarray) -> float:
     return t
 
 
+def _check_size(p: Path, width: int, height: int, what: str) -> None:
+    """Refuse a drawing whose declared size is empty or over :data:`MAX_DRAWING_SIDE`, before decoding it."""
+    if not (1 <= width <= MAX_DRAWING_SIDE and 1 <= height <= MAX_DRAWING_SIDE):
+        raise BadFileError(
+            f"{p}: the {what} is {width}x{height} pixels; a drawing is 1 to {MAX_DRAWING_SIDE} pixels a side "
+            "(the largest camera image); export it at the camera's size"
+        )
+
+
 def _read_raster(p: Path) -> np.ndarray:
+    import struct
+    import zlib
+
     from PIL import Image, ImageOps, UnidentifiedImageError
 
+    # what a damaged file makes Pillow raise
+    broken = (UnidentifiedImageError, OSError, ValueError, SyntaxError, EOFError, IndexError, TypeError,
+              struct.error, zlib.error, Image.DecompressionBombError)  # fmt: skip
     try:
-        with Image.open(p) as im:
+        with warnings.catch_warnings():  # Pillow's bomb warning: the size is checked here, before decoding
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            im = Image.open(p, formats=_RASTER_FORMATS)  # lazy: only the header is read here
+    except Image.DecompressionBombError:  # the header declares over twice Pillow's limit
+        raise BadFileError(
+            f"{p}: the image declares over {2 * (Image.MAX_IMAGE_PIXELS or 0) / 1e6:.0f} million pixels; a drawing "
+            f"is at most {MAX_DRAWING_SIDE} pixels a side (the largest camera image); export it at the camera's size"
+        ) from None
+    except broken as e:
+        raise _unreadable(p, e) from None
+    try:
+        with im:
+            _check_size(p, *im.size, what="image")
             im = ImageOps.exif_transpose(im)
             if im.mode in ("I;16", "I;16B", "I;16L", "I"):
                 arr = np.asarray(im, dtype=np.float64)
@@ -250,22 +341,21 @@ def _read_raster(p: Path) -> np.ndarray:
                 arr = np.round(np.clip(arr / scale, 0.0, 1.0) * 255.0)
                 im = Image.fromarray(arr.astype(np.uint8), "L")
             rgba = np.asarray(im.convert("RGBA"), dtype=np.uint8)
-    except (UnidentifiedImageError, OSError, ValueError) as e:
-        raise BadFileError(f"{p}: cannot be read as an image ({e}); export it again as PNG or JPEG") from None
+    except broken as e:
+        raise _unreadable(p, e) from None
     return np.ascontiguousarray(rgba)
 
 
-def _rasterise_svg(p: Path, size: tuple[int, int] | None) -> np.ndarray:
-    import resvg_py
-    from PIL import Image
+def _unreadable(p: Path, e: BaseException) -> BadFileError:
+    msg = str(e).splitlines()[0][:200] if str(e) else type(e).__name__
+    return BadFileError(f"{p}: cannot be read as an image ({msg}); export it again as PNG or JPEG")
 
-    try:
-        kw = {"width": int(size[0]), "height": int(size[1])} if size is not None else {}
-        png = resvg_py.svg_to_bytes(svg_path=str(p), **kw)
-        with Image.open(io.BytesIO(bytes(png))) as im:
-            rgba = np.asarray(im.convert("RGBA"), dtype=np.uint8)
-    except (ValueError, OSError) as e:
-        raise BadFileError(f"{p}: cannot be read as an SVG drawing ({e}); save it again as plain SVG") from None
+
+def _rasterise_svg(p: Path, size: tuple[int, int] | None) -> np.ndarray:
+    from drawover.io.drawing_svg import rasterise_svg  # checked as XML first, rasterised in a child process
+
+    rgba = rasterise_svg(p, size)
+    _check_size(p, rgba.shape[1], rgba.shape[0], what="rasterised SVG")
     if size is not None and (rgba.shape[1], rgba.shape[0]) != (int(size[0]), int(size[1])):
         rgba = _resize(rgba, size)  # resvg keeps the aspect ratio; stretch the rest
     return np.ascontiguousarray(rgba)
