@@ -33,7 +33,7 @@ def _drawing_size(shot: Shot, where: str, p: Path) -> tuple[int, int] | None:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", Image.DecompressionBombWarning)  # the size is what we check
-            with Image.open(p) as im:
+            with Image.open(p, formats=("PNG", "JPEG")) as im:  # no other decoder (EPS runs Ghostscript)
                 return tuple(im.size)  # type: ignore[return-value]
     except Image.DecompressionBombError as e:  # the header declares a size no drawing has
         raise shot_error(shot.path, where, f"declares an image too large to read ({e})",
