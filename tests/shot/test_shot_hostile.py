@@ -128,3 +128,21 @@ def test_a_drawing_declaring_60000_pixels_a_side_is_refused_from_its_header(tmp_
     character = load_character(shot.character_path)
     with pytest.raises(BadShotError, match="examples\\[0\\].drawing.*too large"):
         validate_shot(shot, character, shot_clip(shot, character))
+
+
+def test_a_long_clip_at_a_high_rate_is_refused_before_sampling(tmp_path, assets, monkeypatch):
+    import dataclasses
+
+    from drawover.io.load import load_character
+    from drawover.shot import scene, shot_clip
+
+    d = _shot(character={"path": str(assets / "Fox" / "Fox.glb"), "clip": 0}, fps=1000, examples=[])
+    (tmp_path / "shot.json").write_text(json.dumps(d))
+    shot = load_shot(tmp_path / "shot.json")
+    fox = load_character(shot.character_path)
+    poses = lambda fps: (int(fox.animations[0].duration * fps) + 1) * fox.skeleton.n_nodes  # noqa: E731
+    # a limit between what 24 fps and 1000 fps ask for: the Fox's clips are short, a real blow-up needs a long take
+    monkeypatch.setattr(scene, "MAX_NODE_POSES", (poses(24) + poses(1000)) // 2)
+    with pytest.raises(BadShotError, match="fps = 1000.*more than drawover holds"):
+        shot_clip(shot, fox)
+    assert shot_clip(dataclasses.replace(shot, fps=24.0), fox).n_frames > 1  # the negative control

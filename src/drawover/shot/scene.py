@@ -13,7 +13,10 @@ from drawover.shot.reader import load_shot
 from drawover.shot.validate import find_gltf_camera, validate_shot
 from drawover.view.camera import Camera, look_at_camera, orthographic
 
-__all__ = ["open_shot", "resolve_camera", "shot_character", "shot_clip"]
+MAX_NODE_POSES = 2**23
+"""The most node poses (frames x skeleton nodes) a shot's clip is sampled into: 8.4M, about 700 MiB."""
+
+__all__ = ["MAX_NODE_POSES", "open_shot", "resolve_camera", "shot_character", "shot_clip"]
 
 
 def shot_clip(shot: Shot, character: Character) -> Clip:
@@ -54,6 +57,12 @@ def shot_clip(shot: Shot, character: Character) -> Clip:
                 shot.clip,
             )
         index = names.index(shot.clip)
+    seconds, n_nodes = character.animations[index].duration, character.skeleton.n_nodes
+    n_frames = int(seconds * shot.fps) + 1
+    if n_frames * n_nodes > MAX_NODE_POSES:  # the clip is sampled whole, every node each frame
+        raise shot_error(shot.path, "fps", f"samples clip {names[index]!r} ({seconds:.1f} s, {n_nodes} nodes) into "
+                         f"{n_frames:,} frames, more than drawover holds",
+                         "use the shot's own frame rate (e.g. 24 or 30) or a shorter clip", shot.fps)  # fmt: skip
     return character.clip(index, shot.fps)
 
 
