@@ -43,7 +43,6 @@ from drawover.rig.clip import Clip
 from drawover.rig.fk import global_transforms, local_transforms
 from drawover.shot import (
     FORMAT,
-    MAX_IMAGE_SIDE,
     Shot,
     load_shot,
     open_shot,
@@ -54,6 +53,7 @@ from drawover.shot import (
     shot_to_dict,
     validate_shot,
 )
+from drawover.shot.model import MAX_IMAGE_SIDE
 from drawover.stylize.example import (
     ExampleContext,
 )

@@ -47,7 +47,7 @@ VECTOR_SUFFIXES = (".svg",)
 _MIN_CONTRAST = 0.08  # a stroke must darken its paper by at least this fraction in some channel
 _NOISE_MADS = 6.0  # ... and stand this many robust deviations above the paper's noise
 _MIN_SPECK_PX = 4  # connected ink blobs smaller than this are dust, not strokes
-#: Largest drawing side, pixels: the largest camera image (``drawover.io.shot.MAX_IMAGE_SIDE``).
+#: Largest drawing side, pixels: the largest camera image (``drawover.shot.model.MAX_IMAGE_SIDE``).
 MAX_DRAWING_SIDE = 8192
 # what a .png/.jpg may hold (JPEG includes phone cameras' MPO); not every format Pillow knows (EPS runs Ghostscript)
 _RASTER_FORMATS = ("PNG", "JPEG")
