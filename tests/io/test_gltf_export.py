@@ -120,6 +120,18 @@ def _raw_json(path: Path) -> tuple[dict, bytes | None]:
     return doc, data[off + 8 : off + 8 + m]
 
 
+def _accessor_bytes(gl: dict, blob: bytes | None, path: Path, index: int) -> bytes:
+    """The bytes of a tightly packed, non-sparse accessor (the file's own layout, read here)."""
+    acc = gl["accessors"][index]
+    view = gl["bufferViews"][acc["bufferView"]]
+    buf = gl["buffers"][view["buffer"]]
+    data = blob if "uri" not in buf else (path.parent / buf["uri"]).read_bytes()
+    size = {5126: 4, 5125: 4, 5123: 2, 5122: 2, 5121: 1, 5120: 1}[acc["componentType"]]
+    n_comp = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}[acc["type"]]
+    start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
+    return data[start : start + acc["count"] * n_comp * size]
+
+
 # --------------------------------------------------------------------------------------------------
 # The exported cases
 # --------------------------------------------------------------------------------------------------
@@ -191,8 +203,8 @@ def test_stylized_clip_reproduces_internal_result(exported: Exported) -> None:
     truth = _reference_vertices(ch, clip, exported.offsets, exported.alpha)
     back = load_gltf(exported.out)
     anim = back.animation("stylized")
-    keys = anim.channels[0].times
-    assert all(np.array_equal(c.times, keys) for c in anim.channels)
+    keys = next(c for c in anim.channels if c.path == "weights").times  # the new targets' weights: every frame
+    assert all(c.times[0] >= 0 and c.times[-1] <= keys[-1] + 1e-6 for c in anim.channels)  # within the frames
     assert len(keys) == clip.n_frames
     np.testing.assert_allclose(keys, np.arange(clip.n_frames) / clip.fps, rtol=0, atol=1e-6)  # from t = 0
     # same vertex order as the source (mesh, node, primitive), even where meshes were copied per instance
@@ -218,10 +230,18 @@ def test_other_clips_and_assets_are_kept(exported: Exported) -> None:
     assert [n.children for n in out.nodes] == [n.children for n in src.nodes]
     assert out.materials == src.materials
     assert out.textures == src.textures and out.samplers == src.samplers
-    assert out.skins == src.skins and out.cameras == src.cameras and out.scenes == src.scenes
-    assert len(out.images) == len(src.images)
+    assert out.cameras == src.cameras and out.scenes == src.scenes
     src_raw, src_blob = _raw_json(exported.source)
-    _, out_blob = _raw_json(exported.out)
+    out_raw, out_blob = _raw_json(exported.out)
+    # skins: the same, up to the index of their matrices' accessor (dropped accessors renumber the rest)
+    assert [dataclasses.replace(s, inverseBindMatrices=None) for s in out.skins] == [
+        dataclasses.replace(s, inverseBindMatrices=None) for s in src.skins
+    ]
+    for s_skin, o_skin in zip(src.skins, out.skins, strict=True):
+        if s_skin.inverseBindMatrices is not None:
+            src_ibm = _accessor_bytes(src_raw, src_blob, exported.source, s_skin.inverseBindMatrices)
+            assert _accessor_bytes(out_raw, out_blob, exported.out, o_skin.inverseBindMatrices) == src_ibm
+    assert len(out.images) == len(src.images)
     for i, img in enumerate(out.images):  # every image is embedded, byte for byte
         assert img.uri is None and img.bufferView is not None and img.mimeType
         v = out.bufferViews[img.bufferView]

@@ -43,29 +43,31 @@ import json
 import mimetypes
 import os
 import struct
-from collections.abc import Iterable, Sequence
+from collections.abc import Collection, Iterable, Sequence
 from pathlib import Path
 from urllib.parse import unquote
 
 import numpy as np
 
 from drawover.errors import file_error
-from drawover.io import gltf_write
+from drawover.io import gltf_tidy, gltf_write
 from drawover.io.files import atomic_path
 from drawover.io.gltf_read import _GLB_MAGIC, _Reader, _split_glb
-from drawover.rig.animation import Animation, Channel
+from drawover.rig.animation import Animation, Channel, evaluate_channel
 from drawover.rig.character import Character
 from drawover.rig.clip import Clip
 from drawover.rig.skeleton import Skeleton
 
-__all__ = ["clip_to_animation", "export_stylized"]
+__all__ = ["ZERO_OFFSET", "clip_to_animation", "export_stylized"]
 
 _ARRAY_BUFFER = 34962
 _FLOAT, _UNSIGNED_SHORT, _UNSIGNED_INT = 5126, 5123, 5125
 _TYPES = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4"}
 _TRS_PATHS = ("translation", "rotation", "scale")
 _UNSUPPORTED_EXTENSIONS = ("EXT_meshopt_compression", "KHR_meshopt_compression", "KHR_draco_mesh_compression")
-_SPARSE_FRACTION = 0.5  # store a morph target sparse when at most this fraction of its vertices move
+ZERO_OFFSET = 1e-5
+"""A vertex whose offset is at most this fraction of the mesh's size does not move (its delta is stored as 0)."""
+_KEEP_TOL = 1e-6  # a channel equal to the source clip's to this (x max(1, |value|)) keeps the source's keys
 
 
 # ----------------------------------------------------------------------------- clip -> keyframes
@@ -165,7 +167,7 @@ def export_stylized(
     alpha: np.ndarray,
     example_names: Sequence[str],
     clip_name: str = "stylized",
-) -> None:
+) -> list[str]:
     """Write the stylized character as a self-contained ``.glb`` that plays in any glTF viewer.
 
     Parameters
@@ -182,10 +184,16 @@ def export_stylized(
     alpha : (T, K) float
         Weight of each example at each frame of ``clip``.
     example_names : sequence of str, length K
-        Names of the new morph targets (``mesh.extras.targetNames``; Blender shape-key names).
+        Names of the new morph targets (``mesh.extras.targetNames``; Blender shape-key names); a name
+        some mesh of the character already has gets ``_2``, ``_3`` ... (the same suffix on every mesh).
     clip_name : str
         Name of the new animation; made unique (``_2``, ``_3`` ...) if the file already has one by that
         name. Its keys sit at ``k / clip.fps`` from t = 0, whatever ``clip.start_time`` is.
+
+    Returns
+    -------
+    list of str
+        The names the new morph targets got, in the order of ``example_names``.
 
     Raises
     ------
@@ -200,19 +208,23 @@ def export_stylized(
     if out_path.suffix.lower() != ".glb":
         raise ValueError(f"export_stylized: {out_path} must end in .glb (the export is always a binary glTF)")
     offsets, alpha, names = _checked_inputs(character, clip, offsets, alpha, example_names)
+    offsets = _without_tiny(offsets, character.mesh.positions)
     source = character.source
     if source is not None and Path(source).suffix.lower() in (".glb", ".gltf"):
         source = Path(source)
         if out_path.resolve() == source.resolve():
             raise ValueError(f"export_stylized: {out_path} is the source file; write the export somewhere else")
-        data = _Patch(character, source).glb(clip, offsets, alpha, names, clip_name)
+        patch = _Patch(character, source)
+        names = _unique_names(names, patch.target_names())
+        data = patch.glb(clip, offsets, alpha, names, clip_name)
         with atomic_path(out_path) as tmp:
             with open(tmp, "wb") as f:
                 gltf_write._write_chunks(f, data)
                 f.flush()
                 os.fsync(f.fileno())
-        return
+        return names
     sk, mesh = character.skeleton, character.mesh
+    names = _unique_names(names, mesh.morph_names)
     full = dataclasses.replace(clip, morph_weights=np.concatenate([clip.morph_weights, alpha], axis=1))
     stylized = clip_to_animation(
         full,
@@ -227,6 +239,7 @@ def export_stylized(
         animations=[*character.animations, stylized],
         extra_morph_targets=[(n, offsets[k]) for k, n in enumerate(names)],
     )
+    return names
 
 
 def _checked_inputs(
@@ -268,12 +281,34 @@ def _checked_inputs(
     return offsets, alpha, names
 
 
+def _without_tiny(offsets: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """``offsets`` with every vertex offset of length at most ``ZERO_OFFSET`` x the mesh's size set to 0.
+
+    A solver's offset field decays smoothly but never reaches an exact zero; without this a drawing of
+    the hand would store the whole body's vertices. A player's positions move by at most the tolerance.
+    """
+    size = float(np.ptp(positions, axis=0).max()) if len(positions) else 0.0
+    tiny = np.linalg.norm(offsets, axis=-1) <= ZERO_OFFSET * size
+    return np.where(tiny[..., None], 0.0, offsets)
+
+
+def _unique_names(names: Sequence[str], taken: Iterable[str]) -> list[str]:
+    """``names`` with a ``_2``, ``_3`` ... suffix on each one already ``taken`` (or taken by an earlier one)."""
+    used = {str(t) for t in taken}
+    out = []
+    for n in names:
+        u = _unique_name(n, used)
+        used.add(u)
+        out.append(u)
+    return out
+
+
 def _driven(animations: Iterable[Animation]) -> set[tuple[int, str]]:
     """Every ``(node, path)`` translation / rotation / scale that one of ``animations`` drives."""
     return {(c.node, c.path) for a in animations for c in a.channels if c.path in _TRS_PATHS}
 
 
-def _unique_name(name: str, taken: Sequence[str]) -> str:
+def _unique_name(name: str, taken: Collection[str]) -> str:
     if name not in taken:
         return name
     k = 2
@@ -295,6 +330,8 @@ class _Patch:
         self.gl: dict = copy.deepcopy(raw)
         self.chunks: list[bytes] = []
         self.offset = 0
+        self.replaced: set[int] = set()  # accessors the patch stopped using (dropped at the end)
+        self.shifted: dict[int, int] = {}  # source key-time accessor -> its copy starting at the clip's t = 0
         used = set(self.gl.get("extensionsUsed", [])) | set(self.gl.get("extensionsRequired", []))
         for ext in _UNSUPPORTED_EXTENSIONS:
             if ext in used:
@@ -347,12 +384,13 @@ class _Patch:
         d = np.ascontiguousarray(delta, dtype=np.float32)
         n = len(d)
         moving = np.flatnonzero(np.any(d != 0, axis=1))
-        if len(moving) > _SPARSE_FRACTION * n:
+        index_type = np.uint16 if n <= 65535 else np.uint32
+        if len(moving) * (12 + np.dtype(index_type).itemsize) >= 12 * n:  # sparse would not be smaller
             return self._float_accessor(d, minmax=True, target=_ARRAY_BUFFER)
         acc: dict = {"componentType": _FLOAT, "count": n, "type": "VEC3", "min": [0.0] * 3, "max": [0.0] * 3}
         if len(moving):
             vals = d[moving]
-            idx = moving.astype(np.uint16 if n <= 65535 else np.uint32)
+            idx = moving.astype(index_type)
             acc["sparse"] = {
                 "count": int(len(moving)),
                 "indices": {
@@ -406,6 +444,16 @@ class _Patch:
             del img["uri"]
 
     # -- structure
+
+    def target_names(self) -> list[str]:
+        """Every morph-target name some mesh of the character already has (the new ones must differ)."""
+        meshes = self.gl.get("meshes", [])
+        taken = list(self.character.mesh.morph_names)
+        for m in {p.mesh_index for p in self.character.mesh.parts}:  # a loop over meshes
+            extras = meshes[m].get("extras") if 0 <= m < len(meshes) else None
+            if isinstance(extras, dict) and isinstance(extras.get("targetNames"), list):
+                taken += [str(x) for x in extras["targetNames"]]
+        return taken
 
     def _check_matches(self) -> None:
         """The character must still describe this file (same meshes, nodes and vertex counts)."""
@@ -532,7 +580,8 @@ class _Patch:
                     )
                 padded = np.zeros((keys * per_key, new))
                 padded[:, :old] = vals.reshape(keys * per_key, old)
-                smp["output"] = self._float_accessor(padded.ravel())  # the old output stays, unused
+                self.replaced.add(int(smp["output"]))
+                smp["output"] = self._float_accessor(padded.ravel())
                 done.add(s)
 
     def _add_animation(self, clip: Clip, alpha: np.ndarray, clip_name: str) -> None:
@@ -549,9 +598,21 @@ class _Patch:
         times = np.arange(clip.n_frames) / clip.fps
         t_acc = self._float_accessor(times, minmax=True)
         samplers, channels = [], []
+        source = self._source_samplers(clip.name)
+        ends: list[int] = []  # key times [0, last frame] of the channels that hold one value
+        outputs: dict[bytes, int] = {}  # one accessor for equal outputs (e.g. the weights of 84 instances)
 
         def add(g: int, path: str, values: np.ndarray) -> None:
-            samplers.append({"input": t_acc, "output": self._float_accessor(values), "interpolation": "LINEAR"})
+            inp = t_acc
+            if path != "weights" and len(values) > 2 and np.all(values == values[:1]):
+                if not ends:  # e.g. a node another clip drives, held at rest here: two keys say as much
+                    ends.append(self._float_accessor(times[[0, -1]], minmax=True))
+                inp, values = ends[0], values[:2]
+            data = np.ascontiguousarray(values, dtype=np.float32)
+            key = f"{inp} {data.shape}".encode() + data.tobytes()
+            if key not in outputs:
+                outputs[key] = self._float_accessor(data)
+            samplers.append({"input": inp, "output": outputs[key], "interpolation": "LINEAR"})
             channels.append({"sampler": len(samplers) - 1, "target": {"node": g, "path": path}})
 
         for ch in anim.channels:  # a loop over channels, each one array
@@ -561,7 +622,14 @@ class _Patch:
                 nodes[g]["translation"] = [float(x) for x in sk.rest_translation[ch.node]]
                 nodes[g]["rotation"] = [float(x) for x in sk.rest_rotation[ch.node]]
                 nodes[g]["scale"] = [float(x) for x in sk.rest_scale[ch.node]]
-            add(g, ch.path, ch.values)
+            kept = None
+            if (g, ch.path) in source:
+                kept = self._kept_sampler(*source[(g, ch.path)], ch.path, clip, ch.values)
+            if kept is None:
+                add(g, ch.path, ch.values)
+            else:  # the edit left this channel as the source clip had it: its own keys, not every frame
+                samplers.append(kept)
+                channels.append({"sampler": len(samplers) - 1, "target": {"node": g, "path": ch.path}})
         K = alpha.shape[1]
         mesh_nodes = sorted({int(sk.source_index[p.node]) for p in mesh.parts})
         for g in mesh_nodes:  # a loop over mesh nodes
@@ -576,6 +644,73 @@ class _Patch:
             add(g, "weights", w.ravel())
         gl.setdefault("animations", []).append({"name": anim.name, "samplers": samplers, "channels": channels})
 
+    def _source_samplers(self, name: str) -> dict[tuple[int, str], tuple[dict, str]]:
+        """The translation / rotation / scale samplers of the file's clip ``name``, by (glTF node, path).
+
+        Empty unless exactly one animation has that name (as the reader names them).
+        """
+        anims = self.gl.get("animations", [])
+        match = [i for i, a in enumerate(anims) if (a.get("name") or f"animation{i}") == name]
+        if len(match) != 1:
+            return {}
+        a_index = match[0]
+        anim, out = anims[a_index], {}
+        samplers = anim.get("samplers", [])
+        for ch in anim.get("channels", []):  # a loop over channels; a later one overrides, as when played
+            tgt, s = ch.get("target") or {}, ch.get("sampler")
+            if tgt.get("path") in _TRS_PATHS and isinstance(tgt.get("node"), int) and isinstance(s, int):
+                if 0 <= s < len(samplers):
+                    out[(tgt["node"], tgt["path"])] = (samplers[s], f"animations[{a_index}].samplers[{s}]")
+        return out
+
+    def _kept_sampler(self, smp: dict, where: str, path: str, clip: Clip, values: np.ndarray) -> dict | None:
+        """A sampler playing the source's keys of one channel over the clip's frames, or None.
+
+        None when the edited ``values`` ``(T, C)`` differ from the source channel at some frame (beyond
+        ``_KEEP_TOL``): that channel is written at every frame instead. When the source's keys all lie in
+        the clip's time span, its output accessor is shared (its key times too, if the clip starts at 0);
+        otherwise the keys inside the span are copied, with the values at both ends added as keys.
+        """
+        interp = smp.get("interpolation", "LINEAR")
+        if interp not in ("LINEAR", "STEP", "CUBICSPLINE") or clip.n_frames < 2:
+            return None
+        cubic, width = interp == "CUBICSPLINE", 4 if path == "rotation" else 3
+        times = self.reader.accessor(smp.get("input"), f"{where}.input").ravel().astype(np.float64)
+        vals = self.reader.accessor(smp.get("output"), f"{where}.output").astype(np.float64)
+        if len(times) == 0 or vals.size != len(times) * (3 if cubic else 1) * width or np.any(np.diff(times) <= 0):
+            return None
+        src = Channel(0, path, interp, times, vals.reshape((len(times), 3, width) if cubic else (len(times), width)))
+        t = clip.times
+        got = evaluate_channel(src, t)
+        diff = np.abs(got - values)
+        if path == "rotation":  # q and -q are one rotation
+            diff = np.minimum(diff.max(axis=1), np.abs(got + values).max(axis=1))
+        if not np.all(diff <= _KEEP_TOL * max(1.0, float(np.abs(values).max()))):
+            return None
+        t0, t1 = float(t[0]), float(t[-1])
+        eps = 1e-3 / clip.fps  # a thousandth of a frame: key times are float32
+        if times[0] >= t0 - eps and times[-1] <= t1 + eps:
+            inp = int(smp["input"])
+            if abs(t0) > eps:  # the clip starts at t = 0 in the export
+                if inp not in self.shifted:
+                    self.shifted[inp] = self._float_accessor(np.maximum(times - t0, 0.0), minmax=True)
+                inp = self.shifted[inp]
+            return {"input": inp, "output": int(smp["output"]), "interpolation": interp}
+        if cubic:  # cutting a cubic spline would need its tangents rescaled: keep every frame instead
+            return None
+        inner = (times > t0 + eps) & (times < t1 - eps)
+        ends = evaluate_channel(src, np.array([t0, t1]))
+        key_v = np.concatenate([ends[:1], src.values[inner], ends[1:]])
+        if path == "rotation" and interp == "LINEAR":  # the added end keys on the short way to their neighbours
+            key_v[0] *= np.sign(np.dot(key_v[0], key_v[1])) or 1.0
+            key_v[-1] *= np.sign(np.dot(key_v[-1], key_v[-2])) or 1.0
+        key_t = np.concatenate([[0.0], times[inner] - t0, [t1 - t0]])
+        return {
+            "input": self._float_accessor(key_t, minmax=True),
+            "output": self._float_accessor(key_v),
+            "interpolation": interp,
+        }
+
     def glb(self, clip: Clip, offsets: np.ndarray, alpha: np.ndarray, names: list[str], clip_name: str) -> bytes:
         """The patched document as ``.glb`` bytes."""
         self._check_matches()
@@ -584,10 +719,13 @@ class _Patch:
         old_count = self._patch_meshes(offsets, names)
         self._pad_weight_channels(old_count)
         self._add_animation(clip, alpha, clip_name)
-        self.gl["buffers"] = [{"byteLength": self.offset}]
+        blob = b"".join(self.chunks)
+        if gltf_tidy.tidy_safe(self.gl):  # no accessor the patch replaced stays behind, nor its bytes
+            gltf_tidy.drop_unused(self.gl, self.replaced)
+            blob = gltf_tidy.compact_blob(self.gl, blob)
+        self.gl["buffers"] = [{"byteLength": len(blob)}]
         text = json.dumps(self.gl, separators=(",", ":"), allow_nan=False, ensure_ascii=False).encode("utf-8")
         text += b" " * (-len(text) % 4)
-        blob = b"".join(self.chunks)
         total = 12 + 8 + len(text) + 8 + len(blob)
         return b"".join(
             [
