@@ -4,10 +4,13 @@ The stylized mesh is ordinary linear blend skinning of ``v_hat + existing morphs
 (../shared/DESIGN.md, stages 5 and 6), and ``d_k`` is a bind-space offset field: exactly a glTF morph
 target, which the format applies before skinning. So the result is stored as
 
-* one new morph target per example on every mesh instance of the character, named after the example;
-* one new animation (``clip_name``) holding the edited clip sampled at every frame (LINEAR keys at
-  ``k / fps``, starting at t = 0) and the ``weights`` of every mesh node: its existing targets' weights
-  followed by ``alpha[:, k]`` for the new ones.
+* one new morph target per example on every mesh instance of the character, named after the example
+  (with ``_2``, ``_3`` ... where the mesh already has a target of that name, as a re-stylized file does);
+  a vertex whose offset is at most ``ZERO_OFFSET`` of the mesh's size counts as still;
+* one new animation (``clip_name``) holding the edited clip (LINEAR keys at ``k / fps``, starting at
+  t = 0) and the ``weights`` of every mesh node: its existing targets' weights followed by
+  ``alpha[:, k]`` for the new ones. A channel the edit left as the source clip had it keeps the
+  source's keys (shared, or the ones inside the clip's span); a channel holding one value gets two keys.
 
 When the character came from a ``.glb`` / ``.gltf`` file, the **source document is patched** rather than
 rebuilt, so everything else the user had survives untouched: materials, textures, cameras, other clips,
@@ -25,7 +28,8 @@ with the same code as :func:`drawover.io.gltf_read.load_gltf`. What changes, and
   first, then the new ones; a primitive without deltas gets an all-zero accessor (no buffer view), a
   target whose deltas are mostly zero is stored sparse.
 * Existing ``weights`` channels are rewritten with zeros for the new targets, and ``mesh.weights`` /
-  ``node.weights`` defaults are extended with zeros, so every other clip plays exactly as before.
+  ``node.weights`` defaults are extended with zeros, so every other clip plays exactly as before. The
+  outputs they replace are removed (:mod:`drawover.io.gltf_tidy`), with their bytes.
 * A node defined by ``matrix`` that the new clip has to animate is rewritten as the equivalent
   translation / rotation / scale (the spec forbids animating ``matrix`` nodes).
 
