@@ -184,12 +184,13 @@ def validate(tmp_path_factory):
     script = tmp_path_factory.mktemp("validator") / "validate.js"
     script.write_text(_VALIDATE_JS)
 
-    def run(path: Path) -> Counter:
+    def run(path: Path, severity: int = 3) -> Counter:
+        """Message codes of at most ``severity`` (0 errors, 1 warnings, 2 infos, 3 hints)."""
         done = subprocess.run([node, str(script), str(path)], env=env, capture_output=True, text=True, timeout=120)
         assert done.returncode == 0, done.stderr
         report = json.loads(done.stdout)
         assert report["info"]["version"] == "2.0", report["issues"]  # it read the file as glTF
-        return Counter(m["code"] for m in report["issues"]["messages"])
+        return Counter(m["code"] for m in report["issues"]["messages"] if m["severity"] <= severity)
 
     return run
 
@@ -336,3 +337,23 @@ def test_unchanged_channels_play_the_source_between_frames(assets, tmp_path) -> 
     n_src = gl["accessors"][walk_json["samplers"][0]["input"]]["count"]
     counts = [gl["accessors"][s["input"]]["count"] for s in _stylized_channels(gl).values()]
     assert max(counts) == shot.n_frames and min(counts) < n_src  # windowed copies are shorter than the source
+
+
+def test_character_without_source_stores_faint_offsets_sparse(assets, tmp_path, validate) -> None:
+    """A BVH body is written from scratch: its drawings are sparse too, and the file is valid glTF."""
+    from drawover.io.bvh import load_bvh
+
+    character = load_bvh(assets / "bvh_cmu_jumping_jacks" / "jumping_jacks.bvh")
+    clip = _edited_clip(character, "joint").frames(slice(0, 40))
+    offsets, region = _region_offsets(character, np.random.default_rng(6), residue=0.5 * ZERO_OFFSET)
+    out = tmp_path / "bvh.glb"
+    export_stylized(character, out, clip=clip, offsets=offsets, alpha=_alpha(clip.n_frames), example_names=NAMES)
+    gl, _ = _raw_json(out)
+    accessors = [gl["accessors"][t["POSITION"]] for t in gl["meshes"][0]["primitives"][0]["targets"][-2:]]
+    assert [a["sparse"]["count"] for a in accessors] == [int(region.sum())] * 2
+    back = load_gltf(out)
+    np.testing.assert_array_equal(
+        back.mesh.morph_positions[-2:], np.where(region[:, None], offsets, 0).astype(np.float32)
+    )
+    assert validate(out, severity=0) == {}
+    assert validate(out)["UNUSED_OBJECT"] == 0

@@ -8,7 +8,8 @@ Layout of the file:
   every viewer agrees);
 * one mesh with one primitive: ``POSITION`` (float32, with min/max), ``NORMAL``, ``TEXCOORD_0``,
   ``COLOR_0`` (float32 RGBA, linear light), ``JOINTS_n`` (uint16) and ``WEIGHTS_n`` (float32, each row
-  summing to 1), uint16/uint32 indices, and one morph target per existing and extra target;
+  summing to 1), uint16/uint32 indices, and one morph target per existing and extra target (an extra
+  one mostly zero is stored sparse);
 * one skin whose joints are the mesh's bones, with column-major ``inverseBindMatrices``;
 * one material that multiplies ``COLOR_0`` by a white ``baseColorFactor``;
 * one glTF animation per :class:`~drawover.rig.animation.Animation`, keeping each channel's keys
@@ -72,6 +73,36 @@ class _Builder:
             cast = float if a.dtype == np.float32 else int
             acc.min = [cast(x) for x in flat.min(axis=0)]
             acc.max = [cast(x) for x in flat.max(axis=0)]
+        self.gltf.accessors.append(acc)
+        return len(self.gltf.accessors) - 1
+
+    def _view(self, raw: bytes, target: int | None = None) -> int:
+        self.gltf.bufferViews.append(g.BufferView(buffer=0, byteOffset=self.offset, byteLength=len(raw), target=target))
+        pad = (-len(raw)) % 4
+        self.chunks += [raw, b"\0" * pad]
+        self.offset += len(raw) + pad
+        return len(self.gltf.bufferViews) - 1
+
+    def delta_accessor(self, delta: np.ndarray) -> int:
+        """A morph target's POSITION deltas ``(V, 3)``: sparse (only the moving vertices) when that is smaller."""
+        d = np.ascontiguousarray(delta, dtype=np.float32)
+        moving = np.flatnonzero(np.any(d != 0, axis=1))
+        index = np.dtype(np.uint16 if len(d) <= 65535 else np.uint32)
+        if len(moving) * (12 + index.itemsize) >= 12 * len(d):
+            return self.accessor(d, target=_ARRAY_BUFFER, minmax=True)
+        acc = g.Accessor(componentType=g.FLOAT, count=len(d), type="VEC3", min=[0.0] * 3, max=[0.0] * 3)
+        acc.byteOffset = None  # no buffer view: zeros (a byteOffset would need one)
+        if len(moving):
+            acc.sparse = g.Sparse(
+                count=len(moving),
+                indices=g.AccessorSparseIndices(
+                    bufferView=self._view(moving.astype(index).tobytes()), componentType=_COMPONENT[index]
+                ),
+                values=g.AccessorSparseValues(bufferView=self._view(d[moving].tobytes())),
+            )
+            # the other vertices keep the zero base
+            acc.min = [float(x) for x in np.minimum(d[moving].min(axis=0), 0)]
+            acc.max = [float(x) for x in np.maximum(d[moving].max(axis=0), 0)]
         self.gltf.accessors.append(acc)
         return len(self.gltf.accessors) - 1
 
@@ -200,7 +231,7 @@ def glb_bytes(
         d = np.asarray(delta, dtype=np.float64)
         if d.shape != (n_v, 3):
             raise ValueError(f"write_glb: morph target {name!r} must have shape ({n_v}, 3), got {d.shape}")
-        targets.append(g.Attributes(POSITION=b.accessor(d.astype(np.float32), target=_ARRAY_BUFFER, minmax=True)))
+        targets.append(g.Attributes(POSITION=b.delta_accessor(d)))
         names.append(name)
         defaults.append(0.0)
     prim = g.Primitive(attributes=attrs, indices=indices, material=0, mode=g.TRIANGLES, targets=targets or None)
@@ -256,7 +287,8 @@ def write_glb(
         node indices (= glTF node indices); ``weights`` channels drive the mesh node.
     extra_morph_targets : sequence of (name, (V, 3) float), optional
         Extra morph targets (bind-space position deltas, metres) appended after the existing ones
-        with default weight 0; animations address them by global target index.
+        with default weight 0; animations address them by global target index. One whose deltas are
+        mostly zero is stored sparse.
     """
     data = glb_bytes(character, animations=animations, extra_morph_targets=extra_morph_targets)
     with atomic_path(Path(path)) as tmp:
