@@ -56,11 +56,11 @@ import numpy as np
 from drawover.errors import file_error
 from drawover.io import gltf_tidy, gltf_write
 from drawover.io.files import atomic_path
+from drawover.io.gltf_keys import clip_to_animation, kept_keys
 from drawover.io.gltf_read import _GLB_MAGIC, _Reader, _split_glb
-from drawover.rig.animation import Animation, Channel, evaluate_channel
+from drawover.rig.animation import Animation, Channel
 from drawover.rig.character import Character
 from drawover.rig.clip import Clip
-from drawover.rig.skeleton import Skeleton
 
 __all__ = ["ZERO_OFFSET", "clip_to_animation", "export_stylized"]
 
@@ -71,92 +71,6 @@ _TRS_PATHS = ("translation", "rotation", "scale")
 _UNSUPPORTED_EXTENSIONS = ("EXT_meshopt_compression", "KHR_meshopt_compression", "KHR_draco_mesh_compression")
 ZERO_OFFSET = 1e-5
 """A vertex whose offset is at most this fraction of the mesh's size does not move (its delta is stored as 0)."""
-_KEEP_TOL = 1e-6  # a channel equal to the source clip's to this (x max(1, |value|)) keeps the source's keys
-
-
-# ----------------------------------------------------------------------------- clip -> keyframes
-
-
-def clip_to_animation(
-    clip: Clip,
-    skeleton: Skeleton,
-    nodes: Iterable[int] | None = None,
-    *,
-    force: Iterable[tuple[int, str]] = (),
-    morph_node: np.ndarray | None = None,
-    name: str | None = None,
-    tol: float = 1e-9,
-) -> Animation:
-    """Keyframes at every frame of a dense clip: LINEAR channels with key ``k`` at ``k / fps``.
-
-    The keyframed clip starts at t = 0 even when ``clip.start_time`` is later (glTF players start a clip
-    at its first key; a leading hold would only delay it).
-
-    Parameters
-    ----------
-    clip : Clip
-        Dense local transforms ``(T, J, ...)`` and morph weights ``(T, M)``.
-    skeleton : Skeleton
-        The skeleton the clip poses (``J`` nodes); its rest pose decides which channels are needed.
-    nodes : iterable of int, optional
-        Skeleton nodes that may get channels (default: all).
-    force : iterable of (int, str), optional
-        ``(node, path)`` pairs written even when the clip keeps them at rest (e.g. every property another
-        clip of the file animates, so switching clips in a player resets it).
-    morph_node : (M,) int, optional
-        Skeleton node owning each morph target; one ``weights`` channel per distinct node, listing its
-        targets in order. Default: no ``weights`` channels.
-    name : str, optional
-        Animation name; default ``clip.name``.
-    tol : float
-        A translation / rotation / scale channel of a node in ``nodes`` is written when some frame differs
-        from the rest value by more than ``tol`` (absolute, per component; rotations up to sign).
-
-    Returns
-    -------
-    Animation
-        Channels addressed by skeleton node index; ``rotation`` keys are unit and sign-continuous so
-        that slerp between consecutive frames takes the short way, as the clip meant.
-    """
-    T, J = clip.n_frames, skeleton.n_nodes
-    if clip.rotation.shape[:2] != (T, J):
-        raise ValueError(f"clip_to_animation: the clip has {clip.rotation.shape[1]} nodes, the skeleton {J}")
-    times = np.arange(T, dtype=np.float64) / clip.fps
-    allowed = np.zeros(J, dtype=bool)
-    allowed[np.arange(J) if nodes is None else np.fromiter(nodes, dtype=np.int64)] = True
-    q = clip.rotation / np.linalg.norm(clip.rotation, axis=-1, keepdims=True)
-    if T > 1:  # flip signs so consecutive keys lie in one hemisphere (same rotations)
-        flip = np.sum(q[1:] * q[:-1], axis=-1) < 0
-        sign = np.concatenate([np.ones((1, J)), np.cumprod(np.where(flip, -1.0, 1.0), axis=0)])
-        q = q * sign[..., None]
-    rest_q = skeleton.rest_rotation / np.linalg.norm(skeleton.rest_rotation, axis=-1, keepdims=True)
-    d_rot = np.minimum(np.abs(q - rest_q[None]).max(axis=(0, 2)), np.abs(q + rest_q[None]).max(axis=(0, 2)))
-    changed = {
-        "translation": np.abs(clip.translation - skeleton.rest_translation[None]).max(axis=(0, 2), initial=0) > tol,
-        "rotation": d_rot > tol if T else np.zeros(J, dtype=bool),
-        "scale": np.abs(clip.scale - skeleton.rest_scale[None]).max(axis=(0, 2), initial=0) > tol,
-    }
-    for path in _TRS_PATHS:
-        changed[path] &= allowed
-    for node, path in force:
-        changed[path][int(node)] = True
-    values = {"translation": clip.translation, "rotation": q, "scale": clip.scale}
-    channels = []
-    for j in range(J):  # a loop over nodes; each channel holds every frame
-        for path in _TRS_PATHS:
-            if changed[path][j]:
-                channels.append(Channel(j, path, "LINEAR", times, np.array(values[path][:, j], dtype=np.float64)))
-    if morph_node is not None and clip.morph_weights.shape[1]:
-        morph_node = np.asarray(morph_node, dtype=np.int64)
-        if morph_node.shape != (clip.morph_weights.shape[1],):
-            raise ValueError(
-                f"clip_to_animation: morph_node has shape {morph_node.shape}, "
-                f"the clip has {clip.morph_weights.shape[1]} morph targets"
-            )
-        for node in np.unique(morph_node):  # a loop over mesh nodes
-            targets = np.flatnonzero(morph_node == node)
-            channels.append(Channel(int(node), "weights", "LINEAR", times, clip.morph_weights[:, targets], targets))
-    return Animation(name=clip.name if name is None else name, channels=tuple(channels))
 
 
 # ----------------------------------------------------------------------------- public entry point
@@ -668,15 +582,9 @@ class _Patch:
         return out
 
     def _kept_sampler(self, smp: dict, where: str, path: str, clip: Clip, values: np.ndarray) -> dict | None:
-        """A sampler playing the source's keys of one channel over the clip's frames, or None.
-
-        None when the edited ``values`` ``(T, C)`` differ from the source channel at some frame (beyond
-        ``_KEEP_TOL``): that channel is written at every frame instead. When the source's keys all lie in
-        the clip's time span, its output accessor is shared (its key times too, if the clip starts at 0);
-        otherwise the keys inside the span are copied, with the values at both ends added as keys.
-        """
+        """A sampler playing the source's keys of one channel over the clip's frames, or None (see ``kept_keys``)."""
         interp = smp.get("interpolation", "LINEAR")
-        if interp not in ("LINEAR", "STEP", "CUBICSPLINE") or clip.n_frames < 2:
+        if interp not in ("LINEAR", "STEP", "CUBICSPLINE"):
             return None
         cubic, width = interp == "CUBICSPLINE", 4 if path == "rotation" else 3
         times = self.reader.accessor(smp.get("input"), f"{where}.input").ravel().astype(np.float64)
@@ -684,36 +592,19 @@ class _Patch:
         if len(times) == 0 or vals.size != len(times) * (3 if cubic else 1) * width or np.any(np.diff(times) <= 0):
             return None
         src = Channel(0, path, interp, times, vals.reshape((len(times), 3, width) if cubic else (len(times), width)))
-        t = clip.times
-        got = evaluate_channel(src, t)
-        diff = np.abs(got - values)
-        if path == "rotation":  # q and -q are one rotation
-            diff = np.minimum(diff.max(axis=1), np.abs(got + values).max(axis=1))
-        if not np.all(diff <= _KEEP_TOL * max(1.0, float(np.abs(values).max()))):
+        kept = kept_keys(src, clip, values)
+        if kept is None:
             return None
-        t0, t1 = float(t[0]), float(t[-1])
-        eps = 1e-3 / clip.fps  # a thousandth of a frame: key times are float32
-        if times[0] >= t0 - eps and times[-1] <= t1 + eps:
-            inp = int(smp["input"])
-            if abs(t0) > eps:  # the clip starts at t = 0 in the export
+        key_t, key_v, shared = kept
+        if not shared:
+            inp, out = self._float_accessor(key_t, minmax=True), self._float_accessor(key_v)
+        else:  # the source's own data; its key times too when the clip starts at 0 as the source does
+            inp, out = int(smp["input"]), int(smp["output"])
+            if not np.array_equal(key_t, times):
                 if inp not in self.shifted:
-                    self.shifted[inp] = self._float_accessor(np.maximum(times - t0, 0.0), minmax=True)
+                    self.shifted[inp] = self._float_accessor(key_t, minmax=True)
                 inp = self.shifted[inp]
-            return {"input": inp, "output": int(smp["output"]), "interpolation": interp}
-        if cubic:  # cutting a cubic spline would need its tangents rescaled: keep every frame instead
-            return None
-        inner = (times > t0 + eps) & (times < t1 - eps)
-        ends = evaluate_channel(src, np.array([t0, t1]))
-        key_v = np.concatenate([ends[:1], src.values[inner], ends[1:]])
-        if path == "rotation" and interp == "LINEAR":  # the added end keys on the short way to their neighbours
-            key_v[0] *= np.sign(np.dot(key_v[0], key_v[1])) or 1.0
-            key_v[-1] *= np.sign(np.dot(key_v[-1], key_v[-2])) or 1.0
-        key_t = np.concatenate([[0.0], times[inner] - t0, [t1 - t0]])
-        return {
-            "input": self._float_accessor(key_t, minmax=True),
-            "output": self._float_accessor(key_v),
-            "interpolation": interp,
-        }
+        return {"input": inp, "output": out, "interpolation": interp}
 
     def glb(self, clip: Clip, offsets: np.ndarray, alpha: np.ndarray, names: list[str], clip_name: str) -> bytes:
         """The patched document as ``.glb`` bytes."""
