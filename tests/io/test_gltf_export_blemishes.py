@@ -22,8 +22,10 @@ import pytest
 
 from drawover.io import gltf_export, gltf_tidy
 from drawover.io.gltf_export import ZERO_OFFSET, export_stylized
+from drawover.io.gltf_keys import kept_keys
 from drawover.io.gltf_read import load_gltf
-from drawover.rig.animation import sample_animation
+from drawover.rig.animation import Channel, evaluate_channel, sample_animation
+from drawover.rig.clip import Clip
 from drawover.rig.skinning import pose_clip
 from tests.io.test_gltf_export import (
     CASES,
@@ -357,3 +359,39 @@ def test_character_without_source_stores_faint_offsets_sparse(assets, tmp_path, 
     )
     assert validate(out, severity=0) == {}
     assert validate(out)["UNUSED_OBJECT"] == 0
+
+
+def test_kept_keys_on_a_hand_made_channel() -> None:
+    """Keys at 0, 0.5, 1, 1.5, 2 s; a clip of frames at 0.25 .. 1.75 s (4 fps): truths worked out by hand."""
+    times = np.arange(5) * 0.5
+    vals = np.stack([times, -times, times**2], axis=1)
+    t = 0.25 + np.arange(7) / 4.0
+    clip = Clip("c", 4.0, 0.25, np.zeros((7, 1, 4)), np.zeros((7, 1, 3)), np.ones((7, 1, 3)), np.zeros((7, 0)))
+    linear = Channel(0, "translation", "LINEAR", times, vals)
+    played = np.stack([t, -t, np.interp(t, times, times**2)], axis=1)
+    key_t, key_v, shared = kept_keys(linear, clip, played)
+    assert not shared
+    np.testing.assert_allclose(key_t, [0.0, 0.25, 0.75, 1.25, 1.5])  # the ends, then the keys inside, from 0
+    np.testing.assert_allclose(key_v[1:-1], vals[1:4])
+    np.testing.assert_allclose(key_v[[0, -1]], played[[0, -1]])
+    edited = played.copy()
+    edited[3, 0] += 1e-3
+    assert kept_keys(linear, clip, edited) is None  # the edit changed it: every frame instead
+    step = Channel(0, "translation", "STEP", times, vals)
+    key_t, key_v, _ = kept_keys(step, clip, vals[np.searchsorted(times, t, side="right") - 1])
+    np.testing.assert_allclose(key_v[0], vals[0])  # held from the key before 0.25 s
+    np.testing.assert_allclose(key_v[-1], vals[3])  # and before 1.75 s
+    cubic = Channel(
+        0, "translation", "CUBICSPLINE", times, np.stack([np.zeros_like(vals), vals, np.zeros_like(vals)], 1)
+    )
+    assert kept_keys(cubic, clip, evaluate_channel(cubic, t)) is None  # a cut spline: every frame
+    whole = dataclasses.replace(
+        clip,
+        start_time=0.0,
+        rotation=np.zeros((9, 1, 4)),
+        translation=np.zeros((9, 1, 3)),
+        scale=np.ones((9, 1, 3)),
+        morph_weights=np.zeros((9, 0)),
+    )
+    key_t, key_v, shared = kept_keys(cubic, whole, evaluate_channel(cubic, np.arange(9) / 4.0))
+    assert shared and key_t is times and key_v is cubic.values  # all its keys: referenced as they are
