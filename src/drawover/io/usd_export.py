@@ -1,0 +1,252 @@
+"""Export a stylized character (``stylized.glb``) as USD with UsdSkel: ``drawover export-usd``.
+
+The stage (``.usdc``, Y up, one unit a metre, ``timeCodesPerSecond`` = the clip's fps) holds, under one
+``SkelRoot`` (the default prim, named after the character):
+
+* ``Skeleton``: one joint per node of the character's skeleton (skin joints, their non-joint ancestors
+  and the nodes of rigid meshes, so that a ``Z_UP`` root or an ``Armature`` node keeps its transform),
+  joint paths following the node tree. ``restTransforms`` are the nodes' local rest transforms;
+  ``bindTransforms`` the inverses of the glTF inverse bind matrices (world-space bind transforms), or the
+  rest world transform for a node no skin binds. A node that two skins bind with different inverse bind
+  matrices gets an extra child joint (``<name>_bind2`` ...) that never moves, carrying the second one.
+* ``Animations/<clip>``: one ``SkelAnimation`` per clip of the file, sampled at every frame (time code
+  = seconds x fps). Each lists only the joints that clip moves away from rest; the others hold their
+  ``restTransforms``. UsdSkel binds **one** animation per skeleton: ``skel:animationSource`` points at
+  the ``stylized`` clip (or ``bind_clip``); rebind it to play another clip.
+* ``Meshes/<part>``: one ``Mesh`` per glTF primitive instance, in bind space (``geomBindTransform`` is
+  the identity), with ``primvars:skel:jointIndices`` / ``jointWeights`` (vertex interpolation, as many
+  influences per vertex as the file has), ``skel:joints`` listing the joints that mesh uses, normals,
+  ``primvars:st`` (V flipped: USD's origin is bottom-left) and its material.
+* Every morph target, the drawings of the stylized clip included, as a ``BlendShape`` under the mesh
+  it deforms (``pointIndices`` when fewer than half of its vertices move); each clip's
+  ``blendShapeWeights`` animate them.
+* ``Materials/<name>``: ``UsdPreviewSurface`` with the glTF base colour factor as ``diffuseColor`` (and the
+  base colour texture, written beside the ``.usdc`` in ``<stem>_textures/``), metallic, roughness and
+  opacity (see :mod:`drawover.io.usd_materials`).
+
+usd-core (``pip install 'drawover[usd]'``) is imported only when exporting.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from drawover.errors import DrawoverError
+from drawover.geometry.transforms import trs_to_matrix
+from drawover.io.files import atomic_path
+from drawover.io.gltf_read import load_gltf
+from drawover.rig.animation import sample_animation
+from drawover.rig.character import Character
+from drawover.rig.fk import global_transforms
+
+__all__ = ["UsdExport", "UsdUnavailableError", "export_usd", "import_pxr"]
+
+INSTALL_HINT = "pip install 'drawover[usd]'"
+_SPARSE_FRACTION = 0.5  # a blend shape moving at most this fraction of its mesh's vertices is stored sparse
+
+
+class UsdUnavailableError(DrawoverError):
+    """usd-core, which USD export needs, is not installed."""
+
+
+@dataclass(frozen=True)
+class UsdExport:
+    """What :func:`export_usd` wrote."""
+
+    path: Path
+    bound_clip: str
+    clips: tuple[str, ...]
+    fps: float
+    n_meshes: int
+    n_blend_shapes: int
+    textures: tuple[Path, ...]
+
+
+def import_pxr():  # noqa: ANN201 - the pxr package
+    """The ``pxr`` package, or :class:`UsdUnavailableError` with the install command."""
+    try:
+        import pxr
+        from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdShade, UsdSkel, Vt  # noqa: F401 - checks they load
+    except ImportError:
+        raise UsdUnavailableError(f"USD export needs usd-core, which is not installed: {INSTALL_HINT}") from None
+    return pxr
+
+
+def export_usd(
+    source: str | os.PathLike, out_path: str | os.PathLike, *, bind_clip: str | None = None, fps: float | None = None
+) -> UsdExport:
+    """Write a glTF character and all its clips as a UsdSkel ``.usdc`` (atomically).
+
+    Parameters
+    ----------
+    source : str or path-like
+        ``.glb`` / ``.gltf``, typically the ``stylized.glb`` that ``drawover stylize`` wrote.
+    out_path : str or path-like
+        The ``.usdc`` (or ``.usd`` / ``.usda``) to write.
+    bind_clip : str, optional
+        Clip bound as the skeleton's animation source; default the clip named ``stylized``, else the last.
+    fps : float, optional
+        Frames per second to sample every clip at; default the key rate of the bound clip (24 if its keys
+        are not evenly spaced).
+
+    Raises
+    ------
+    UsdUnavailableError
+        Without usd-core.
+    BadFileError
+        When the source cannot be read (see :func:`~drawover.io.gltf_read.load_gltf`).
+    ValueError
+        For an output that is not a USD file, or a ``bind_clip`` the file does not have.
+    """
+    pxr = import_pxr()
+    out_path = Path(out_path)
+    if out_path.suffix.lower() not in (".usdc", ".usd", ".usda"):
+        raise ValueError(f"export_usd writes .usdc, .usd or .usda, not {out_path.name}")
+    character = load_gltf(source)
+    names = [a.name for a in character.animations]
+    if bind_clip is None:
+        bound = names.index("stylized") if "stylized" in names else len(names) - 1
+    elif bind_clip in names:
+        bound = names.index(bind_clip)
+    else:
+        raise ValueError(f"{source}: clip {bind_clip!r} does not exist; choose one of {names}")
+    if fps is None:
+        fps = _key_rate(character, bound) if names else 24.0
+    from drawover.io.usd_stage import StageWriter
+
+    writer = StageWriter(pxr, character, _joint_table(character), fps, out_path)
+    writer.write_meshes()
+    anim_paths = [writer.write_animation(_sampled(character, i, fps), a.name) for i, a in enumerate(character.animations)]
+    writer.finish(anim_paths[bound] if anim_paths else None)
+    with atomic_path(out_path) as tmp:
+        writer.save(tmp)
+    return UsdExport(
+        path=out_path,
+        bound_clip=names[bound] if names else "",
+        clips=tuple(names),
+        fps=float(fps),
+        n_meshes=writer.n_meshes,
+        n_blend_shapes=writer.n_blend_shapes,
+        textures=tuple(writer.textures),
+    )
+
+
+# ----------------------------------------------------------------------------- joints
+
+
+@dataclass(frozen=True)
+class JointTable:
+    """The UsdSkel joints of a character.
+
+    ``paths`` (N,) joint paths; ``rest`` (N, 4, 4) local and ``bind`` (N, 4, 4) world bind transforms
+    (column-vector convention); ``node`` (N,) skeleton node of each joint; ``of_node`` (J,) the joint of
+    each node; ``of_bone`` (B,) the joint that carries each bone's bind transform.
+    """
+
+    paths: tuple[str, ...]
+    rest: np.ndarray
+    bind: np.ndarray
+    node: np.ndarray
+    of_node: np.ndarray
+    of_bone: np.ndarray
+
+
+def _joint_table(character: Character) -> JointTable:
+    from pxr import Tf
+
+    sk, mesh = character.skeleton, character.mesh
+    rest_local = trs_to_matrix(sk.rest_translation, sk.rest_rotation, sk.rest_scale)
+    rest_world = global_transforms(sk, rest_local[None])[0]
+    bind_of_node = rest_world.copy()
+    # bones of each node, in bone order; the first takes the node's own joint, any other an extra child joint
+    extra: list[tuple[int, int]] = []  # (node, bone)
+    of_bone = np.zeros(mesh.n_bones, dtype=np.int64)
+    claimed = np.full(sk.n_nodes, -1, dtype=np.int64)
+    for b in range(mesh.n_bones):  # a loop over bones (tens to hundreds), not vertices
+        j = int(mesh.bone_node[b])
+        if claimed[j] < 0:
+            claimed[j] = b
+            bind_of_node[j] = np.linalg.inv(mesh.inverse_bind[b])
+            of_bone[b] = j
+        else:
+            of_bone[b] = sk.n_nodes + len(extra)
+            extra.append((j, b))
+    paths: list[str] = []
+    taken: set[str] = set()
+    for j in range(sk.n_nodes):
+        parent = sk.parents[j]
+        paths.append(_unique_child(paths[parent] if parent >= 0 else "", Tf.MakeValidIdentifier(sk.names[j]), taken))
+    for k, (j, _b) in enumerate(extra):
+        paths.append(_unique_child(paths[j], f"{Tf.MakeValidIdentifier(sk.names[j])}_bind{k + 2}", taken))
+    n_extra = len(extra)
+    rest = np.concatenate([rest_local, np.tile(np.eye(4), (n_extra, 1, 1))])
+    bind = np.concatenate([bind_of_node, np.linalg.inv(mesh.inverse_bind[[b for _, b in extra]]).reshape(-1, 4, 4)])
+    node = np.concatenate([np.arange(sk.n_nodes), np.asarray([j for j, _ in extra], dtype=np.int64)])
+    return JointTable(tuple(paths), rest, bind, node.astype(np.int64), np.arange(sk.n_nodes), of_bone)
+
+
+def _unique_child(parent: str, name: str, taken: set[str]) -> str:
+    base = f"{parent}/{name}" if parent else name
+    path, k = base, 2
+    while path in taken:
+        path, k = f"{base}_{k}", k + 1
+    taken.add(path)
+    return path
+
+
+# ----------------------------------------------------------------------------- clips
+
+
+@dataclass(frozen=True)
+class SampledClip:
+    """A clip sampled for USD: time codes, the joints it moves and their local TRS, morph weights."""
+
+    codes: np.ndarray  # (T,) time codes
+    joints: np.ndarray  # (A,) skeleton nodes moved away from rest
+    translation: np.ndarray  # (T, A, 3)
+    rotation: np.ndarray  # (T, A, 4) xyzw, sign-continuous
+    scale: np.ndarray  # (T, A, 3)
+    morph_weights: np.ndarray  # (T, M)
+
+
+def _sampled(character: Character, index: int, fps: float) -> SampledClip:
+    sk = character.skeleton
+    clip = sample_animation(character.animations[index], sk, fps, character.mesh.morph_default)
+    q = clip.rotation / np.linalg.norm(clip.rotation, axis=-1, keepdims=True)
+    if clip.n_frames > 1:  # consecutive keys in one hemisphere, so USD's slerp between frames takes the short way
+        flip = np.sum(q[1:] * q[:-1], axis=-1) < 0
+        q = q * np.concatenate([np.ones((1, sk.n_nodes)), np.cumprod(np.where(flip, -1.0, 1.0), axis=0)])[..., None]
+    rest_q = sk.rest_rotation / np.linalg.norm(sk.rest_rotation, axis=-1, keepdims=True)
+    d_rot = np.minimum(np.abs(q - rest_q).max(axis=(0, 2)), np.abs(q + rest_q).max(axis=(0, 2)))
+    moved = (
+        (d_rot > 1e-9)
+        | (np.abs(clip.translation - sk.rest_translation).max(axis=(0, 2)) > 1e-9)
+        | (np.abs(clip.scale - sk.rest_scale).max(axis=(0, 2)) > 1e-9)
+    )
+    a = np.flatnonzero(moved)
+    return SampledClip(
+        codes=np.round(clip.times * fps, 9),
+        joints=a,
+        translation=clip.translation[:, a],
+        rotation=q[:, a],
+        scale=clip.scale[:, a],
+        morph_weights=clip.morph_weights,
+    )
+
+
+def _key_rate(character: Character, index: int) -> float:
+    """Frames per second of evenly spaced keys (as ``export_stylized`` writes them), else 24."""
+    times = [c.times for c in character.animations[index].channels if len(c.times) > 1]
+    if not times:
+        return 24.0
+    t = max(times, key=len)
+    step = np.diff(t)
+    if step.min() <= 0 or (step.max() - step.min()) > 1e-4 * step.mean():
+        return 24.0
+    fps = (len(t) - 1) / (t[-1] - t[0])
+    return float(round(fps)) if abs(fps - round(fps)) < 1e-3 else round(fps, 3)
+
