@@ -77,6 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="output folder: new, empty or an earlier stylize's (replaced as a whole at the end)")
     st.add_argument("--no-render", action="store_true", help="skip frames and preview.mp4")
     st.add_argument("--no-progress", action="store_true", help="no progress bar")
+    st.add_argument("--usd", action="store_true", help="also write stylized.usdc (UsdSkel) beside stylized.glb")
 
     d = sub.add_parser("demo", help="build the demo creature, its dance, and render it (no input needed)")
     d.add_argument("--out", type=_out_path, required=True, help="output folder")
@@ -85,7 +86,17 @@ def build_parser() -> argparse.ArgumentParser:
     _add_edit_parser(sub)
     _add_fit_pose_parser(sub)
     _add_retarget_parsers(sub)
+    _add_export_usd_parser(sub)
     return p
+
+
+def _add_export_usd_parser(sub) -> None:
+    u = sub.add_parser("export-usd", help="write a .glb/.gltf character and its clips as USD (UsdSkel)")
+    u.add_argument("input", type=Path, help=".glb/.gltf character, e.g. the stylized.glb that stylize wrote")
+    u.add_argument("--out", type=Path, required=True, help="output .usdc (or .usda / .usd)")
+    u.add_argument("--clip", default=None, help="clip bound to the skeleton (default: 'stylized', else the last)")
+    u.add_argument("--fps", type=_fps, default=None, help="frames per second to sample the clips at "
+                   "(default: the bound clip's key rate)")  # fmt: skip
 
 
 def _add_retarget_parsers(sub) -> None:
@@ -261,9 +272,15 @@ def _render_shot_frame(args: argparse.Namespace) -> int:
 def cmd_stylize(args: argparse.Namespace) -> int:
     from drawover.stylize.run import run_shot
 
+    if args.usd:  # before the long run: say now that usd-core is missing
+        from drawover.io.usd_export import import_pxr
+
+        import_pxr()
     with _stop_cleanly():
         res = run_shot(args.shot, args.out, render=not args.no_render, progress=not args.no_progress)
     print(f"wrote {res.glb}")
+    if args.usd:
+        _export_usd(res.glb, res.glb.with_suffix(".usdc"), None, None)
     if res.preview is not None:
         print(f"wrote {len(res.frames)} frames to {args.out / 'frames'} and {res.preview}")
     for rep in res.result.reports:
@@ -419,6 +436,26 @@ def cmd_export_bvh(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export_usd(args: argparse.Namespace) -> int:
+    if args.out.suffix.lower() not in (".usdc", ".usda", ".usd"):
+        raise BadShotError(f"--out {args.out}: export-usd writes a USD file; end it in .usdc, .usda or .usd")
+    return _export_usd(args.input, args.out, args.clip, args.fps)
+
+
+def _export_usd(source: Path, out: Path, clip: str | None, fps: float | None) -> int:
+    from drawover.io.usd_export import export_usd
+
+    try:
+        res = export_usd(source, out, bind_clip=clip, fps=fps)
+    except ValueError as e:  # a --clip the file does not have
+        raise BadShotError(str(e)) from None
+    print(f"wrote {res.path}: {res.n_meshes} mesh(es), {res.n_blend_shapes} blend shape(s), {len(res.clips)} "
+          f"clip(s) at {res.fps:g} fps, {res.bound_clip!r} bound")  # fmt: skip
+    if res.textures:
+        print(f"wrote {len(res.textures)} texture(s) to {res.textures[0].parent}")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from drawover.demo.run import run_demo
 
@@ -440,6 +477,7 @@ def main(argv: list[str] | None = None) -> int:
         "fit-pose": cmd_fit_pose,
         "retarget": cmd_retarget,
         "export-bvh": cmd_export_bvh,
+        "export-usd": cmd_export_usd,
     }[args.command]
     try:
         return handler(args)

@@ -149,6 +149,16 @@ def test_the_stage_passes_usd_validation(exported: Exported) -> None:
     assert sparse and all(UsdSkel.BlendShape(p).GetPointIndicesAttr().HasAuthoredValue() for p in sparse)
 
 
+def test_validation_finds_a_broken_binding(exported: Exported, tmp_path: Path) -> None:
+    """Negative control: the validators run and see skel data on a prim without SkelBindingAPI."""
+    broken = tmp_path / "broken.usda"
+    stage = Usd.Stage.Open(str(exported.usd))
+    mesh = next(p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh))
+    mesh.RemoveAPI(UsdSkel.BindingAPI)
+    stage.Export(str(broken))
+    assert _errors(broken)
+
+
 # --------------------------------------------------------------------------------------------------
 # Analytic case: two joints, a known rotation
 # --------------------------------------------------------------------------------------------------

@@ -102,7 +102,7 @@ def export_usd(
     ValueError
         For an output that is not a USD file, or a ``bind_clip`` the file does not have.
     """
-    pxr = import_pxr()
+    import_pxr()
     out_path = Path(out_path)
     if out_path.suffix.lower() not in (".usdc", ".usd", ".usda"):
         raise ValueError(f"export_usd writes .usdc, .usd or .usda, not {out_path.name}")
@@ -118,9 +118,11 @@ def export_usd(
         fps = _key_rate(character, bound) if names else 24.0
     from drawover.io.usd_stage import StageWriter
 
-    writer = StageWriter(pxr, character, _joint_table(character), fps, out_path)
+    writer = StageWriter(character, _joint_table(character), fps, out_path)
     writer.write_meshes()
-    anim_paths = [writer.write_animation(_sampled(character, i, fps), a.name) for i, a in enumerate(character.animations)]
+    anim_paths = [
+        writer.write_animation(_sampled(character, i, fps), a.name) for i, a in enumerate(character.animations)
+    ]
     writer.finish(anim_paths[bound] if anim_paths else None)
     with atomic_path(out_path) as tmp:
         writer.save(tmp)
@@ -229,7 +231,7 @@ def _sampled(character: Character, index: int, fps: float) -> SampledClip:
     )
     a = np.flatnonzero(moved)
     return SampledClip(
-        codes=np.round(clip.times * fps, 9),
+        codes=np.round(clip.times * fps, 3),  # float32 key times: 0.9999989 is frame 1
         joints=a,
         translation=clip.translation[:, a],
         rotation=q[:, a],
@@ -249,4 +251,3 @@ def _key_rate(character: Character, index: int) -> float:
         return 24.0
     fps = (len(t) - 1) / (t[-1] - t[0])
     return float(round(fps)) if abs(fps - round(fps)) < 1e-3 else round(fps, 3)
-

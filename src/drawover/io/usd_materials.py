@@ -16,7 +16,7 @@ from pathlib import Path
 from urllib.parse import unquote
 
 from drawover.io.files import atomic_write_bytes
-from drawover.io.gltf_read import _Reader, _read_document
+from drawover.io.gltf_read import _read_document, _Reader
 from drawover.rig.character import Character, Part
 
 _WRAP = {33071: "clamp", 33648: "mirror", 10497: "repeat"}

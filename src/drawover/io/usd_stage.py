@@ -21,10 +21,10 @@ _ZERO = 0.0  # offsets at exactly zero are left out of a sparse blend shape: dro
 class StageWriter:
     """One in-memory stage being filled; private to :mod:`drawover.io.usd_export`."""
 
-    def __init__(self, pxr, character: Character, joints: JointTable, fps: float, out_path: Path) -> None:  # noqa: ANN001
+    def __init__(self, character: Character, joints: JointTable, fps: float, out_path: Path) -> None:
         from pxr import Sdf, Tf, Usd, UsdGeom, UsdSkel
 
-        self.pxr, self.c, self.joints, self.fps = pxr, character, joints, fps
+        self.c, self.joints, self.fps = character, joints, fps
         self.stage = Usd.Stage.CreateInMemory()
         UsdGeom.SetStageUpAxis(self.stage, UsdGeom.Tokens.y)  # glTF: +Y up, metres
         UsdGeom.SetStageMetersPerUnit(self.stage, 1.0)
