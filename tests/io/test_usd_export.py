@@ -26,25 +26,27 @@ from drawover.rig.skeleton import Skeleton
 from drawover.rig.skinning import pose_clip
 
 pxr = pytest.importorskip("pxr", reason="usd-core is not installed (pip install 'drawover[usd]')")
-from pxr import Gf, Usd, UsdGeom, UsdSkel, UsdValidation  # noqa: E402
+from pxr import Gf, Tf, Usd, UsdGeom, UsdSkel, UsdValidation  # noqa: E402
 
 NAMES = ["drawing_f012", "drawing_f030"]
 CASES = {  # name: (asset, another clip to rebind and bake)
     "CesiumMan": ("CesiumMan/CesiumMan.glb", None),
     "RobotExpressive": ("RobotExpressive/RobotExpressive.glb", "Wave"),
     "Fox": ("Fox/Fox.glb", "Run"),
+    # animated joints with a 0.3 scale, which SkelAnimation's 16-bit scales cannot hold (JointTable.split)
+    "RecursiveSkeletons": ("RecursiveSkeletons/RecursiveSkeletons.glb", None),
 }
 
 
 def _baked(usd_path: Path, tmp: Path, clip: str | None = None) -> tuple[Usd.Stage, list[UsdGeom.Mesh]]:
     """Bake UsdSkel skinning on a copy of the file (rebound to ``clip`` first); the stage and its meshes."""
-    copy = tmp / f"baked_{clip or 'bound'}{usd_path.suffix}"
+    copy = tmp / f"baked_{Tf.MakeValidIdentifier(clip or 'bound')}{usd_path.suffix}"
     shutil.copyfile(usd_path, copy)
     stage = Usd.Stage.Open(str(copy))
     root = UsdSkel.Root(stage.GetDefaultPrim())
     if clip is not None:
         skel = next(p for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton))
-        anim = root.GetPath().AppendChild("Animations").AppendChild(clip)
+        anim = root.GetPath().AppendChild("Animations").AppendChild(Tf.MakeValidIdentifier(clip))
         UsdSkel.BindingAPI(skel).GetAnimationSourceRel().SetTargets([anim])
         assert stage.GetPrimAtPath(anim).IsA(UsdSkel.Animation)
     assert UsdSkel.BakeSkinning(root, Gf.Interval(-1e6, 1e6))

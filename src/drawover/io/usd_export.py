@@ -118,11 +118,10 @@ def export_usd(
         fps = _key_rate(character, bound) if names else 24.0
     from drawover.io.usd_stage import StageWriter
 
-    writer = StageWriter(character, _joint_table(character), fps, out_path)
+    clips = [_sampled(character, i, fps) for i in range(len(names))]
+    writer = StageWriter(character, _joint_table(character, clips), fps, out_path)
     writer.write_meshes()
-    anim_paths = [
-        writer.write_animation(_sampled(character, i, fps), a.name) for i, a in enumerate(character.animations)
-    ]
+    anim_paths = [writer.write_animation(clip, name) for clip, name in zip(clips, names, strict=True)]
     writer.finish(anim_paths[bound] if anim_paths else None)
     with atomic_path(out_path) as tmp:
         writer.save(tmp)
@@ -142,53 +141,73 @@ def export_usd(
 
 @dataclass(frozen=True)
 class JointTable:
-    """The UsdSkel joints of a character.
+    """The UsdSkel joints of a character, parents before children.
 
     ``paths`` (N,) joint paths; ``rest`` (N, 4, 4) local and ``bind`` (N, 4, 4) world bind transforms
-    (column-vector convention); ``node`` (N,) skeleton node of each joint; ``of_node`` (J,) the joint of
-    each node; ``of_bone`` (B,) the joint that carries each bone's bind transform.
+    (column-vector convention). ``of_bone`` (B,) is the joint that carries each bone's bind transform,
+    ``animated`` (J,) the joint a clip drives for each skeleton node, and ``split`` (J,) marks the nodes
+    whose constant scale SkelAnimation's 16-bit ``scales`` cannot hold: their joint is animated with unit
+    scale and a motionless child joint ``<name>_scale`` carries the scale at full precision.
     """
 
     paths: tuple[str, ...]
     rest: np.ndarray
     bind: np.ndarray
-    node: np.ndarray
-    of_node: np.ndarray
     of_bone: np.ndarray
+    animated: np.ndarray
+    split: np.ndarray
 
 
-def _joint_table(character: Character) -> JointTable:
+def _joint_table(character: Character, clips: list[SampledClip]) -> JointTable:
     from pxr import Tf
 
     sk, mesh = character.skeleton, character.mesh
-    rest_local = trs_to_matrix(sk.rest_translation, sk.rest_rotation, sk.rest_scale)
-    rest_world = global_transforms(sk, rest_local[None])[0]
-    bind_of_node = rest_world.copy()
-    # bones of each node, in bone order; the first takes the node's own joint, any other an extra child joint
-    extra: list[tuple[int, int]] = []  # (node, bone)
+    J = sk.n_nodes
+    moved = np.zeros(J, dtype=bool)
+    scaled = np.zeros(J, dtype=bool)
+    for c in clips:
+        moved[c.joints] = True
+        scaled[c.joints[c.scale_moved]] = True
+    half_exact = np.all(sk.rest_scale.astype(np.float16).astype(np.float64) == sk.rest_scale, axis=1)
+    split = moved & ~scaled & ~half_exact
+    rest_world = global_transforms(sk, trs_to_matrix(sk.rest_translation, sk.rest_rotation, sk.rest_scale)[None])[0]
+    unscaled = trs_to_matrix(sk.rest_translation, sk.rest_rotation, np.ones((J, 3)))
+    paths: list[str] = []
+    rest: list[np.ndarray] = []
+    bind: list[np.ndarray] = []
+    animated = np.zeros(J, dtype=np.int64)
+    whole = np.zeros(J, dtype=np.int64)  # the joint holding each node's whole transform
+    taken: set[str] = set()
+
+    def add(parent: int, name: str, local: np.ndarray, world: np.ndarray) -> int:
+        paths.append(_unique_child(paths[parent] if parent >= 0 else "", name, taken))
+        rest.append(local)
+        bind.append(world)
+        return len(paths) - 1
+
+    for j in range(J):  # a loop over nodes; a split node's scale joint follows it, before its children
+        name = Tf.MakeValidIdentifier(sk.names[j])
+        parent = whole[sk.parents[j]] if sk.parents[j] >= 0 else -1
+        if split[j]:
+            outer_world = rest_world[j] @ np.diag([*(1.0 / sk.rest_scale[j]), 1.0])
+            animated[j] = add(parent, name, unscaled[j], outer_world)
+            whole[j] = add(animated[j], f"{name}_scale", np.diag([*sk.rest_scale[j], 1.0]), rest_world[j])
+        else:
+            animated[j] = whole[j] = add(parent, name, trs_to_matrix(sk.rest_translation[j], sk.rest_rotation[j],
+                                                                     sk.rest_scale[j]), rest_world[j])  # fmt: skip
+    # bind transforms: a node's first bone binds its joint; a second bone of the node gets a motionless child
     of_bone = np.zeros(mesh.n_bones, dtype=np.int64)
-    claimed = np.full(sk.n_nodes, -1, dtype=np.int64)
+    claimed = np.zeros(J, dtype=bool)
     for b in range(mesh.n_bones):  # a loop over bones (tens to hundreds), not vertices
         j = int(mesh.bone_node[b])
-        if claimed[j] < 0:
-            claimed[j] = b
-            bind_of_node[j] = np.linalg.inv(mesh.inverse_bind[b])
-            of_bone[b] = j
+        if not claimed[j]:
+            claimed[j] = True
+            of_bone[b] = whole[j]
+            bind[whole[j]] = np.linalg.inv(mesh.inverse_bind[b])
         else:
-            of_bone[b] = sk.n_nodes + len(extra)
-            extra.append((j, b))
-    paths: list[str] = []
-    taken: set[str] = set()
-    for j in range(sk.n_nodes):
-        parent = sk.parents[j]
-        paths.append(_unique_child(paths[parent] if parent >= 0 else "", Tf.MakeValidIdentifier(sk.names[j]), taken))
-    for k, (j, _b) in enumerate(extra):
-        paths.append(_unique_child(paths[j], f"{Tf.MakeValidIdentifier(sk.names[j])}_bind{k + 2}", taken))
-    n_extra = len(extra)
-    rest = np.concatenate([rest_local, np.tile(np.eye(4), (n_extra, 1, 1))])
-    bind = np.concatenate([bind_of_node, np.linalg.inv(mesh.inverse_bind[[b for _, b in extra]]).reshape(-1, 4, 4)])
-    node = np.concatenate([np.arange(sk.n_nodes), np.asarray([j for j, _ in extra], dtype=np.int64)])
-    return JointTable(tuple(paths), rest, bind, node.astype(np.int64), np.arange(sk.n_nodes), of_bone)
+            name = f"{Tf.MakeValidIdentifier(sk.names[j])}_bind"
+            of_bone[b] = add(whole[j], name, np.eye(4), np.linalg.inv(mesh.inverse_bind[b]))
+    return JointTable(tuple(paths), np.asarray(rest), np.asarray(bind), of_bone, animated, split)
 
 
 def _unique_child(parent: str, name: str, taken: set[str]) -> str:
@@ -212,6 +231,7 @@ class SampledClip:
     translation: np.ndarray  # (T, A, 3)
     rotation: np.ndarray  # (T, A, 4) xyzw, sign-continuous
     scale: np.ndarray  # (T, A, 3)
+    scale_moved: np.ndarray  # (A,) bool: the scale changes (else it stays at rest)
     morph_weights: np.ndarray  # (T, M)
 
 
@@ -224,11 +244,8 @@ def _sampled(character: Character, index: int, fps: float) -> SampledClip:
         q = q * np.concatenate([np.ones((1, sk.n_nodes)), np.cumprod(np.where(flip, -1.0, 1.0), axis=0)])[..., None]
     rest_q = sk.rest_rotation / np.linalg.norm(sk.rest_rotation, axis=-1, keepdims=True)
     d_rot = np.minimum(np.abs(q - rest_q).max(axis=(0, 2)), np.abs(q + rest_q).max(axis=(0, 2)))
-    moved = (
-        (d_rot > 1e-9)
-        | (np.abs(clip.translation - sk.rest_translation).max(axis=(0, 2)) > 1e-9)
-        | (np.abs(clip.scale - sk.rest_scale).max(axis=(0, 2)) > 1e-9)
-    )
+    scale_moved = np.abs(clip.scale - sk.rest_scale).max(axis=(0, 2)) > 1e-9
+    moved = (d_rot > 1e-9) | (np.abs(clip.translation - sk.rest_translation).max(axis=(0, 2)) > 1e-9) | scale_moved
     a = np.flatnonzero(moved)
     return SampledClip(
         codes=np.round(clip.times * fps, 3),  # float32 key times: 0.9999989 is frame 1
@@ -236,6 +253,7 @@ def _sampled(character: Character, index: int, fps: float) -> SampledClip:
         translation=clip.translation[:, a],
         rotation=q[:, a],
         scale=clip.scale[:, a],
+        scale_moved=scale_moved[a],
         morph_weights=clip.morph_weights,
     )
 

@@ -128,14 +128,15 @@ class StageWriter:
         taken = {p.GetName() for p in self.stage.GetPrimAtPath(parent).GetChildren()}
         path = parent.AppendChild(_unique(Tf.MakeValidIdentifier(name or "clip"), taken))
         anim = UsdSkel.Animation.Define(self.stage, path)
-        anim.CreateJointsAttr([self.joints.paths[j] for j in clip.joints])  # skeleton nodes are the first joints
+        anim.CreateJointsAttr([self.joints.paths[j] for j in self.joints.animated[clip.joints]])
+        scales = np.where(self.joints.split[clip.joints][None, :, None], 1.0, clip.scale)  # see JointTable.split
         tr, ro, sc = anim.CreateTranslationsAttr(), anim.CreateRotationsAttr(), anim.CreateScalesAttr()
         anim.CreateBlendShapesAttr(list(self.channels))
         bw = anim.CreateBlendShapeWeightsAttr()
         for t, code in enumerate(clip.codes):  # a loop over frames: USD writes one sample per call
             tr.Set(Vt.Vec3fArray.FromNumpy(clip.translation[t].astype(np.float32)), code)
             ro.Set(Vt.QuatfArray.FromNumpy(clip.rotation[t].astype(np.float32)), code)
-            sc.Set(Vt.Vec3hArray.FromNumpy(clip.scale[t].astype(np.float16)), code)
+            sc.Set(Vt.Vec3hArray.FromNumpy(scales[t].astype(np.float16)), code)
             bw.Set(Vt.FloatArray.FromNumpy(clip.morph_weights[t].astype(np.float32)), code)
         self.ranges[str(path)] = (float(clip.codes[0]), float(clip.codes[-1])) if len(clip.codes) else (0.0, 0.0)
         return path
