@@ -19,7 +19,7 @@ import pytest
 from drawover.io.gltf_export import export_stylized
 from drawover.io.gltf_read import load_gltf
 from drawover.io.gltf_write import write_glb
-from drawover.io.usd_export import export_usd
+from drawover.io.usd_export import export_usd, write_usd
 from drawover.rig.animation import Animation, Channel
 from drawover.rig.character import Character, Part, SkinnedMesh
 from drawover.rig.skeleton import Skeleton
@@ -29,12 +29,12 @@ pxr = pytest.importorskip("pxr", reason="usd-core is not installed (pip install 
 from pxr import Gf, Tf, Usd, UsdGeom, UsdSkel, UsdValidation  # noqa: E402
 
 NAMES = ["drawing_f012", "drawing_f030"]
-CASES = {  # name: (asset, another clip to rebind and bake)
-    "CesiumMan": ("CesiumMan/CesiumMan.glb", None),
+CASES = {  # name: (asset, its own clip to rebind and bake)
+    "CesiumMan": ("CesiumMan/CesiumMan.glb", "animation0"),  # its walk starts at 1/24 s: time code 1
     "RobotExpressive": ("RobotExpressive/RobotExpressive.glb", "Wave"),
     "Fox": ("Fox/Fox.glb", "Run"),
     # animated joints with a 0.3 scale, which SkelAnimation's 16-bit scales cannot hold (JointTable.split)
-    "RecursiveSkeletons": ("RecursiveSkeletons/RecursiveSkeletons.glb", None),
+    "RecursiveSkeletons": ("RecursiveSkeletons/RecursiveSkeletons.glb", "Track0"),
 }
 
 
@@ -86,7 +86,7 @@ class Exported:
     name: str
     glb: Path
     usd: Path
-    other: str | None
+    other: str
 
 
 @pytest.fixture(scope="module", params=list(CASES))
@@ -127,8 +127,6 @@ def test_baked_skinning_matches_drawover_at_every_frame(exported: Exported, tmp_
 
 
 def test_other_clips_play_when_rebound(exported: Exported, tmp_path: Path) -> None:
-    if exported.other is None:
-        pytest.skip(f"{exported.name} has one clip of its own")
     back = load_gltf(exported.glb)
     clip = back.clip(exported.other, 24.0)
     truth = pose_clip(back, clip)
@@ -149,6 +147,9 @@ def test_the_stage_passes_usd_validation(exported: Exported) -> None:
     assert set(NAMES) <= names
     sparse = [p for p in shapes if p.GetName() == NAMES[1]]
     assert sparse and all(UsdSkel.BlendShape(p).GetPointIndicesAttr().HasAuthoredValue() for p in sparse)
+    if exported.name == "RecursiveSkeletons":  # the 0.3 scales went to motionless joints (JointTable.split)
+        skel = next(p for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton))
+        assert any(str(j).endswith("_scale") for j in UsdSkel.Skeleton(skel).GetJointsAttr().Get())
 
 
 def test_validation_finds_a_broken_binding(exported: Exported, tmp_path: Path) -> None:
@@ -176,7 +177,7 @@ def _rot_x(a: float) -> np.ndarray:
     return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
 
 
-def _two_joint_glb(path: Path) -> None:
+def _two_joint_character() -> Character:
     """Root at (0.5, 0, 0) turned 30 deg about X; child 1 m up its Y; the child turns 0..90 deg about Z."""
     skel = Skeleton(
         names=("root", "tip", "body"),
@@ -213,12 +214,12 @@ def _two_joint_glb(path: Path) -> None:
     turn = np.linspace(0, np.pi / 2, 5)
     q = np.stack([np.zeros(5), np.zeros(5), np.sin(turn / 2), np.cos(turn / 2)], axis=1)
     anim = Animation("bend", (Channel(1, "rotation", "LINEAR", times, q),))
-    write_glb(Character("two_joints", None, skel, mesh, (anim,)), path)
+    return Character("two_joints", None, skel, mesh, (anim,))
 
 
 def test_two_joint_analytic_rotation(tmp_path: Path) -> None:
     glb = tmp_path / "two.glb"
-    _two_joint_glb(glb)
+    write_glb(_two_joint_character(), glb)
     usd = tmp_path / "two.usda"
     export_usd(glb, usd)
     _, meshes = _baked(usd, tmp_path)
@@ -230,4 +231,30 @@ def test_two_joint_analytic_rotation(tmp_path: Path) -> None:
         mid = tip + R0 @ [0, 0.5, 0]
         moved.append(0.5 * mid + 0.5 * (tip + R @ (mid - tip)))  # half root (still), half tip
         np.testing.assert_allclose(_world_points(meshes, float(k)), np.array(moved), atol=1e-6)
+    assert _errors(usd) == []
+
+
+def test_a_joint_bound_by_two_skins_keeps_both_bind_matrices(tmp_path: Path) -> None:
+    """Two bones on one node with different inverse bind matrices (two glTF skins): an extra bind joint."""
+    c = _two_joint_character()
+    m = c.mesh
+    shift = np.eye(4)
+    shift[:3, 3] = [0.0, 0.2, -0.1]
+    mesh = dataclasses.replace(
+        m,
+        bone_node=np.array([0, 1, 1]),
+        inverse_bind=np.concatenate([m.inverse_bind, (m.inverse_bind[1] @ shift)[None]]),
+        bone_index=np.array([[0, 1], [1, 0], [2, 0], [0, 2]]),
+    )
+    c = dataclasses.replace(c, mesh=mesh)
+    usd = tmp_path / "two_skins.usda"
+    write_usd(c, usd)
+    _, meshes = _baked(usd, tmp_path)
+    truth = pose_clip(c, c.clip(0, 24.0))
+    assert not np.allclose(truth[-1, 2], pose_clip(dataclasses.replace(c, mesh=m), c.clip(0, 24.0))[-1, 2])
+    for k in range(len(truth)):
+        np.testing.assert_allclose(_world_points(meshes, float(k)), truth[k], atol=1e-6)
+    stage = Usd.Stage.Open(str(usd))
+    skel = UsdSkel.Skeleton(stage.GetPrimAtPath("/two_joints/Skeleton"))
+    assert [str(j) for j in skel.GetJointsAttr().Get()][-1] == "root/tip/tip_bind"
     assert _errors(usd) == []

@@ -8,7 +8,7 @@ The stage (``.usdc``, Y up, one unit a metre, ``timeCodesPerSecond`` = the clip'
   joint paths following the node tree. ``restTransforms`` are the nodes' local rest transforms;
   ``bindTransforms`` the inverses of the glTF inverse bind matrices (world-space bind transforms), or the
   rest world transform for a node no skin binds. A node that two skins bind with different inverse bind
-  matrices gets an extra child joint (``<name>_bind2`` ...) that never moves, carrying the second one.
+  matrices gets an extra child joint (``<name>_bind``) that never moves, carrying the second one.
 * ``Animations/<clip>``: one ``SkelAnimation`` per clip of the file, sampled at every frame (time code
   = seconds x fps). Each lists only the joints that clip moves away from rest; the others hold their
   ``restTransforms``. UsdSkel binds **one** animation per skeleton: ``skel:animationSource`` points at
@@ -43,7 +43,7 @@ from drawover.rig.animation import sample_animation
 from drawover.rig.character import Character
 from drawover.rig.fk import global_transforms
 
-__all__ = ["UsdExport", "UsdUnavailableError", "export_usd", "import_pxr"]
+__all__ = ["UsdExport", "UsdUnavailableError", "export_usd", "import_pxr", "write_usd"]
 
 INSTALL_HINT = "pip install 'drawover[usd]'"
 _SPARSE_FRACTION = 0.5  # a blend shape moving at most this fraction of its mesh's vertices is stored sparse
@@ -103,17 +103,27 @@ def export_usd(
         For an output that is not a USD file, or a ``bind_clip`` the file does not have.
     """
     import_pxr()
+    _check_suffix(Path(out_path))
+    return write_usd(load_gltf(source), out_path, bind_clip=bind_clip, fps=fps)
+
+
+def write_usd(
+    character: Character, out_path: str | os.PathLike, *, bind_clip: str | None = None, fps: float | None = None
+) -> UsdExport:
+    """Write a character (as read, or built in memory) and all its clips as UsdSkel; see :func:`export_usd`.
+
+    Materials and textures come from ``character.source`` when it is a glTF file, and are left out otherwise.
+    """
+    import_pxr()
     out_path = Path(out_path)
-    if out_path.suffix.lower() not in (".usdc", ".usd", ".usda"):
-        raise ValueError(f"export_usd writes .usdc, .usd or .usda, not {out_path.name}")
-    character = load_gltf(source)
+    _check_suffix(out_path)
     names = [a.name for a in character.animations]
     if bind_clip is None:
         bound = names.index("stylized") if "stylized" in names else len(names) - 1
     elif bind_clip in names:
         bound = names.index(bind_clip)
     else:
-        raise ValueError(f"{source}: clip {bind_clip!r} does not exist; choose one of {names}")
+        raise ValueError(f"{character.source_label}: clip {bind_clip!r} does not exist; choose one of {names}")
     if fps is None:
         fps = _key_rate(character, bound) if names else 24.0
     from drawover.io.usd_stage import StageWriter
@@ -134,6 +144,11 @@ def export_usd(
         n_blend_shapes=writer.n_blend_shapes,
         textures=tuple(writer.textures),
     )
+
+
+def _check_suffix(out_path: Path) -> None:
+    if out_path.suffix.lower() not in (".usdc", ".usd", ".usda"):
+        raise ValueError(f"export_usd writes .usdc, .usd or .usda, not {out_path.name}")
 
 
 # ----------------------------------------------------------------------------- joints
