@@ -18,7 +18,8 @@ The stage (``.usdc``, Y up, one unit a metre, ``timeCodesPerSecond`` = the clip'
   influences per vertex as the file has), ``skel:joints`` listing the joints that mesh uses, normals,
   ``primvars:st`` (V flipped: USD's origin is bottom-left) and its material.
 * Every morph target, the drawings of the stylized clip included, as a ``BlendShape`` under the mesh
-  it deforms (``pointIndices`` when fewer than half of its vertices move); each clip's
+  it deforms (``pointIndices`` when at most half of its vertices move by more than 1e-6 of the character's
+  size); each clip's
   ``blendShapeWeights`` animate them.
 * ``Materials/<name>``: ``UsdPreviewSurface`` with the glTF base colour factor as ``diffuseColor`` (and the
   base colour texture, written beside the ``.usdc`` in ``<stem>_textures/``), metallic, roughness and

@@ -15,7 +15,9 @@ from drawover.io.usd_export import _SPARSE_FRACTION, JointTable, SampledClip
 from drawover.io.usd_materials import MaterialWriter
 from drawover.rig.character import Character, Part
 
-_ZERO = 0.0  # offsets at exactly zero are left out of a sparse blend shape: dropping them changes nothing
+# a vertex whose offset is below this fraction of the character's size does not move: a drawing's offset field
+# decays without reaching zero, and dropping offsets this small moves a vertex by at most this x its weight
+ZERO_OFFSET = 1e-6
 
 
 class StageWriter:
@@ -40,6 +42,7 @@ class StageWriter:
         self.materials = MaterialWriter(self.stage, self.root.AppendChild("Materials"), character, out_path)
         self.channels = _channel_names(character)
         self.n_meshes = self.n_blend_shapes = 0
+        self.zero_offset = ZERO_OFFSET * float(np.ptp(character.mesh.positions, axis=0).max())
         self.ranges: dict[str, tuple[float, float]] = {}  # first and last time code of each animation
 
     @property
@@ -101,7 +104,7 @@ class StageWriter:
         from pxr import Tf, UsdSkel, Vt
 
         d = self.c.mesh.morph_positions[:, v0:v1]
-        moving = np.any(d != _ZERO, axis=2)  # (M, n)
+        moving = np.abs(d).max(axis=2, initial=0.0) > self.zero_offset  # (M, n)
         tokens, targets, taken = [], [], set()
         for mi in np.flatnonzero(moving.any(axis=1)):  # a loop over morph targets
             name = _unique(Tf.MakeValidIdentifier(self.c.mesh.morph_names[mi] or f"target{mi}"), taken)
