@@ -50,7 +50,10 @@ def test_export_usd_command(assets, tmp_path: Path, capsys) -> None:
     assert sorted(p.GetName() for p in stage.GetPrimAtPath(bound[0].GetParentPath()).GetChildren()) == [
         "Run", "Survey", "Walk"]  # fmt: skip
     # the Fox's texture is written beside the stage and referenced relative to it
-    assert (tmp_path / "fox_textures").is_dir() and any((tmp_path / "fox_textures").iterdir())
+    textures = sorted(tmp_path.glob("fox_*.png"))
+    assert textures and textures[0].read_bytes().startswith(b"\x89PNG")
+    shader = next(p for p in stage.Traverse() if p.GetName() == "BaseColorTexture")
+    assert shader.GetAttribute("inputs:file").Get().path == f"./{textures[0].name}"
     assert main(["export-usd", str(assets / "Fox" / "Fox.glb"), "--out", str(out), "--clip", "Nope"]) == 2
     assert "Nope" in capsys.readouterr().err
     assert main(["export-usd", str(assets / "Fox" / "Fox.glb"), "--out", str(tmp_path / "fox.abc")]) == 2
@@ -79,3 +82,7 @@ def test_stylize_usd_writes_the_stage_beside_the_glb(tmp_path: Path, capsys) -> 
     skel = next(p for p in stage.Traverse() if p.IsA(UsdSkel.Skeleton))
     assert [p.name for p in UsdSkel.BindingAPI(skel).GetAnimationSourceRel().GetTargets()] == ["stylized"]
     assert any(p.IsA(UsdSkel.BlendShape) for p in stage.Traverse())
+    # the folder is still stylize's own: stylizing into it again is accepted, and the stage is rewritten
+    before = (out / "stylized.usdc").stat().st_mtime_ns
+    assert main(["stylize", str(shot), "--out", str(out), "--no-render", "--no-progress", "--usd"]) == 0
+    assert (out / "stylized.usdc").stat().st_mtime_ns != before

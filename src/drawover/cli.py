@@ -272,15 +272,11 @@ def _render_shot_frame(args: argparse.Namespace) -> int:
 def cmd_stylize(args: argparse.Namespace) -> int:
     from drawover.stylize.run import run_shot
 
-    if args.usd:  # before the long run: say now that usd-core is missing
-        from drawover.io.usd_export import import_pxr
-
-        import_pxr()
     with _stop_cleanly():
-        res = run_shot(args.shot, args.out, render=not args.no_render, progress=not args.no_progress)
+        res = run_shot(args.shot, args.out, render=not args.no_render, progress=not args.no_progress, usd=args.usd)
     print(f"wrote {res.glb}")
-    if args.usd:
-        _export_usd(res.glb, res.glb.with_suffix(".usdc"), None, None)
+    if res.usd is not None:
+        print(f"wrote {res.usd} (UsdSkel: the stylized clip bound, the drawings as blend shapes)")
     if res.preview is not None:
         print(f"wrote {len(res.frames)} frames to {args.out / 'frames'} and {res.preview}")
     for rep in res.result.reports:

@@ -22,7 +22,7 @@ The stage (``.usdc``, Y up, one unit a metre, ``timeCodesPerSecond`` = the clip'
   size); each clip's
   ``blendShapeWeights`` animate them.
 * ``Materials/<name>``: ``UsdPreviewSurface`` with the glTF base colour factor as ``diffuseColor`` (and the
-  base colour texture, written beside the ``.usdc`` in ``<stem>_textures/``), metallic, roughness and
+  base colour texture, written beside the ``.usdc`` as ``<stem>_<image>.png``), metallic, roughness and
   opacity (see :mod:`drawover.io.usd_materials`).
 
 usd-core (``pip install 'drawover[usd]'``) is imported only when exporting.

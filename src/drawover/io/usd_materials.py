@@ -4,8 +4,8 @@ What carries over: ``baseColorFactor`` (linear, as both formats store it) as ``d
 the material is not opaque, ``opacity`` (``MASK``: with ``opacityThreshold`` = ``alphaCutoff``);
 ``metallicFactor`` and ``roughnessFactor``; the base colour texture (PNG or JPEG) through a ``UsdUVTexture``
 reading ``primvars:st``, scaled by the factor, with the sampler's wrap modes. A ``.usdc`` cannot hold
-images, so each texture is written once beside it, in ``<stem>_textures/``, and referenced by a relative
-path. Normal, occlusion, emissive and metallic-roughness maps, texture transforms and ``TEXCOORD_1`` are
+images, so each texture is written once beside it as ``<stem>_<image>.png`` (or ``.jpg``) and referenced by
+a relative path. Normal, occlusion, emissive and metallic-roughness maps, texture transforms and ``TEXCOORD_1`` are
 not exported.
 """
 
@@ -32,6 +32,7 @@ class MaterialWriter:
         self._materials: dict[int, object] = {}
         self._images: dict[int, str | None] = {}
         self._names: set[str] = set()
+        self._image_names: set[str] = set()
         self.doc = self.reader = None
         if character.source is not None and Path(character.source).suffix.lower() in (".glb", ".gltf"):
             doc, raw, blob = _read_document(Path(character.source))
@@ -140,13 +141,12 @@ class MaterialWriter:
             return None
         from pxr import Tf
 
-        folder = self.out_path.parent / f"{self.out_path.stem}_textures"
         uri_stem = Path(unquote(img.uri)).stem if img.uri and not img.uri.startswith("data:") else ""
         stem = Tf.MakeValidIdentifier(img.name or uri_stem or f"image{index}")
-        name = f"{_unique(stem, self._names)}.{ext}"
-        atomic_write_bytes(folder / name, raw)
-        self.textures.append(folder / name)
-        self._images[index] = f"./{folder.name}/{name}"
+        name = f"{self.out_path.stem}_{_unique(stem, self._image_names)}.{ext}"
+        atomic_write_bytes(self.out_path.parent / name, raw)
+        self.textures.append(self.out_path.parent / name)
+        self._images[index] = f"./{name}"
         return self._images[index]
 
 

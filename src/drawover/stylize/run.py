@@ -15,6 +15,7 @@ above); any other folder is refused before anything is read or written, so no fi
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import time
@@ -37,7 +38,7 @@ STYLIZE_OUTPUTS = OutputKind(
     command="drawover stylize",
     manifest="report.json",
     format="drawover.report/1",
-    names=re.compile(r"stylized\.glb|preview\.mp4|correspondence_f\d{4,}(_\d+)?\.png"),
+    names=re.compile(r"stylized\.glb|preview\.mp4|correspondence_f\d{4,}(_\d+)?\.png|stylized\.usdc|stylized_\w+\.(png|jpg)"),
 )
 """What a folder of :func:`run_shot`'s outputs holds (how an earlier output is told from a user's folder)."""
 
@@ -52,6 +53,7 @@ class RunOutputs:
     report: Path
     result: StylizeResult
     correspondence_images: tuple[Path, ...] = ()
+    usd: Path | None = None  # stylized.usdc and its textures, with usd=True
 
 
 def example_names(result: StylizeResult) -> list[str]:
@@ -84,6 +86,7 @@ def run_shot(
     render: bool = True,
     progress: bool = True,
     whole_folder: bool = True,
+    usd: bool = False,
 ) -> RunOutputs:
     """Stylize ``shot_path`` and write every output into ``out_dir``.
 
@@ -94,6 +97,9 @@ def run_shot(
         module notes); a folder holding anything else is refused. False: write the files straight into
         ``out_dir`` beside whatever is there, for a caller that assembles a folder of its own (the demo);
         no set guarantee then.
+    usd : bool
+        Also write ``stylized.usdc`` (UsdSkel, :func:`drawover.io.usd_export.export_usd`) beside
+        ``stylized.glb``, inside the set; needs usd-core.
 
     Raises
     ------
@@ -101,11 +107,23 @@ def run_shot(
         For an unusable ``out_dir`` (before the shot is read), or a bad shot, character or drawing
         (nothing is written then: ``out_dir`` is as it was).
     """
+    if usd:  # say that usd-core is missing before the long run, not after it
+        from drawover.io.usd_export import import_pxr
+
+        import_pxr()
     if not whole_folder:
-        return _write_outputs(shot_path, Path(out_dir), options, render, progress)
+        return _with_usd(_write_outputs(shot_path, Path(out_dir), options, render, progress), usd)
     with output_set(out_dir, STYLIZE_OUTPUTS) as folder:
-        written = _write_outputs(shot_path, folder, options, render, progress)
+        written = _with_usd(_write_outputs(shot_path, folder, options, render, progress), usd)
     return _moved(written, folder, Path(out_dir))
+
+
+def _with_usd(o: RunOutputs, usd: bool) -> RunOutputs:
+    if not usd:
+        return o
+    from drawover.io.usd_export import export_usd
+
+    return dataclasses.replace(o, usd=export_usd(o.glb, o.glb.with_suffix(".usdc")).path)
 
 
 def _moved(o: RunOutputs, old: Path, new: Path) -> RunOutputs:
@@ -115,7 +133,7 @@ def _moved(o: RunOutputs, old: Path, new: Path) -> RunOutputs:
         return new / p.relative_to(old)
 
     return RunOutputs(move(o.glb), tuple(map(move, o.frames)), o.preview and move(o.preview), move(o.report),
-                      o.result, tuple(map(move, o.correspondence_images)))  # fmt: skip
+                      o.result, tuple(map(move, o.correspondence_images)), o.usd and move(o.usd))  # fmt: skip
 
 
 def _write_outputs(
