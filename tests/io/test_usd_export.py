@@ -258,3 +258,17 @@ def test_a_joint_bound_by_two_skins_keeps_both_bind_matrices(tmp_path: Path) -> 
     skel = UsdSkel.Skeleton(stage.GetPrimAtPath("/two_joints/Skeleton"))
     assert [str(j) for j in skel.GetJointsAttr().Get()][-1] == "root/tip/tip_bind"
     assert _errors(usd) == []
+
+
+def test_a_file_stylized_twice_binds_the_newest_clip(assets, tmp_path: Path) -> None:
+    path = assets / "CesiumMan" / "CesiumMan.glb"
+    for name in ("once", "twice"):  # export_stylized names the second new clip stylized_2
+        c = load_gltf(path)
+        clip = c.clip(0 if name == "once" else "stylized", 24.0)
+        offsets = np.zeros((1, c.mesh.n_vertices, 3))
+        offsets[0, :, 1] = 0.01
+        path = tmp_path / f"{name}.glb"
+        export_stylized(c, path, clip=clip, offsets=offsets, alpha=np.ones((clip.n_frames, 1)), example_names=[name])
+    res = export_usd(path, tmp_path / "twice.usdc")
+    assert res.clips[-2:] == ("stylized", "stylized_2") and res.bound_clip == "stylized_2"
+    assert export_usd(path, tmp_path / "first.usdc", bind_clip="stylized").bound_clip == "stylized"

@@ -31,6 +31,7 @@ usd-core (``pip install 'drawover[usd]'``) is imported only when exporting.
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -89,7 +90,8 @@ def export_usd(
     out_path : str or path-like
         The ``.usdc`` (or ``.usd`` / ``.usda``) to write.
     bind_clip : str, optional
-        Clip bound as the skeleton's animation source; default the clip named ``stylized``, else the last.
+        Clip bound as the skeleton's animation source; default the last clip named ``stylized`` (or
+        ``stylized_2`` ..., as re-stylizing names them), else the file's last clip.
     fps : float, optional
         Frames per second to sample every clip at; default the key rate of the bound clip (24 if its keys
         are not evenly spaced).
@@ -119,8 +121,9 @@ def write_usd(
     out_path = Path(out_path)
     _check_suffix(out_path)
     names = [a.name for a in character.animations]
-    if bind_clip is None:
-        bound = names.index("stylized") if "stylized" in names else len(names) - 1
+    if bind_clip is None:  # the newest stylized clip: re-stylizing a file adds stylized_2, stylized_3 ...
+        stylized = [i for i, n in enumerate(names) if re.fullmatch(r"stylized(_\d+)?", n)]
+        bound = stylized[-1] if stylized else len(names) - 1
     elif bind_clip in names:
         bound = names.index(bind_clip)
     else:
