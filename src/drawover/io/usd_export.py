@@ -188,7 +188,7 @@ def _joint_table(character: Character, clips: list[SampledClip]) -> JointTable:
         moved[c.joints] = True
         scaled[c.joints[c.scale_moved]] = True
     half_exact = np.all(sk.rest_scale.astype(np.float16).astype(np.float64) == sk.rest_scale, axis=1)
-    split = moved & ~scaled & ~half_exact
+    split = moved & ~scaled & ~half_exact & np.all(sk.rest_scale != 0, axis=1)  # (a zero scale is half-exact)
     rest_world = global_transforms(sk, trs_to_matrix(sk.rest_translation, sk.rest_rotation, sk.rest_scale)[None])[0]
     unscaled = trs_to_matrix(sk.rest_translation, sk.rest_rotation, np.ones((J, 3)))
     paths: list[str] = []
