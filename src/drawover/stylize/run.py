@@ -157,7 +157,7 @@ def _write_outputs(
     t1 = time.perf_counter()
     step("export")
     glb = out / "stylized.glb"
-    export_stylized(
+    names = export_stylized(  # the names the file gave the drawings (unique in the mesh, so maybe suffixed)
         character,
         glb,
         clip=result.clip.frames(frames),
@@ -183,6 +183,7 @@ def _write_outputs(
         "format": "drawover.report/1",
         "shot": str(Path(shot_path)),
         "character": str(shot.character_path),
+        "motion": str(shot.motion_path) if shot.motion_path is not None else None,
         "frames": [int(frames[0]), int(frames[-1])] if len(frames) else [],
         "fps": shot.fps,
         "layers": shot.layers,
@@ -194,7 +195,7 @@ def _write_outputs(
         },
         "examples": [
             {"name": n, **rep.as_dict(), "before": ex.before, "after": ex.after}
-            for n, rep, ex in zip(example_names(result), result.reports, shot.examples, strict=True)
+            for n, rep, ex in zip(names, result.reports, shot.examples, strict=True)
         ],
         "timings_s": {k: round(float(v), 4) for k, v in timings.items()},
         "outputs": {
