@@ -16,7 +16,7 @@ from pathlib import Path
 from urllib.parse import unquote
 
 from drawover.io.files import atomic_write_bytes
-from drawover.io.gltf_read import _read_document, _Reader
+from drawover.io.gltf_data import GltfData, read_document
 from drawover.rig.character import Character, Part
 
 _WRAP = {33071: "clamp", 33648: "mirror", 10497: "repeat"}
@@ -35,8 +35,8 @@ class MaterialWriter:
         self._image_names: set[str] = set()
         self.doc = self.reader = None
         if character.source is not None and Path(character.source).suffix.lower() in (".glb", ".gltf"):
-            doc, raw, blob = _read_document(Path(character.source))
-            self.doc, self.reader = doc, _Reader(Path(character.source), doc, raw, blob)
+            doc, raw, blob = read_document(Path(character.source))
+            self.doc, self.reader = doc, GltfData(Path(character.source), doc, raw, blob)
 
     def _gltf_material(self, part: Part) -> int | None:
         if self.doc is None or not (0 <= part.mesh_index < len(self.doc.meshes)):
