@@ -63,7 +63,7 @@ class MaterialWriter:
         from pxr import Gf, Sdf, Tf, UsdShade
 
         gm = self.doc.materials[index]
-        name = _unique(Tf.MakeValidIdentifier(gm.name or f"material{index}"), self._names)
+        name = unique_name(Tf.MakeValidIdentifier(gm.name or f"material{index}"), self._names)
         path = self.scope.AppendChild(name)
         material = UsdShade.Material.Define(self.stage, path)
         shader = UsdShade.Shader.Define(self.stage, path.AppendChild("PreviewSurface"))
@@ -143,14 +143,15 @@ class MaterialWriter:
 
         uri_stem = Path(unquote(img.uri)).stem if img.uri and not img.uri.startswith("data:") else ""
         stem = Tf.MakeValidIdentifier(img.name or uri_stem or f"image{index}")
-        name = f"{self.out_path.stem}_{_unique(stem, self._image_names)}.{ext}"
+        name = f"{self.out_path.stem}_{unique_name(stem, self._image_names)}.{ext}"
         atomic_write_bytes(self.out_path.parent / name, raw)
         self.textures.append(self.out_path.parent / name)
         self._images[index] = f"./{name}"
         return self._images[index]
 
 
-def _unique(name: str, taken: set[str]) -> str:
+def unique_name(name: str, taken: set[str]) -> str:
+    """``name``, or ``name_2``, ``name_3`` ... the first not in ``taken`` (which it joins): USD prim names."""
     out, k = name, 2
     while out in taken:
         out, k = f"{name}_{k}", k + 1

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from drawover.io.usd_export import _SPARSE_FRACTION, JointTable, SampledClip
-from drawover.io.usd_materials import MaterialWriter
+from drawover.io.usd_materials import MaterialWriter, unique_name
 from drawover.rig.character import Character, Part
 
 # a vertex whose offset is below this fraction of the character's size does not move: a drawing's offset field
@@ -56,7 +56,7 @@ class StageWriter:
 
         taken: set[str] = set()
         for part in self.c.mesh.parts:
-            name = _unique(Tf.MakeValidIdentifier(part.name or "mesh"), taken)
+            name = unique_name(Tf.MakeValidIdentifier(part.name or "mesh"), taken)
             self._write_mesh(part, self.root.AppendChild("Meshes").AppendChild(name))
             self.n_meshes += 1
 
@@ -107,7 +107,7 @@ class StageWriter:
         moving = np.abs(d).max(axis=2, initial=0.0) > self.zero_offset  # (M, n)
         tokens, targets, taken = [], [], set()
         for mi in np.flatnonzero(moving.any(axis=1)):  # a loop over morph targets
-            name = _unique(Tf.MakeValidIdentifier(self.c.mesh.morph_names[mi] or f"target{mi}"), taken)
+            name = unique_name(Tf.MakeValidIdentifier(self.c.mesh.morph_names[mi] or f"target{mi}"), taken)
             shape = UsdSkel.BlendShape.Define(self.stage, path.AppendChild(name))
             idx = np.flatnonzero(moving[mi])
             if len(idx) <= _SPARSE_FRACTION * (v1 - v0):
@@ -129,7 +129,7 @@ class StageWriter:
 
         parent = self.root.AppendChild("Animations")
         taken = {p.GetName() for p in self.stage.GetPrimAtPath(parent).GetChildren()}
-        path = parent.AppendChild(_unique(Tf.MakeValidIdentifier(name or "clip"), taken))
+        path = parent.AppendChild(unique_name(Tf.MakeValidIdentifier(name or "clip"), taken))
         anim = UsdSkel.Animation.Define(self.stage, path)
         anim.CreateJointsAttr([self.joints.paths[j] for j in self.joints.animated[clip.joints]])
         scales = np.where(self.joints.split[clip.joints][None, :, None], 1.0, clip.scale)  # see JointTable.split
@@ -180,13 +180,5 @@ def _channel_names(character: Character) -> tuple[str, ...]:
     out = []
     for i, n in enumerate(names):
         base = n if counts[n] == 1 else f"{n}_{Tf.MakeValidIdentifier(sk.names[m.morph_node[i]])}"
-        out.append(_unique(base, taken))
+        out.append(unique_name(base, taken))
     return tuple(out)
-
-
-def _unique(name: str, taken: set[str]) -> str:
-    out, k = name, 2
-    while out in taken:
-        out, k = f"{name}_{k}", k + 1
-    taken.add(out)
-    return out
