@@ -146,3 +146,13 @@ def test_a_long_clip_at_a_high_rate_is_refused_before_sampling(tmp_path, assets,
     with pytest.raises(BadShotError, match="fps = 1000.*more than drawover holds"):
         shot_clip(shot, fox)
     assert shot_clip(dataclasses.replace(shot, fps=24.0), fox).n_frames > 1  # the negative control
+
+
+@pytest.mark.parametrize(("name", "problem"), [("🦊" * 300 + ".png", "longer than a file name"),
+                                               ("a\u0000b.png", "NUL"), ("a\ud83eb.png", "surrogate")])  # fmt: skip
+def test_a_path_no_file_system_holds_names_its_field(tmp_path, name, problem):
+    d = _shot()
+    d["examples"][0]["drawing"] = name
+    text = json.dumps(d, ensure_ascii=True)  # the JSON escapes carry the NUL and the lone surrogate
+    msg = _load(tmp_path, text)
+    assert "examples[0].drawing" in msg and problem in msg

@@ -45,11 +45,23 @@ def _path_in(folder: Path, text: str) -> Path:
     return Path(os.path.normpath(os.path.join(folder, text.replace("\\", "/"))))
 
 
+MAX_NAME_BYTES = 255  # one file or folder name, as ext4, APFS and NTFS allow
+MAX_PATH_BYTES = 4096  # a whole path, as Linux allows
+
+
 def _read_path(r: FieldReader, v: Any, where: str, folder: Path) -> Path:
     text = r.string(v, where)
     if not text.strip():
         raise r.fail(where, "is empty", "give a file path, relative to the shot file's folder", v)
-    return _path_in(folder, text)
+    if "\0" in text or any(0xD800 <= ord(c) <= 0xDFFF for c in text):  # the file system cannot hold these
+        raise r.fail(where, "holds a character no file name can (a NUL or a lone surrogate)",
+                     "give the file's real path", v)  # fmt: skip
+    path = _path_in(folder, text)
+    longest = max((len(part.encode("utf-8")) for part in path.parts), default=0)
+    if longest > MAX_NAME_BYTES or len(str(path).encode("utf-8")) > MAX_PATH_BYTES:
+        raise r.fail(where, f"is longer than a file name or path can be ({MAX_NAME_BYTES} bytes a name, "
+                     f"{MAX_PATH_BYTES} in all)", "give the file's real path", v)  # fmt: skip
+    return path
 
 
 def _read_camera(r: FieldReader, v: Any) -> CameraSpec:
