@@ -135,6 +135,24 @@ class Report:
         }
 
 
+def truncate(rng, data: bytes) -> tuple[str, bytes]:
+    """``data`` cut at a random byte: (label, bytes)."""
+    k = int(rng.integers(0, len(data)))
+    return f"truncate@{k}", data[:k]
+
+
+def flip_bytes(rng, data: bytes, lo: int = 0, hi: int | None = None) -> tuple[str, bytes]:
+    """One to eight random bytes of ``data[lo:hi]`` replaced by random values: (label, bytes)."""
+    hi = len(data) if hi is None else hi
+    if hi <= lo:
+        return "flip×0", data
+    b = bytearray(data)
+    n = int(rng.integers(1, 9))
+    for i in rng.integers(lo, hi, n):
+        b[int(i)] = int(rng.integers(0, 256))
+    return f"flip×{n}", bytes(b)
+
+
 def _cause(exc: BaseException) -> str:
     """The exception type and the innermost drawover frame (file:line) it passed through."""
     where = ""

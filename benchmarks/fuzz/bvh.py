@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.fuzz import ASSETS, Case, Crash
+from benchmarks.fuzz import ASSETS, Case, Crash, flip_bytes, truncate
 
 KIND = "bvh"
 SEEDS = (
@@ -55,17 +55,6 @@ def seeds() -> tuple[bytes, ...]:
 # mutations: each takes (rng, seed text) and returns (label, text or bytes)
 
 
-def _truncate(rng, data: bytes):
-    k = int(rng.integers(0, len(data)))
-    return f"truncate@{k}", data[:k]
-
-
-def _flip(rng, data: bytes):
-    b = bytearray(data)
-    n = int(rng.integers(1, 9))
-    for i in rng.integers(0, len(b), n):
-        b[int(i)] = int(rng.integers(0, 256))
-    return f"flip×{n}", bytes(b)
 
 
 def _frames(rng, text: str):
@@ -172,8 +161,8 @@ def _long_clip(rng, _text: str):
 
 
 MUTATIONS: tuple[tuple[float, Callable], ...] = (
-    (3, _truncate),
-    (4, _flip),
+    (3, truncate),
+    (4, flip_bytes),
     (1, _frames),
     (1, _frame_time),
     (1, _channels),
@@ -196,7 +185,7 @@ def cases(rng: np.random.Generator, n: int) -> Iterator[Case]:
     for _ in range(n):
         seed = src[int(rng.integers(len(src)))]
         mutate = MUTATIONS[int(rng.choice(len(MUTATIONS), p=weights / weights.sum()))][1]
-        as_bytes = mutate in (_truncate, _flip)
+        as_bytes = mutate in (truncate, flip_bytes)
         label, out = mutate(rng, seed if as_bytes else seed.decode())
         yield Case(label, out if isinstance(out, bytes) else out.encode(), ".bvh")
 

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.fuzz import ASSETS, Case, Crash
+from benchmarks.fuzz import ASSETS, Case, Crash, flip_bytes, truncate
 
 KIND = "drawing"
 W, H = 256, 192  # the generated seeds' size (and the camera's)
@@ -100,17 +100,6 @@ def seeds() -> tuple[tuple[str, bytes, str, tuple[int, int]], ...]:
 # byte-level mutations (any seed)
 
 
-def _truncate(rng, data: bytes):
-    k = int(rng.integers(0, len(data)))
-    return f"truncate@{k}", data[:k]
-
-
-def _flip(rng, data: bytes):
-    b = bytearray(data)
-    n = int(rng.integers(1, 9))
-    for i in rng.integers(0, len(b), n):
-        b[int(i)] = int(rng.integers(0, 256))
-    return f"flip×{n}", bytes(b)
 
 
 # ----------------------------------------------------------------------------------------------------------------------
@@ -342,7 +331,7 @@ def _svg_bomb(rng, ops: tuple[str, ...] | None = None):
 MUTATIONS: tuple[tuple[float, str], ...] = (
     (4, "truncate"), (5, "flip"), (2, "png-chunk"), (0.7, "jpeg-sof"), (0.6, "raster-bomb"), (3, "svg-bomb"),
 )  # fmt: skip
-_BYTES: dict[str, Callable] = {"truncate": _truncate, "flip": _flip}
+_BYTES: dict[str, Callable] = {"truncate": truncate, "flip": flip_bytes}
 
 
 def cases(rng: np.random.Generator, n: int) -> Iterator[Case]:

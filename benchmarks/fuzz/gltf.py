@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.fuzz import ASSETS, Case
+from benchmarks.fuzz import ASSETS, Case, flip_bytes
 
 KIND = "gltf"
 
@@ -186,12 +186,7 @@ def _label(path: tuple) -> str:
 
 
 def _flip(data: bytes, lo: int, hi: int, rng: np.random.Generator) -> bytes:
-    if hi <= lo:
-        return data
-    b = bytearray(data)
-    for _ in range(int(rng.integers(1, 9))):
-        b[int(rng.integers(lo, hi))] = int(rng.integers(256))
-    return bytes(b)
+    return flip_bytes(rng, data, lo, hi)[1]
 
 
 def cases(rng: np.random.Generator, n: int) -> Iterator[Case]:

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from benchmarks.fuzz import ASSETS, Case, Runner
+from benchmarks.fuzz import ASSETS, Case, Runner, flip_bytes, truncate
 from benchmarks.fuzz import bvh as kind
 
 pytestmark = pytest.mark.skipif(not ASSETS.is_dir(), reason=f"{ASSETS} is absent: the fuzz seeds are its BVH clips")
@@ -49,7 +49,7 @@ def test_byte_edits_anywhere(runner, seed, at, new, drop):
 def test_the_kinds_mutations(runner, which, seed, rng_seed):
     data = kind.seeds()[seed]
     rng = np.random.default_rng(rng_seed)
-    label, out = which(rng, data if which in (kind._truncate, kind._flip) else data.decode())
+    label, out = which(rng, data if which in (truncate, flip_bytes) else data.decode())
     _check(runner, Case(label, out if isinstance(out, bytes) else out.encode(), ".bvh"))
 
 

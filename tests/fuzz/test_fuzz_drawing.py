@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from benchmarks.fuzz import Case, Runner
+from benchmarks.fuzz import Case, Runner, flip_bytes, truncate
 from benchmarks.fuzz import drawing as kind
 
 OK = ("accepted", "refused")
@@ -56,7 +56,7 @@ def test_chunk_and_header_damage(runner, seed, rng_seed, op):
     rng = np.random.default_rng(rng_seed)
     if op == "png-chunk" and suffix != ".png" or op == "jpeg-sof" and suffix not in (".jpg", ".jpeg"):
         op = "flip"
-    fn = {"png-chunk": kind._png_chunk, "jpeg-sof": kind._jpeg_sof, "flip": kind._flip, "truncate": kind._truncate}
+    fn = {"png-chunk": kind._png_chunk, "jpeg-sof": kind._jpeg_sof, "flip": flip_bytes, "truncate": truncate}
     label, out = fn[op](rng, data)
     _check(runner, _case(f"{name}:{label}", out, suffix, size))
 
