@@ -152,32 +152,34 @@ def _write_outputs(
         bar.set_postfix_str(label)
         bar.update(1)
 
-    result = stylize(shot, character, clip, camera, options, progress=lambda label: step(label))
-    frames = result.frames
-    t1 = time.perf_counter()
-    step("export")
-    glb = out / "stylized.glb"
-    names = export_stylized(  # the names the file gave the drawings (unique in the mesh, so maybe suffixed)
-        character,
-        glb,
-        clip=result.clip.frames(frames),
-        offsets=result.offsets,
-        alpha=result.alpha[frames],
-        example_names=example_names(result),
-    )
-    pictures = write_correspondence_images(result, out)
-    t2 = time.perf_counter()
-    written: tuple[Path, ...] = ()
-    preview = None
-    if render:
-        step("render")
-        style = RenderStyle(lines_only=shot.render.lines_only)
-        seq = render_sequence(character, result.clip, camera, out, frames, style, video_name="preview.mp4",
-                              progress=progress, poser=stylized_poser(character, result),
-                              compare=clip_poser(character, result.original))  # fmt: skip
-        written, preview = seq.frames, seq.video
-    t3 = time.perf_counter()
-    bar.close()
+    try:  # the bar is closed here, not at interpreter exit after a signal (where tqdm would print)
+        result = stylize(shot, character, clip, camera, options, progress=lambda label: step(label))
+        frames = result.frames
+        t1 = time.perf_counter()
+        step("export")
+        glb = out / "stylized.glb"
+        names = export_stylized(  # the names the file gave the drawings (unique in the mesh, so maybe suffixed)
+            character,
+            glb,
+            clip=result.clip.frames(frames),
+            offsets=result.offsets,
+            alpha=result.alpha[frames],
+            example_names=example_names(result),
+        )
+        pictures = write_correspondence_images(result, out)
+        t2 = time.perf_counter()
+        written: tuple[Path, ...] = ()
+        preview = None
+        if render:
+            step("render")
+            style = RenderStyle(lines_only=shot.render.lines_only)
+            seq = render_sequence(character, result.clip, camera, out, frames, style, video_name="preview.mp4",
+                                  progress=progress, poser=stylized_poser(character, result),
+                                  compare=clip_poser(character, result.original))  # fmt: skip
+            written, preview = seq.frames, seq.video
+        t3 = time.perf_counter()
+    finally:
+        bar.close()
     timings = {"load": t_load, **result.timings, "export": t2 - t1, "render": t3 - t2, "total": t3 - t0}
     report = {
         "format": "drawover.report/1",
