@@ -387,3 +387,17 @@ def test_only_png_and_jpeg_content_is_decoded(tmp_path):
     q = tmp_path / "jpeg.png"  # a JPEG with the wrong suffix is still a JPEG
     _save(q, np.repeat(1.0 - 0.9 * _coverage(3.0)[..., None], 3, axis=2), format="JPEG")
     assert load_drawing(q, (W, H)).mask.any()
+
+
+def test_an_svg_declaring_an_unknown_encoding_is_one_clean_line(tmp_path):
+    """Found by the drawing fuzz kind: a flipped byte in the XML declaration gave a LookupError traceback."""
+    from drawover.errors import BadFileError
+    from drawover.io.drawing import load_drawing
+
+    body = '<svg xmlns="http://www.w3.org/2000/svg" width="64" height="48"><path d="M1 1L60 40" stroke="black"/></svg>'
+    good, bad = tmp_path / "good.svg", tmp_path / "bad.svg"
+    good.write_text('<?xml version="1.0" encoding="UTF-8"?>' + body)
+    bad.write_text('<?xml version="1.0" encoding="UTg-8"?>' + body)
+    assert load_drawing(good).size == (64, 48)  # the negative control
+    with pytest.raises(BadFileError, match=r"bad\.svg: not a readable SVG .*UTg-8"):
+        load_drawing(bad)

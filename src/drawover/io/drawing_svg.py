@@ -254,6 +254,8 @@ def check_svg(p: Path, data: bytes | None = None) -> tuple[float, float]:
                            f"{expat.ErrorString(e.code)}); save it again as plain SVG") from None  # fmt: skip
     except RecursionError:  # expat itself is iterative; a handler is not expected to recurse
         raise BadFileError(f"{p}: SVG refused: nested too deeply; flatten the groups") from None
+    except LookupError as e:  # an XML declaration naming an encoding Python does not know
+        raise BadFileError(f"{p}: not a readable SVG ({e}); save it again as UTF-8 SVG") from None
     if c.size is None:
         raise BadFileError(f"{p}: the SVG has no <svg> element; save it again as plain SVG")
     return c.size
