@@ -57,4 +57,5 @@ def markdown(res: dict) -> list[str]:
     for r in res["kinds"]:
         for c in r["causes"]:
             rows.append(f"- {r['kind']}: {c['outcome']} ×{c['count']}: {c['cause']} (e.g. {c['example']})")
+    rows += [f"- {n}" for n in res.get("notes", [])]  # e.g. a kind rerun after a fix the run found
     return rows
