@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import signal
 import sys
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -177,6 +179,16 @@ def _stop_cleanly() -> Iterator[None]:
         got.append(signum)
         raise KeyboardInterrupt if signum == signal.SIGINT else _Terminated
 
+    def swallowed(u) -> None:
+        # the signal landed inside a finalizer (tqdm's __del__), which ignores exceptions: send it again, so it
+        # is raised in the running code a moment later, instead of printing "Exception ignored" and going on
+        if got and isinstance(u.exc_value, KeyboardInterrupt | _Terminated):
+            threading.Timer(0.01, os.kill, (os.getpid(), got[-1])).start()
+            return
+        hook(u)
+
+    hook = sys.unraisablehook
+    sys.unraisablehook = swallowed
     before = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield
@@ -187,6 +199,7 @@ def _stop_cleanly() -> Iterator[None]:
         print(f"drawover: {what}; no partial output left", file=sys.stderr)
         raise SystemExit(128 + got[0]) from None
     finally:
+        sys.unraisablehook = hook
         for s, handler in before.items():
             signal.signal(s, signal.SIG_DFL if handler is None else handler)
 
