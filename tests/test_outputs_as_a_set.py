@@ -132,7 +132,12 @@ def _kill_at(shot: Path, out: Path, sig: int, point: str | float) -> tuple[str, 
         time.sleep(0.002)
     code = p.wait(120)
     err = p.stderr.read()
-    assert code in (0, -signal.SIGKILL, 128 + signal.SIGTERM, 128 + signal.SIGINT), err
+    # -SIGTERM / -SIGINT: the signal came while Python was still importing, before drawover's handlers were in
+    # place (a seeded time on a loaded machine); nothing was written then, which the caller's checks verify
+    assert code in (0, -signal.SIGKILL, -signal.SIGTERM, -signal.SIGINT, 128 + signal.SIGTERM,
+                    128 + signal.SIGINT), err  # fmt: skip
+    if code in (-signal.SIGTERM, -signal.SIGINT):
+        assert not any(out.parent.glob(f".{out.name}.partial-{p.pid}-*")), "killed by the default handler mid-run"
     assert "Traceback" not in err and err.count("\n") <= 1, err
     return ("finished first" if code == 0 else f"exit {code}"), p.pid, started
 

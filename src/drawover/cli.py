@@ -183,10 +183,12 @@ def _stop_cleanly() -> Iterator[None]:
         # the signal landed inside a finalizer (tqdm's __del__), which ignores exceptions: send it again, so it
         # is raised in the running code a moment later, instead of printing "Exception ignored" and going on
         if got and isinstance(u.exc_value, KeyboardInterrupt | _Terminated):
-            threading.Timer(0.01, os.kill, (os.getpid(), got[-1])).start()
+            resend.append(threading.Timer(0.01, os.kill, (os.getpid(), got[-1])))
+            resend[-1].start()
             return
         hook(u)
 
+    resend: list[threading.Timer] = []
     hook = sys.unraisablehook
     sys.unraisablehook = swallowed
     before = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -199,6 +201,8 @@ def _stop_cleanly() -> Iterator[None]:
         print(f"drawover: {what}; no partial output left", file=sys.stderr)
         raise SystemExit(128 + got[0]) from None
     finally:
+        for t in resend:  # the work ended first: a signal sent again now would find the default handler
+            t.cancel()
         sys.unraisablehook = hook
         for s, handler in before.items():
             signal.signal(s, signal.SIG_DFL if handler is None else handler)
