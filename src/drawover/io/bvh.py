@@ -80,14 +80,6 @@ _NOMINAL_HEIGHT = 1.7  # metres, for files of unknown units
 
 _POSITION_AXES = {"xposition": 0, "yposition": 1, "zposition": 2}
 _ROTATION_AXES = {"xrotation": "X", "yrotation": "Y", "zrotation": "Z"}
-_CHANNEL_SPELLING = {
-    "xposition": "Xposition",
-    "yposition": "Yposition",
-    "zposition": "Zposition",
-    "xrotation": "Xrotation",
-    "yrotation": "Yrotation",
-    "zrotation": "Zrotation",
-}
 
 #: Change of axes from a Z-up file to drawover's Y-up frame: -90 degrees about X.
 C_YUP_FROM_ZUP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
