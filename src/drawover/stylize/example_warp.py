@@ -106,7 +106,8 @@ class ExampleWarp:
     points : (vertex (N, 3) int64, bary (N, 3) float64)
         The correspondences' mesh points, then the given pairs'.
     r : (N, 2) float64
-        Where they are drawn at ``te`` (projection plus ``lift``), pixels.
+        Where they are drawn at ``te`` (projection plus ``lift``), pixels. Pairs with ``r`` or ``x`` outside the
+        image are recorded but not warped to.
     x : (N, 2) float64
         Their drawing positions, pixels.
     lift : (N, 2) float64
@@ -178,8 +179,13 @@ def warp_example(camera: Camera, character: Character, V_te: np.ndarray, found: 
     t1 = time.perf_counter()
     p, depth = camera.project(V_te)
     disp = np.zeros_like(p)
-    if len(x):
-        warp = fit_layers(r, x, mesh_points(points, weights), size, s_xy, s_w, mode=layers,
+    # a pair whose mesh point the edited pose puts outside the picture (a character drawn at the frame's edge)
+    # cannot be warped there: it is left out of the fit, and kept in the record
+    box = np.array(size, dtype=np.float64)
+    inside = np.all((r >= 0.0) & (r <= box) & (x >= 0.0) & (x <= box), axis=1)
+    if inside.any():
+        used = (points[0][inside], points[1][inside])
+        warp = fit_layers(r[inside], x[inside], mesh_points(used, weights), size, s_xy, s_w, mode=layers,
                           finest_spacing=options.finest_spacing_px,
                           coarsest_spacing=options.coarsest_spacing_px,
                           base_spacing=options.base_spacing_px or None)  # fmt: skip

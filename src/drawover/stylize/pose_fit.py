@@ -11,7 +11,9 @@ it is right in 3D:
    (so they can reach the drawing's basin); the ``carry`` whose lines lie best on the ink (symmetric chamfer; the
    second only within ``carry_ratio`` of the first) are refined to full size under the full prior, least-3D-change
    terms included (every later stage uses it too), and the one that passes the acceptance test, then the one closer
-   to the ink, is kept.
+   to the ink, is kept. When sliding the unedited lines over the image lays them clearly better on the ink
+   (:func:`~.pose_stages.shift_start`: a drawing that moves the whole character), the same runs again from the root
+   moved by that shift, and the better of the two is kept.
 2. **Least change.** The prior (:mod:`~.pose_prior`) charges each joint's turn by the 3D vertex displacement it
    causes and by how far outside the character's own range of motion it goes, saturating for large changes. Each
    fitted joint's share of the change is measured as the image motion of the line points below
@@ -68,6 +70,7 @@ from drawover.stylize.pose_stages import (
     least_change,
     multi_start,
     search_limbs,
+    shift_start,
 )
 from drawover.view.camera import Camera
 from drawover.view.lines import line_topology
@@ -280,7 +283,12 @@ def fit_pose(
     m0 = pb.measure(np.zeros(model.n_params))
     if not np.isfinite(m0.residual):
         return failed("could not fit the pose: no visible lines of the character at this frame")
+    xs = shift_start(pb, m0, x) if st.search else None
     x, m = multi_start(pb, pb.objective, x, fine=pb.settle)
+    if xs is not None:  # the drawing moves the whole character: also start from the shift that lays it on the ink
+        x2, m2 = multi_start(pb, pb.objective, xs, fine=pb.settle)
+        if (not pb.accepts(m2), m2.chamfer) < (not pb.accepts(m), m.chamfer):
+            x, m = x2, m2
     if st.search:
         x, m = search_limbs(pb, x, m, skel)
     free = None

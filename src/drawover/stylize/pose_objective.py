@@ -15,7 +15,8 @@ Line and ink residuals are mean-normalised and weighted by a Cauchy loss through
 ``1 / (1 + (d / c)²)``. The prior (:mod:`~.pose_prior`) is robust too: each joint's share ``q_j = ½ v_jᵀ Λ_j v_j``
 costs ``q_j / (1 + q_j / τ)``, which grows like ``q_j`` for a small change and saturates at ``τ`` (``prior_cap``,
 px²) for a large one, so a limb the ink clearly puts far away can get there (a quadratic prior against a bounded
-data term would always win); its IRLS weight is ``1 / (1 + q_j / τ)²``. The root's share stays quadratic.
+data term would always win); its IRLS weight is ``1 / (1 + q_j / τ)²``. The root's share ``½ rᵀ Λ_r r`` is made
+robust the same way: a drawing that moves the whole character far moves the root, not every joint.
 
 **Levels.** At level ``s`` the lines are found on an image ``s`` times smaller (fewer, cheaper line points) and
 the distance map is the block minimum of the full-resolution one over ``s × s`` blocks, blurred by one block; the
@@ -228,11 +229,14 @@ class PoseObjective:
         tau = scale * self.prior_cap
         w = 1.0 / (1.0 + q / tau) ** 2 if np.isfinite(tau) else np.ones(K)
         cost = float(np.sum(q / (1.0 + q / tau))) if np.isfinite(tau) else float(q.sum())
+        r = x[3 * K :]
+        q_root = 0.5 * scale * float(r @ self.prior[3 * K :, 3 * K :] @ r)
+        w_root = 1.0 / (1.0 + q_root / tau) ** 2 if np.isfinite(tau) else 1.0
+        cost += q_root / (1.0 + q_root / tau) if np.isfinite(tau) else q_root
         Hm = self.prior * scale
         Hm[: 3 * K, : 3 * K] *= np.repeat(w, 3)[:, None]  # block diagonal: row k's block scaled by w_k
+        Hm[3 * K :, 3 * K :] *= w_root
         g = Hm @ x
-        r = x[3 * K :]
-        cost += 0.5 * scale * float(r @ self.prior[3 * K :, 3 * K :] @ r)
         return cost, Hm, g
 
     def prior_cost(self, x: np.ndarray) -> float:

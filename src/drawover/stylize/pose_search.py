@@ -18,6 +18,13 @@ sphere (a Fibonacci lattice, about ``step_deg`` apart). Each direction is scored
 the mean distance (capped) from the limb's projected vertices to the ink plus the mean distance from the stroke's
 pixels to the projected limb. The best direction becomes a start for the local fit, which keeps it only if the
 result lies closer to the drawing.
+
+**Shift search.** A drawing that moves the whole character (drawn higher, or a step to the side) leaves most lines
+far from their ink, where the robust cost is flat and the root's prior wins: the local fit turns joints instead. The
+unedited lines are slid over the image on a grid of shifts ``d`` (coarse, then finer round the best) and each shift
+scored by the capped symmetric chamfer ``mean_p min(D_ink(p + d), cap) + mean_q min(D_lines(q − d), cap)``, both
+terms read from a distance transform taken once (``D_lines`` of the unedited lines' pixels). The best shift becomes
+the root's start (:func:`~.pose_stages.shift_start`) when it clearly beats no shift.
 """
 
 from __future__ import annotations
@@ -26,7 +33,7 @@ import numpy as np
 
 from drawover.geometry.transforms import matrix_to_quat, quat_to_matrix, quat_to_rotvec, rotvec_to_matrix
 
-__all__ = ["depth_flips", "direction_search", "limb_geometry", "turn_limb"]
+__all__ = ["depth_flips", "direction_search", "limb_geometry", "shift_search", "turn_limb"]
 
 
 def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -179,3 +186,68 @@ def direction_search(model, x: np.ndarray, vertex_node: np.ndarray, edt: np.ndar
         b = int(np.argmin(score))
         out.append((int(k), turn_limb(model, x, G, int(k), R[b]), float(score[b])))
     return sorted(out, key=lambda t: t[2])
+
+
+def shift_search(edt_ink: np.ndarray, line_xy: np.ndarray, ink_xy: np.ndarray, max_shift_px: float, *,
+                 step_px: float = 6.0, cap_px: float = 30.0) -> tuple[np.ndarray, float, float]:
+    """The image shift that lays the lines best on the ink (module notes, shift search).
+
+    Parameters
+    ----------
+    edt_ink : (H, W) float
+        Distance (px) to the ink's centre line.
+    line_xy : (N, 2) float
+        The lines' points (px, x right, y down).
+    ink_xy : (M, 2) float
+        The ink's centre-line samples (px).
+    max_shift_px : float
+        Largest shift tried along each axis.
+    step_px : float
+        Spacing of the coarse grid; a second pass at a third of it round the best.
+    cap_px : float
+        Distances are capped here.
+
+    Returns
+    -------
+    shift : (2,) float
+        The best shift (px).
+    score, score_zero : float
+        Its capped symmetric chamfer, and that of no shift.
+    """
+    from scipy.ndimage import distance_transform_edt
+
+    H, W = edt_ink.shape
+    if len(line_xy) == 0 or len(ink_xy) == 0:
+        return np.zeros(2), np.inf, np.inf
+    occupied = np.zeros((H, W), bool)
+    ij = np.clip(np.floor(line_xy[:, ::-1]).astype(np.int64), 0, [H - 1, W - 1])
+    occupied[ij[:, 0], ij[:, 1]] = True
+    edt_lines = distance_transform_edt(~occupied)
+
+    def score(shifts: np.ndarray) -> np.ndarray:  # (S, 2) -> (S,); shifts and points vectorised
+        out = np.empty(len(shifts))
+        for s0 in range(0, len(shifts), 256):  # chunks bound the (S, N) temporaries
+            d = shifts[s0 : s0 + 256, None, :]
+            out[s0 : s0 + 256] = _capped(edt_ink, line_xy[None] + d, cap_px) + _capped(edt_lines, ink_xy[None] - d,
+                                                                                       cap_px)
+        return out
+
+    n = int(np.ceil(max_shift_px / step_px))
+    g = np.arange(-n, n + 1) * step_px
+    coarse = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
+    sc = score(coarse)
+    best = coarse[int(np.argmin(sc))]
+    f = np.arange(-3, 4) * (step_px / 3.0)
+    fine = best + np.stack(np.meshgrid(f, f), axis=-1).reshape(-1, 2)
+    sf = score(fine)
+    b = int(np.argmin(sf))
+    return fine[b].copy(), float(sf[b]), float(score(np.zeros((1, 2)))[0])
+
+
+def _capped(edt: np.ndarray, xy: np.ndarray, cap: float) -> np.ndarray:
+    """Mean of ``min(edt, cap)`` at points ``xy (S, N, 2)``, ``cap`` outside the image. ``-> (S,)``"""
+    H, W = edt.shape
+    c = np.floor(xy).astype(np.int64)
+    inside = (c[..., 0] >= 0) & (c[..., 0] < W) & (c[..., 1] >= 0) & (c[..., 1] < H)
+    v = edt[np.clip(c[..., 1], 0, H - 1), np.clip(c[..., 0], 0, W - 1)]
+    return np.where(inside, np.minimum(v, cap), cap).mean(axis=-1)

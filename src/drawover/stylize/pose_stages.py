@@ -13,12 +13,12 @@ import numpy as np
 from drawover.stylize.pose_model import PoseModel
 from drawover.stylize.pose_objective import Measure, PoseObjective
 from drawover.stylize.pose_parts import PartFlag, part_flags, point_parts
-from drawover.stylize.pose_search import depth_flips, direction_search
+from drawover.stylize.pose_search import depth_flips, direction_search, shift_search
 from drawover.stylize.pose_solver import coarse_to_fine
 from drawover.view.raster import rasterize
 
 __all__ = ["PoseAlternative", "Problem", "depth_candidates", "fit_flags", "hold_unsupported", "least_change",
-           "multi_start", "search_limbs"]
+           "multi_start", "search_limbs", "shift_start"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -122,6 +122,32 @@ def multi_start(pb: Problem, objective, x_start: np.ndarray, one_start: bool = F
     _, x, m, hist = best
     pb.history += hist
     return x, m
+
+
+def shift_start(pb: Problem, m0: Measure, x: np.ndarray, reach: float = 0.3,
+                gain: float = 0.75) -> np.ndarray | None:
+    """``x`` with the root moved so the unedited lines slide onto the ink (:func:`~.pose_search.shift_search`), or
+    None: no root, or no shift within ``reach`` of the lines' image height that brings the capped chamfer under
+    ``gain`` times its value without a shift (a drawing that moves the whole character, :mod:`~.pose_fit` notes, 1).
+    """
+    model = pb.model
+    xy = m0.lines.xy
+    if not model.n_root or len(xy) == 0:
+        return None
+    height_px = float(np.ptp(xy[:, 1]))
+    shift, score, zero = shift_search(pb.objective.ink.edt, xy, pb.objective.ink.points(2), reach * height_px)
+    if not (score < gain * zero and np.hypot(*shift) > 2.0 * pb.settings.robust_px):
+        return None
+    # the root's image motion per unit of each root parameter, at the character's centre (linear enough here)
+    cam = model.camera
+    c = model.vertices(model.G0).mean(axis=0)
+    eps = 1e-3 * (float(np.ptp(model.vertices(model.G0)[:, 1])) or 1.0)
+    pts = np.vstack([c, c + eps * model.root_basis.T])
+    p = cam.project(pts)[0]
+    J = (p[1:] - p[0]).T / eps  # (2, k)
+    out = x.copy()
+    out[3 * model.K :] += np.linalg.pinv(J) @ shift
+    return out
 
 
 def _joint_motion_px(pb: Problem, x: np.ndarray, m: Measure) -> np.ndarray:
