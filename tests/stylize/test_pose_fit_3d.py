@@ -65,10 +65,16 @@ def _drawing(c, clip, cam, te, joints, folder, seed, root_offset=None):
 
 
 # (character, clip, arm, frame where the captured arm leans far along the view ray (None: found)). The alternatives'
-# tolerance was set on this case; on fresh ones made after (PlatformerCharacter's and the Knight's arms) the fit picks
-# the capture's side but the mirror is not offered: refined under the least-3D-change prior the flipped limb comes
-# back to the fit's side, and refined without it the flips won over the fit and cost the automatic mode in 3D.
-DEPTH_CASES = {"CesiumMan": ("CesiumMan/CesiumMan.glb", 0, ARM, 21)}
+# tolerance was set on CesiumMan's case; the others were made after the code (PlatformerCharacter's and the Knight's
+# arms; before each flip was also refined without the least-3D-change prior, the mirror came back to the fit's side
+# under that prior and was not offered on any of them).
+DEPTH_CASES = {
+    "CesiumMan": ("CesiumMan/CesiumMan.glb", 0, ARM, 21),
+    "PlatformerCharacter": ("Quaternius_PlatformerCharacter/Character.glb", "CharacterArmature|Walk", "UpperArm.L",
+                            None),
+    "Knight L": ("Quaternius_Knight/KnightCharacter.glb", "HumanArmature|Walking", "UpperArm.L", None),
+    "Knight R": ("Quaternius_Knight/KnightCharacter.glb", "HumanArmature|Walking", "UpperArm.R", None),
+}
 
 
 @pytest.mark.parametrize("name", sorted(DEPTH_CASES))
@@ -95,20 +101,20 @@ def test_the_depth_mirrored_arm_is_an_alternative_and_the_one_nearer_the_capture
     full = PoseModel(c, clip, te, cam, c.skeleton.joint_indices, root=False)
     lean_capture = _lean_deg(full, {}, arm, vnode, cam)
     lean_true = _lean_deg(full, {arm: x_true}, arm, vnode, cam)
-    assert abs(lean_capture) > 30 and abs(lean_true - lean_capture) < 2  # the case as described
+    assert abs(lean_capture) > 25 and abs(lean_true - lean_capture) < 2  # the case (25°: a flip's least lean)
     fit = fit_pose(c, clip, te, cam, drawing)
     assert fit.converged and not fit.partial, fit.message
     lean_fit = _lean_deg(full, fit.joints, arm, vnode, cam)
-    flipped = [a for a in fit.alternatives if a.flipped == arm]
     print(f"lean: capture {lean_capture:.1f}°, truth {lean_true:.1f}°, fit {lean_fit:.1f}°, alternatives "
           + ", ".join(f"{a.flipped} {_lean_deg(full, a.joints, arm, vnode, cam):.1f}° ({a.residual_px:.2f} px, "
                       f"prior {a.prior_cost:.2f})" for a in fit.alternatives) + f"; {fit.message}")  # fmt: skip
     assert abs(lean_fit - lean_true) <= 10.0
+    # the mirror reading: the arm leaning the other way in depth by more than 20° (whichever joint was flipped for
+    # it: the arm's own, or the shoulder that carries it)
+    flipped = [a for a in fit.alternatives
+               if (_lean_deg(full, a.joints, arm, vnode, cam) - lean_fit) * np.sign(lean_capture) < -20.0]
     assert flipped, "the arm flipped in depth is not among the alternatives"
-    alt = flipped[0]
-    # it leans the other way in depth, by more than 20°
-    assert (_lean_deg(full, alt.joints, arm, vnode, cam) - lean_fit) * np.sign(lean_capture) < -20.0
-    assert alt.prior_cost > fit.prior_cost
+    assert flipped[0].prior_cost > fit.prior_cost
     assert "depth alternative" in fit.message
 
 

@@ -282,9 +282,14 @@ def search_limbs(pb: Problem, x: np.ndarray, m: Measure, skel: np.ndarray) -> tu
     return best[1], best[2]
 
 
+_SAME_POSE = 0.1  # parameter distance (about radians) under which two candidates are one reading
+
+
 def depth_candidates(pb: Problem, x: np.ndarray, m: Measure, free) -> tuple[np.ndarray, Measure, list]:
     """The fit and its depth flips, refined at full size; the least prior cost among those that explain the drawing
-    as well wins (:mod:`~.pose_fit` notes, 4). Returns the winner and the others as :class:`PoseAlternative`."""
+    as well wins (:mod:`~.pose_fit` notes, 4). Each flip is refined twice: under the full prior (a candidate for the
+    fit) and under the range prior alone (offered only). Returns the winner and the others, one per distinct pose,
+    as :class:`PoseAlternative`."""
     st, model = pb.settings, pb.model
     cands = [(x, m, "")]
     flips = depth_flips(model, x, pb.vertex_node)
@@ -293,10 +298,17 @@ def depth_candidates(pb: Problem, x: np.ndarray, m: Measure, free) -> tuple[np.n
         carry = model.desc[:, hidden].any(axis=1)
         flips += [f for f in depth_flips(model, x, pb.vertex_node, min_lean_deg=5.0, max_flips=2, only=carry)
                   if f[0] not in {k for k, _ in flips}]  # fmt: skip
+    offered = []  # flips refined without the least-3D-change prior: readings to offer, never the fit itself
     for k, xf in flips:
-        xf, hist, _ = pb.run(pb.settle, xf, pb.tail[-1:], free=free)
+        name = model.skeleton.names[int(model.js[k])]
+        xs, hist, _ = pb.run(pb.settle, xf, pb.tail[-1:], free=free)
         pb.history += hist
-        cands.append((xf, pb.measure(xf), model.skeleton.names[int(model.js[k])]))
+        cands.append((xs, pb.measure(xs), name))
+        # under that prior a flipped limb often comes back to the fit's side; refined under the range prior alone
+        # it stays flipped, and that is the reading the animator may mean
+        xo, hist, _ = pb.run(pb.objective, xf, pb.tail[-1:], free=free)
+        pb.history += hist
+        offered.append((xo, pb.measure(xo), name))
     best_res = min(c[1].residual for c in cands if pb.accepts(c[1]))
 
     def within(c, ratio, px):
@@ -306,8 +318,12 @@ def depth_candidates(pb: Problem, x: np.ndarray, m: Measure, free) -> tuple[np.n
     key = {id(c): (_hidden_anchors(pb, c[0]), pb.settle.prior_cost(c[0])) for c in cands}
     win = min((c for c in cands if within(c, st.same_ratio, st.same_px)), key=lambda c: key[id(c)])
     # the other readings worth offering: close to the best, if not quite as close (a flipped limb under perspective)
-    others = sorted((c for c in cands if c is not win and within(c, st.alt_ratio, st.alt_px)),
-                    key=lambda c: key[id(c)])[:3]  # fmt: skip
+    key.update({id(c): (_hidden_anchors(pb, c[0]), pb.settle.prior_cost(c[0])) for c in offered})
+    others = []
+    for c in sorted((c for c in cands + offered if c is not win and within(c, st.alt_ratio, st.alt_px)),
+                    key=lambda c: key[id(c)]):  # fmt: skip
+        if all(np.linalg.norm(c[0] - o[0]) > _SAME_POSE for o in [win, *others]) and len(others) < 3:
+            others.append(c)
     alts = []
     for xa, ma, name in others:
         v, r = model.split(xa)
