@@ -18,6 +18,7 @@ from pathlib import Path
 
 from drawover.errors import BadShotError, DrawoverError
 from drawover.shot.fields import MAX_FPS
+from drawover.viewer import command as view_command  # argparse only: the server is imported when run
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -86,6 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--size", type=_size, default=(640, 480), help="image size WxH (640x480)")
     d.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_edit_parser(sub)
+    view_command.add_parser(sub)
     _add_fit_pose_parser(sub)
     _add_retarget_parsers(sub)
     _add_export_usd_parser(sub)
@@ -487,6 +489,7 @@ def main(argv: list[str] | None = None) -> int:
         "stylize": cmd_stylize,
         "demo": cmd_demo,
         "edit": cmd_edit,
+        "view": view_command.run,
         "fit-pose": cmd_fit_pose,
         "retarget": cmd_retarget,
         "export-bvh": cmd_export_bvh,
