@@ -49,6 +49,8 @@ GET      ``/api/export/files/{name}``                 ``stylized.glb``, ``previe
 GET      ``/api/jobs``                                the background jobs running: ``{"jobs": [{id, kind, key,
                                                       label, step, state, elapsed_s}]}``
 DELETE   ``/api/jobs/{id}``                           cancel one (a cancelled fit changes nothing)
+GET      ``/api/camera3d``                            the shot's camera for the 3D pane (``/viewer/``: the files
+                                                      of ``drawover view``, three.js included)
 GET      ``/api/warmup``                              the first-launch warm-up: ``{state, step, steps, label,
                                                       elapsed_s}`` (see :mod:`drawover.editor.warmup`)
 =======  ===========================================  =================================================
@@ -68,6 +70,7 @@ import os
 import signal
 import socket
 import threading
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -95,6 +98,8 @@ __all__ = ["STATIC", "create_app", "free_port", "probe_port", "serve"]
 
 STATIC = Path(__file__).resolve().parent / "static"
 """The client: plain HTML, CSS and ES modules."""
+VIEWER_STATIC = STATIC.parent.parent / "viewer" / "static"
+"""``drawover view``'s page files (three.js and the viewer), for the 3D pane: files, not an import of the viewer."""
 
 
 def _json_body(body: Any) -> dict[str, Any]:
@@ -166,6 +171,13 @@ def create_app(session: Session, token: str | None = None, hosts: frozenset[str]
     _add_example_routes(app, session, in_job)
     _add_anchor_routes(app, session, in_job)
     _add_history_routes(app, session, export, jobs, warmup)
+    app.mount("/viewer", StaticFiles(directory=VIEWER_STATIC), name="viewer")  # the 3D pane (static/viewer3d.js)
+
+    @app.get("/api/camera3d")
+    def camera3d() -> dict[str, Any]:  # the drawing camera, as viewer/scene.py camera_json gives it to the 3D pane
+        cam = session.camera
+        return {**{f.name: getattr(cam, f.name) for f in fields(cam)}, "T_world_camera": cam.T_world_camera.tolist()}
+
     if token is not None or hosts is not None:
         add_access_checks(app, hosts, token)  # outermost: refused requests reach nothing else
     return app

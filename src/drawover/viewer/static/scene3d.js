@@ -295,6 +295,7 @@ export async function createViewer(canvas, opts) {
       const m = meshes.find((x) => x.morphTargetDictionary[name] !== undefined);
       return m ? m.morphTargetInfluences[m.morphTargetDictionary[name]] : 0;
     },
+    showGrid(on) { grid.visible = !!on; },
     showFrustum(on) { if (helper) helper.visible = !!on; },
     get frustumShown() { return !!(helper && helper.visible); },
     /** Look through the drawing camera (true) or orbit (false). */
