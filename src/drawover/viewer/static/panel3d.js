@@ -90,7 +90,11 @@ export async function mountViewer(root, opts) {
 
   clipMenu.addEventListener('change', () => viewer.setClip(clipMenu.value));
   playBtn.addEventListener('click', () => (viewer.playing ? viewer.pause() : viewer.play()));
-  slider.addEventListener('input', () => { viewer.pause(); viewer.setKey(Number(slider.value)); });
+  slider.addEventListener('input', () => {
+    const k = Number(slider.value); // read first: pausing refreshes the slider to the current frame
+    viewer.pause();
+    viewer.setKey(k);
+  });
   frustumBox.addEventListener('change', () => viewer.showFrustum(frustumBox.checked));
   throughBtn.addEventListener('click', () => viewer.setThrough(!viewer.through));
   resetBtn.addEventListener('click', () => viewer.resetView());

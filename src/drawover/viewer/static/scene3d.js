@@ -10,7 +10,7 @@ import * as THREE from 'three';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
 
-const BACKGROUND = 0xdcdcdc; // paper grey: the drawings' black ink multiplies onto it
+const BACKGROUND = 0xe4ddcf; // warm paper (not a grey a lit white could be): the drawings' ink multiplies onto it
 const LETTERBOX = 0x9a9a9a;
 const FRUSTUM = 0xff7a00;
 
@@ -124,6 +124,19 @@ export async function createViewer(canvas, opts) {
   root.traverse((o) => { if (o.isMesh && o.morphTargetDictionary) meshes.push(o); });
   const targets = [...new Set(meshes.flatMap((m) => Object.keys(m.morphTargetDictionary)))];
   const enabled = new Map(targets.map((t) => [t, true]));
+  // a target turned off is drawn at weight 0 while the clip plays: zeroed only while its mesh is drawn, so the
+  // mixer's own values stay (it writes a weight only when it changes, and would not write it back)
+  for (const m of meshes) {
+    const saved = [];
+    m.onBeforeRender = () => {
+      saved.length = 0;
+      for (const [name, on] of enabled) {
+        const i = m.morphTargetDictionary[name];
+        if (!on && i !== undefined) { saved.push([i, m.morphTargetInfluences[i]]); m.morphTargetInfluences[i] = 0; }
+      }
+    };
+    m.onAfterRender = () => { for (const [i, w] of saved) m.morphTargetInfluences[i] = w; };
+  }
 
   // the drawing camera: the shot's, else the file's own first camera
   let drawCam = null;
@@ -183,12 +196,6 @@ export async function createViewer(canvas, opts) {
 
   function apply() {
     if (action) mixer.setTime(Math.min(key / fps, clip.duration));
-    for (const m of meshes) {
-      for (const [name, on] of enabled) {
-        const i = m.morphTargetDictionary[name];
-        if (!on && i !== undefined) m.morphTargetInfluences[i] = 0; // off: forced to 0 while the clip plays
-      }
-    }
     for (const p of planes) p.visible = p.userData.frame === frameLabel();
     if (opts.onChange) opts.onChange(viewer);
   }
@@ -290,10 +297,10 @@ export async function createViewer(canvas, opts) {
     pause() { playing = false; if (opts.onChange) opts.onChange(viewer); },
     isTargetOn(name) { return enabled.get(name) === true; },
     setTarget(name, on) { if (enabled.has(name)) { enabled.set(name, !!on); apply(); } },
-    /** The current weight of morph target `name` (its first mesh), after the toggles. */
+    /** The weight morph target `name` is drawn with now (its first mesh's): the clip's, or 0 when turned off. */
     weight(name) {
       const m = meshes.find((x) => x.morphTargetDictionary[name] !== undefined);
-      return m ? m.morphTargetInfluences[m.morphTargetDictionary[name]] : 0;
+      return m && enabled.get(name) ? m.morphTargetInfluences[m.morphTargetDictionary[name]] : 0;
     },
     showGrid(on) { grid.visible = !!on; },
     showFrustum(on) { if (helper) helper.visible = !!on; },

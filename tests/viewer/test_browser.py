@@ -1,0 +1,180 @@
+"""The viewer page in a real browser (Debian's Chromium, WebGL on SwiftShader): what it draws is checked against
+drawover's own skinning of the same file, projected by the shot's camera."""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import struct
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from drawover.io.gltf_read import load_gltf
+from drawover.rig.skinning import pose_clip
+from drawover.view.camera import look_at_camera
+from drawover.viewer.scene import open_result
+from drawover.viewer.server import create_app
+from tests.viewer.conftest import CAM, DRAWING_FRAME, serving
+
+BACKGROUND = np.array([228, 221, 207])  # scene3d.js BACKGROUND, 0xe4ddcf
+TARGET = "drawover_f0020"
+FIRST = 10  # the shot's first frame: key 0 of the stylized clip
+
+
+@pytest.fixture(scope="module")
+def page(browser, stylized):
+    with serving(create_app(open_result(stylized))) as url:
+        pg = browser.new_page(viewport={"width": 900, "height": 600})
+        errors: list[str] = []
+        pg.on("pageerror", lambda e: errors.append(str(e)))
+        pg.goto(url + "/")
+        pg.wait_for_function("window.drawoverViewer && window.drawoverViewer.framesDrawn > 1", timeout=30000)
+        pg.errors = errors
+        yield pg
+        pg.close()
+
+
+@pytest.fixture
+def fresh(page):
+    """The page as a test starts it: stylized clip, frame 20, every target on, grid off, orbiting, paused."""
+    page.evaluate("""() => { const v = window.drawoverViewer; v.pause(); v.setClip('stylized'); v.showGrid(false);
+        v.showFrustum(true); v.resetView(); for (const t of v.targets) v.setTarget(t, true); v.setFrame(20); }""")
+    for box in page.locator("input[data-target]").all():
+        box.check()
+    yield page
+    assert page.errors == []
+
+
+def _canvas(pg, save=None) -> np.ndarray:
+    """The canvas as an ``(H, W, 3)`` uint8 image, after two more frames were drawn."""
+    pg.evaluate("() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)))")
+    png = pg.locator("canvas").screenshot()
+    if save is not None:
+        save.write_bytes(png)
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(np.int16)
+
+
+def _drawn(img: np.ndarray, rect: dict | None = None) -> np.ndarray:
+    """Pixels that are not the background (inside ``rect``, the drawing camera's image, when given)."""
+    mask = np.abs(img - BACKGROUND).max(axis=2) > 6
+    if rect is not None:
+        keep = np.zeros_like(mask)
+        x0, y0 = int(np.ceil(rect["x"])), int(np.ceil(rect["y"]))
+        keep[y0 + 1 : int(rect["y"] + rect["height"]) - 1, x0 + 1 : int(rect["x"] + rect["width"]) - 1] = True
+        mask &= keep
+    return mask
+
+
+def _box(mask: np.ndarray) -> np.ndarray:
+    ys, xs = np.nonzero(mask)
+    return np.array([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1], dtype=float)
+
+
+def _projected(glb, frame: int, rect: dict, target_off: bool = False) -> np.ndarray:
+    """drawover's vertices of the stylized clip at shot ``frame`` in canvas pixels (CSS px, through the shot camera)."""
+    character = load_gltf(glb)
+    clip = character.clip("stylized", 24)
+    if target_off:
+        w = clip.morph_weights.copy()
+        w[:, list(character.mesh.morph_names).index(TARGET)] = 0.0
+        clip = dataclasses.replace(clip, morph_weights=w)
+    V = pose_clip(character, clip, [frame - FIRST])[0]
+    cam = look_at_camera(CAM["eye"], CAM["target"], CAM["up"], CAM["yfov_deg"], CAM["width"], CAM["height"])
+    xy = cam.project(V)[0]
+    s = rect["width"] / CAM["width"]
+    return np.stack([rect["x"] + s * xy[:, 0], rect["y"] + s * xy[:, 1]], axis=1)
+
+
+def _through(pg) -> dict:
+    pg.evaluate("() => window.drawoverViewer.setThrough(true)")
+    return pg.evaluate("() => window.drawoverViewer.throughRect()")
+
+
+def test_the_clip_menu_lists_the_files_clips_and_starts_on_stylized(fresh, stylized):
+    data = stylized.read_bytes()
+    doc = json.loads(data[20 : 20 + struct.unpack_from("<I", data, 12)[0]])
+    # three.js names an unnamed glTF animation animation_<index>
+    want = [a.get("name") or f"animation_{i}" for i, a in enumerate(doc["animations"])]
+    assert fresh.locator("select.v3d-clip option").all_inner_texts() == want and "stylized" in want
+    assert fresh.locator("select.v3d-clip").input_value() == "stylized"
+    fresh.locator("select.v3d-clip").select_option(want[0])
+    assert fresh.evaluate("window.drawoverViewer.clip") == want[0]
+
+
+def test_the_canvas_draws_the_character_where_drawover_puts_it(fresh, stylized, out_dir):
+    rect = _through(fresh)
+    img = _canvas(fresh, out_dir / "through_f0020.png")
+    xy = _projected(stylized, DRAWING_FRAME, rect)
+    drawn = _drawn(img, rect)
+    box = _box(drawn)
+    assert np.abs(box - [*xy.min(axis=0), *xy.max(axis=0)]).max() <= 2.5, (box, xy.min(axis=0), xy.max(axis=0))
+    # nearly every vertex falls on a drawn pixel (or next to one: the silhouette's own vertices)
+    near = drawn.copy()
+    near[1:] |= drawn[:-1]
+    near[:-1] |= drawn[1:]
+    near[:, 1:] |= near[:, :-1].copy()
+    near[:, :-1] |= near[:, 1:].copy()
+    ij = np.clip(np.round(xy).astype(int), 0, [img.shape[1] - 1, img.shape[0] - 1])
+    assert near[ij[:, 1], ij[:, 0]].mean() > 0.99
+    # negative control: drawover's character ten frames later is not what the page drew
+    later = _projected(stylized, DRAWING_FRAME + 10, rect)
+    assert np.abs(box - [*later.min(axis=0), *later.max(axis=0)]).max() > 5
+
+
+def test_toggling_the_drawing_forces_its_weight_to_zero_and_back(fresh, stylized, out_dir):
+    rect = _through(fresh)
+    character = load_gltf(stylized)
+    weight = character.clip("stylized", 24).morph_weights[DRAWING_FRAME - FIRST, character.mesh.morph_names.index(TARGET)]
+    assert weight > 0.99 and float(fresh.locator(".v3d-weight").inner_text()) == pytest.approx(weight, abs=0.005)
+    on = _canvas(fresh, out_dir / "target_on.png")
+    box = fresh.locator(f"input[data-target='{TARGET}']")
+    box.uncheck()
+    off = _canvas(fresh, out_dir / "target_off.png")
+    assert fresh.locator(".v3d-weight").inner_text() == "0.00"
+    assert (np.abs(off - on).max(axis=2) > 30).sum() > 200  # the edit's change shows
+    # what is drawn now is drawover's character with that target's weight at 0, not with it at 1
+    want_off = _projected(stylized, DRAWING_FRAME, rect, target_off=True)
+    want_on = _projected(stylized, DRAWING_FRAME, rect)
+    b_off = _box(_drawn(off, rect))
+    assert np.abs(b_off - [*want_off.min(axis=0), *want_off.max(axis=0)]).max() <= 2.5
+    assert np.abs(b_off - [*want_on.min(axis=0), *want_on.max(axis=0)]).max() > 5
+    box.check()
+    back = _canvas(fresh)
+    assert np.abs(back - on).max() <= 2  # negative control: on again is the first image
+    # and outside the drawing's range (frame 10; it eases in from 12) the toggle changes nothing
+    fresh.evaluate("() => window.drawoverViewer.setFrame(10)")
+    before = _canvas(fresh)
+    box.uncheck()
+    assert np.abs(_canvas(fresh) - before).max() <= 2
+
+
+def _orange(img: np.ndarray) -> int:
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    return int(((r > 200) & (g > 60) & (g < 170) & (b < 90)).sum())
+
+
+def test_the_drawing_camera_shows_as_a_frustum_from_the_side(fresh, out_dir):
+    shown = _canvas(fresh, out_dir / "side_view.png")
+    assert _orange(shown) > 300
+    fresh.locator("input.v3d-frustum").uncheck()
+    assert _orange(_canvas(fresh)) == 0  # negative control: the orange lines are the frustum's
+    fresh.locator("input.v3d-frustum").check()
+
+
+def test_play_pause_and_the_slider(fresh):
+    fresh.locator("button.v3d-play").click()
+    fresh.wait_for_function("window.drawoverViewer.frame !== 20", timeout=5000)
+    fresh.locator("button.v3d-play").click()
+    assert fresh.evaluate("window.drawoverViewer.playing") is False
+    slider = fresh.locator("input.v3d-frame")
+    slider.focus()
+    slider.press("Home")
+    for _ in range(5):
+        slider.press("ArrowRight")  # key 5 of the stylized clip is shot frame 15
+    assert fresh.evaluate("window.drawoverViewer.frame") == 15
+    assert fresh.locator(".v3d-label").inner_text() == "frame 15"
+    fresh.locator("button.v3d-go").click()
+    assert fresh.locator(".v3d-label").inner_text() == "frame 20 (drawing)"
