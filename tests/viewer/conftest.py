@@ -16,6 +16,7 @@ import pytest
 CAM = {"eye": [0.6, 0.9, 3.2], "target": [0.0, 0.75, 0.0], "up": [0, 1, 0], "yfov_deg": 40, "width": 320, "height": 240}
 DRAWING_FRAME = 20
 SHIFT_PX = (12.0, -8.0)
+INK_LINE = (60, 40, 120, 200)  # the drawing's one stroke, (x0, y0, x1, y1) in its pixels
 
 # Debian's Chromium draws WebGL headless only on its software GPU (SwiftShader through ANGLE)
 CHROMIUM = Path("/usr/bin/chromium")
@@ -30,7 +31,7 @@ def stylized(tmp_path_factory) -> Path:
 
     if not ASSETS.is_dir():
         pytest.skip(f"{ASSETS} is absent: the real glTF assets live beside the repository in CI")
-    from PIL import Image
+    from PIL import Image, ImageDraw
 
     from drawover.io.load import load_character
     from drawover.rig.skinning import pose_clip
@@ -50,7 +51,12 @@ def stylized(tmp_path_factory) -> Path:
             "camera": CAM, "examples": [{"frame": DRAWING_FRAME, "drawing": "d20.png", "before": 8, "after": 10,
                                          "anchors": anchors}]}  # fmt: skip
     (folder / "shot.json").write_text(json.dumps(shot))
-    return run_shot(folder / "shot.json", folder / "out", render=False, progress=False).glb
+    glb = run_shot(folder / "shot.json", folder / "out", render=False, progress=False).glb
+    # the viewer shows the drawing as it is now: a stroke it can be found by (stylize used the blank one)
+    ink = Image.new("RGB", (CAM["width"], CAM["height"]), "white")
+    ImageDraw.Draw(ink).line([INK_LINE[:2], INK_LINE[2:]], fill="black", width=4)
+    ink.save(folder / "d20.png")
+    return glb
 
 
 @pytest.fixture

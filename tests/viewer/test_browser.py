@@ -17,7 +17,7 @@ from drawover.rig.skinning import pose_clip
 from drawover.view.camera import look_at_camera
 from drawover.viewer.scene import open_result
 from drawover.viewer.server import create_app
-from tests.viewer.conftest import CAM, DRAWING_FRAME, serving
+from tests.viewer.conftest import CAM, DRAWING_FRAME, INK_LINE, serving
 
 BACKGROUND = np.array([228, 221, 207])  # scene3d.js BACKGROUND, 0xe4ddcf
 TARGET = "drawover_f0020"
@@ -39,11 +39,12 @@ def page(browser, stylized):
 
 @pytest.fixture
 def fresh(page):
-    """The page as a test starts it: stylized clip, frame 20, every target on, grid off, orbiting, paused."""
+    """The page as a test starts it: stylized clip, frame 20, every target on, grid and drawing off, orbiting."""
     page.evaluate("""() => { const v = window.drawoverViewer; v.pause(); v.setClip('stylized'); v.showGrid(false);
         v.showFrustum(true); v.resetView(); for (const t of v.targets) v.setTarget(t, true); v.setFrame(20); }""")
     for box in page.locator("input[data-target]").all():
         box.check()
+    page.locator("input.v3d-drawings").uncheck()
     yield page
     assert page.errors == []
 
@@ -127,7 +128,8 @@ def test_the_canvas_draws_the_character_where_drawover_puts_it(fresh, stylized, 
 def test_toggling_the_drawing_forces_its_weight_to_zero_and_back(fresh, stylized, out_dir):
     rect = _through(fresh)
     character = load_gltf(stylized)
-    weight = character.clip("stylized", 24).morph_weights[DRAWING_FRAME - FIRST, character.mesh.morph_names.index(TARGET)]
+    column = list(character.mesh.morph_names).index(TARGET)
+    weight = character.clip("stylized", 24).morph_weights[DRAWING_FRAME - FIRST, column]
     assert weight > 0.99 and float(fresh.locator(".v3d-weight").inner_text()) == pytest.approx(weight, abs=0.005)
     on = _canvas(fresh, out_dir / "target_on.png")
     box = fresh.locator(f"input[data-target='{TARGET}']")
@@ -178,3 +180,30 @@ def test_play_pause_and_the_slider(fresh):
     assert fresh.locator(".v3d-label").inner_text() == "frame 15"
     fresh.locator("button.v3d-go").click()
     assert fresh.locator(".v3d-label").inner_text() == "frame 20 (drawing)"
+
+
+def _dark(img: np.ndarray) -> np.ndarray:
+    return img.max(axis=2) < 60  # the drawing's black ink (nothing else drawn is that dark)
+
+
+def test_the_drawing_shows_in_the_camera_at_its_frame_where_it_was_drawn(fresh, out_dir):
+    drawing = fresh.locator("input.v3d-drawings")
+    without = _canvas(fresh)
+    drawing.check()
+    side = _canvas(fresh, out_dir / "side_with_drawing.png")
+    assert ((without - side).min(axis=2) > 40).sum() > 100  # seen from the side, inside the frustum: darker
+    fresh.evaluate("() => window.drawoverViewer.setFrame(21)")
+    assert fresh.evaluate("window.drawoverViewer.drawingsShown") is False  # only at the drawing's frame
+    fresh.evaluate("() => window.drawoverViewer.setFrame(20)")
+    rect = _through(fresh)
+    ink = _dark(_canvas(fresh, out_dir / "through_with_drawing.png"))
+    # through the camera the stroke lies where it was drawn in the drawing's pixels
+    ys, xs = np.nonzero(ink)
+    s = rect["width"] / CAM["width"]
+    p = np.stack([(xs + 0.5 - rect["x"]) / s, (ys + 0.5 - rect["y"]) / s], axis=1)  # drawing pixels
+    a, b = np.array(INK_LINE[:2], float), np.array(INK_LINE[2:], float)
+    t = np.clip((p - a) @ (b - a) / ((b - a) @ (b - a)), 0, 1)
+    dist = np.linalg.norm(p - (a + t[:, None] * (b - a)), axis=1)
+    assert len(dist) > 200 and np.quantile(dist, 0.99) <= 3.0 and t.min() < 0.05 and t.max() > 0.95
+    drawing.uncheck()
+    assert _dark(_canvas(fresh)).sum() == 0  # negative control: the dark pixels were the drawing's

@@ -33,13 +33,15 @@ export async function mountViewer(root, opts) {
   const ticks = el('datalist', { id: 'v3d-ticks' });
   const label = el('span', { class: 'v3d-label', text: '' });
   const frustumBox = el('input', { type: 'checkbox', class: 'v3d-frustum', checked: '' });
+  const drawingBox = el('input', { type: 'checkbox', class: 'v3d-drawings', checked: '' });
   const throughBtn = el('button', { class: 'v3d-through', type: 'button', text: 'Look through drawing camera' });
   const resetBtn = el('button', { class: 'v3d-reset', type: 'button', text: 'Side view' });
   const targetsBox = el('div', { class: 'v3d-targets' });
   const notes = el('div', { class: 'v3d-notes' });
   const status = el('div', { class: 'v3d-status', text: 'loading…' });
   const bar = el('div', { class: 'v3d-bar' }, clipMenu, playBtn, slider, ticks, label,
-    el('label', {}, frustumBox, ' camera'), throughBtn, resetBtn);
+    el('label', { title: 'the drawing camera as a frustum' }, frustumBox, ' camera'),
+    el('label', { title: 'each drawing in the frustum at its frame' }, drawingBox, ' drawing'), throughBtn, resetBtn);
   const side = el('div', { class: 'v3d-side' }, el('h3', { text: 'Drawings (morph targets)' }), targetsBox, notes);
   root.append(el('div', { class: 'v3d-main' }, canvas, status), side, bar);
   for (const line of (opts.scene && opts.scene.notes) || []) notes.append(el('p', { text: line }));
@@ -83,6 +85,7 @@ export async function mountViewer(root, opts) {
   if (!viewer.targets.length) targetsBox.append(el('p', { text: 'this file has no morph targets' }));
   if (!viewer.hasCamera) {
     frustumBox.disabled = true;
+    drawingBox.disabled = true;
     throughBtn.disabled = true;
   } else if (viewer.cameraSource) {
     notes.append(el('p', { text: `frustum: ${viewer.cameraSource}` }));
@@ -96,6 +99,7 @@ export async function mountViewer(root, opts) {
     viewer.setKey(k);
   });
   frustumBox.addEventListener('change', () => viewer.showFrustum(frustumBox.checked));
+  drawingBox.addEventListener('change', () => viewer.showDrawings(drawingBox.checked));
   throughBtn.addEventListener('click', () => viewer.setThrough(!viewer.through));
   resetBtn.addEventListener('click', () => viewer.resetView());
   root.addEventListener('keydown', (e) => {

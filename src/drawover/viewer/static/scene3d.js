@@ -13,6 +13,7 @@ import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
 const BACKGROUND = 0xe4ddcf; // warm paper (not a grey a lit white could be): the drawings' ink multiplies onto it
 const LETTERBOX = 0x9a9a9a;
 const FRUSTUM = 0xff7a00;
+const SIDE = THREE.MathUtils.degToRad(65); // the side view's turn from the drawing camera's line of sight
 
 /** The clip frame rate from its key spacing (the smallest step of its first track), for a file without a shot. */
 function keyRate(clip) {
@@ -68,7 +69,7 @@ function imageCorners(cam, depth) {
 }
 
 /** A quad showing a drawing at `depth` in the camera's image plane; white paper vanishes (multiplied). */
-function drawingPlane(cam, depth, url) {
+function drawingPlane(cam, depth, url, anisotropy) {
   const [a, b, c, d] = imageCorners(cam, depth);
   const geometry = new THREE.BufferGeometry();
   geometry.setAttribute('position', new THREE.Float32BufferAttribute([a, b, c, d].flatMap((p) => p.toArray()), 3));
@@ -78,6 +79,7 @@ function drawingPlane(cam, depth, url) {
     blending: THREE.MultiplyBlending, premultipliedAlpha: true });
   new THREE.TextureLoader().load(url, (tex) => {
     tex.colorSpace = THREE.SRGBColorSpace;
+    tex.anisotropy = anisotropy; // thin strokes stay dark when the plane is seen at a slant
     material.map = tex;
     material.needsUpdate = true;
   });
@@ -163,7 +165,7 @@ export async function createViewer(canvas, opts) {
       const depth = -center.clone().applyMatrix4(drawCam.matrixWorldInverse).z; // the character's depth
       (info.drawings || []).forEach((d, i) => {
         if (!d.image || !opts.drawingUrl) return;
-        const plane = drawingPlane(drawCam, depth, opts.drawingUrl(i, d));
+        const plane = drawingPlane(drawCam, depth, opts.drawingUrl(i, d), renderer.capabilities.getMaxAnisotropy());
         plane.userData.frame = d.frame;
         planes.push(plane);
         scene.add(plane);
@@ -175,10 +177,11 @@ export async function createViewer(canvas, opts) {
   const controls = new OrbitControls(view, canvas);
   controls.enableDamping = false;
   function resetView() {
-    // from the side of the line from the drawing camera to the character, far enough to see both
+    // from the side of the line from the drawing camera to the character (the drawing seen at a slant), far
+    // enough to see both
     const eye = drawCam ? new THREE.Vector3().setFromMatrixPosition(drawCam.matrixWorld) : center.clone();
     const mid = eye.clone().add(center).multiplyScalar(0.5);
-    let dir = new THREE.Vector3().subVectors(center, eye).applyAxisAngle(new THREE.Vector3(0, 1, 0), Math.PI / 2).setY(0);
+    let dir = new THREE.Vector3().subVectors(center, eye).applyAxisAngle(new THREE.Vector3(0, 1, 0), SIDE).setY(0);
     if (dir.lengthSq() < 1e-12) dir.set(1, 0, 1);
     dir.normalize().add(new THREE.Vector3(0, 0.35, 0)).normalize();
     const half = eye.distanceTo(center) / 2 + radius;
@@ -191,12 +194,13 @@ export async function createViewer(canvas, opts) {
   const mixer = new THREE.AnimationMixer(root);
   const clips = gltf.animations;
   let clip = null, action = null, fps = 24, nFrames = 1, first = 0, key = 0, playing = false, through = false;
+  let drawingsOn = true;
 
   function frameLabel(k = key) { return k + first; }
 
   function apply() {
     if (action) mixer.setTime(Math.min(key / fps, clip.duration));
-    for (const p of planes) p.visible = p.userData.frame === frameLabel();
+    for (const p of planes) p.visible = drawingsOn && p.userData.frame === frameLabel(); // at its frame only
     if (opts.onChange) opts.onChange(viewer);
   }
 
@@ -302,6 +306,9 @@ export async function createViewer(canvas, opts) {
       const m = meshes.find((x) => x.morphTargetDictionary[name] !== undefined);
       return m && enabled.get(name) ? m.morphTargetInfluences[m.morphTargetDictionary[name]] : 0;
     },
+    /** Show each drawing in the frustum, at the character's depth, at its frame (true by default). */
+    showDrawings(on) { drawingsOn = !!on; apply(); },
+    get drawingsShown() { return planes.some((p) => p.visible); },
     showGrid(on) { grid.visible = !!on; },
     showFrustum(on) { if (helper) helper.visible = !!on; },
     get frustumShown() { return !!(helper && helper.visible); },
