@@ -52,7 +52,7 @@ def fresh(page):
 def _canvas(pg, save=None) -> np.ndarray:
     """The canvas as an ``(H, W, 3)`` uint8 image, after two more frames were drawn."""
     pg.evaluate("() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)))")
-    png = pg.locator("canvas").screenshot()
+    png = pg.locator("canvas.v3d-canvas").screenshot()
     if save is not None:
         save.write_bytes(png)
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(np.int16)

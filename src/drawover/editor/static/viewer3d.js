@@ -34,6 +34,8 @@ async function open() {
       scene,
       drawingUrl: (_i, d) => `/api/examples/${d.frame}/drawing`,
     });
+    const frame = Number(document.getElementById("frame").value); // start where the 2D stage is
+    if (Number.isFinite(frame)) viewer.setFrame(frame);
     window.drawoverViewer = viewer;
   } catch (err) {
     pane.textContent = `${err.message}. The 3D view shows the last export: press Save & Export first.`;
