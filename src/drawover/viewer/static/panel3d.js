@@ -42,7 +42,7 @@ export async function mountViewer(root, opts) {
   const bar = el('div', { class: 'v3d-bar' }, clipMenu, playBtn, slider, ticks, label,
     el('label', { title: 'the drawing camera as a frustum' }, frustumBox, ' camera'),
     el('label', { title: 'each drawing in the frustum at its frame' }, drawingBox, ' drawing'), throughBtn, resetBtn);
-  const side = el('div', { class: 'v3d-side' }, el('h3', { text: 'Drawings (morph targets)' }), targetsBox, notes);
+  const side = el('div', { class: 'v3d-side' }, el('h3', { text: 'Morph targets (drawover_fNNNN: the drawings)' }), targetsBox, notes);
   root.append(el('div', { class: 'v3d-main' }, canvas, status), side, bar);
   for (const line of (opts.scene && opts.scene.notes) || []) notes.append(el('p', { text: line }));
 

@@ -249,10 +249,12 @@ export async function createViewer(canvas, opts) {
       renderer.setScissorTest(true);
       const hidden = helper.visible;
       helper.visible = false;
+      for (const p of planes) p.material.depthTest = false; // through the camera the drawing lies over it all
       renderer.render(scene, drawCam);
       helper.visible = hidden;
       renderer.setScissorTest(false);
     } else {
+      for (const p of planes) p.material.depthTest = true; // from the side it sits at the character's depth
       renderer.setViewport(0, 0, canvas.clientWidth, canvas.clientHeight);
       renderer.render(scene, view);
     }
