@@ -93,6 +93,20 @@ def test_bad_input_is_one_line_exit_2(case, result_copy, tmp_path, capsys):
     assert ("no_shot.json" if case == "bad_shot" else glb.name) in err, err
 
 
+def test_a_taken_port_is_one_line_exit_2(result_copy, capsys):
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen(1)
+        port = taken.getsockname()[1]
+        assert main(["view", str(result_copy), "--no-browser", "--port", str(port)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and f"cannot listen on 127.0.0.1:{port}" in err and "--port 0" in err
+    assert main(["view", str(result_copy), "--no-browser", "--port", "70000"]) == 2
+    assert "--port 70000" in capsys.readouterr().err
+
+
 def test_the_command_serves_only_with_its_token(result_copy):
     """``drawover view`` as a user runs it: the printed address lets the page in; without its token, or from
     another page, the file and the scene are refused."""
