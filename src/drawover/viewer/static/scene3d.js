@@ -89,6 +89,80 @@ function drawingPlane(cam, depth, url, anisotropy) {
   return mesh;
 }
 
+/** Lights, the character (at `root`), a ground grid; its bounding box's centre and radius. */
+function stage(scene, root) {
+  scene.background = new THREE.Color(BACKGROUND);
+  scene.add(new THREE.HemisphereLight(0xffffff, 0x8a8a8a, 2.2));
+  const sun = new THREE.DirectionalLight(0xffffff, 1.6);
+  sun.position.set(1, 2, 1.5);
+  scene.add(sun);
+  scene.add(root);
+  root.updateMatrixWorld(true);
+  const box = new THREE.Box3().setFromObject(root, true);
+  const center = box.getCenter(new THREE.Vector3());
+  const radius = Math.max(box.getSize(new THREE.Vector3()).length() / 2, 1e-3);
+  const grid = new THREE.GridHelper(radius * 6, 12, 0x8c8c8c, 0xb4b4b4);
+  grid.position.set(center.x, box.min.y, center.z);
+  scene.add(grid);
+  return { center, radius, grid };
+}
+
+/**
+ * The character's morph targets by name (one name may be on several meshes), each on or off.
+ * A target turned off is drawn at weight 0 while the clip plays: zeroed only while its mesh is drawn, so the
+ * mixer's own values stay (it writes a weight only when it changes, and would not write it back).
+ */
+function morphToggles(root) {
+  const meshes = [];
+  root.traverse((o) => { if (o.isMesh && o.morphTargetDictionary) meshes.push(o); });
+  const targets = [...new Set(meshes.flatMap((m) => Object.keys(m.morphTargetDictionary)))];
+  const enabled = new Map(targets.map((t) => [t, true]));
+  for (const m of meshes) {
+    const saved = [];
+    m.onBeforeRender = () => {
+      saved.length = 0;
+      for (const [name, on] of enabled) {
+        const i = m.morphTargetDictionary[name];
+        if (!on && i !== undefined) { saved.push([i, m.morphTargetInfluences[i]]); m.morphTargetInfluences[i] = 0; }
+      }
+    };
+    m.onAfterRender = () => { for (const [i, w] of saved) m.morphTargetInfluences[i] = w; };
+  }
+  return { meshes, targets, enabled };
+}
+
+/** The drawing camera (the shot's, else the file's own first camera), its frustum, and the drawings in it. */
+function cameraParts(scene, gltf, info, center, radius, opts, renderer) {
+  let drawCam = null, camSource = null, helper = null;
+  const planes = [];
+  if (info.camera) {
+    const T = new THREE.Matrix4().fromArray(info.camera.T_world_camera.flat()).transpose();
+    drawCam = drawingCamera(info.camera, new THREE.Vector3().setFromMatrixPosition(T).distanceTo(center) + radius);
+    camSource = 'the shot';
+  } else if (gltf.cameras && gltf.cameras.length) {
+    drawCam = gltf.cameras[0];
+    drawCam.updateMatrixWorld(true);
+    camSource = `the file's camera ${drawCam.name || 0}`;
+  }
+  if (!drawCam) return { drawCam, camSource, helper, planes };
+  helper = new THREE.CameraHelper(drawCam);
+  const c = new THREE.Color(FRUSTUM);
+  helper.setColors(c, c, new THREE.Color(0x0090ff), c, new THREE.Color(0x505050));
+  if (drawCam.userData.drawover) setProjection(drawCam); // the helper's constructor reset it
+  helper.update();
+  scene.add(helper);
+  if (!drawCam.userData.drawover || !opts.drawingUrl) return { drawCam, camSource, helper, planes };
+  const depth = -center.clone().applyMatrix4(drawCam.matrixWorldInverse).z; // the character's depth
+  (info.drawings || []).forEach((d, i) => {
+    if (!d.image) return;
+    const plane = drawingPlane(drawCam, depth, opts.drawingUrl(i, d), renderer.capabilities.getMaxAnisotropy());
+    plane.userData.frame = d.frame;
+    planes.push(plane);
+    scene.add(plane);
+  });
+  return { drawCam, camSource, helper, planes };
+}
+
 /**
  * Show the glb at `url` in `canvas`.
  *
@@ -103,75 +177,13 @@ export async function createViewer(canvas, opts) {
   const renderer = new THREE.WebGLRenderer({ canvas, antialias: true });
   renderer.setPixelRatio(window.devicePixelRatio || 1);
   const scene = new THREE.Scene();
-  scene.background = new THREE.Color(BACKGROUND);
-  scene.add(new THREE.HemisphereLight(0xffffff, 0x8a8a8a, 2.2));
-  const sun = new THREE.DirectionalLight(0xffffff, 1.6);
-  sun.position.set(1, 2, 1.5);
-  scene.add(sun);
-
   const gltf = await new GLTFLoader().loadAsync(opts.url);
   const root = gltf.scene;
-  scene.add(root);
-  root.updateMatrixWorld(true);
-  const box = new THREE.Box3().setFromObject(root, true);
-  const size = box.getSize(new THREE.Vector3());
-  const center = box.getCenter(new THREE.Vector3());
-  const radius = Math.max(size.length() / 2, 1e-3);
-  const grid = new THREE.GridHelper(radius * 6, 12, 0x8c8c8c, 0xb4b4b4);
-  grid.position.set(center.x, box.min.y, center.z);
-  scene.add(grid);
+  const { center, radius, grid } = stage(scene, root);
 
-  // the character's morph targets by name (one name may be on several meshes)
-  const meshes = [];
-  root.traverse((o) => { if (o.isMesh && o.morphTargetDictionary) meshes.push(o); });
-  const targets = [...new Set(meshes.flatMap((m) => Object.keys(m.morphTargetDictionary)))];
-  const enabled = new Map(targets.map((t) => [t, true]));
-  // a target turned off is drawn at weight 0 while the clip plays: zeroed only while its mesh is drawn, so the
-  // mixer's own values stay (it writes a weight only when it changes, and would not write it back)
-  for (const m of meshes) {
-    const saved = [];
-    m.onBeforeRender = () => {
-      saved.length = 0;
-      for (const [name, on] of enabled) {
-        const i = m.morphTargetDictionary[name];
-        if (!on && i !== undefined) { saved.push([i, m.morphTargetInfluences[i]]); m.morphTargetInfluences[i] = 0; }
-      }
-    };
-    m.onAfterRender = () => { for (const [i, w] of saved) m.morphTargetInfluences[i] = w; };
-  }
+  const { meshes, targets, enabled } = morphToggles(root);
 
-  // the drawing camera: the shot's, else the file's own first camera
-  let drawCam = null;
-  let camSource = null;
-  if (info.camera) {
-    const eye = new THREE.Vector3().setFromMatrixPosition(new THREE.Matrix4().fromArray(info.camera.T_world_camera.flat()).transpose());
-    drawCam = drawingCamera(info.camera, eye.distanceTo(center) + radius);
-    camSource = 'the shot';
-  } else if (gltf.cameras && gltf.cameras.length) {
-    drawCam = gltf.cameras[0];
-    drawCam.updateMatrixWorld(true);
-    camSource = `the file's camera ${drawCam.name || 0}`;
-  }
-  let helper = null;
-  const planes = [];
-  if (drawCam) {
-    helper = new THREE.CameraHelper(drawCam);
-    const c = new THREE.Color(FRUSTUM);
-    helper.setColors(c, c, new THREE.Color(0x0090ff), c, new THREE.Color(0x505050));
-    if (drawCam.userData.drawover) setProjection(drawCam); // the helper's constructor reset it
-    helper.update();
-    scene.add(helper);
-    if (drawCam.userData.drawover) {
-      const depth = -center.clone().applyMatrix4(drawCam.matrixWorldInverse).z; // the character's depth
-      (info.drawings || []).forEach((d, i) => {
-        if (!d.image || !opts.drawingUrl) return;
-        const plane = drawingPlane(drawCam, depth, opts.drawingUrl(i, d), renderer.capabilities.getMaxAnisotropy());
-        plane.userData.frame = d.frame;
-        planes.push(plane);
-        scene.add(plane);
-      });
-    }
-  }
+  const { drawCam, camSource, helper, planes } = cameraParts(scene, gltf, info, center, radius, opts, renderer);
 
   const view = new THREE.PerspectiveCamera(35, 1, radius / 100, radius * 200);
   const controls = new OrbitControls(view, canvas);
