@@ -3,8 +3,6 @@
 // export afresh each time; the drawing camera is the shot's (/api/camera3d), the drawings' names and frames the
 // export's report.json. While it is open the editor's keyboard shortcuts stay with the pane (Escape closes it).
 
-import { mountViewer } from "/viewer/panel3d.js";
-
 const button = document.getElementById("view3d");
 const pane = document.getElementById("pane3d");
 let viewer = null;
@@ -22,6 +20,7 @@ async function open() {
   pane.textContent = "loading the last export…";
   try {
     const [camera, report] = await Promise.all([json("/api/camera3d"), json("/api/export/files/report.json")]);
+    const { mountViewer } = await import("/viewer/panel3d.js"); // three.js loads the first time the pane opens
     const scene = {
       camera,
       first_frame: (report.frames || [0])[0],
