@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import io
 import json
+import shutil
 import struct
 
 import numpy as np
@@ -207,3 +208,38 @@ def test_the_drawing_shows_in_the_camera_at_its_frame_where_it_was_drawn(fresh, 
     assert len(dist) > 200 and np.quantile(dist, 0.99) <= 3.0 and t.min() < 0.05 and t.max() > 0.95
     drawing.uncheck()
     assert _dark(_canvas(fresh)).sum() == 0  # negative control: the dark pixels were the drawing's
+
+
+def _renamed_clips(glb, out, names):
+    """A copy of ``glb`` whose animations are named ``names`` (the GLB's JSON chunk rewritten, the rest as is)."""
+    data = glb.read_bytes()
+    n = struct.unpack_from("<I", data, 12)[0]
+    doc = json.loads(data[20 : 20 + n])
+    for a, name in zip(doc["animations"], names, strict=True):
+        a["name"] = name
+    text = json.dumps(doc).encode()
+    text += b" " * (-len(text) % 4)
+    rest = data[20 + n :]
+    out.write_bytes(b"glTF" + struct.pack("<II", 2, 20 + len(text) + len(rest)) + struct.pack("<I", len(text))
+                    + b"JSON" + text + rest)  # fmt: skip
+    return out
+
+
+def test_a_file_stylized_twice_opens_on_its_newest_stylized_clip(browser, result_copy):
+    # re-stylizing a stylized file adds 'stylized_2' after 'stylized' (io/gltf_export.py _unique_name); the report
+    # beside it is about the newest
+    folder = result_copy.parent / "again"
+    folder.mkdir()
+    shutil.copy(result_copy.with_name("report.json"), folder / "report.json")
+    glb = _renamed_clips(result_copy, folder / "stylized.glb", ["stylized", "stylized_2"])
+    with serving(create_app(open_result(glb))) as url:
+        pg = browser.new_page(viewport={"width": 900, "height": 600})
+        pg.goto(url + "/")
+        pg.wait_for_function("window.drawoverViewer && window.drawoverViewer.framesDrawn > 1", timeout=30000)
+        assert pg.locator("select.v3d-clip").input_value() == "stylized_2"
+        assert pg.evaluate("window.drawoverViewer.firstFrame") == FIRST  # its key 0 is the shot's first frame
+        pg.locator("select.v3d-clip").select_option("stylized")
+        assert pg.evaluate("window.drawoverViewer.firstFrame") == 0  # the older one counts from its first key
+        pg.locator("button.v3d-go").click()  # the drawing's button goes to the newest stylized clip
+        assert pg.evaluate("[window.drawoverViewer.clip, window.drawoverViewer.frame]") == ["stylized_2", 20]
+        pg.close()

@@ -75,7 +75,7 @@ export async function mountViewer(root, opts) {
     const row = el('div', { class: 'v3d-target' }, el('label', {}, box, ` ${name} `), weight);
     if (frameOf.has(name)) {
       const go = el('button', { type: 'button', class: 'v3d-go', text: `frame ${frameOf.get(name)}` });
-      go.addEventListener('click', () => { viewer.setClip('stylized'); viewer.setFrame(frameOf.get(name)); });
+      go.addEventListener('click', () => { if (viewer.stylizedClip) viewer.setClip(viewer.stylizedClip); viewer.setFrame(frameOf.get(name)); });
       row.append(go);
     }
     box.addEventListener('change', () => viewer.setTarget(name, box.checked));

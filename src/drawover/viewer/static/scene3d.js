@@ -205,6 +205,8 @@ export async function createViewer(canvas, opts) {
 
   const mixer = new THREE.AnimationMixer(root);
   const clips = gltf.animations;
+  // the newest stylize: 'stylized', or 'stylized_2' ... when a stylized file was stylized again (it comes last)
+  const newest = clips.filter((c) => /^stylized(_\d+)?$/.test(c.name)).pop() || null;
   let clip = null, action = null, fps = 24, nFrames = 1, first = 0, key = 0, playing = false, through = false;
   let drawingsOn = true;
 
@@ -223,7 +225,7 @@ export async function createViewer(canvas, opts) {
     action = clip ? mixer.clipAction(clip) : null;
     if (action) action.play();
     // stylize's clip starts at the shot's first frame; the others are the source clips, numbered from 0
-    const stylized = clip && clip.name === 'stylized';
+    const stylized = !!clip && clip === newest;
     fps = info.fps || (clip ? keyRate(clip) : 24); // drawover numbers every clip's frames at the shot's rate
     first = stylized ? (info.first_frame || 0) : 0;
     nFrames = clip ? Math.max(1, Math.round(clip.duration * fps) + 1) : 1;
@@ -293,6 +295,7 @@ export async function createViewer(canvas, opts) {
 
   const viewer = {
     clips: clips.map((c) => c.name),
+    stylizedClip: newest ? newest.name : null,
     targets,
     drawings: info.drawings || [],
     hasCamera: !!drawCam,
@@ -336,7 +339,6 @@ export async function createViewer(canvas, opts) {
       renderer.dispose();
     },
   };
-  const start = clips.find((c) => c.name === 'stylized') || clips[clips.length - 1];
-  setClip(start ? start.name : null);
+  setClip((newest || clips[clips.length - 1] || {}).name || null);
   return viewer;
 }
