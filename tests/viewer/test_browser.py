@@ -243,3 +243,34 @@ def test_a_file_stylized_twice_opens_on_its_newest_stylized_clip(browser, result
         pg.locator("button.v3d-go").click()  # the drawing's button goes to the newest stylized clip
         assert pg.evaluate("[window.drawoverViewer.clip, window.drawoverViewer.frame]") == ["stylized_2", 20]
         pg.close()
+
+
+@pytest.mark.parametrize("ortho", [False, True])
+def test_the_drawing_camera_projects_as_drawovers_camera(page, ortho):
+    """scene3d.js builds the three.js camera from drawover's intrinsics: a point lands on the pixel drawover's
+    Camera.project gives, an off-centre principal point and an orthographic camera included."""
+    from drawover.geometry.transforms import look_at
+    from drawover.view.camera import Camera
+    from drawover.viewer.scene import camera_json
+
+    T = look_at([0.7, 1.1, 2.9], [0.1, 0.8, 0.0], [0, 1, 0])
+    fx = 160.0 if ortho else 410.0  # pixels per world unit / focal length
+    cam = Camera(T, 320, 240, fx, fx * 1.1, 141.0, 131.0, ortho, 0.05, 1e5)
+    rng = np.random.default_rng(3)
+    pts = rng.uniform([-0.5, 0.2, -0.5], [0.6, 1.6, 0.5], (40, 3))
+    want, _ = cam.project(pts)
+    got = np.array(page.evaluate(
+        """async ([c, pts]) => {
+            const THREE = await import('three');
+            const { drawingCamera } = await import('/static/scene3d.js');
+            const cam = drawingCamera(c, 10);
+            return pts.map(([x, y, z]) => {
+                const p = new THREE.Vector3(x, y, z).applyMatrix4(cam.matrixWorldInverse)
+                    .applyMatrix4(cam.projectionMatrix);
+                return [(p.x + 1) / 2 * c.width, (1 - p.y) / 2 * c.height];
+            });
+        }""", [camera_json(cam), pts.tolist()]))  # fmt: skip
+    np.testing.assert_allclose(got, want, atol=1e-3)
+    # negative control: a camera with the principal point in the middle (what a plain fov would give) is off
+    centred = Camera(T, 320, 240, fx, fx * 1.1, 160.0, 120.0, ortho, 0.05, 1e5)
+    assert np.abs(got - centred.project(pts)[0]).max() > 10
