@@ -19,6 +19,7 @@ import dataclasses
 import json
 import re
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,10 +30,12 @@ from drawover.io.gltf_export import export_stylized
 from drawover.io.images import write_png
 from drawover.rig.character import Character
 from drawover.shot import open_shot, resolve_camera
+from drawover.shot.model import Shot
 from drawover.stylize.correspond import correspondence_image
 from drawover.stylize.pipeline import StylizeOptions, StylizeResult, stylize, stylized_vertices
+from drawover.view.camera import Camera
 from drawover.view.render import RenderStyle
-from drawover.view.sequence import clip_poser, render_sequence
+from drawover.view.sequence import SequenceResult, clip_poser, render_sequence
 
 STYLIZE_OUTPUTS = OutputKind(
     command="drawover stylize",
@@ -136,54 +139,120 @@ def _moved(o: RunOutputs, old: Path, new: Path) -> RunOutputs:
                       o.result, tuple(map(move, o.correspondence_images)), o.usd and move(o.usd))  # fmt: skip
 
 
+@dataclass(frozen=True)
+class SolvedShot:
+    """A shot stylized, nothing written yet: what :func:`write_solved` makes the outputs from.
+
+    Picklable, so that ``drawover batch`` can solve a shot on one worker and render its frames on others.
+    """
+
+    shot_path: Path
+    shot: Shot
+    character: Character
+    camera: Camera
+    result: StylizeResult
+    t_load: float  # seconds to open the shot and its files
+
+
+Renderer = Callable[[SolvedShot, Path], SequenceResult]
+"""Writes a solved shot's frames and preview into a folder (:func:`render_solved`, or a batch's gathered frames)."""
+
+
+def solve_shot(
+    shot_path: str | Path,
+    options: StylizeOptions = StylizeOptions(),  # noqa: B008 - frozen
+    step: Callable[[str], None] | None = None,
+    opened: Callable[[Shot], None] | None = None,
+) -> SolvedShot:
+    """Open ``shot_path`` and stylize it; ``opened(shot)`` once it is read, ``step(label)`` after each stage."""
+    t0 = time.perf_counter()
+    shot, character, clip = open_shot(shot_path)
+    camera = resolve_camera(shot, character, clip)
+    t_load = time.perf_counter() - t0
+    if opened is not None:
+        opened(shot)
+    result = stylize(shot, character, clip, camera, options, progress=step or (lambda label: None))
+    return SolvedShot(Path(shot_path), shot, character, camera, result, t_load)
+
+
+def render_solved(
+    solved: SolvedShot,
+    out: Path,
+    frames: np.ndarray | None = None,
+    *,
+    progress: bool = False,
+    video_name: str | None = "preview.mp4",
+) -> SequenceResult:
+    """Render the stylized ``frames`` (default: the shot's) to ``out/frames`` and ``out/preview.mp4``
+    (original | stylized side by side)."""
+    character, result = solved.character, solved.result
+    style = RenderStyle(lines_only=solved.shot.render.lines_only)
+    return render_sequence(character, result.clip, solved.camera, out, result.frames if frames is None else frames,
+                           style, video_name=video_name, progress=progress, poser=stylized_poser(character, result),
+                           compare=clip_poser(character, result.original))  # fmt: skip
+
+
 def _write_outputs(
     shot_path: str | Path, out: Path, options: StylizeOptions, render: bool, progress: bool
 ) -> RunOutputs:
     """:func:`run_shot`'s work: every output written into ``out`` (the report last)."""
     from tqdm import tqdm
 
-    t0 = time.perf_counter()
-    shot, character, clip = open_shot(shot_path)
-    camera = resolve_camera(shot, character, clip)
-    t_load = time.perf_counter() - t0
-    bar = tqdm(total=len(shot.examples) + 3, desc="stylize", unit="step", disable=not progress, leave=False)
+    bar = tqdm(total=None, desc="stylize", unit="step", disable=not progress, leave=False)
+
+    def opened(shot: Shot) -> None:
+        bar.total = len(shot.examples) + 3
+        bar.refresh()
 
     def step(label: str) -> None:
         bar.set_postfix_str(label)
         bar.update(1)
 
+    renderer = (lambda solved, folder: render_solved(solved, folder, progress=progress)) if render else None
     try:  # the bar is closed here, not at interpreter exit after a signal (where tqdm would print)
-        result = stylize(shot, character, clip, camera, options, progress=lambda label: step(label))
-        frames = result.frames
-        t1 = time.perf_counter()
-        step("export")
-        glb = out / "stylized.glb"
-        names = export_stylized(  # the names the file gave the drawings (unique in the mesh, so maybe suffixed)
-            character,
-            glb,
-            clip=result.clip.frames(frames),
-            offsets=result.offsets,
-            alpha=result.alpha[frames],
-            example_names=example_names(result),
-        )
-        pictures = write_correspondence_images(result, out)
-        t2 = time.perf_counter()
-        written: tuple[Path, ...] = ()
-        preview = None
-        if render:
-            step("render")
-            style = RenderStyle(lines_only=shot.render.lines_only)
-            seq = render_sequence(character, result.clip, camera, out, frames, style, video_name="preview.mp4",
-                                  progress=progress, poser=stylized_poser(character, result),
-                                  compare=clip_poser(character, result.original))  # fmt: skip
-            written, preview = seq.frames, seq.video
-        t3 = time.perf_counter()
+        solved = solve_shot(shot_path, options, step, opened)
+        return write_solved(solved, out, renderer, step)
     finally:
         bar.close()
-    timings = {"load": t_load, **result.timings, "export": t2 - t1, "render": t3 - t2, "total": t3 - t0}
+
+
+def write_solved(
+    solved: SolvedShot,
+    out: Path,
+    render: Renderer | None,
+    step: Callable[[str], None] | None = None,
+    report_extra: dict | None = None,
+) -> RunOutputs:
+    """Write a solved shot's outputs into ``out``: ``stylized.glb``, the correspondence images, what ``render``
+    writes (nothing if None) and ``report.json`` last, with ``report_extra``'s keys added to it."""
+    step = step or (lambda label: None)
+    shot, character, camera, result = solved.shot, solved.character, solved.camera, solved.result
+    frames = result.frames
+    t1 = time.perf_counter()
+    step("export")
+    glb = out / "stylized.glb"
+    names = export_stylized(  # the names the file gave the drawings (unique in the mesh, so maybe suffixed)
+        character,
+        glb,
+        clip=result.clip.frames(frames),
+        offsets=result.offsets,
+        alpha=result.alpha[frames],
+        example_names=example_names(result),
+    )
+    pictures = write_correspondence_images(result, out)
+    t2 = time.perf_counter()
+    written: tuple[Path, ...] = ()
+    preview = None
+    if render is not None:
+        step("render")
+        seq = render(solved, out)
+        written, preview = seq.frames, seq.video
+    t3 = time.perf_counter()
+    total = solved.t_load + result.timings.get("total", 0.0) + t3 - t1  # the pipeline's own total
+    timings = {"load": solved.t_load, **result.timings, "export": t2 - t1, "render": t3 - t2, "total": total}
     report = {
         "format": "drawover.report/1",
-        "shot": str(Path(shot_path)),
+        "shot": str(solved.shot_path),
         "character": str(shot.character_path),
         "motion": str(shot.motion_path) if shot.motion_path is not None else None,
         "frames": [int(frames[0]), int(frames[-1])] if len(frames) else [],
@@ -207,6 +276,7 @@ def _write_outputs(
             "correspondence_images": [p.name for p in pictures],
         },
     }
+    report.update(report_extra or {})
     report_path = out / "report.json"
     atomic_write_text(report_path, json.dumps(report, indent=2) + "\n")
     return RunOutputs(glb, written, preview, report_path, result, pictures)
