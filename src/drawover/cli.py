@@ -16,6 +16,7 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 
+from drawover.batch import command as batch_command  # its parser; it imports dask only when run
 from drawover.errors import BadShotError, DrawoverError
 from drawover.shot.fields import MAX_FPS
 
@@ -89,6 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_fit_pose_parser(sub)
     _add_retarget_parsers(sub)
     _add_export_usd_parser(sub)
+    batch_command.add_parser(sub)
     return p
 
 
@@ -491,6 +493,7 @@ def main(argv: list[str] | None = None) -> int:
         "retarget": cmd_retarget,
         "export-bvh": cmd_export_bvh,
         "export-usd": cmd_export_usd,
+        "batch": batch_command.run,
     }[args.command]
     try:
         return handler(args)

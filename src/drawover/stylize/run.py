@@ -35,7 +35,7 @@ from drawover.stylize.correspond import correspondence_image
 from drawover.stylize.pipeline import StylizeOptions, StylizeResult, stylize, stylized_vertices
 from drawover.view.camera import Camera
 from drawover.view.render import RenderStyle
-from drawover.view.sequence import SequenceResult, clip_poser, render_sequence
+from drawover.view.sequence import Poser, SequenceResult, clip_poser, render_sequence
 
 STYLIZE_OUTPUTS = OutputKind(
     command="drawover stylize",
@@ -175,6 +175,13 @@ def solve_shot(
     return SolvedShot(Path(shot_path), shot, character, camera, result, t_load)
 
 
+def preview_parts(solved: SolvedShot) -> tuple[RenderStyle, Poser, Poser]:
+    """The shot's render style, and the posers of its frames (stylized) and of the preview's left half (original)."""
+    character, result = solved.character, solved.result
+    style = RenderStyle(lines_only=solved.shot.render.lines_only)
+    return style, stylized_poser(character, result), clip_poser(character, result.original)
+
+
 def render_solved(
     solved: SolvedShot,
     out: Path,
@@ -185,11 +192,11 @@ def render_solved(
 ) -> SequenceResult:
     """Render the stylized ``frames`` (default: the shot's) to ``out/frames`` and ``out/preview.mp4``
     (original | stylized side by side)."""
-    character, result = solved.character, solved.result
-    style = RenderStyle(lines_only=solved.shot.render.lines_only)
-    return render_sequence(character, result.clip, solved.camera, out, result.frames if frames is None else frames,
-                           style, video_name=video_name, progress=progress, poser=stylized_poser(character, result),
-                           compare=clip_poser(character, result.original))  # fmt: skip
+    style, stylized, original = preview_parts(solved)
+    result = solved.result
+    return render_sequence(solved.character, result.clip, solved.camera, out,
+                           result.frames if frames is None else frames, style, video_name=video_name,
+                           progress=progress, poser=stylized, compare=original)  # fmt: skip
 
 
 def _write_outputs(
