@@ -118,7 +118,7 @@ def test_each_shot_is_byte_identical_to_stylize_run_alone(batch, alone):
     # the long shot's frames were split, across both workers
     chunks = json.loads((out / "shot" / "report.json").read_text())["batch"]["render_chunks"]
     assert [c["frames"] for c in chunks] == [[6, 21], [22, 37], [38, 41]]
-    assert len({c["worker"] for c in chunks}) == 2
+    assert len({c["worker"] for c in chunks}) == 2, chunks
 
 
 def test_failing_shots_are_reported_while_the_others_finish(batch, shots):

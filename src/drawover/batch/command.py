@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import signal
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 from drawover.errors import BadFileError, DrawoverError
@@ -47,12 +50,18 @@ def run(args: argparse.Namespace) -> int:
     """Run the batch; 0 if every shot was written or up to date, 2 if some failed (1 if one crashed)."""
     if args.scheduler is not None and args.workers is not None:
         raise DrawoverError("--workers is for the local cluster; a running scheduler has its own workers")
-    os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "error")  # before distributed is imported, here and in workers
+    # before distributed is imported, here and in the local workers: each failure is reported as one line
+    os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "critical")
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise DrawoverError("drawover batch needs Dask: pip install 'drawover[batch]' "
+                            "(dask[distributed])") from None  # fmt: skip
     from drawover.batch.runner import BatchSettings, run_batch
 
     settings = BatchSettings(render=not args.no_render, force=args.force, chunk_frames=args.chunk_frames,
                              progress=not args.no_progress)  # fmt: skip
-    with _client(args.scheduler, args.workers) as client:
+    with _terminate_as_exit(), _client(args.scheduler, args.workers) as client:
         outcomes = run_batch(args.shots, args.out, client, settings)
     counts = {k: sum(o.status == k for o in outcomes) for k in ("ok", "skipped", "failed")}
     print(f"drawover batch: {counts['ok']} written, {counts['skipped']} up to date, {counts['failed']} failed "
@@ -63,6 +72,25 @@ def run(args: argparse.Namespace) -> int:
     if any(o.crashed for o in failed):
         return 1
     return 2 if failed else 0
+
+
+@contextlib.contextmanager
+def _terminate_as_exit() -> Iterator[None]:
+    """SIGTERM ends the batch as Ctrl-C does: the folder being written is deleted, the cluster closed (exit 143)."""
+
+    def stop(signum, frame):
+        print("drawover: terminated; the shot being written was left as it was before", file=sys.stderr)
+        raise SystemExit(128 + signum)
+
+    try:
+        before = signal.signal(signal.SIGTERM, stop)
+    except ValueError:  # not the main thread: leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, before)
 
 
 class _client:
@@ -77,14 +105,18 @@ class _client:
 
         if self.address is not None:
             try:
-                self.client = Client(self.address, timeout="20s")
+                self.client = Client(self.address, timeout="10s")
             except (OSError, TimeoutError, ValueError) as e:
                 raise BadFileError(f"--scheduler {self.address}: cannot connect ({' '.join(str(e).split())}); "
                                    "check that the scheduler runs and the address is right") from None  # fmt: skip
             return self.client
         n = self.n or len(os.sched_getaffinity(0))
-        self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
-        self.client = Client(self.cluster)
+        try:
+            self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+            self.client = Client(self.cluster)
+        except BaseException:  # Ctrl-C or SIGTERM while the workers start: stop those that did
+            self.__exit__()
+            raise
         return self.client
 
     def __exit__(self, *exc) -> None:
