@@ -163,8 +163,8 @@ class _Run:
                 s, kind = owner.pop(fut.key)
                 if s.outcome.status == "failed":
                     continue  # an earlier chunk of it failed
-                if fut.status != "finished":
-                    self._fail(s, fut.exception())
+                if fut.status != "finished":  # "error", or "cancelled" (by whoever runs the cluster)
+                    self._fail(s, fut.exception() if fut.status == "error" else RuntimeError(f"task {fut.status}"))
                 elif kind == "solve":
                     for chunk in self._solved(s, fut.result()):
                         owner[chunk.key] = (s, "chunk")
