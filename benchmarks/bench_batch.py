@@ -127,15 +127,15 @@ def main() -> None:
         serial(shots[:1], work / "warm_s")  # numba's on-disk cache, warm for both
         batch(shots[:1], work / "warm_b")
         times: dict[str, list[float]] = {"serial": [], "batch": []}
-        for r in range(args.repeats):
+        layouts = {}
+        for r in range(args.repeats):  # interleaved, so that each sees the same load (the machine is shared)
             times["serial"].append(serial(shots, work / f"serial{r}"))
             times["batch"].append(batch(shots, work / f"batch{r}"))
+            if r == 0 and args.layouts:
+                for workers, threads in ((2, 1), (1, 2), (1, 1)):
+                    layouts[f"{workers} worker(s) x {threads} thread(s)"] = in_process(
+                        shots, work / f"layout{workers}x{threads}", workers, threads)  # fmt: skip
         compared = sum(same_outputs(work / "serial0" / s.stem, work / "batch0" / s.stem) for s in shots)
-        layouts = {}
-        if args.layouts:
-            for workers, threads in ((1, 1), (1, 2), (2, 1)):
-                layouts[f"{workers} worker(s) x {threads} thread(s)"] = in_process(
-                    shots, work / f"layout{workers}x{threads}", workers, threads)  # fmt: skip
         load1 = os.getloadavg()
     finally:
         shutil.rmtree(work, ignore_errors=True)
@@ -160,7 +160,8 @@ def _print(times, layouts, frames, compared, load0, load1) -> None:
     print(f"| `drawover batch --workers 2` (cluster start-up included) | {cell(times['batch'])} | "
           f"{statistics.median(ratios):.2f}× ({min(ratios):.2f}–{max(ratios):.2f}) |")  # fmt: skip
     for name, dt in layouts.items():
-        print(f"| run_batch, started cluster of {name} | {dt:.1f} s | {dt / statistics.median(times['serial']):.2f}× |")
+        print(f"| run_batch on a started cluster of {name} | {dt:.1f} s | {dt / times['serial'][0]:.2f}× (to the "
+              "serial run just before) |")  # fmt: skip
     met = statistics.median(ratios) < 1.0
     print()
     print(f"target: {TARGET}: {'reached' if met else 'NOT reached'}")
