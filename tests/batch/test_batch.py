@@ -3,7 +3,8 @@
 The truth each output is checked against is ``drawover stylize`` run alone on the same shot: every file of
 the batch's folder (``stylized.glb``, the frames, ``preview.mp4``, the correspondence image) byte for byte,
 ``report.json`` aside (timings). The negative control: the other shot, whose drawing differs, differs.
-The long shot's frames are split into three render chunks across the two workers. Two shots named
+The long shot's frames are split into three render chunks, rendered on both workers when the cluster
+has nothing else to do. Two shots named
 ``shot.json`` (in folders ``a`` and ``b``) get ``OUT/shot`` and ``OUT/shot-2``, and keep them when run alone.
 A shot with a bad field and one naming a missing drawing each fail with one line while the others are
 written; the exit status is 2. Re-running skips up-to-date shots (their files untouched); a changed
@@ -115,10 +116,23 @@ def test_each_shot_is_byte_identical_to_stylize_run_alone(batch, alone):
     a, b = _files(alone["a"]), _files(out / "shot-2")
     assert a["stylized.glb"] != b["stylized.glb"]
     assert a["frames/0024.png"] != b["frames/0024.png"]
-    # the long shot's frames were split, across both workers
+    # the long shot's frames were split into chunks (which worker ran each: the next test)
     chunks = json.loads((out / "shot" / "report.json").read_text())["batch"]["render_chunks"]
     assert [c["frames"] for c in chunks] == [[6, 21], [22, 37], [38, 41]]
+
+
+def test_a_long_shots_frames_are_rendered_on_both_workers(shots, scheduler, alone, tmp_path):
+    # alone on the cluster, so that no other shot's work keeps a worker busy (the scheduler would then move
+    # the chunks to the free one, as it should)
+    out = tmp_path / "out"
+    argv = ["batch", str(shots["a"]), "--out", str(out), "--scheduler", scheduler, "--chunk-frames", "16",
+            "--no-progress"]  # fmt: skip
+    code, _, err = _run(argv)
+    assert code == 0, err
+    chunks = json.loads((out / "shot" / "report.json").read_text())["batch"]["render_chunks"]
     assert len({c["worker"] for c in chunks}) == 2, chunks
+    got, want = _files(out / "shot"), _files(alone["a"])
+    assert [k for k in want if got.get(k) != want[k]] == []
 
 
 def test_failing_shots_are_reported_while_the_others_finish(batch, shots):
