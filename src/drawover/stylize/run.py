@@ -259,9 +259,10 @@ def write_solved(
     timings = {"load": solved.t_load, **result.timings, "export": t2 - t1, "render": t3 - t2, "total": total}
     report = {
         "format": "drawover.report/1",
-        "shot": str(solved.shot_path),
-        "character": str(shot.character_path),
-        "motion": str(shot.motion_path) if shot.motion_path is not None else None,
+        # absolute: a report read later from elsewhere (drawover view, drawover batch) still finds its inputs
+        "shot": str(Path(solved.shot_path).resolve()),
+        "character": str(Path(shot.character_path).resolve()),
+        "motion": str(Path(shot.motion_path).resolve()) if shot.motion_path is not None else None,
         "frames": [int(frames[0]), int(frames[-1])] if len(frames) else [],
         "fps": shot.fps,
         "layers": shot.layers,
