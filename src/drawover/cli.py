@@ -86,6 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--size", type=_size, default=(640, 480), help="image size WxH (640x480)")
     d.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_edit_parser(sub)
+    _blender_command().add_parser(sub)
     _add_fit_pose_parser(sub)
     _add_retarget_parsers(sub)
     _add_export_usd_parser(sub)
@@ -133,6 +134,12 @@ def _add_edit_parser(sub) -> None:
     e.add_argument("input", type=Path, help="shot .json to edit, or a character .glb/.gltf/.bvh to start a new shot")
     e.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this computer only)")
     e.add_argument("--port", type=int, default=8765, help="port (default 8765; 0 picks a free one)")
+
+
+def _blender_command():
+    from drawover.blender import command
+
+    return command
 
 
 def _version() -> str:
@@ -491,6 +498,7 @@ def main(argv: list[str] | None = None) -> int:
         "retarget": cmd_retarget,
         "export-bvh": cmd_export_bvh,
         "export-usd": cmd_export_usd,
+        "blender-addon": lambda a: _blender_command().run(a),
     }[args.command]
     try:
         return handler(args)

@@ -1,0 +1,132 @@
+"""The Blender side of the add-on's tests, run as ``python blender_session.py STEP JSON_ARGS`` with ``bpy``.
+
+It runs in its own process (bpy keeps global state and brings its own build of Blender), with an isolated
+user config folder so the extension is installed from the zip as a user would, without touching theirs.
+
+Steps:
+``setup``   factory scene, install + enable the zip, import CesiumMan, add a camera, run *Frame to draw over*,
+            save the .blend.
+``draw``    open the .blend, make Grease Pencil strokes from the given world points, run *The Drawing* and
+            *Stylize*, then write the evaluated mesh (world, +Y up, per Blender vertex) at every shot frame,
+            and the same at te with the shape keys muted and with the user's own action back (controls).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import bpy
+import numpy as np
+from mathutils import Vector
+
+
+def report(result) -> None:
+    if "FINISHED" not in result:
+        raise SystemExit(f"operator did not finish: {result}")
+
+
+def enable_addon(args: dict) -> None:
+    report(bpy.ops.extensions.package_install_files(filepath=args["zip"], repo="user_default", enable_on_install=True))
+    addon = bpy.context.preferences.addons["bl_ext.user_default.drawover"]
+    addon.preferences.drawover_path = args["drawover"]
+
+
+def evaluated_world_yup(ob: bpy.types.Object) -> np.ndarray:
+    dg = bpy.context.evaluated_depsgraph_get()
+    ev = ob.evaluated_get(dg)
+    m = ev.to_mesh()
+    co = np.empty(len(m.vertices) * 3, np.float32)
+    m.vertices.foreach_get("co", co)
+    ev.to_mesh_clear()
+    M = np.array(ob.matrix_world)
+    w = co.reshape(-1, 3).astype(np.float64) @ M[:3, :3].T + M[:3, 3]
+    return np.stack([w[:, 0], w[:, 2], -w[:, 1]], axis=1)
+
+
+def setup(args: dict) -> None:
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    enable_addon(args)
+    bpy.ops.import_scene.gltf(filepath=args["character"])
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base = 24, 1.0
+    scene.frame_start, scene.frame_end = args["frame_start"], args["frame_end"]
+    scene.render.resolution_x, scene.render.resolution_y = args["size"]
+    scene.render.resolution_percentage = 100
+    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    scene.collection.objects.link(cam)
+    cam.location = Vector(args["eye_blender"])
+    cam.rotation_euler = (Vector(args["target_blender"]) - cam.location).to_track_quat("-Z", "Y").to_euler()
+    cam.data.lens = args["lens_mm"]
+    scene.camera = cam
+    arm = next(o for o in scene.objects if o.type == "ARMATURE")
+    bpy.context.view_layer.objects.active = arm
+    arm.select_set(True)
+    scene.drawover.folder = args["work"]
+    scene.frame_set(args["te"])
+    report(bpy.ops.drawover.frame_to_draw_over())
+    bpy.ops.wm.save_as_mainfile(filepath=args["blend"])
+
+
+def draw(args: dict) -> None:
+    bpy.ops.wm.open_mainfile(filepath=args["blend"])
+    enable_addon(args)  # preferences live in the user config, which each process starts afresh
+    scene = bpy.context.scene
+    gp = bpy.data.grease_pencils.new("Ink")
+    ob = bpy.data.objects.new("Ink", gp)
+    scene.collection.objects.link(ob)
+    layer = gp.layers.new("drawing")
+    drawing = layer.frames.new(args["te"]).drawing
+    strokes = np.load(args["strokes"])  # (S, P, 4): world x, y, z (Blender) and radius
+    drawing.add_strokes([strokes.shape[1]] * len(strokes))
+    drawing.attributes["position"].data.foreach_set("vector", strokes[..., :3].astype(np.float32).ravel())
+    radius = drawing.attributes.new("radius", "FLOAT", "POINT")
+    radius.data.foreach_set("value", strokes[..., 3].astype(np.float32).ravel())
+    s = scene.drawover
+    s.grease_pencil, s.layer = ob, "drawing"
+    s.before, s.after, s.pose, s.anchors = args["before"], args["after"], args["pose"], args["anchors"]
+    scene.frame_set(args["te"])
+    report(bpy.ops.drawover.drawing())
+    arm = next(o for o in scene.objects if o.type == "ARMATURE")
+    bpy.context.view_layer.objects.active = arm
+    arm.select_set(True)
+    report(bpy.ops.drawover.stylize())
+    if args.get("twice"):  # a second Stylize replaces the first instead of stacking
+        report(bpy.ops.drawover.stylize())
+    mesh = next(o for o in scene.objects if o.type == "MESH")
+    frames = list(range(args["frame_start"], args["frame_end"] + 1))
+    out = {}
+    for f in frames:
+        scene.frame_set(f)
+        out[f] = evaluated_world_yup(mesh)
+    keys = mesh.data.shape_keys.key_blocks
+    made = [k.name for k in keys if k.name.startswith("drawover_")]
+    scene.frame_set(args["te"])
+    weights = {k: keys[k].value for k in made}
+    for k in made:
+        keys[k].mute = True
+    muted = evaluated_world_yup(mesh)
+    for k in made:
+        keys[k].mute = False
+    action = arm.animation_data.action
+    source = bpy.data.actions[arm["drawover_source_action"]]
+    arm.animation_data.action = source
+    arm.animation_data.action_slot = source.slots[0]
+    scene.frame_set(args["te"])
+    original_action = evaluated_world_yup(mesh)
+    np.savez(
+        args["result"],
+        frames=np.array(frames),
+        verts=np.stack([out[f] for f in frames]),
+        muted=muted,
+        original_action=original_action,
+    )
+    Path(args["result"]).with_suffix(".json").write_text(
+        json.dumps({"shape_keys": made, "weights_at_te": weights, "action": action.name,
+                    "n_actions": len(bpy.data.actions), "keys": [k.name for k in keys]})  # fmt: skip
+    )
+
+
+if __name__ == "__main__":
+    {"setup": setup, "draw": draw}[sys.argv[1]](json.loads(sys.argv[2]))

@@ -1,0 +1,189 @@
+"""The Blender add-on, headless with ``bpy`` (5.0.1 from the package index): install the zip, draw, stylize, check.
+
+Blender runs in child processes (``blender_session.py``); this process builds the drawing with drawover's own
+line renderer and judges the results with drawover's own reader and skinning:
+
+- *Frame to draw over* writes the lines of the scene camera's view;
+- *The Drawing* of Grease Pencil strokes placed (by script) along drawover's lines of another frame lands
+  on the same pixels as drawover's rasteriser draws those lines (an independent check of the camera
+  conversion, the projection and the rasteriser);
+- after *Stylize*, the user's own mesh evaluated by Blender (new action + shape keys) equals the
+  ``stylized`` clip of drawover's ``stylized.glb`` played by drawover, at every frame of the shot, to 1e-5
+  of the character's height; with the shape keys muted, or with the user's action back, it does not.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.skipif(
+    importlib.util.find_spec("bpy") is None, reason="bpy is not installed (pip install '.[blender]', Python 3.11)"
+)
+
+SESSION = Path(__file__).with_name("blender_session.py")
+DRAWOVER = Path(sys.executable).with_name("drawover")
+TE, FIRST, LAST = 20, 4, 40  # scene frames: the drawing's, and the scene's range
+SIZE = (480, 360)
+RADIUS_PX = 1.3
+
+
+def blender(step: str, args: dict, home: Path) -> None:
+    env = dict(os.environ)
+    user = home / "blender_user"  # a fresh Blender user folder: the extension installs there, not in the user's
+    env.update(
+        BLENDER_USER_RESOURCES=str(user),
+        BLENDER_USER_CONFIG=str(user / "config"),
+        BLENDER_USER_SCRIPTS=str(user / "scripts"),
+        BLENDER_USER_EXTENSIONS=str(user / "extensions"),
+    )
+    done = subprocess.run([sys.executable, str(SESSION), step, json.dumps(args)], env=env, capture_output=True,
+                          text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 0, f"blender {step} failed:\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}"
+
+
+def gltf_to_blender(p: np.ndarray) -> np.ndarray:
+    return np.stack([p[..., 0], -p[..., 2], p[..., 1]], axis=-1)
+
+
+def unproject(camera: dict, xy: np.ndarray, depth: float) -> np.ndarray:
+    """glTF world points at ``depth`` along the view through pixels ``xy`` (a plain pinhole, written here)."""
+    eye, target, up = (np.array(camera[k], dtype=np.float64) for k in ("eye", "target", "up"))
+    fwd = (target - eye) / np.linalg.norm(target - eye)
+    right = np.cross(fwd, up)
+    right /= np.linalg.norm(right)
+    true_up = np.cross(right, fwd)
+    f = camera["height"] / 2 / np.tan(np.radians(camera["yfov_deg"]) / 2)
+    dx = (xy[..., 0] - camera["width"] / 2) / f
+    dy = -(xy[..., 1] - camera["height"] / 2) / f
+    return eye + depth * (fwd + dx[..., None] * right + dy[..., None] * true_up)
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory, assets):
+    from drawover.blender.build import build_zip
+    from drawover.demo.drawing import wobble
+    from drawover.rig.skinning import pose_clip
+    from drawover.shot import open_shot, resolve_camera
+    from drawover.view.render import RenderStyle, render_buffers
+
+    home = tmp_path_factory.mktemp("blender")
+    work = home / "work"
+    args = {
+        "zip": str(build_zip(home / "dist")),
+        "drawover": str(DRAWOVER),
+        "character": str(assets / "CesiumMan" / "CesiumMan.glb"),
+        "frame_start": FIRST,
+        "frame_end": LAST,
+        "size": list(SIZE),
+        "eye_blender": [0.9, 2.9, 1.3],
+        "target_blender": [0.0, 0.0, 0.75],
+        "lens_mm": 45.0,
+        "work": str(work),
+        "te": TE,
+        "blend": str(home / "scene.blend"),
+        "strokes": str(home / "strokes.npy"),
+        "result": str(home / "result.npz"),
+        "before": 6,
+        "after": 6,
+        "pose": "AUTO",
+        "anchors": "AUTO",
+        "twice": True,
+    }
+    blender("setup", args, home)
+    shot_json = json.loads((work / "shot.json").read_text())
+    shot, character, clip = open_shot(work / "shot.json", check_drawings=False)
+    camera = resolve_camera(shot, character, clip)
+    offset = FIRST - shot_json["frames"][0]
+    # The drawing: drawover's lines of the pose 3 frames later, wobbled like a hand's, drawn at frame TE.
+    V = pose_clip(character, clip, [TE + 3 - offset])[0]
+    seg = render_buffers(camera, V, character.mesh.faces, character.mesh.colors, RenderStyle(lines_only=True))
+    seg = wobble(seg.lines.segments.reshape(-1, 2), 1.0, 60.0, seed=3).reshape(-1, 2, 2)
+    depth = float(np.linalg.norm(V.mean(0) - np.array(shot_json["camera"]["eye"])))
+    f_px = SIZE[1] / 2 / np.tan(np.radians(shot_json["camera"]["yfov_deg"]) / 2)
+    world = gltf_to_blender(unproject(shot_json["camera"], seg, depth))
+    strokes = np.concatenate([world, np.full(world.shape[:2] + (1,), RADIUS_PX * depth / f_px)], axis=2)
+    np.save(home / "strokes.npy", strokes)
+    blender("draw", args, home)
+    return {"home": home, "work": work, "args": args, "shot": shot_json, "segments": seg, "offset": offset,
+            "result": np.load(home / "result.npz"), "info": json.loads((home / "result.json").read_text())}  # fmt: skip
+
+
+def test_frame_to_draw_over_is_drawovers_lines(session):
+    from PIL import Image
+
+    from drawover.shot import open_shot, resolve_camera
+    from drawover.view.render import RenderStyle, render_frame
+    from drawover.rig.skinning import pose_clip
+
+    png = np.asarray(Image.open(session["work"] / "draw_over" / f"f{TE:04d}.png").convert("L"))
+    assert png.shape == (SIZE[1], SIZE[0])
+    shot, character, clip = open_shot(session["work"] / "shot.json", check_drawings=False)
+    V = pose_clip(character, clip, [TE - session["offset"]])[0]
+    img = render_frame(resolve_camera(shot, character, clip), V, character.mesh.faces, character.mesh.colors,
+                       RenderStyle(lines_only=True))  # fmt: skip
+    ref = np.asarray(Image.fromarray(img).convert("L"))
+    assert np.abs(png.astype(int) - ref.astype(int)).max() <= 1
+    assert (png < 128).sum() > 500  # the character is in the picture, not off screen
+
+
+def test_drawing_lands_on_drawovers_raster_of_the_strokes(session):
+    from PIL import Image
+
+    from drawover.view.lines import draw_lines
+
+    rgba = np.asarray(Image.open(session["work"] / "drawings" / f"f{TE:04d}.png"))
+    assert rgba.shape == (SIZE[1], SIZE[0], 4)
+    assert rgba[..., :3].max() == 0  # ink is black, the paper transparent
+    ours = rgba[..., 3] > 127
+    ref = draw_lines(session["segments"], (SIZE[1], SIZE[0]), 2 * RADIUS_PX) > 0.5
+    iou = (ours & ref).sum() / (ours | ref).sum()
+    assert iou > 0.8, iou
+    shifted = np.roll(ref, 3, axis=1)  # control: three pixels off is visibly worse
+    assert (ours & shifted).sum() / (ours | shifted).sum() < 0.5
+
+
+def _drawover_truth(session):
+    import pygltflib
+
+    from drawover.io.load import load_character
+    from drawover.rig.skinning import pose_clip
+
+    path = session["work"] / "result" / "stylized.glb"
+    ch = load_character(path)
+    P = pose_clip(ch, ch.clip("stylized", fps=24.0))
+    g = pygltflib.GLTF2().load(str(path))
+    prim = g.meshes[0].primitives[0]
+    acc = g.accessors[getattr(prim.attributes, "_DRAWOVER_VERTEX")]
+    view = g.bufferViews[acc.bufferView]
+    vid = np.frombuffer(g.binary_blob(), np.float32, acc.count, (view.byteOffset or 0) + (acc.byteOffset or 0))
+    height = float(np.ptp(P[0][:, 1]))
+    return P, np.round(vid).astype(int), height
+
+
+def test_stylize_puts_drawovers_result_on_the_users_mesh(session):
+    P, vid, height = _drawover_truth(session)
+    res, first = session["result"], session["shot"]["frames"][0]
+    assert len(P) == LAST - FIRST + 1 and list(res["frames"]) == list(range(FIRST, LAST + 1))
+    err = np.abs(res["verts"][:, vid] - P).max(axis=(1, 2)) / height
+    print(f"max error over the shot {err.max():.2e} of height; at te {err[TE - FIRST]:.2e}")
+    assert err.max() < 1e-5, err.max()
+    k_te = TE - session["offset"] - first
+    moved = np.abs(res["muted"][vid] - P[k_te]).max() / height
+    assert moved > 1e-3, moved  # control: without its shape key the drawing's change is missing
+    assert np.abs(res["original_action"][vid] - P[k_te]).max() / height > 1e-3  # and the pose edit is the action's
+
+
+def test_stylize_twice_replaces_its_own_result(session):
+    info = session["info"]
+    assert info["shape_keys"] == [f"drawover_f{TE - session['offset']:04d}"]  # one key, not a stack of them
+    assert info["weights_at_te"][info["shape_keys"][0]] == pytest.approx(1.0, abs=1e-6)
+    assert info["action"].endswith("_drawover")
+    assert info["keys"][0] == "Basis"
