@@ -5,7 +5,7 @@ user config folder so the extension is installed from the zip as a user would, w
 
 Steps:
 ``setup``   factory scene, install + enable the zip, import CesiumMan, add a camera, run *Frame to draw over*,
-            save the .blend.
+            write Blender's own projection of the mesh through the camera, save the .blend.
 ``draw``    open the .blend, make Grease Pencil strokes from the given world points, run *The Drawing* and
             *Stylize*, then write the evaluated mesh (world, +Y up, per Blender vertex) at every shot frame,
             and the same at te with the shape keys muted and with the user's own action back (controls).
@@ -66,6 +66,14 @@ def setup(args: dict) -> None:
     scene.drawover.folder = args["work"]
     scene.frame_set(args["te"])
     report(bpy.ops.drawover.frame_to_draw_over())
+    # Blender's own projection of the posed mesh through the scene camera, for the camera conversion's check
+    from bpy_extras.object_utils import world_to_camera_view
+
+    mesh = next(o for o in scene.objects if o.type == "MESH")
+    world = evaluated_world_yup(mesh)[::7]
+    ndc = np.array([world_to_camera_view(scene, cam, Vector((p[0], -p[2], p[1]))) for p in world])
+    w, h = args["size"]
+    np.savez(args["camera_check"], world=world, px=np.stack([ndc[:, 0] * w, (1 - ndc[:, 1]) * h], axis=1))
     bpy.ops.wm.save_as_mainfile(filepath=args["blend"])
 
 

@@ -91,6 +91,7 @@ def session(tmp_path_factory, assets):
         "blend": str(home / "scene.blend"),
         "strokes": str(home / "strokes.npy"),
         "result": str(home / "result.npz"),
+        "camera_check": str(home / "camera_check.npz"),
         "before": 6,
         "after": 6,
         "pose": "AUTO",
@@ -119,9 +120,9 @@ def session(tmp_path_factory, assets):
 def test_frame_to_draw_over_is_drawovers_lines(session):
     from PIL import Image
 
+    from drawover.rig.skinning import pose_clip
     from drawover.shot import open_shot, resolve_camera
     from drawover.view.render import RenderStyle, render_frame
-    from drawover.rig.skinning import pose_clip
 
     png = np.asarray(Image.open(session["work"] / "draw_over" / f"f{TE:04d}.png").convert("L"))
     assert png.shape == (SIZE[1], SIZE[0])
@@ -132,6 +133,17 @@ def test_frame_to_draw_over_is_drawovers_lines(session):
     ref = np.asarray(Image.fromarray(img).convert("L"))
     assert np.abs(png.astype(int) - ref.astype(int)).max() <= 1
     assert (png < 128).sum() > 500  # the character is in the picture, not off screen
+
+
+def test_scene_camera_projects_as_blender_projects(session):
+    from drawover.shot import open_shot, resolve_camera
+
+    shot, character, clip = open_shot(session["work"] / "shot.json", check_drawings=False)
+    check = np.load(session["home"] / "camera_check.npz")
+    xy, _ = resolve_camera(shot, character, clip).project(check["world"])
+    err = np.abs(xy - check["px"]).max()
+    assert err < 1e-3, err  # pixels: drawover's camera from the shot sees what Blender's camera sees
+    assert np.ptp(check["px"][:, 1]) > 100  # the character fills part of the frame
 
 
 def test_drawing_lands_on_drawovers_raster_of_the_strokes(session):
@@ -161,7 +173,7 @@ def _drawover_truth(session):
     P = pose_clip(ch, ch.clip("stylized", fps=24.0))
     g = pygltflib.GLTF2().load(str(path))
     prim = g.meshes[0].primitives[0]
-    acc = g.accessors[getattr(prim.attributes, "_DRAWOVER_VERTEX")]
+    acc = g.accessors[prim.attributes._DRAWOVER_VERTEX]
     view = g.bufferViews[acc.bufferView]
     vid = np.frombuffer(g.binary_blob(), np.float32, acc.count, (view.byteOffset or 0) + (acc.byteOffset or 0))
     height = float(np.ptp(P[0][:, 1]))

@@ -18,7 +18,9 @@ class CameraError(Exception):
     """The camera cannot be written as a drawover camera; the message says what to change."""
 
 
-def focal_px(lens_mm: float, sensor_width_mm: float, sensor_height_mm: float, fit: str, width: int, height: int) -> float:
+def focal_px(
+    lens_mm: float, sensor_width_mm: float, sensor_height_mm: float, fit: str, width: int, height: int
+) -> float:
     """Focal length in pixels of a Blender perspective camera at a ``width`` × ``height`` render.
 
     ``fit`` is Blender's ``sensor_fit``: ``AUTO`` fits ``sensor_width`` to the larger side, ``HORIZONTAL`` to
@@ -32,7 +34,7 @@ def focal_px(lens_mm: float, sensor_width_mm: float, sensor_height_mm: float, fi
 
 
 def ortho_ymag(ortho_scale: float, fit: str, width: int, height: int) -> float:
-    """Half the view's height in world units of a Blender orthographic camera (``ortho_scale`` spans the fitted side)."""
+    """Half the view's height in world units of an orthographic camera (``ortho_scale`` spans the fitted side)."""
     if fit == "VERTICAL":
         return ortho_scale / 2
     if fit == "HORIZONTAL":

@@ -34,7 +34,8 @@ def layer_strokes(ob: bpy.types.Object, layer_name: str, frame: int) -> tuple[np
         raise DrawingError("choose the Grease Pencil object you draw on (drawover panel › Drawing)")
     layer = ob.data.layers.get(layer_name) if layer_name else ob.data.layers.active
     if layer is None:
-        raise DrawingError(f"{ob.name!r} has no layer {layer_name!r}; choose one of {[l.name for l in ob.data.layers]}")
+        names = [la.name for la in ob.data.layers]
+        raise DrawingError(f"{ob.name!r} has no layer {layer_name!r}; choose one of {names}")
     fr = layer.get_frame_at(frame)
     if fr is None or fr.drawing is None:
         raise DrawingError(f"layer {layer.name!r} of {ob.name!r} has no drawing at frame {frame}")
@@ -54,7 +55,7 @@ def layer_strokes(ob: bpy.types.Object, layer_name: str, frame: int) -> tuple[np
 
 
 def rasterise_layer(ob: bpy.types.Object, layer_name: str, frame: int, camera: dict) -> np.ndarray:
-    """The layer's strokes at ``frame`` as seen by ``camera`` (a shot camera): ``(H, W, 4) uint8`` ink on transparent."""
+    """The layer's strokes at ``frame`` seen by ``camera`` (a shot camera): ``(H, W, 4) uint8`` ink on transparent."""
     world, radius, stroke_id = layer_strokes(ob, layer_name, frame)
     gltf = world @ GLTF_FROM_BLENDER[:3, :3].T
     xy, depth, px_per_unit = project(camera, gltf)

@@ -74,7 +74,8 @@ class Glb:
         sparse = acc.get("sparse")
         if sparse:
             si, sv = sparse["indices"], sparse["values"]
-            idx = self._view(si["bufferView"], si.get("byteOffset", 0), sparse["count"], _COMPONENTS[si["componentType"]], 1)
+            kind = _COMPONENTS[si["componentType"]]
+            idx = self._view(si["bufferView"], si.get("byteOffset", 0), sparse["count"], kind, 1)
             val = self._view(sv["bufferView"], sv.get("byteOffset", 0), sparse["count"], dtype, width)
             out[idx[:, 0].astype(np.int64)] = val
         if acc.get("normalized") and dtype.kind in "iu":

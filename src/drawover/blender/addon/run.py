@@ -1,4 +1,4 @@
-"""Run the installed ``drawover`` command (its path from the add-on's preferences) and turn its failure into one line."""
+"""Run the installed ``drawover`` command (its path from the add-on's preferences); its failure becomes one line."""
 
 from __future__ import annotations
 
