@@ -50,6 +50,15 @@ def setup(args: dict) -> None:
     enable_addon(args)
     bpy.ops.import_scene.gltf(filepath=args["character"])
     scene = bpy.context.scene
+    if args.get("weld"):  # one Blender vertex per position: the exporter splits them again at UV seams
+        import bmesh
+
+        mesh = next(o for o in scene.objects if o.type == "MESH")
+        bm = bmesh.new()
+        bm.from_mesh(mesh.data)
+        bmesh.ops.remove_doubles(bm, verts=bm.verts, dist=1e-6)
+        bm.to_mesh(mesh.data)
+        bm.free()
     scene.render.fps, scene.render.fps_base = 24, 1.0
     scene.frame_start, scene.frame_end = args["frame_start"], args["frame_end"]
     scene.render.resolution_x, scene.render.resolution_y = args["size"]

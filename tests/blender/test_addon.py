@@ -97,6 +97,7 @@ def session(tmp_path_factory, assets):
         "pose": "AUTO",
         "anchors": "AUTO",
         "twice": True,
+        "weld": True,  # a Blender-made mesh: one vertex per position, split by the exporter at UV seams
     }
     blender("setup", args, home)
     shot_json = json.loads((work / "shot.json").read_text())
@@ -184,6 +185,7 @@ def test_stylize_puts_drawovers_result_on_the_users_mesh(session):
     P, vid, height = _drawover_truth(session)
     res, first = session["result"], session["shot"]["frames"][0]
     assert len(P) == LAST - FIRST + 1 and list(res["frames"]) == list(range(FIRST, LAST + 1))
+    assert len(vid) > res["verts"].shape[1]  # the exporter did split vertices: the mapping merges copies
     err = np.abs(res["verts"][:, vid] - P).max(axis=(1, 2)) / height
     print(f"max error over the shot {err.max():.2e} of height; at te {err[TE - FIRST]:.2e}")
     assert err.max() < 1e-5, err.max()

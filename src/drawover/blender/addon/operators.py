@@ -134,14 +134,17 @@ class DRAWOVER_OT_stylize(bpy.types.Operator):
             times = keys / scene_fps(scene)
             frames = (keys + first + ch.frame_offset).astype(np.float64)
             action = apply_pose(arm, stylized, clip, times, frames)
-            made = {}
+            made, spread = {}, 0.0
             for ob in meshes:
-                made[ob.name], _ = apply_shape_keys(ob, character, stylized, clip, times, frames)
+                made[ob.name], s = apply_shape_keys(ob, character, stylized, clip, times, frames)
+                spread = max(spread, s)
         except USER_ERRORS as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
         n = sum(len(v) for v in made.values())
         self.report({"INFO"}, f"stylized: action {action!r} on {arm.name!r}, {n} shape key(s); {layout.result}")
+        if spread > 1e-4:  # split copies of one vertex that drawover moved apart (a seam the drawing tore)
+            self.report({"WARNING"}, f"copies of a vertex split at a seam differed by up to {spread:.2g}; averaged")
         return {"FINISHED"}
 
 
