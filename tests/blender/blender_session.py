@@ -78,11 +78,22 @@ def setup(args: dict) -> None:
     # Blender's own projection of the posed mesh through the scene camera, for the camera conversion's check
     from bpy_extras.object_utils import world_to_camera_view
 
+    from bl_ext.user_default.drawover.shot import camera_at
+
     mesh = next(o for o in scene.objects if o.type == "MESH")
     world = evaluated_world_yup(mesh)[::7]
-    ndc = np.array([world_to_camera_view(scene, cam, Vector((p[0], -p[2], p[1]))) for p in world])
-    w, h = args["size"]
-    np.savez(args["camera_check"], world=world, px=np.stack([ndc[:, 0] * w, (1 - ndc[:, 1]) * h], axis=1))
+    blender_world = [Vector((p[0], -p[2], p[1])) for p in world]
+    checks = []
+    for kind, fit, size in args["camera_variants"]:  # the test's camera, then other kinds, fits and shapes
+        cam.data.type, cam.data.sensor_fit = kind, fit
+        cam.data.ortho_scale = 2.5
+        scene.render.resolution_x, scene.render.resolution_y = size
+        ndc = np.array([world_to_camera_view(scene, cam, p) for p in blender_world])
+        px = np.stack([ndc[:, 0] * size[0], (1 - ndc[:, 1]) * size[1]], axis=1)
+        checks.append({"camera": camera_at(scene, args["te"]), "px": px.tolist()})
+    cam.data.type, cam.data.sensor_fit = "PERSP", "AUTO"
+    scene.render.resolution_x, scene.render.resolution_y = args["size"]
+    Path(args["camera_check"]).write_text(json.dumps({"world": world.tolist(), "checks": checks}))
     bpy.ops.wm.save_as_mainfile(filepath=args["blend"])
 
 
@@ -90,6 +101,15 @@ def draw(args: dict) -> None:
     bpy.ops.wm.open_mainfile(filepath=args["blend"])
     enable_addon(args)  # preferences live in the user config, which each process starts afresh
     scene = bpy.context.scene
+    errors = {}  # what a user sees when a step is missing: the operator's one-line error, nothing changed
+    scene.frame_set(args["te"])
+    ops = (("stylize_before_drawing", bpy.ops.drawover.stylize), ("drawing_without_gp", bpy.ops.drawover.drawing))
+    for name, op in ops:
+        try:
+            errors[name] = str(op())
+        except RuntimeError as e:
+            errors[name] = str(e)
+    errors["actions_after_errors"] = len(bpy.data.actions)
     gp = bpy.data.grease_pencils.new("Ink")
     ob = bpy.data.objects.new("Ink", gp)
     scene.collection.objects.link(ob)
@@ -141,7 +161,7 @@ def draw(args: dict) -> None:
     )
     Path(args["result"]).with_suffix(".json").write_text(
         json.dumps({"shape_keys": made, "weights_at_te": weights, "action": action.name,
-                    "n_actions": len(bpy.data.actions), "keys": [k.name for k in keys]})  # fmt: skip
+                    "n_actions": len(bpy.data.actions), "keys": [k.name for k in keys], "errors": errors})  # fmt: skip
     )
 
 

@@ -91,7 +91,10 @@ def session(tmp_path_factory, assets):
         "blend": str(home / "scene.blend"),
         "strokes": str(home / "strokes.npy"),
         "result": str(home / "result.npz"),
-        "camera_check": str(home / "camera_check.npz"),
+        "camera_check": str(home / "camera_check.json"),
+        "camera_variants": [["PERSP", "AUTO", list(SIZE)], ["PERSP", "VERTICAL", [300, 400]],
+                            ["PERSP", "HORIZONTAL", [300, 400]], ["ORTHO", "AUTO", [300, 400]],
+                            ["ORTHO", "HORIZONTAL", list(SIZE)], ["ORTHO", "VERTICAL", list(SIZE)]],
         "before": 6,
         "after": 6,
         "pose": "AUTO",
@@ -137,14 +140,21 @@ def test_frame_to_draw_over_is_drawovers_lines(session):
 
 
 def test_scene_camera_projects_as_blender_projects(session):
-    from drawover.shot import open_shot, resolve_camera
+    from drawover.shot import open_shot, resolve_camera, shot_from_dict
 
     shot, character, clip = open_shot(session["work"] / "shot.json", check_drawings=False)
-    check = np.load(session["home"] / "camera_check.npz")
-    xy, _ = resolve_camera(shot, character, clip).project(check["world"])
-    err = np.abs(xy - check["px"]).max()
-    assert err < 1e-3, err  # pixels: drawover's camera from the shot sees what Blender's camera sees
-    assert np.ptp(check["px"][:, 1]) > 100  # the character fills part of the frame
+    check = json.loads((session["home"] / "camera_check.json").read_text())
+    world = np.array(check["world"])
+    assert check["checks"][0]["camera"] == session["shot"]["camera"]  # the shot's camera is the first variant
+    for c in check["checks"]:  # read through drawover's own shot reader, projected by drawover's camera
+        d = json.loads((session["work"] / "shot.json").read_text()) | {"camera": c["camera"]}
+        camera = resolve_camera(shot_from_dict(d, session["work"] / "shot.json"), character, clip)
+        xy, _ = camera.project(world)
+        err = np.abs(xy - np.array(c["px"])).max()
+        assert err < 1e-3, (c["camera"], err)  # pixels: drawover sees what Blender's camera sees
+        assert np.ptp(xy[:, 1]) > 50  # the character fills part of the frame
+    wrong = np.array(check["checks"][1]["px"])  # control: another fit of the same camera lands elsewhere
+    assert np.abs(wrong - np.array(check["checks"][2]["px"])).max() > 5
 
 
 def test_drawing_lands_on_drawovers_raster_of_the_strokes(session):
@@ -201,3 +211,10 @@ def test_stylize_twice_replaces_its_own_result(session):
     assert info["weights_at_te"][info["shape_keys"][0]] == pytest.approx(1.0, abs=1e-6)
     assert info["action"].endswith("_drawover")
     assert info["keys"][0] == "Basis"
+
+
+def test_a_missing_step_is_one_line_and_changes_nothing(session):
+    errors = session["info"]["errors"]
+    assert "no frame has a drawing yet" in errors["stylize_before_drawing"]
+    assert "choose the Grease Pencil object" in errors["drawing_without_gp"]
+    assert errors["actions_after_errors"] == 1  # only the imported action: nothing half-made was left
