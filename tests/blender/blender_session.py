@@ -76,9 +76,8 @@ def setup(args: dict) -> None:
     scene.frame_set(args["te"])
     report(bpy.ops.drawover.frame_to_draw_over())
     # Blender's own projection of the posed mesh through the scene camera, for the camera conversion's check
-    from bpy_extras.object_utils import world_to_camera_view
-
     from bl_ext.user_default.drawover.shot import camera_at
+    from bpy_extras.object_utils import world_to_camera_view
 
     mesh = next(o for o in scene.objects if o.type == "MESH")
     world = evaluated_world_yup(mesh)[::7]
