@@ -143,6 +143,11 @@ class DRAWOVER_OT_stylize(bpy.types.Operator):
             return {"CANCELLED"}
         n = sum(len(v) for v in made.values())
         self.report({"INFO"}, f"stylized: action {action!r} on {arm.name!r}, {n} shape key(s); {layout.result}")
+        constrained = [pb.name for pb in arm.pose.bones if any(c.enabled and c.influence > 0 for c in pb.constraints)]
+        if constrained:  # the exporter baked their effect into the clip; left on, they would act twice
+            names = ", ".join(constrained[:4]) + (", …" if len(constrained) > 4 else "")
+            self.report({"WARNING"}, f"bones with constraints ({names}): the new action keys "
+                        "the constrained pose; mute the constraints to play it as drawover computed it")  # fmt: skip
         if spread > 1e-4:  # split copies of one vertex that drawover moved apart (a seam the drawing tore)
             self.report({"WARNING"}, f"copies of a vertex split at a seam differed by up to {spread:.2g}; averaged")
         return {"FINISHED"}
