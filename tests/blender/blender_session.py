@@ -108,6 +108,13 @@ def draw(args: dict) -> None:
             errors[name] = str(op())
         except RuntimeError as e:
             errors[name] = str(e)
+    addon = bpy.context.preferences.addons["bl_ext.user_default.drawover"]
+    addon.preferences.drawover_path = args["work"] + "/no/drawover"
+    try:
+        errors["wrong_drawover_path"] = str(bpy.ops.drawover.frame_to_draw_over())
+    except RuntimeError as e:
+        errors["wrong_drawover_path"] = str(e)
+    addon.preferences.drawover_path = args["drawover"]
     errors["actions_after_errors"] = len(bpy.data.actions)
     gp = bpy.data.grease_pencils.new("Ink")
     ob = bpy.data.objects.new("Ink", gp)
@@ -130,37 +137,42 @@ def draw(args: dict) -> None:
     report(bpy.ops.drawover.stylize())
     if args.get("twice"):  # a second Stylize replaces the first instead of stacking
         report(bpy.ops.drawover.stylize())
-    mesh = next(o for o in scene.objects if o.type == "MESH")
+    meshes = sorted((o for o in scene.objects if o.type == "MESH"), key=lambda o: o.name)
+
+    def evaluated() -> dict[str, np.ndarray]:
+        return {o.name: evaluated_world_yup(o) for o in meshes}
+
     frames = list(range(args["frame_start"], args["frame_end"] + 1))
-    out = {}
+    out = []
     for f in frames:
         scene.frame_set(f)
-        out[f] = evaluated_world_yup(mesh)
-    keys = mesh.data.shape_keys.key_blocks
-    made = [k.name for k in keys if k.name.startswith("drawover_")]
+        out.append(evaluated())
+    key_blocks = [kb for o in meshes if o.data.shape_keys for kb in o.data.shape_keys.key_blocks]
+    made = [kb for kb in key_blocks if kb.name.startswith("drawover_")]
     scene.frame_set(args["te"])
-    weights = {k: keys[k].value for k in made}
-    for k in made:
-        keys[k].mute = True
-    muted = evaluated_world_yup(mesh)
-    for k in made:
-        keys[k].mute = False
+    weights = {kb.name: kb.value for kb in made}
+    for kb in made:
+        kb.mute = True
+    muted = evaluated()
+    for kb in made:
+        kb.mute = False
     action = arm.animation_data.action
     source = bpy.data.actions[arm["drawover_source_action"]]
     arm.animation_data.action = source
     arm.animation_data.action_slot = source.slots[0]
     scene.frame_set(args["te"])
-    original_action = evaluated_world_yup(mesh)
-    np.savez(
-        args["result"],
-        frames=np.array(frames),
-        verts=np.stack([out[f] for f in frames]),
-        muted=muted,
-        original_action=original_action,
-    )
+    original_action = evaluated()
+    arrays = {"frames": np.array(frames)}
+    for o in meshes:
+        arrays[f"verts/{o.name}"] = np.stack([fr[o.name] for fr in out])
+        arrays[f"muted/{o.name}"] = muted[o.name]
+        arrays[f"original_action/{o.name}"] = original_action[o.name]
+    np.savez(args["result"], **arrays)
+    first_keys = meshes[0].data.shape_keys.key_blocks
     Path(args["result"]).with_suffix(".json").write_text(
-        json.dumps({"shape_keys": made, "weights_at_te": weights, "action": action.name,
-                    "n_actions": len(bpy.data.actions), "keys": [k.name for k in keys], "errors": errors})  # fmt: skip
+        json.dumps({"shape_keys": sorted({kb.name for kb in made}), "weights_at_te": weights, "action": action.name,
+                    "meshes": [o.name for o in meshes], "n_actions": len(bpy.data.actions),
+                    "keys": [k.name for k in first_keys], "errors": errors})  # fmt: skip
     )
 
 

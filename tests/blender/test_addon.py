@@ -68,18 +68,22 @@ def unproject(camera: dict, xy: np.ndarray, depth: float) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def session(tmp_path_factory, assets):
+    return run_session(tmp_path_factory.mktemp("blender"), assets / "CesiumMan" / "CesiumMan.glb")
+
+
+def run_session(home: Path, character_path: Path, **overrides) -> dict:
+    """Both Blender steps around the drawing made here; ``overrides`` change the session's arguments."""
     from drawover.blender.build import build_zip
     from drawover.demo.drawing import wobble
     from drawover.rig.skinning import pose_clip
     from drawover.shot import open_shot, resolve_camera
     from drawover.view.render import RenderStyle, render_buffers
 
-    home = tmp_path_factory.mktemp("blender")
     work = home / "work"
     args = {
         "zip": str(build_zip(home / "dist")),
         "drawover": str(DRAWOVER),
-        "character": str(assets / "CesiumMan" / "CesiumMan.glb"),
+        "character": str(character_path),
         "frame_start": FIRST,
         "frame_end": LAST,
         "size": list(SIZE),
@@ -101,18 +105,18 @@ def session(tmp_path_factory, assets):
         "anchors": "AUTO",
         "twice": True,
         "weld": True,  # a Blender-made mesh: one vertex per position, split by the exporter at UV seams
-    }
+    } | overrides
     blender("setup", args, home)
     shot_json = json.loads((work / "shot.json").read_text())
     shot, character, clip = open_shot(work / "shot.json", check_drawings=False)
     camera = resolve_camera(shot, character, clip)
-    offset = FIRST - shot_json["frames"][0]
+    offset = args["frame_start"] - shot_json["frames"][0]
     # The drawing: drawover's lines of the pose 3 frames later, wobbled like a hand's, drawn at frame TE.
-    V = pose_clip(character, clip, [TE + 3 - offset])[0]
+    V = pose_clip(character, clip, [args["te"] + 3 - offset])[0]
     seg = render_buffers(camera, V, character.mesh.faces, character.mesh.colors, RenderStyle(lines_only=True))
     seg = wobble(seg.lines.segments.reshape(-1, 2), 1.0, 60.0, seed=3).reshape(-1, 2, 2)
     depth = float(np.linalg.norm(V.mean(0) - np.array(shot_json["camera"]["eye"])))
-    f_px = SIZE[1] / 2 / np.tan(np.radians(shot_json["camera"]["yfov_deg"]) / 2)
+    f_px = args["size"][1] / 2 / np.tan(np.radians(shot_json["camera"]["yfov_deg"]) / 2)
     world = gltf_to_blender(unproject(shot_json["camera"], seg, depth))
     strokes = np.concatenate([world, np.full(world.shape[:2] + (1,), RADIUS_PX * depth / f_px)], axis=2)
     np.save(home / "strokes.npy", strokes)
@@ -173,7 +177,12 @@ def test_drawing_lands_on_drawovers_raster_of_the_strokes(session):
     assert (ours & shifted).sum() / (ours | shifted).sum() < 0.5
 
 
-def _drawover_truth(session):
+def drawover_truth(session: dict) -> tuple[np.ndarray, list[tuple[str, np.ndarray]], float]:
+    """drawover's playback of ``stylized``, and which Blender object and vertex each of its vertices is.
+
+    Returns ``(T, V, 3)`` positions, ``[(object name, (n,) Blender vertex index)]`` in drawover's vertex order
+    (glTF mesh, then node, then primitive), and the character's height at key 0.
+    """
     import pygltflib
 
     from drawover.io.load import load_character
@@ -183,26 +192,39 @@ def _drawover_truth(session):
     ch = load_character(path)
     P = pose_clip(ch, ch.clip("stylized", fps=24.0))
     g = pygltflib.GLTF2().load(str(path))
-    prim = g.meshes[0].primitives[0]
-    acc = g.accessors[prim.attributes._DRAWOVER_VERTEX]
-    view = g.bufferViews[acc.bufferView]
-    vid = np.frombuffer(g.binary_blob(), np.float32, acc.count, (view.byteOffset or 0) + (acc.byteOffset or 0))
-    height = float(np.ptp(P[0][:, 1]))
-    return P, np.round(vid).astype(int), height
+    blob = g.binary_blob()
+    parts = []
+    for m_i, mesh in enumerate(g.meshes):
+        for node in (n for n in g.nodes if n.mesh == m_i):
+            for prim in mesh.primitives:
+                acc = g.accessors[prim.attributes._DRAWOVER_VERTEX]
+                off = (g.bufferViews[acc.bufferView].byteOffset or 0) + (acc.byteOffset or 0)
+                parts.append((node.name, np.round(np.frombuffer(blob, np.float32, acc.count, off)).astype(int)))
+    assert sum(len(v) for _, v in parts) == P.shape[1]
+    return P, parts, float(np.ptp(P[0][:, 1]))
+
+
+def blender_positions(result, kind: str, parts: list[tuple[str, np.ndarray]]) -> np.ndarray:
+    """Blender's evaluated positions (``kind``: verts, muted, original_action) in drawover's vertex order."""
+    return np.concatenate([result[f"{kind}/{name}"][..., vid, :] for name, vid in parts], axis=-2)
 
 
 def test_stylize_puts_drawovers_result_on_the_users_mesh(session):
-    P, vid, height = _drawover_truth(session)
-    res, first = session["result"], session["shot"]["frames"][0]
-    assert len(P) == LAST - FIRST + 1 and list(res["frames"]) == list(range(FIRST, LAST + 1))
-    assert len(vid) > res["verts"].shape[1]  # the exporter did split vertices: the mapping merges copies
-    err = np.abs(res["verts"][:, vid] - P).max(axis=(1, 2)) / height
-    print(f"max error over the shot {err.max():.2e} of height; at te {err[TE - FIRST]:.2e}")
+    P, parts, height = drawover_truth(session)
+    res, first, args = session["result"], session["shot"]["frames"][0], session["args"]
+    frames = list(range(args["frame_start"], args["frame_end"] + 1))
+    assert len(P) == len(frames) and list(res["frames"]) == frames
+    B = blender_positions(res, "verts", parts)
+    n_blender = sum(res[f"verts/{name}"].shape[1] for name in {n for n, _ in parts})
+    assert P.shape[1] > n_blender  # the exporter did split vertices: the mapping merges copies
+    err = np.abs(B - P).max(axis=(1, 2)) / height
+    k_te = args["te"] - session["offset"] - first
+    print(f"max error over the shot {err.max():.2e} of height; at te {err[k_te]:.2e}")
     assert err.max() < 1e-5, err.max()
-    k_te = TE - session["offset"] - first
-    moved = np.abs(res["muted"][vid] - P[k_te]).max() / height
+    moved = np.abs(blender_positions(res, "muted", parts) - P[k_te]).max() / height
     assert moved > 1e-3, moved  # control: without its shape key the drawing's change is missing
-    assert np.abs(res["original_action"][vid] - P[k_te]).max() / height > 1e-3  # and the pose edit is the action's
+    other = np.abs(blender_positions(res, "original_action", parts) - P[k_te]).max() / height
+    assert other > 1e-3, other  # and the pose edit is the new action's
 
 
 def test_stylize_twice_replaces_its_own_result(session):
@@ -217,4 +239,5 @@ def test_a_missing_step_is_one_line_and_changes_nothing(session):
     errors = session["info"]["errors"]
     assert "no frame has a drawing yet" in errors["stylize_before_drawing"]
     assert "choose the Grease Pencil object" in errors["drawing_without_gp"]
+    assert "/no/drawover' does not exist; set its path in the add-on's preferences" in errors["wrong_drawover_path"]
     assert errors["actions_after_errors"] == 1  # only the imported action: nothing half-made was left
