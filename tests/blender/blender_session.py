@@ -168,7 +168,7 @@ def draw(args: dict) -> None:
         arrays[f"muted/{o.name}"] = muted[o.name]
         arrays[f"original_action/{o.name}"] = original_action[o.name]
     np.savez(args["result"], **arrays)
-    first_keys = meshes[0].data.shape_keys.key_blocks
+    first_keys = next(o.data.shape_keys.key_blocks for o in meshes if o.data.shape_keys)
     Path(args["result"]).with_suffix(".json").write_text(
         json.dumps({"shape_keys": sorted({kb.name for kb in made}), "weights_at_te": weights, "action": action.name,
                     "meshes": [o.name for o in meshes], "n_actions": len(bpy.data.actions),

@@ -99,13 +99,14 @@ def apply_pose(arm: bpy.types.Object, stylized: Glb, clip: int, times: np.ndarra
     """Key the stylized clip's skeleton into a new action on ``arm``; returns the action's name."""
     T_world, _ = pose_nodes(stylized, clip, times)
     T_rest, _ = pose_nodes(stylized, None, times[:1])
-    names = {n.get("name"): i for i, n in enumerate(stylized.doc.get("nodes", []))}
-    joints = {j for skin in stylized.doc.get("skins", []) for j in skin["joints"]}
+    # A bone's node: named like it and holding no mesh (a rigid part is often named like its bone, and
+    # bones that deform nothing are nodes too, outside every skin's joints).
+    names = {n.get("name"): i for i, n in enumerate(stylized.doc.get("nodes", [])) if "mesh" not in n}
     L = np.linalg.inv(np.array(arm.matrix_world)) @ np.linalg.inv(GLTF_FROM_BLENDER)
     A = {}
     for b in arm.data.bones:
         i = names.get(b.name)
-        if i is None or i not in joints:
+        if i is None:
             continue
         K = np.linalg.inv(L @ T_rest[0, i]) @ np.array(b.matrix_local)
         A[b.name] = L @ T_world[:, i] @ K

@@ -56,15 +56,19 @@ def selected_armature(context: bpy.types.Context) -> bpy.types.Object:
     return arms[0]
 
 
-def skinned_meshes(arm: bpy.types.Object) -> list[bpy.types.Object]:
-    """The mesh objects an Armature modifier binds to ``arm``, by name."""
+def character_meshes(arm: bpy.types.Object) -> list[bpy.types.Object]:
+    """The character's mesh objects, by name: those an Armature modifier binds to ``arm`` and those parented to
+    it (to a bone or to the armature object: rigid parts, which the exporter writes under their joint)."""
     out = [
         o
         for o in bpy.data.objects
-        if o.type == "MESH" and any(m.type == "ARMATURE" and m.object == arm for m in o.modifiers)
+        if o.type == "MESH"
+        and (o.parent == arm or any(m.type == "ARMATURE" and m.object == arm for m in o.modifiers))
     ]
     if not out:
-        raise CharacterError(f"armature {arm.name!r} deforms no mesh (no mesh has an Armature modifier using it)")
+        raise CharacterError(
+            f"armature {arm.name!r} moves no mesh (no mesh has an Armature modifier using it or is parented to it)"
+        )
     return sorted(out, key=lambda o: o.name)
 
 
@@ -78,7 +82,7 @@ def export_character(context: bpy.types.Context, arm: bpy.types.Object, path: Pa
     """
     if arm.animation_data is None or arm.animation_data.action is None:
         raise CharacterError(f"armature {arm.name!r} has no action; give it the animation to stylize")
-    meshes = skinned_meshes(arm)
+    meshes = character_meshes(arm)
     path.parent.mkdir(parents=True, exist_ok=True)
     selected = list(context.selected_objects)
     active = context.view_layer.objects.active

@@ -8,7 +8,7 @@ from pathlib import Path
 import bpy
 
 from .apply import ApplyError, apply_pose, apply_shape_keys, new_clip_index, remove_previous
-from .character import CharacterError, export_character, selected_armature, skinned_meshes
+from .character import CharacterError, export_character, selected_armature, character_meshes
 from .drawing import DrawingError, rasterise_layer
 from .glb import Glb, GlbError
 from .raster import write_png
@@ -115,7 +115,7 @@ class DRAWOVER_OT_stylize(bpy.types.Operator):
         try:
             exe = _executable(context)
             arm = selected_armature(context)
-            meshes = skinned_meshes(arm)
+            meshes = character_meshes(arm)
             layout = layout_of(context)
             remove_previous(arm, meshes)  # a second Stylize replaces the first, from the user's own action
             ch = export_character(context, arm, layout.character)
