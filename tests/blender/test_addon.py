@@ -71,6 +71,15 @@ def session(tmp_path_factory, assets):
     return run_session(tmp_path_factory.mktemp("blender"), assets / "CesiumMan" / "CesiumMan.glb")
 
 
+@pytest.fixture(scope="module")
+def robot(tmp_path_factory, assets):
+    """RobotExpressive as Blender imports it: 15 mesh objects, 13 of them rigid parts parented to bones (some
+    named like their bone, one with its own shape keys), bones that deform nothing, several primitives."""
+    return run_session(tmp_path_factory.mktemp("robot"), assets / "RobotExpressive" / "RobotExpressive.glb",
+                       eye_blender=[5.0, 14.9, 8.0], target_blender=[0.0, 0.0, 2.3], frame_start=10,
+                       frame_end=30, size=[320, 240], camera_variants=[], pose="NONE", twice=False, weld=False)  # fmt: skip
+
+
 def run_session(home: Path, character_path: Path, **overrides) -> dict:
     """Both Blender steps around the drawing made here; ``overrides`` change the session's arguments."""
     from drawover.blender.build import build_zip
@@ -210,21 +219,33 @@ def blender_positions(result, kind: str, parts: list[tuple[str, np.ndarray]]) ->
 
 
 def test_stylize_puts_drawovers_result_on_the_users_mesh(session):
+    check_result(session, split=True)
+
+
+def test_stylize_puts_the_result_on_rigid_parts_and_meshes_with_shape_keys(robot):
+    check_result(robot, split=False)
+    assert len({name for name, _ in drawover_truth(robot)[1]}) == 14  # every part but the loose Icosphere
+    assert "Head" in robot["info"]["meshes"]
+
+
+def check_result(session: dict, split: bool) -> None:
     P, parts, height = drawover_truth(session)
     res, first, args = session["result"], session["shot"]["frames"][0], session["args"]
     frames = list(range(args["frame_start"], args["frame_end"] + 1))
     assert len(P) == len(frames) and list(res["frames"]) == frames
     B = blender_positions(res, "verts", parts)
     n_blender = sum(res[f"verts/{name}"].shape[1] for name in {n for n, _ in parts})
-    assert P.shape[1] > n_blender  # the exporter did split vertices: the mapping merges copies
+    if split:
+        assert P.shape[1] > n_blender  # the exporter did split vertices: the mapping merges copies
     err = np.abs(B - P).max(axis=(1, 2)) / height
     k_te = args["te"] - session["offset"] - first
     print(f"max error over the shot {err.max():.2e} of height; at te {err[k_te]:.2e}")
     assert err.max() < 1e-5, err.max()
     moved = np.abs(blender_positions(res, "muted", parts) - P[k_te]).max() / height
     assert moved > 1e-3, moved  # control: without its shape key the drawing's change is missing
-    other = np.abs(blender_positions(res, "original_action", parts) - P[k_te]).max() / height
-    assert other > 1e-3, other  # and the pose edit is the new action's
+    if args["pose"] == "AUTO":  # and the pose edit is the new action's
+        other = np.abs(blender_positions(res, "original_action", parts) - P[k_te]).max() / height
+        assert other > 1e-3, other
 
 
 def test_stylize_twice_replaces_its_own_result(session):
