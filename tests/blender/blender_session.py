@@ -168,11 +168,18 @@ def draw(args: dict) -> None:
         arrays[f"muted/{o.name}"] = muted[o.name]
         arrays[f"original_action/{o.name}"] = original_action[o.name]
     np.savez(args["result"], **arrays)
+    key_curves = {}  # each mesh's shape-key action: its F-curves' paths (the user's kept, the drawings' added)
+    for o in meshes:
+        ad = o.data.shape_keys.animation_data if o.data.shape_keys else None
+        if ad is not None and ad.action is not None:
+            bags = [st.channelbag(ad.action_slot) for la in ad.action.layers for st in la.strips]
+            key_curves[o.name] = sorted(fc.data_path for bag in bags if bag for fc in bag.fcurves)
     first_keys = next(o.data.shape_keys.key_blocks for o in meshes if o.data.shape_keys)
     Path(args["result"]).with_suffix(".json").write_text(
         json.dumps({"shape_keys": sorted({kb.name for kb in made}), "weights_at_te": weights, "action": action.name,
                     "meshes": [o.name for o in meshes], "n_actions": len(bpy.data.actions),
-                    "keys": [k.name for k in first_keys], "errors": errors})  # fmt: skip
+                    "keys": [k.name for k in first_keys], "errors": errors,
+                    "key_curves": key_curves})  # fmt: skip
     )
 
 

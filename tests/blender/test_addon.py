@@ -75,9 +75,10 @@ def session(tmp_path_factory, assets):
 def robot(tmp_path_factory, assets):
     """RobotExpressive as Blender imports it: 15 mesh objects, 13 of them rigid parts parented to bones (some
     named like their bone, one with its own shape keys), bones that deform nothing, several primitives."""
+    view = {"eye_blender": [5.0, 14.9, 8.0], "target_blender": [0.0, 0.0, 2.3], "size": [320, 240]}
     return run_session(tmp_path_factory.mktemp("robot"), assets / "RobotExpressive" / "RobotExpressive.glb",
-                       eye_blender=[5.0, 14.9, 8.0], target_blender=[0.0, 0.0, 2.3], frame_start=10,
-                       frame_end=30, size=[320, 240], camera_variants=[], pose="NONE", twice=False, weld=False)  # fmt: skip
+                       frame_start=10, frame_end=30, camera_variants=[], pose="NONE", twice=False, weld=False,
+                       **view)  # fmt: skip
 
 
 def run_session(home: Path, character_path: Path, **overrides) -> dict:
@@ -225,7 +226,8 @@ def test_stylize_puts_drawovers_result_on_the_users_mesh(session):
 def test_stylize_puts_the_result_on_rigid_parts_and_meshes_with_shape_keys(robot):
     check_result(robot, split=False)
     assert len({name for name, _ in drawover_truth(robot)[1]}) == 14  # every part but the loose Icosphere
-    assert "Head" in robot["info"]["meshes"]
+    curves = robot["info"]["key_curves"]["Head"]  # the face's own animation plays on beside the drawing's
+    assert 'key_blocks["drawover_f0020"].value' in curves and len(curves) > 1, curves
 
 
 def check_result(session: dict, split: bool) -> None:

@@ -33,6 +33,7 @@ from .glb import Glb
 GENERATED = "drawover_generated"
 SOURCE_ACTION = "drawover_source_action"
 SHAPE_KEYS = "drawover_shape_keys"
+SOURCE_SLOT = "drawover_source_slot"
 
 
 class ApplyError(Exception):
@@ -72,6 +73,32 @@ def _key(bag, path: str, index: int, frames: np.ndarray, values: np.ndarray, gro
     fc.keyframe_points.foreach_set("co", np.stack([frames, values], 1).astype(np.float32).ravel())
     fc.keyframe_points.foreach_set("interpolation", np.ones(len(frames), np.int32))  # LINEAR, as glTF plays it
     fc.update()
+
+
+def _channelbag(action: bpy.types.Action, slot: bpy.types.ActionSlot):
+    """The channelbag of ``slot`` in ``action``'s first keyframe strip that has one, else None."""
+    for layer in action.layers:
+        for strip in layer.strips:
+            bag = strip.channelbag(slot)
+            if bag is not None:
+                return bag
+    return None
+
+
+def _copy_fcurves(src, dst) -> None:
+    """Copy every F-curve of channelbag ``src`` into ``dst``: keys, handles, interpolation, extrapolation."""
+    for fc in src.fcurves:
+        new = dst.fcurves.new(fc.data_path, index=fc.array_index)
+        n = len(fc.keyframe_points)
+        new.keyframe_points.add(n)
+        for prop, width, dtype in (("co", 2, np.float32), ("handle_left", 2, np.float32),
+                                   ("handle_right", 2, np.float32), ("interpolation", 1, np.int32),
+                                   ("handle_left_type", 1, np.int32), ("handle_right_type", 1, np.int32)):  # fmt: skip
+            buf = np.empty(n * width, dtype)
+            fc.keyframe_points.foreach_get(prop, buf)
+            new.keyframe_points.foreach_set(prop, buf)
+        new.extrapolation = fc.extrapolation
+        new.update()
 
 
 def _bone_local(arm: bpy.types.Object, A: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -215,12 +242,19 @@ def apply_shape_keys(
         made.append(kb.name)
         if bag is None:
             key = me.shape_keys
+            ad = key.animation_data_create()
             action = bpy.data.actions.new(f"{ob.name}_drawover_weights")
             action[GENERATED] = True
             slot, bag = _fcurves(action, "KEY", key.name)
-            key.animation_data_create()
-            key.animation_data.action = action
-            key.animation_data.action_slot = slot
+            if ad.action is not None and ad.action_slot is not None:  # the user's shape-key animation plays on
+                source = _channelbag(ad.action, ad.action_slot)
+                if source is not None:
+                    _copy_fcurves(source, bag)
+                ad.action.use_fake_user = True
+                ob[SOURCE_ACTION] = ad.action.name
+                ob[SOURCE_SLOT] = ad.action_slot.identifier
+            ad.action = action
+            ad.action_slot = slot
         _key(bag, f'key_blocks["{kb.name}"].value', 0, frames, w)
     ob[SHAPE_KEYS] = made
     return made, spread
@@ -245,11 +279,14 @@ def remove_previous(arm: bpy.types.Object, meshes: list[bpy.types.Object]) -> No
             if keys is not None and name in keys.key_blocks:
                 ob.shape_key_remove(keys.key_blocks[name])
         keys = ob.data.shape_keys
-        if keys is not None and keys.animation_data and keys.animation_data.action is not None:
-            if keys.animation_data.action.get(GENERATED):
-                old = keys.animation_data.action
-                keys.animation_data.action = None
-                if old.users == 0:
-                    bpy.data.actions.remove(old)
-        if SHAPE_KEYS in ob:
-            del ob[SHAPE_KEYS]
+        ad = keys.animation_data if keys is not None else None
+        if ad is not None and ad.action is not None and ad.action.get(GENERATED):
+            old = ad.action
+            ad.action = bpy.data.actions.get(ob.get(SOURCE_ACTION, ""))  # the user's, when there was one
+            if ad.action is not None:
+                ad.action_slot = ad.action.slots.get(ob.get(SOURCE_SLOT, ""))
+            if old.users == 0:
+                bpy.data.actions.remove(old)
+        for prop in (SHAPE_KEYS, SOURCE_ACTION, SOURCE_SLOT):
+            if prop in ob:
+                del ob[prop]

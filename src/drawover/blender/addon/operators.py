@@ -8,7 +8,7 @@ from pathlib import Path
 import bpy
 
 from .apply import ApplyError, apply_pose, apply_shape_keys, new_clip_index, remove_previous
-from .character import CharacterError, export_character, selected_armature, character_meshes
+from .character import CharacterError, character_meshes, export_character, selected_armature
 from .drawing import DrawingError, rasterise_layer
 from .glb import Glb, GlbError
 from .raster import write_png
