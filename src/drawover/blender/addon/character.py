@@ -31,8 +31,8 @@ class ExportedCharacter:
     Attributes
     ----------
     path : Path
-    clip : str
-        The glTF animation the shot plays (the armature's action).
+    clip : str or int
+        The glTF animation the shot plays (the armature's action): its name, or its index if it has none.
     frame_offset : int
         The scene frame of drawover's frame 0 (the clip's first key): scene frame = drawover frame + offset.
     n_frames : int
@@ -40,7 +40,7 @@ class ExportedCharacter:
     """
 
     path: Path
-    clip: str
+    clip: str | int
     frame_offset: int
     n_frames: int
 
@@ -122,9 +122,10 @@ def export_character(context: bpy.types.Context, arm: bpy.types.Object, path: Pa
     anims = glb.doc.get("animations", [])
     if not anims:
         raise CharacterError(f"the glTF exporter wrote no animation for {arm.name!r}; check its action has keys")
-    anim = anims[0]
+    # The armature's clip: the one moving the most nodes (a mesh's shape-key action may come out separately)
+    anim = max(anims, key=lambda a: sum(c["target"].get("path") != "weights" for c in a["channels"]))
     times = np.concatenate([glb.accessor(s["input"])[:, 0] for s in anim["samplers"]])
     fps = context.scene.render.fps / context.scene.render.fps_base
     offset = int(round(float(times.min()) * fps))
     n_frames = int(np.floor((times.max() - times.min()) * fps + 1e-6)) + 1
-    return ExportedCharacter(path, anim.get("name", "0"), offset, n_frames)
+    return ExportedCharacter(path, anim.get("name", anims.index(anim)), offset, n_frames)

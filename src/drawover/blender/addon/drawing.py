@@ -44,9 +44,8 @@ def layer_strokes(ob: bpy.types.Object, layer_name: str, frame: int) -> tuple[np
     if len(pos) == 0:
         raise DrawingError(f"layer {layer.name!r} of {ob.name!r} has no strokes at frame {frame}")
     radius = _point_array(dr, "radius", 1, DEFAULT_RADIUS)
-    offsets = np.empty(len(dr.curve_offsets), np.int64)
-    for i, o in enumerate(dr.curve_offsets):  # one entry per stroke, not per point
-        offsets[i] = o.value
+    offsets = np.empty(len(dr.curve_offsets), np.int32)  # strokes + 1 entries: where each stroke's points start
+    dr.curve_offsets.foreach_get("value", offsets)
     stroke_id = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
     M = np.array(ob.matrix_world) @ np.array(layer.matrix_local)
     world = pos @ M[:3, :3].T + M[:3, 3]

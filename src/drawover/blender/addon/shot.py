@@ -87,6 +87,16 @@ def camera_at(scene: bpy.types.Scene, frame: int) -> dict:
         raise ShotError(f"camera {cam.name!r}: {e}") from None
 
 
+def _same_camera(a: dict, b: dict) -> bool:
+    keys = ("eye", "target", "up")
+    if a.keys() != b.keys() or (a["width"], a["height"]) != (b["width"], b["height"]):
+        return False
+    lens = "yfov_deg" if "yfov_deg" in a else "ymag"
+    return bool(np.allclose(np.r_[tuple(a[k] for k in keys)], np.r_[tuple(b[k] for k in keys)], atol=1e-6)) and bool(
+        np.isclose(a[lens], b[lens], rtol=1e-6)
+    )
+
+
 def marked_frames(scene: bpy.types.Scene) -> list[int]:
     """Scene frames with a ``drawover`` timeline marker, sorted, each once."""
     return sorted({m.frame for m in scene.timeline_markers if m.name.startswith(MARKER)})
@@ -141,9 +151,11 @@ def write_shot(
                 raise ShotError(f"the drawing at frame {f} lies outside the scene's frame range; widen it")
             if not layout.drawing(f).is_file():
                 raise ShotError(f"frame {f} is marked but has no drawing; run 'The Drawing' there or delete the marker")
-            cam_f = camera_at(scene, f)
-            if not np.allclose(np.r_[cam_f["eye"], cam_f["target"]], np.r_[camera["eye"], camera["target"]], atol=1e-6):
-                raise ShotError(f"the camera moves between frame {here} and frame {f}; a shot has one camera")
+            if not _same_camera(camera_at(scene, f), camera):
+                raise ShotError(
+                    f"the camera moves or zooms between frame {here} and frame {f}; a shot has one camera: "
+                    "keep it still over the drawings"
+                )
             ex = {"frame": k, "drawing": layout.drawing(f).relative_to(layout.folder).as_posix(), "before": before,
                   "after": after}  # fmt: skip
             if pose_auto:
