@@ -137,7 +137,24 @@ def draw(args: dict) -> None:
     report(bpy.ops.drawover.stylize())
     if args.get("twice"):  # a second Stylize replaces the first instead of stacking
         report(bpy.ops.drawover.stylize())
+    # A Stylize that fails (a marked frame without its drawing) leaves the result it found, exactly.
     meshes = sorted((o for o in scene.objects if o.type == "MESH"), key=lambda o: o.name)
+    scene.frame_set(args["te"])
+    kept = {o.name: evaluated_world_yup(o) for o in meshes}
+    state = (arm.animation_data.action.name, [[kb.name for kb in o.data.shape_keys.key_blocks] for o in meshes
+                                              if o.data.shape_keys])  # fmt: skip
+    marker = scene.timeline_markers.new("drawover", frame=args["te"] + 5)
+    try:
+        errors["failed_stylize"] = str(bpy.ops.drawover.stylize())
+    except RuntimeError as e:
+        errors["failed_stylize"] = str(e)
+    scene.timeline_markers.remove(marker)
+    scene.frame_set(args["te"])
+    errors["failed_stylize_moved"] = max(float(np.abs(evaluated_world_yup(o) - kept[o.name]).max()) for o in meshes)
+    errors["failed_stylize_kept_state"] = state == (
+        arm.animation_data.action.name,
+        [[kb.name for kb in o.data.shape_keys.key_blocks] for o in meshes if o.data.shape_keys],
+    )
 
     def evaluated() -> dict[str, np.ndarray]:
         return {o.name: evaluated_world_yup(o) for o in meshes}

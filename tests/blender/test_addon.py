@@ -264,3 +264,6 @@ def test_a_missing_step_is_one_line_and_changes_nothing(session):
     assert "choose the Grease Pencil object" in errors["drawing_without_gp"]
     assert "/no/drawover' does not exist; set its path in the add-on's preferences" in errors["wrong_drawover_path"]
     assert errors["actions_after_errors"] == 1  # only the imported action: nothing half-made was left
+    assert f"frame {TE + 5} is marked but has no drawing" in errors["failed_stylize"]
+    assert errors["failed_stylize_kept_state"] and errors["failed_stylize_moved"] == 0.0  # the result stays on
+    # (and test_stylize_puts_drawovers_result_on_the_users_mesh checks that kept result against drawover's)

@@ -29,7 +29,8 @@ from .character import VERTEX_ATTRIBUTE
 from .clip_eval import pose_nodes
 from .glb import Glb
 
-#: Custom properties the add-on leaves on the user's objects, so a second Stylize replaces its own results.
+#: Custom properties the add-on leaves on the user's objects, so a second Stylize replaces its own results
+#: (:mod:`.previous`).
 GENERATED = "drawover_generated"
 SOURCE_ACTION = "drawover_source_action"
 SHAPE_KEYS = "drawover_shape_keys"
@@ -240,6 +241,7 @@ def apply_shape_keys(
         w = weights.get(node_index, np.zeros((len(times), n_all)))[:, j]
         kb.slider_min, kb.slider_max = min(0.0, float(w.min()) - 1e-3), max(1.0, float(w.max()) + 1e-3)
         made.append(kb.name)
+        ob[SHAPE_KEYS] = made  # as each is made, so a failure half-way can still be taken off
         if bag is None:
             key = me.shape_keys
             ad = key.animation_data_create()
@@ -256,37 +258,4 @@ def apply_shape_keys(
             ad.action = action
             ad.action_slot = slot
         _key(bag, f'key_blocks["{kb.name}"].value', 0, frames, w)
-    ob[SHAPE_KEYS] = made
     return made, spread
-
-
-def remove_previous(arm: bpy.types.Object, meshes: list[bpy.types.Object]) -> None:
-    """Undo what an earlier Stylize put on these objects, so the next one replaces it instead of stacking."""
-    ad = arm.animation_data
-    if ad is not None and ad.action is not None and ad.action.get(GENERATED) and arm.get(SOURCE_ACTION):
-        source = bpy.data.actions.get(arm[SOURCE_ACTION])
-        if source is not None:
-            old = ad.action
-            ad.action = source
-            slots = [s for s in source.slots if s.target_id_type == "OBJECT"]
-            if slots:
-                ad.action_slot = next((s for s in slots if s.name_display == arm.name), slots[0])
-            if old.users == 0:
-                bpy.data.actions.remove(old)
-    for ob in meshes:
-        keys = ob.data.shape_keys
-        for name in list(ob.get(SHAPE_KEYS, [])):
-            if keys is not None and name in keys.key_blocks:
-                ob.shape_key_remove(keys.key_blocks[name])
-        keys = ob.data.shape_keys
-        ad = keys.animation_data if keys is not None else None
-        if ad is not None and ad.action is not None and ad.action.get(GENERATED):
-            old = ad.action
-            ad.action = bpy.data.actions.get(ob.get(SOURCE_ACTION, ""))  # the user's, when there was one
-            if ad.action is not None:
-                ad.action_slot = ad.action.slots.get(ob.get(SOURCE_SLOT, ""))
-            if old.users == 0:
-                bpy.data.actions.remove(old)
-        for prop in (SHAPE_KEYS, SOURCE_ACTION, SOURCE_SLOT):
-            if prop in ob:
-                del ob[prop]

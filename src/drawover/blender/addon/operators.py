@@ -7,10 +7,11 @@ from pathlib import Path
 
 import bpy
 
-from .apply import ApplyError, apply_pose, apply_shape_keys, new_clip_index, remove_previous
+from .apply import GENERATED, ApplyError, apply_pose, apply_shape_keys, new_clip_index
 from .character import CharacterError, character_meshes, export_character, selected_armature
 from .drawing import DrawingError, rasterise_layer
 from .glb import Glb, GlbError
+from .previous import Previous
 from .raster import write_png
 from .run import DrawoverRunError, find_drawover, run_drawover
 from .shot import MARKER, Layout, ShotError, camera_at, scene_fps, write_shot
@@ -102,6 +103,21 @@ class DRAWOVER_OT_drawing(bpy.types.Operator):
         return {"FINISHED"}
 
 
+def _settle_names(anim_datas) -> list[str]:
+    """Give the new actions their plain names (``walk_drawover``, not ``walk_drawover.001``) once the previous
+    result's actions are gone; returns the names."""
+    names = []
+    for ad in anim_datas:
+        action = ad.action if ad is not None else None
+        if action is None:
+            continue
+        base, dot, n = action.name.rpartition(".")
+        if dot and n.isdigit() and action.get(GENERATED) and base not in bpy.data.actions:
+            action.name = base
+        names.append(action.name)
+    return names
+
+
 class DRAWOVER_OT_stylize(bpy.types.Operator):
     """Stylize the armature's action with the marked drawings; key the result onto the armature and its meshes"""
 
@@ -117,7 +133,11 @@ class DRAWOVER_OT_stylize(bpy.types.Operator):
             arm = selected_armature(context)
             meshes = character_meshes(arm)
             layout = layout_of(context)
-            remove_previous(arm, meshes)  # a second Stylize replaces the first, from the user's own action
+        except USER_ERRORS as e:
+            self.report({"ERROR"}, str(e))
+            return {"CANCELLED"}
+        previous = Previous(arm, meshes)  # a second Stylize replaces the first, from the user's own action
+        try:
             ch = export_character(context, arm, layout.character)
             shot = write_shot(scene, layout, ch, examples=True, before=settings.before, after=settings.after,
                               pose_auto=settings.pose == "AUTO", anchors_auto=settings.anchors == "AUTO")  # fmt: skip
@@ -138,9 +158,16 @@ class DRAWOVER_OT_stylize(bpy.types.Operator):
             for ob in meshes:
                 made[ob.name], s = apply_shape_keys(ob, character, stylized, clip, times, frames)
                 spread = max(spread, s)
-        except USER_ERRORS as e:
+        except Exception as e:  # a bug too: the objects are left as they were before, then it is reported
+            Previous(arm, meshes).discard()  # whatever this run put on before it failed
+            previous.restore()  # and the earlier result back, as it was
+            if not isinstance(e, USER_ERRORS):
+                raise
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
+        previous.discard()
+        action = _settle_names([arm.animation_data] + [o.data.shape_keys.animation_data for o in meshes
+                                                       if o.data.shape_keys])[0]  # fmt: skip
         n = sum(len(v) for v in made.values())
         self.report({"INFO"}, f"stylized: action {action!r} on {arm.name!r}, {n} shape key(s); {layout.result}")
         constrained = [pb.name for pb in arm.pose.bones if any(c.enabled and c.influence > 0 for c in pb.constraints)]
