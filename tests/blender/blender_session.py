@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from pathlib import Path
 
 import bpy
@@ -74,7 +75,9 @@ def setup(args: dict) -> None:
     arm.select_set(True)
     scene.drawover.folder = args["work"]
     scene.frame_set(args["te"])
+    t0 = time.perf_counter()
     report(bpy.ops.drawover.frame_to_draw_over())
+    Path(args["blend"]).with_suffix(".json").write_text(json.dumps({"seconds": time.perf_counter() - t0}))
     # Blender's own projection of the posed mesh through the scene camera, for the camera conversion's check
     from bl_ext.user_default.drawover.shot import camera_at
     from bpy_extras.object_utils import world_to_camera_view
@@ -130,11 +133,15 @@ def draw(args: dict) -> None:
     s.grease_pencil, s.layer = ob, "drawing"
     s.before, s.after, s.pose, s.anchors = args["before"], args["after"], args["pose"], args["anchors"]
     scene.frame_set(args["te"])
+    t0 = time.perf_counter()
     report(bpy.ops.drawover.drawing())
+    errors["seconds_drawing"] = time.perf_counter() - t0
     arm = next(o for o in scene.objects if o.type == "ARMATURE")
     bpy.context.view_layer.objects.active = arm
     arm.select_set(True)
+    t0 = time.perf_counter()
     report(bpy.ops.drawover.stylize())
+    errors["seconds_stylize"] = time.perf_counter() - t0
     if args.get("twice"):  # a second Stylize replaces the first instead of stacking
         report(bpy.ops.drawover.stylize())
     # A Stylize that fails (a marked frame without its drawing) leaves the result it found, exactly.
