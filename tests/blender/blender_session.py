@@ -137,8 +137,9 @@ def draw(args: dict) -> None:
     report(bpy.ops.drawover.drawing())
     errors["seconds_drawing"] = time.perf_counter() - t0
     arm = next(o for o in scene.objects if o.type == "ARMATURE")
-    bpy.context.view_layer.objects.active = arm
-    arm.select_set(True)
+    for o in scene.objects:  # as after drawing: the Grease Pencil object active, the armature found alone
+        o.select_set(o == ob)
+    bpy.context.view_layer.objects.active = ob
     t0 = time.perf_counter()
     report(bpy.ops.drawover.stylize())
     errors["seconds_stylize"] = time.perf_counter() - t0

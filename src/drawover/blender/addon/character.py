@@ -46,14 +46,20 @@ class ExportedCharacter:
 
 
 def selected_armature(context: bpy.types.Context) -> bpy.types.Object:
-    """The active object if it is an armature, else the one selected armature."""
+    """The active object if it is an armature, else the one selected armature, else the scene's only armature.
+
+    The last lets Stylize run while the animator is still in the Grease Pencil object's Draw mode.
+    """
     ob = context.active_object
     if ob is not None and ob.type == "ARMATURE":
         return ob
-    arms = [o for o in context.selected_objects if o.type == "ARMATURE"]
-    if len(arms) != 1:
-        raise CharacterError("select the character's armature (one armature, active or selected)")
-    return arms[0]
+    for candidates in (context.selected_objects, context.scene.objects):
+        arms = [o for o in candidates if o.type == "ARMATURE"]
+        if len(arms) == 1:
+            return arms[0]
+        if len(arms) > 1:
+            break
+    raise CharacterError("select the character's armature (the scene has several, or none)")
 
 
 def character_meshes(arm: bpy.types.Object) -> list[bpy.types.Object]:
