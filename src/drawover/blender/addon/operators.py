@@ -6,6 +6,7 @@ import tempfile
 from pathlib import Path
 
 import bpy
+import numpy as np
 
 from .apply import GENERATED, ApplyError, apply_pose, apply_shape_keys, new_clip_index
 from .character import CharacterError, character_meshes, export_character, selected_armature
@@ -118,6 +119,25 @@ def _settle_names(anim_datas) -> list[str]:
     return names
 
 
+def _apply_result(scene, arm, meshes, layout: Layout, ch, shot: dict) -> tuple[dict[str, list[str]], float]:
+    """Key drawover's ``stylized`` clip onto ``arm`` and its drawings onto ``meshes``.
+
+    Returns each mesh's new shape keys and the largest spread between split copies of one vertex.
+    """
+    character, stylized = Glb(layout.character), Glb(layout.result / "stylized.glb")
+    clip = new_clip_index(character, stylized)
+    first, last = shot["frames"]
+    keys = np.arange(last - first + 1)  # key k of the clip is the shot's frame first + k
+    times = keys / scene_fps(scene)
+    frames = (keys + first + ch.frame_offset).astype(np.float64)
+    apply_pose(arm, stylized, clip, times, frames)
+    made, spread = {}, 0.0
+    for ob in meshes:
+        made[ob.name], s = apply_shape_keys(ob, character, stylized, clip, times, frames)
+        spread = max(spread, s)
+    return made, spread
+
+
 class DRAWOVER_OT_stylize(bpy.types.Operator):
     """Stylize the armature's action with the marked drawings; key the result onto the armature and its meshes"""
 
@@ -137,27 +157,19 @@ class DRAWOVER_OT_stylize(bpy.types.Operator):
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
         previous = Previous(arm, meshes)  # a second Stylize replaces the first, from the user's own action
+        wm = context.window_manager
+        wm.progress_begin(0, 3)  # Blender waits for drawover; the cursor and the progress say so
         try:
             ch = export_character(context, arm, layout.character)
             shot = write_shot(scene, layout, ch, examples=True, before=settings.before, after=settings.after,
                               pose_auto=settings.pose == "AUTO", anchors_auto=settings.anchors == "AUTO")  # fmt: skip
+            wm.progress_update(1)
             args = ["stylize", str(layout.shot), "--out", str(layout.result), "--no-progress"]
             if not settings.render_preview:
                 args.append("--no-render")
             run_drawover(exe, args, layout.folder)
-            character, stylized = Glb(layout.character), Glb(layout.result / "stylized.glb")
-            clip = new_clip_index(character, stylized)
-            first, last = shot["frames"]
-            import numpy as np
-
-            keys = np.arange(last - first + 1)
-            times = keys / scene_fps(scene)
-            frames = (keys + first + ch.frame_offset).astype(np.float64)
-            action = apply_pose(arm, stylized, clip, times, frames)
-            made, spread = {}, 0.0
-            for ob in meshes:
-                made[ob.name], s = apply_shape_keys(ob, character, stylized, clip, times, frames)
-                spread = max(spread, s)
+            wm.progress_update(2)
+            made, spread = _apply_result(scene, arm, meshes, layout, ch, shot)
         except Exception as e:  # a bug too: the objects are left as they were before, then it is reported
             Previous(arm, meshes).discard()  # whatever this run put on before it failed
             previous.restore()  # and the earlier result back, as it was
@@ -165,6 +177,8 @@ class DRAWOVER_OT_stylize(bpy.types.Operator):
                 raise
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}
+        finally:
+            wm.progress_end()
         previous.discard()
         action = _settle_names([arm.animation_data] + [o.data.shape_keys.animation_data for o in meshes
                                                        if o.data.shape_keys])[0]  # fmt: skip
