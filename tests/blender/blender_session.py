@@ -71,6 +71,10 @@ def setup(args: dict) -> None:
     cam.data.lens = args["lens_mm"]
     scene.camera = cam
     arm = next(o for o in scene.objects if o.type == "ARMATURE")
+    if args.get("move_armature"):  # a rig placed in the set: moved, turned and scaled (its mesh follows)
+        arm.location = (0.3, -0.2, 0.05)
+        arm.rotation_euler = (0.0, 0.0, 0.4)
+        arm.scale = (1.1, 1.1, 1.1)
     bpy.context.view_layer.objects.active = arm
     arm.select_set(True)
     scene.drawover.folder = args["work"]

@@ -115,6 +115,7 @@ def run_session(home: Path, character_path: Path, **overrides) -> dict:
         "anchors": "AUTO",
         "twice": True,
         "weld": True,  # a Blender-made mesh: one vertex per position, split by the exporter at UV seams
+        "move_armature": True,  # and the rig not at the origin: moved, turned about Z, scaled
     } | overrides
     blender("setup", args, home)
     shot_json = json.loads((work / "shot.json").read_text())
