@@ -86,10 +86,10 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--size", type=_size, default=(640, 480), help="image size WxH (640x480)")
     d.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_edit_parser(sub)
-    _blender_command().add_parser(sub)
     _add_fit_pose_parser(sub)
     _add_retarget_parsers(sub)
     _add_export_usd_parser(sub)
+    _blender_command().add_parser(sub)
     return p
 
 
