@@ -49,7 +49,7 @@ def evaluated_world_yup(ob: bpy.types.Object) -> np.ndarray:
 def setup(args: dict) -> None:
     bpy.ops.wm.read_factory_settings(use_empty=True)
     enable_addon(args)
-    bpy.ops.import_scene.gltf(filepath=args["character"])
+    bpy.ops.import_scene.gltf(filepath=args["character"], bone_heuristic=args.get("bone_heuristic", "BLENDER"))
     scene = bpy.context.scene
     if args.get("weld"):  # one Blender vertex per position: the exporter splits them again at UV seams
         import bmesh
@@ -72,9 +72,9 @@ def setup(args: dict) -> None:
     scene.camera = cam
     arm = next(o for o in scene.objects if o.type == "ARMATURE")
     if args.get("move_armature"):  # a rig placed in the set: moved, turned and scaled (its mesh follows)
-        arm.location = (0.3, -0.2, 0.05)
-        arm.rotation_euler = (0.0, 0.0, 0.4)
-        arm.scale = (1.1, 1.1, 1.1)
+        arm.location += Vector((0.3, -0.2, 0.05))
+        arm.rotation_euler.z += 0.4
+        arm.scale *= 1.1
     bpy.context.view_layer.objects.active = arm
     arm.select_set(True)
     scene.drawover.folder = args["work"]
@@ -122,6 +122,12 @@ def draw(args: dict) -> None:
     except RuntimeError as e:
         errors["wrong_drawover_path"] = str(e)
     addon.preferences.drawover_path = args["drawover"]
+    scene.frame_set(500)
+    try:
+        errors["frame_outside"] = str(bpy.ops.drawover.frame_to_draw_over())
+    except RuntimeError as e:
+        errors["frame_outside"] = str(e)
+    scene.frame_set(args["te"])
     errors["actions_after_errors"] = len(bpy.data.actions)
     gp = bpy.data.grease_pencils.new("Ink")
     ob = bpy.data.objects.new("Ink", gp)

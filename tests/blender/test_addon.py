@@ -78,6 +78,7 @@ def robot(tmp_path_factory, assets):
     view = {"eye_blender": [5.0, 14.9, 8.0], "target_blender": [0.0, 0.0, 2.3], "size": [320, 240]}
     return run_session(tmp_path_factory.mktemp("robot"), assets / "RobotExpressive" / "RobotExpressive.glb",
                        frame_start=10, frame_end=30, camera_variants=[], pose="NONE", twice=False, weld=False,
+                       move_armature=False, bone_heuristic="TEMPERANCE",  # the default misplaces rigid parts
                        **view)  # fmt: skip
 
 
@@ -264,6 +265,7 @@ def test_a_missing_step_is_one_line_and_changes_nothing(session):
     assert "no frame has a drawing yet" in errors["stylize_before_drawing"]
     assert "choose the Grease Pencil object" in errors["drawing_without_gp"]
     assert "/no/drawover' does not exist; set its path in the add-on's preferences" in errors["wrong_drawover_path"]
+    assert "frame 500 is outside the action's frames 0..48; go to one" in errors["frame_outside"]  # scene frames
     assert errors["actions_after_errors"] == 1  # only the imported action: nothing half-made was left
     assert f"frame {TE + 5} is marked but has no drawing" in errors["failed_stylize"]
     assert errors["failed_stylize_kept_state"] and errors["failed_stylize_moved"] == 0.0  # the result stays on

@@ -53,6 +53,9 @@ class DRAWOVER_OT_frame_to_draw_over(bpy.types.Operator):
             ch = export_character(context, arm, layout.character)
             write_shot(scene, layout, ch, examples=False, before=0, after=0, pose_auto=False, anchors_auto=False)
             k = frame - ch.frame_offset
+            if not 0 <= k < ch.n_frames:
+                last = ch.frame_offset + ch.n_frames - 1
+                raise ShotError(f"frame {frame} is outside the action's frames {ch.frame_offset}..{last}; go to one")
             out = layout.draw_over(frame)
             out.parent.mkdir(parents=True, exist_ok=True)
             run_drawover(exe, ["render", str(layout.shot), "--frame", str(k), "--lines-only", "--out", str(out)],
