@@ -50,10 +50,11 @@ class DrawoverSettings(bpy.types.PropertyGroup):
         default="AUTO",
     )  # fmt: skip
     anchors: bpy.props.EnumProperty(
-        name="Anchors",
-        items=[("NONE", "None", "No anchors"), ("AUTO", "Automatic", "Find the correspondence without anchors")],
-        default="NONE",
-    )
+        name="Lines",
+        items=[("AUTO", "Match to ink", "drawover matches the character's lines to the drawing (anchors: auto)"),
+               ("NONE", "Pose only", "No line correspondence: only the pose follows the drawing, no shape change")],
+        default="AUTO",
+    )  # fmt: skip
     render_preview: bpy.props.BoolProperty(
         name="Preview video", description="Also render drawover's frames and preview.mp4 (slower)", default=False
     )
