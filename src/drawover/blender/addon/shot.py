@@ -9,7 +9,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from .camera import shot_camera
+from .camera import CameraError, shot_camera
 from .character import ExportedCharacter
 
 #: Timeline markers whose name starts with this mark the frames that have a drawing.
@@ -67,8 +67,6 @@ def camera_at(scene: bpy.types.Scene, frame: int) -> dict:
         scene.frame_set(frame)
     w, h = render_size(scene)
     d = cam.data
-    from .camera import CameraError
-
     try:
         return shot_camera(
             np.array(cam.matrix_world),
