@@ -119,8 +119,8 @@ def run_session(home: Path, character_path: Path, **overrides) -> dict:
         "move_armature": True,  # and the rig not at the origin: moved, turned about Z, scaled
     } | overrides
     blender("setup", args, home)
-    shot_json = json.loads((work / "shot.json").read_text())
-    shot, character, clip = open_shot(work / "shot.json", check_drawings=False)
+    shot_json = json.loads((work / "draw_over" / "shot.json").read_text())
+    shot, character, clip = open_shot(work / "draw_over" / "shot.json", check_drawings=False)
     camera = resolve_camera(shot, character, clip)
     offset = args["frame_start"] - shot_json["frames"][0]
     # The drawing: drawover's lines of the pose 3 frames later, wobbled like a hand's, drawn at frame TE.
@@ -146,7 +146,7 @@ def test_frame_to_draw_over_is_drawovers_lines(session):
 
     png = np.asarray(Image.open(session["work"] / "draw_over" / f"f{TE:04d}.png").convert("L"))
     assert png.shape == (SIZE[1], SIZE[0])
-    shot, character, clip = open_shot(session["work"] / "shot.json", check_drawings=False)
+    shot, character, clip = open_shot(session["work"] / "draw_over" / "shot.json", check_drawings=False)
     V = pose_clip(character, clip, [TE - session["offset"]])[0]
     img = render_frame(resolve_camera(shot, character, clip), V, character.mesh.faces, character.mesh.colors,
                        RenderStyle(lines_only=True))  # fmt: skip
@@ -158,13 +158,13 @@ def test_frame_to_draw_over_is_drawovers_lines(session):
 def test_scene_camera_projects_as_blender_projects(session):
     from drawover.shot import open_shot, resolve_camera, shot_from_dict
 
-    shot, character, clip = open_shot(session["work"] / "shot.json", check_drawings=False)
+    shot, character, clip = open_shot(session["work"] / "draw_over" / "shot.json", check_drawings=False)
     check = json.loads((session["home"] / "camera_check.json").read_text())
     world = np.array(check["world"])
     assert check["checks"][0]["camera"] == session["shot"]["camera"]  # the shot's camera is the first variant
     for c in check["checks"]:  # read through drawover's own shot reader, projected by drawover's camera
-        d = json.loads((session["work"] / "shot.json").read_text()) | {"camera": c["camera"]}
-        camera = resolve_camera(shot_from_dict(d, session["work"] / "shot.json"), character, clip)
+        d = json.loads((session["work"] / "draw_over" / "shot.json").read_text()) | {"camera": c["camera"]}
+        camera = resolve_camera(shot_from_dict(d, session["work"] / "draw_over" / "shot.json"), character, clip)
         xy, _ = camera.project(world)
         err = np.abs(xy - np.array(c["px"])).max()
         assert err < 1e-3, (c["camera"], err)  # pixels: drawover sees what Blender's camera sees
@@ -270,3 +270,18 @@ def test_a_missing_step_is_one_line_and_changes_nothing(session):
     assert f"frame {TE + 5} is marked but has no drawing" in errors["failed_stylize"]
     assert errors["failed_stylize_kept_state"] and errors["failed_stylize_moved"] == 0.0  # the result stays on
     # (and test_stylize_puts_drawovers_result_on_the_users_mesh checks that kept result against drawover's)
+
+
+def test_the_shot_is_the_scenes(session):
+    from drawover.shot import open_shot
+
+    shot, character, clip = open_shot(session["work"] / "shot.json")  # drawover's own checks, drawings read
+    args, offset = session["args"], session["offset"]
+    assert shot.frames == (args["frame_start"] - offset, args["frame_end"] - offset)
+    assert shot.fps == 24
+    (ex,) = shot.examples
+    assert ex.frame == TE - offset and (ex.before, ex.after) == (6, 6)
+    raw = json.loads((session["work"] / "shot.json").read_text())
+    assert raw["examples"][0]["pose"] == "auto" and raw["examples"][0]["anchors"] == "auto"
+    assert raw["camera"] == session["shot"]["camera"]  # the camera Frame to Draw Over used
+    assert (session["work"] / "draw_over" / "shot.json").is_file()  # its own shot: shot.json is the user's

@@ -58,8 +58,8 @@ class DRAWOVER_OT_frame_to_draw_over(bpy.types.Operator):
                 raise ShotError(f"frame {frame} is outside the action's frames {ch.frame_offset}..{last}; go to one")
             out = layout.draw_over(frame)
             out.parent.mkdir(parents=True, exist_ok=True)
-            run_drawover(exe, ["render", str(layout.shot), "--frame", str(k), "--lines-only", "--out", str(out)],
-                         layout.folder)  # fmt: skip
+            run_drawover(exe, ["render", str(layout.draw_over_shot), "--frame", str(k), "--lines-only", "--out",
+                               str(out)], layout.folder)  # fmt: skip
         except USER_ERRORS as e:
             self.report({"ERROR"}, str(e))
             return {"CANCELLED"}

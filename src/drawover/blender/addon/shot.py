@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,6 +46,11 @@ class Layout:
     def draw_over(self, frame: int) -> Path:
         """The lines to draw over at scene frame ``frame``."""
         return self.folder / "draw_over" / f"f{frame:04d}.png"
+
+    @property
+    def draw_over_shot(self) -> Path:
+        """The example-less shot the lines are rendered from (``shot.json``, the user's to edit, is left alone)."""
+        return self.folder / "draw_over" / "shot.json"
 
 
 def scene_fps(scene: bpy.types.Scene) -> float:
@@ -123,17 +129,19 @@ def write_shot(
     pose_auto: bool,
     anchors_auto: bool,
 ) -> dict:
-    """Write ``shot.json`` (atomically) and return it.
+    """Write the shot (atomically): ``shot.json``, or with ``examples=False`` the shot that only renders frames
+    to draw over (:attr:`Layout.draw_over_shot`). Returns it.
 
     With ``examples``, every marked frame becomes an example with its drawing; the camera must not move
-    between them (a shot has one camera). Without, the shot only renders frames to draw over.
+    between them (a shot has one camera).
     """
     first, last = shot_frames(scene, character)
     here = scene.frame_current
     camera = camera_at(scene, here)
+    path = layout.shot if examples else layout.draw_over_shot
     shot = {
         "format": "drawover.shot/1",
-        "character": {"path": character.path.name, "clip": character.clip},
+        "character": {"path": Path(os.path.relpath(character.path, path.parent)).as_posix(), "clip": character.clip},
         "fps": scene_fps(scene),
         "frames": [first, last],
         "camera": camera,
@@ -163,8 +171,8 @@ def write_shot(
             shot["examples"].append(ex)
         if scene.frame_current != here:
             scene.frame_set(here)
-    layout.folder.mkdir(parents=True, exist_ok=True)
-    tmp = layout.shot.with_name(f".{layout.shot.name}.tmp")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(shot, indent=2) + "\n", encoding="utf-8")
-    tmp.replace(layout.shot)
+    tmp.replace(path)
     return shot
