@@ -33,7 +33,9 @@ def _pure(name: str):
     return importlib.import_module(f"drawover_addon_pure.{name}")
 
 
-clip_eval, glb, camera, raster = (_pure(n) for n in ("clip_eval", "glb", "camera", "raster"))
+clip_eval, glb, camera, raster, user_edits = (
+    _pure(n) for n in ("clip_eval", "glb", "camera", "raster", "user_edits")
+)
 
 TIMES = np.array([0.0, 0.4, 1.0, 1.7])
 T = np.linspace(-0.5, 2.2, 55)  # before, between, on and after the keys
@@ -182,3 +184,23 @@ def test_png_is_what_pillow_reads():
     img = Image.open(io.BytesIO(raster.png_bytes(rgba)))
     assert img.mode == "RGBA"
     np.testing.assert_array_equal(np.asarray(img), rgba)
+
+
+def test_hand_placed_anchors_pairs_and_poses_survive_a_rewrite(tmp_path):
+    old = {"format": "drawover.shot/1", "examples": [
+        {"frame": 12, "drawing": "d.png", "before": 1, "after": 1, "anchors": [{"vertex": 5, "xy": [1, 2]}],
+         "pose": {"joints": {"arm": {"rotvec": [0, 0, 0.3]}}}},
+        {"frame": 30, "drawing": "e.png", "before": 1, "after": 1, "anchors": "auto", "pose": "auto"},
+        {"frame": 40, "drawing": "f.png", "before": 1, "after": 1, "pairs": [{"vertex": 1, "xy": [3, 4]}]},
+    ]}  # fmt: skip
+    (tmp_path / "shot.json").write_text(json.dumps(old))
+    new = [{"frame": f, "drawing": "x.png", "before": 6, "after": 6, "pose": "auto", "anchors": "auto"}
+           for f in (12, 30, 50)]  # fmt: skip
+    kept = user_edits.keep_user_edits(new, user_edits.previous_examples(tmp_path / "shot.json"))
+    assert kept == [12]  # frame 30 had nothing hand-made, 40 is no longer marked, 50 is new
+    assert new[0]["anchors"] == old["examples"][0]["anchors"] and new[0]["pose"] == old["examples"][0]["pose"]
+    assert new[0]["before"] == 6  # the panel's timing still applies
+    assert new[1]["anchors"] == "auto" and new[2]["pose"] == "auto"
+    (tmp_path / "bad.json").write_text("{not json")
+    assert user_edits.previous_examples(tmp_path / "bad.json") == {}
+    assert user_edits.previous_examples(tmp_path / "missing.json") == {}

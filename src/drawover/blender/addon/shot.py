@@ -12,6 +12,7 @@ import numpy as np
 
 from .camera import CameraError, shot_camera
 from .character import ExportedCharacter
+from .user_edits import keep_user_edits, previous_examples
 
 #: Timeline markers whose name starts with this mark the frames that have a drawing.
 MARKER = "drawover"
@@ -171,6 +172,7 @@ def write_shot(
             shot["examples"].append(ex)
         if scene.frame_current != here:
             scene.frame_set(here)
+        keep_user_edits(shot["examples"], previous_examples(path))  # anchors placed in drawover edit stay
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(shot, indent=2) + "\n", encoding="utf-8")
