@@ -160,6 +160,13 @@ def test_a_blender_camera_becomes_the_look_at_it_is():
     f = 50 / 36 * 640
     np.testing.assert_allclose(xy[1], [320 + f / 5, 240 - f / 5])  # right and up, 5 units away
     np.testing.assert_allclose(depth, [5, 5])
+    ortho = camera.shot_camera(M, kind="ORTHO", lens_mm=50, sensor_width_mm=36, sensor_height_mm=24,
+                               sensor_fit="AUTO", ortho_scale=8, shift=(0, 0), width=640, height=480,
+                               pixel_aspect=1.0)  # fmt: skip
+    assert ortho["ymag"] == pytest.approx(8 / 2 * 480 / 640) and "yfov_deg" not in ortho
+    xy, _, px_per_unit = camera.project(ortho, np.array([[1.0, 2.0, 0.0], [1.0, 2.0, -30.0]]))
+    np.testing.assert_allclose(xy, [[320 + 80, 240 - 80]] * 2)  # 80 px per unit, whatever the depth
+    np.testing.assert_allclose(px_per_unit, [80, 80])
     with pytest.raises(camera.CameraError, match="lens shift"):
         camera.shot_camera(M, kind="PERSP", lens_mm=50, sensor_width_mm=36, sensor_height_mm=24, sensor_fit="AUTO",
                            ortho_scale=6, shift=(0.1, 0), width=640, height=480, pixel_aspect=1.0)  # fmt: skip
