@@ -41,7 +41,7 @@ class DRAWOVER_OT_frame_to_draw_over(bpy.types.Operator):
 
     bl_idname = "drawover.frame_to_draw_over"
     bl_label = "Frame to Draw Over"
-    bl_options = {"REGISTER"}
+    bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
         scene = context.scene
