@@ -133,15 +133,19 @@ def draw(args: dict) -> None:
     ob = bpy.data.objects.new("Ink", gp)
     scene.collection.objects.link(ob)
     layer = gp.layers.new("drawing")
-    drawing = layer.frames.new(args["te"]).drawing
-    strokes = np.load(args["strokes"])  # (S, P, 4): world x, y, z (Blender) and radius
-    drawing.add_strokes([strokes.shape[1]] * len(strokes))
-    drawing.attributes["position"].data.foreach_set("vector", strokes[..., :3].astype(np.float32).ravel())
-    radius = drawing.attributes.new("radius", "FLOAT", "POINT")
-    radius.data.foreach_set("value", strokes[..., 3].astype(np.float32).ravel())
     s = scene.drawover
     s.grease_pencil, s.layer = ob, "drawing"
     s.before, s.after, s.pose, s.anchors = args["before"], args["after"], args["pose"], args["anchors"]
+    for frame in [*args.get("more_drawings", []), args["te"]]:  # a keyframe of strokes per drawing
+        drawing = layer.frames.new(frame).drawing
+        strokes = np.load(Path(args["strokes"]).with_name(f"strokes_{frame}.npy"))  # (S, P, 4): x, y, z, radius
+        drawing.add_strokes([strokes.shape[1]] * len(strokes))
+        drawing.attributes["position"].data.foreach_set("vector", strokes[..., :3].astype(np.float32).ravel())
+        radius = drawing.attributes.new("radius", "FLOAT", "POINT")
+        radius.data.foreach_set("value", strokes[..., 3].astype(np.float32).ravel())
+        if frame != args["te"]:
+            scene.frame_set(frame)
+            report(bpy.ops.drawover.drawing())
     scene.frame_set(args["te"])
     t0 = time.perf_counter()
     report(bpy.ops.drawover.drawing())

@@ -78,7 +78,8 @@ def robot(tmp_path_factory, assets):
     view = {"eye_blender": [5.0, 14.9, 8.0], "target_blender": [0.0, 0.0, 2.3], "size": [320, 240]}
     return run_session(tmp_path_factory.mktemp("robot"), assets / "RobotExpressive" / "RobotExpressive.glb",
                        frame_start=10, frame_end=30, camera_variants=[], pose="NONE", twice=False, weld=False,
-                       move_armature=False, bone_heuristic="TEMPERANCE",  # the default misplaces rigid parts
+                       move_armature=False, more_drawings=[],
+                       bone_heuristic="TEMPERANCE",  # Blender's default misplaces the rigid parts
                        **view)  # fmt: skip
 
 
@@ -117,23 +118,27 @@ def run_session(home: Path, character_path: Path, **overrides) -> dict:
         "twice": True,
         "weld": True,  # a Blender-made mesh: one vertex per position, split by the exporter at UV seams
         "move_armature": True,  # and the rig not at the origin: moved, turned about Z, scaled
+        "more_drawings": [32],  # a second drawing: a second shape key, its own weight curve
     } | overrides
     blender("setup", args, home)
     shot_json = json.loads((work / "draw_over" / "shot.json").read_text())
     shot, character, clip = open_shot(work / "draw_over" / "shot.json", check_drawings=False)
     camera = resolve_camera(shot, character, clip)
     offset = args["frame_start"] - shot_json["frames"][0]
-    # The drawing: drawover's lines of the pose 3 frames later, wobbled like a hand's, drawn at frame TE.
-    V = pose_clip(character, clip, [args["te"] + 3 - offset])[0]
-    seg = render_buffers(camera, V, character.mesh.faces, character.mesh.colors, RenderStyle(lines_only=True))
-    seg = wobble(seg.lines.segments.reshape(-1, 2), 1.0, 60.0, seed=3).reshape(-1, 2, 2)
-    depth = float(np.linalg.norm(V.mean(0) - np.array(shot_json["camera"]["eye"])))
-    f_px = args["size"][1] / 2 / np.tan(np.radians(shot_json["camera"]["yfov_deg"]) / 2)
-    world = gltf_to_blender(unproject(shot_json["camera"], seg, depth))
-    strokes = np.concatenate([world, np.full(world.shape[:2] + (1,), RADIUS_PX * depth / f_px)], axis=2)
-    np.save(home / "strokes.npy", strokes)
+    # Each drawing: drawover's lines of the pose 3 frames later, wobbled like a hand's, drawn at its frame.
+    for frame in [args["te"], *args["more_drawings"]]:
+        V = pose_clip(character, clip, [frame + 3 - offset])[0]
+        lines = render_buffers(camera, V, character.mesh.faces, character.mesh.colors, RenderStyle(lines_only=True))
+        seg = wobble(lines.lines.segments.reshape(-1, 2), 1.0, 60.0, seed=frame).reshape(-1, 2, 2)
+        depth = float(np.linalg.norm(V.mean(0) - np.array(shot_json["camera"]["eye"])))
+        f_px = args["size"][1] / 2 / np.tan(np.radians(shot_json["camera"]["yfov_deg"]) / 2)
+        world = gltf_to_blender(unproject(shot_json["camera"], seg, depth))
+        strokes = np.concatenate([world, np.full(world.shape[:2] + (1,), RADIUS_PX * depth / f_px)], axis=2)
+        np.save(home / f"strokes_{frame}.npy", strokes)
+        if frame == args["te"]:
+            seg_te = seg
     blender("draw", args, home)
-    return {"home": home, "work": work, "args": args, "shot": shot_json, "segments": seg, "offset": offset,
+    return {"home": home, "work": work, "args": args, "shot": shot_json, "segments": seg_te, "offset": offset,
             "result": np.load(home / "result.npz"), "info": json.loads((home / "result.json").read_text())}  # fmt: skip
 
 
@@ -253,9 +258,10 @@ def check_result(session: dict, split: bool) -> None:
 
 
 def test_stylize_twice_replaces_its_own_result(session):
-    info = session["info"]
-    assert info["shape_keys"] == [f"drawover_f{TE - session['offset']:04d}"]  # one key, not a stack of them
-    assert info["weights_at_te"][info["shape_keys"][0]] == pytest.approx(1.0, abs=1e-6)
+    info, k = session["info"], TE - session["offset"]
+    assert info["shape_keys"] == [f"drawover_f{k:04d}", f"drawover_f{k + 12:04d}"]  # one per drawing, not stacked
+    assert info["weights_at_te"][f"drawover_f{k:04d}"] == pytest.approx(1.0, abs=1e-6)
+    assert info["weights_at_te"][f"drawover_f{k + 12:04d}"] == pytest.approx(0.0, abs=1e-6)  # not yet easing in
     assert info["action"].endswith("_drawover")
     assert info["keys"][0] == "Basis"
 
@@ -279,8 +285,8 @@ def test_the_shot_is_the_scenes(session):
     args, offset = session["args"], session["offset"]
     assert shot.frames == (args["frame_start"] - offset, args["frame_end"] - offset)
     assert shot.fps == 24
-    (ex,) = shot.examples
-    assert ex.frame == TE - offset and (ex.before, ex.after) == (6, 6)
+    assert [ex.frame for ex in shot.examples] == [TE - offset, TE + 12 - offset]  # every marked frame
+    assert all((ex.before, ex.after) == (6, 6) for ex in shot.examples)
     raw = json.loads((session["work"] / "shot.json").read_text())
     assert raw["examples"][0]["pose"] == "auto" and raw["examples"][0]["anchors"] == "auto"
     assert raw["camera"] == session["shot"]["camera"]  # the camera Frame to Draw Over used
