@@ -7,9 +7,10 @@ line renderer and judges the results with drawover's own reader and skinning:
 - *The Drawing* of Grease Pencil strokes placed (by script) along drawover's lines of another frame lands
   on the same pixels as drawover's rasteriser draws those lines (an independent check of the camera
   conversion, the projection and the rasteriser);
-- after *Stylize*, the user's own mesh evaluated by Blender (new action + shape keys) equals the
-  ``stylized`` clip of drawover's ``stylized.glb`` played by drawover, at every frame of the shot, to 1e-5
-  of the character's height; with the shape keys muted, or with the user's action back, it does not.
+- after *Stylize* (two drawings, run twice, then once more failing), the user's own mesh evaluated by
+  Blender (new action + shape keys) equals the ``stylized`` clip of drawover's ``stylized.glb`` played by
+  drawover, at every frame of the shot, to 1e-5 of the character's height; with the shape keys muted, or
+  with the user's action back, it does not. RobotExpressive does the same with rigid bone-parented parts.
 """
 
 from __future__ import annotations
