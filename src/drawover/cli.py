@@ -93,6 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_retarget_parsers(sub)
     _add_export_usd_parser(sub)
     batch_command.add_parser(sub)
+    _blender_command().add_parser(sub)
     return p
 
 
@@ -137,6 +138,12 @@ def _add_edit_parser(sub) -> None:
     e.add_argument("input", type=Path, help="shot .json to edit, or a character .glb/.gltf/.bvh to start a new shot")
     e.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this computer only)")
     e.add_argument("--port", type=int, default=8765, help="port (default 8765; 0 picks a free one)")
+
+
+def _blender_command():
+    from drawover.blender import command
+
+    return command
 
 
 def _version() -> str:
@@ -497,6 +504,7 @@ def main(argv: list[str] | None = None) -> int:
         "export-bvh": cmd_export_bvh,
         "export-usd": cmd_export_usd,
         "batch": batch_command.run,
+        "blender-addon": lambda a: _blender_command().run(a),
     }[args.command]
     try:
         return handler(args)
