@@ -1,0 +1,7 @@
+"""``python -m drawover.cli``: the same as the ``drawover`` command."""
+
+import sys
+
+from drawover.cli import main
+
+sys.exit(main())
