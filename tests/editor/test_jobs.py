@@ -334,3 +334,57 @@ def test_a_whole_shot_solve_for_an_older_state_stops_at_its_next_stage(session, 
     assert r_old.status_code == 409 and r_old.json()["superseded"] is True
     assert r_new.status_code == 200 and r_new.content[:4] == b"\x89PNG"
     assert "first solve went on" not in stages and len(stages) == 2
+
+
+def test_cancelling_a_real_fit_stops_its_computing_within_one_iteration_and_writes_nothing(session, monkeypatch):
+    """The real pose fit (no fake): once the job is cancelled the solver runs at most the iteration it is in, the
+    request is answered 409 and the job's work returns at once; the pose, the undo list and the shot file stay."""
+    from drawover.stylize.pose_objective import PoseObjective
+
+    real_lines = PoseObjective.lines
+    state = {"n": 0, "at_cancel": None}
+    inside = threading.Event()
+
+    def counted_lines(self, *a, **kw):  # one call per outer iteration of the solver
+        state["n"] += 1
+        if state["n"] == 3:
+            inside.set()
+        return real_lines(self, *a, **kw)
+
+    monkeypatch.setattr(PoseObjective, "lines", counted_lines)
+    pose, shot_bytes = session.doc["examples"][0].get("pose"), session.path.read_bytes()
+    app = create_app(session)
+
+    async def go():
+        async with httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url="http://editor") as c:
+            fit = asyncio.create_task(c.post("/api/examples/30/pose", json={"op": "fit"}))
+            assert await asyncio.to_thread(inside.wait, 120), "the fit never reached its third iteration"
+            (job,) = (await c.get("/api/jobs")).json()["jobs"]
+            state["at_cancel"] = state["n"]
+            t0 = time.monotonic()
+            assert (await c.delete(f"/api/jobs/{job['id']}")).status_code == 200
+            r = await fit
+            ended = await asyncio.to_thread(app.state.jobs.get(job["id"]).ended.wait, 30)
+            return r, ended, time.monotonic() - t0
+
+    r, ended, took = asyncio.run(go())
+    assert r.status_code == 409 and "cancelled" in r.json()["error"], r.text
+    assert ended and took < 5.0, f"the cancelled fit's work ran on for {took:.1f} s"
+    assert state["n"] <= state["at_cancel"] + 1, "the solver went on iterating after the cancel"
+    assert session.doc["examples"][0].get("pose") == pose and not session.history.can_undo
+    assert session.fitting is None and session.path.read_bytes() == shot_bytes
+
+
+def test_the_same_real_fit_not_cancelled_iterates_on_past_that_point(session, monkeypatch):
+    """Negative control of the test above: uncancelled, the fit runs many more iterations than one past the third."""
+    from drawover.stylize.pose_objective import PoseObjective
+
+    real_lines, n = PoseObjective.lines, [0]
+
+    def counted_lines(self, *a, **kw):
+        n[0] += 1
+        return real_lines(self, *a, **kw)
+
+    monkeypatch.setattr(PoseObjective, "lines", counted_lines)
+    session.fit_pose(30)
+    assert n[0] > 3 + 1

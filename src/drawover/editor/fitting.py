@@ -99,7 +99,8 @@ class PoseFitting:
         return list(dict.fromkeys(sk.names[skin_joint(n)] for n in joints))
 
     def fit_pose(self, frame: int, joints: Any = None, joint: Any = None, chain: Any = None,
-                 root: Any = None, check: Callable[[], None] | None = None) -> dict[str, Any]:  # fmt: skip
+                 root: Any = None, check: Callable[[], None] | None = None,
+                 should_stop: Callable[[], bool] | None = None) -> dict[str, Any]:  # fmt: skip
         """Fit the pose of the example at ``frame`` to its drawing (and anchors); one undoable edit.
 
         Calls :func:`~drawover.stylize.pose_fit.fit_pose` from the example's current pose: the joints being
@@ -123,6 +124,9 @@ class PoseFitting:
             Also move the whole character (default: when fitting all joints).
         check : callable, optional
             Called before the fitted pose is written; what it raises (a cancelled job) leaves the pose as it was.
+        should_stop : callable, optional
+            Asked by the fit between its iterations (:meth:`~drawover.editor.jobs.Job.stopping`): a cancelled fit
+            stops computing within one iteration and, like one cancelled at its end, writes nothing.
 
         Returns
         -------
@@ -142,9 +146,16 @@ class PoseFitting:
             root = names is None
         if not isinstance(root, bool):
             raise EditorError(422, f"root = {root!r}: give true or false")
+        from drawover.stylize.pose_solver import PoseFitStopped  # the fit's modules load on the first fit
+
         job = self._fit_job(frame, names, root)
         try:
-            fit = fit_example_pose(job.shot, job.k, self.character, self.camera, job.start, job.drawing)
+            fit = fit_example_pose(job.shot, job.k, self.character, self.camera, job.start, job.drawing,
+                                   should_stop=should_stop)  # fmt: skip
+        except PoseFitStopped:
+            if check is not None:
+                check()  # raises the job's own JobCancelled (cancelled, or superseded)
+            raise EditorError(409, f"the pose fit at frame {frame} was stopped; the pose is unchanged") from None
         finally:
             with self.lock:
                 self.fitting = None

@@ -77,6 +77,11 @@ class Job:
         if self._stop.is_set():
             raise JobCancelled(self._reason)
 
+    def stopping(self) -> bool:
+        """True once the job was superseded or cancelled: the ``should_stop`` of work that asks a callable
+        (a pose fit, which then stops within one solver iteration)."""
+        return self._stop.is_set()
+
     def set_step(self, step: str) -> None:
         """Say what the job does now (shown beside its label); also a cancellation check."""
         self.step = step

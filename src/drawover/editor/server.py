@@ -278,7 +278,7 @@ def _add_example_routes(app: FastAPI, session: Session, in_job) -> None:
             fit = await in_job("fit", frame, f"fitting the pose of frame {frame} to the drawing",
                                lambda job: session.fit_pose(frame, joints=body.get("joints"), joint=body.get("joint"),
                                                             chain=body.get("chain"), root=body.get("root"),
-                                                            check=job.check))  # fmt: skip
+                                                            check=job.check, should_stop=job.stopping))  # fmt: skip
             extra = {"fit": fit}
         else:
             extra = await run_in_threadpool(session.pose_op, frame, body)

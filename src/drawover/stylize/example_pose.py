@@ -151,17 +151,20 @@ def fit_drawing(shot: Shot, k: int, camera):
         raise BadShotError(f"{where}: {e}") from None
 
 
-def fit_example_pose(shot: Shot, k: int, character: Character, camera, start: FitStart, drawing):
+def fit_example_pose(shot: Shot, k: int, character: Character, camera, start: FitStart, drawing,
+                     should_stop=None):  # fmt: skip
     """Fit ``shot.examples[k]``'s pose to ``drawing`` (and the example's anchors) from ``start``. -> ``PoseFit``.
 
     ``drawing``: a :class:`~drawover.io.drawing.Drawing` (:func:`fit_drawing`), or None (no ink: a failed fit).
+    ``should_stop``: see :func:`~drawover.stylize.pose_fit.fit_pose` (raises ``PoseFitStopped``).
     """
     from drawover.stylize.pose_fit import fit_pose
 
     ex = shot.examples[k]
     anchors = list(ex.anchors) if ex.anchors != "auto" else []
     return fit_pose(character, start.clip, int(ex.frame), camera, drawing, anchors=anchors,
-                    joints=start.joints, root=start.root, start=start.start or None)  # fmt: skip
+                    joints=start.joints, root=start.root, start=start.start or None,
+                    **({"should_stop": should_stop} if should_stop is not None else {}))  # fmt: skip
 
 
 def fit_auto_poses(shot: Shot, character: Character, clip: Clip, upto: int | None = None,

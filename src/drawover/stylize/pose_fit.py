@@ -45,7 +45,7 @@ it is right in 3D:
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -58,7 +58,7 @@ from drawover.stylize.pose_model import PoseModel
 from drawover.stylize.pose_objective import InkState, Measure, PoseObjective, anchor_arrays
 from drawover.stylize.pose_parts import PartFlag
 from drawover.stylize.pose_prior import displacement_blocks, range_prior
-from drawover.stylize.pose_solver import schedules
+from drawover.stylize.pose_solver import PoseFitStopped, schedules
 from drawover.stylize.pose_stages import (
     PoseAlternative,
     Problem,
@@ -72,7 +72,7 @@ from drawover.stylize.pose_stages import (
 from drawover.view.camera import Camera
 from drawover.view.lines import line_topology
 
-__all__ = ["PoseAlternative", "PoseFit", "PoseFitSettings", "PoseModel", "fit_pose"]
+__all__ = ["PoseAlternative", "PoseFit", "PoseFitSettings", "PoseFitStopped", "PoseModel", "fit_pose"]
 
 
 @dataclass(frozen=True)
@@ -224,6 +224,7 @@ def fit_pose(
     start: Mapping[str, Sequence[float]] | None = None,
     settings: PoseFitSettings | None = None,
     prior_clips: Sequence[Clip] | None = None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> PoseFit:
     """Fit joint rotation offsets (and a root offset) so that R(te)'s visible lines lie on the drawing's ink.
 
@@ -250,10 +251,18 @@ def fit_pose(
     prior_clips : sequence of Clip, optional
         The clips whose range of motion the prior learns (default ``clip`` and every other clip of the character,
         sampled at ``clip.fps``).
+    should_stop : callable, optional
+        Asked between the solver's iterations (and once before the model is built); when it answers True the fit
+        raises :class:`PoseFitStopped` (the editor's cancel: the work stops instead of running on unwanted).
 
     Returns
     -------
     PoseFit
+
+    Raises
+    ------
+    PoseFitStopped
+        When ``should_stop`` answered True.
     """
     t_start = time.perf_counter()
     st = settings or PoseFitSettings()
@@ -271,7 +280,10 @@ def fit_pose(
 
         skel = skeletonize(mask)
     skel = np.asarray(skel, bool)
+    if should_stop is not None and should_stop():
+        raise PoseFitStopped("the pose fit was stopped")
     pb = _problem(character, clip, frame, camera, InkState.of(mask, skel), anchors, joints, root, st, prior_clips)
+    pb.should_stop = should_stop
     model = pb.model
     x = np.zeros(model.n_params)
     for name, rv in (start or {}).items():

@@ -27,9 +27,13 @@ import numpy as np
 
 from drawover.stylize.pose_objective import FIT_SPACING_PX, MIN_LINE_POINTS
 
-__all__ = ["coarse_to_fine", "levenberg_marquardt", "schedules"]
+__all__ = ["PoseFitStopped", "coarse_to_fine", "levenberg_marquardt", "schedules"]
 
 REFERENCE_DIAG_PX = 400.0  # the default schedules are in scales of a 320x240 image
+
+
+class PoseFitStopped(Exception):
+    """The fit's ``should_stop`` said stop (the editor's user cancelled it): no result, nothing written."""
 
 
 def levenberg_marquardt(objective, ev, ln, lv, mu: float, steps: int, clamp: Callable, free: np.ndarray | None):
@@ -89,8 +93,12 @@ def levenberg_marquardt(objective, ev, ln, lv, mu: float, steps: int, clamp: Cal
 
 def coarse_to_fine(objective, x: np.ndarray, schedule: Sequence[tuple[int, int]], mu: float = 1e-2, *,
                    steps: int = 4, clamp: Callable = lambda x: x, free: np.ndarray | None = None,
-                   solver: Callable = levenberg_marquardt) -> tuple[np.ndarray, int, list, float]:  # fmt: skip
+                   solver: Callable = levenberg_marquardt,
+                   should_stop: Callable[[], bool] | None = None) -> tuple[np.ndarray, int, list, float]:  # fmt: skip
     """Run ``solver`` over the levels of ``schedule`` (``(scale, outer iterations)`` pairs), coarse to fine.
+
+    ``should_stop`` (optional) is asked before each outer iteration; when it answers True the driver raises
+    :class:`PoseFitStopped` (a cancelled fit stops within one iteration, tens of milliseconds).
 
     Returns
     -------
@@ -107,6 +115,8 @@ def coarse_to_fine(objective, x: np.ndarray, schedule: Sequence[tuple[int, int]]
     for s, n_outer in schedule:
         lv = objective.level(int(s))
         for _ in range(int(n_outer)):
+            if should_stop is not None and should_stop():
+                raise PoseFitStopped("the pose fit was stopped")
             ln = objective.lines(x, int(s), max(1.0, FIT_SPACING_PX / s))
             if len(ln.vertex) < MIN_LINE_POINTS:
                 break

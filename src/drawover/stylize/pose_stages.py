@@ -6,6 +6,7 @@ See :mod:`~.pose_fit` for what each stage is for and how they follow each other.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -68,6 +69,7 @@ class Problem:
     anchors: tuple = ()
     n_steps: int = 0
     history: list = field(default_factory=list)
+    should_stop: Callable[[], bool] | None = None  # asked between solver iterations (see coarse_to_fine)
 
     def clamp(self, x: np.ndarray) -> np.ndarray:
         K = self.model.K
@@ -83,7 +85,7 @@ class Problem:
 
     def run(self, objective, x, schedule, mu=1e-2, free=None):
         x, k, hist, mu = coarse_to_fine(objective, x, schedule, mu, steps=self.settings.steps, clamp=self.clamp,
-                                        free=free)  # fmt: skip
+                                        free=free, should_stop=self.should_stop)  # fmt: skip
         self.n_steps += k
         return x, hist, mu
 
