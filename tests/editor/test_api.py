@@ -161,9 +161,14 @@ def test_drawing_upload_and_every_bad_upload(client, fixed_camera_shot):
     assert ex["has_drawing"] and ex["pending_drawing"]
     assert client.get("/api/examples/50/drawing").content == png_bytes()
     assert disk(folder) == before  # uploads wait for Save
-    # an existing drawing is never overwritten: a second upload for frame 30 gets a new name
+    # a new drawing for frame 30 replaces frame 30's own drawing under its name (one file per example), but the
+    # file on disk stays as it was until Save
     s = client.post("/api/examples/30/drawing", files={"file": ("x.png", png_bytes())}).json()
-    assert s["drawing"] == "drawings/f0030-2.png"
+    assert s["drawing"] == "drawings/f0030.png" and disk(folder) == before
+    assert client.get("/api/examples/30/drawing").content == png_bytes()
+    # a name another example's drawing has is never taken: numbered instead
+    s = client.post("/api/examples/50/drawing", files={"file": ("x.png", png_bytes())}, data={"name": "f0030.png"})
+    assert s.json()["drawing"] == "drawings/f0030-2.png"
 
 
 # ----------------------------------------------------------------------------------------------- pose

@@ -144,7 +144,7 @@ def test_draw_over_workflow_in_chromium(server, out_dir, tmp_path):
         )
         status_has("Loaded dropped.png")
         ex = next(e for e in session.doc["examples"] if e["frame"] == F)
-        assert ex["drawing"] == "drawings/f0050-2.png"
+        assert ex["drawing"] == "drawings/f0050.png"  # the frame's one drawing file, replaced
 
         # 4. pose mode: drag the left foot; the shin swings about the knee and the served frame changes
         page.keyboard.press("2")
@@ -269,7 +269,7 @@ def test_draw_over_workflow_in_chromium(server, out_dir, tmp_path):
         # 8. save
         page.click("#save")
         status_has("Saved shot.json")
-        assert (session.folder / "drawings" / "f0050-2.png").is_file()
+        assert (session.folder / "drawings" / "f0050.png").read_bytes() == drawing.read_bytes()
         saved = load_shot(session.path)
         ex = next(e for e in saved.examples if e.frame == F)
         assert len(ex.anchors) == 4 and "shin_L" in ex.pose.joints and ex.after == 9
@@ -282,7 +282,7 @@ def test_draw_over_workflow_in_chromium(server, out_dir, tmp_path):
         page.reload()
         page.wait_for_selector("body[data-ready='1']", timeout=60_000)
         item = page.locator(f"[data-testid='example-{F}']")
-        assert "4 anchors" in item.inner_text() and "f0050-2.png" in item.inner_text()
+        assert "4 anchors" in item.inner_text() and "f0050.png" in item.inner_text()
         item.click()
         page.wait_for_function("() => document.querySelector('#frame').value === '50'")
         page.keyboard.press("3")

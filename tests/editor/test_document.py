@@ -115,7 +115,7 @@ def test_a_step_is_one_step_with_the_undo_list_full():
         h.commit(edits.remove_example(h.doc, 0))
         raise RuntimeError("refused")
     assert len(h._undo) == kept == UNDO_STEPS  # nothing of the refused step, and no older step lost
-    oldest = h._undo[0]
+    oldest = h._undo[0][0]  # a step is (doc, files)
     for _ in range(UNDO_STEPS):
         h.undo()
     assert h.doc is oldest

@@ -507,8 +507,141 @@ def test_replacing_a_drawing_keeps_or_clears_its_anchors_as_asked(opened):
     c.post("/api/undo")
     st = c.post("/api/frames/30/drawing?anchors=clear", files={"file": ("d.png", png_bytes())}).json()
     assert st["anchors_removed"] == 12 and session.doc["examples"][0]["anchors"] == []
-    assert session.doc["examples"][0]["drawing"].startswith("drawings/f0030-")  # the old file is never overwritten
+    assert session.doc["examples"][0]["drawing"] == "drawings/f0030.png"  # the frame's one drawing, replaced
+    assert (session.folder / "drawings" / "f0030.png").read_bytes() != png_bytes()  # on disk only when saved
     st = c.post("/api/undo").json()  # one step brings back the drawing and its anchors
     assert session.doc["examples"][0]["anchors"] == anchors and session.doc["examples"][0]["drawing"] == (
         "drawings/f0030.png") and not st["can_undo"]  # fmt: skip
     assert c.post("/api/frames/30/drawing?anchors=maybe", files={"file": ("d.png", png_bytes())}).status_code == 422
+
+
+# ----------------------------------------------------------------------------------------------- one drawing file
+
+
+def _strokes(n: int) -> list[bytes]:
+    """The drawing after each of ``n`` pen strokes: stroke k adds a line at rows 20k.. (a PNG per stroke)."""
+    out, img = [], np.full((H, W, 3), 255, np.uint8)
+    for k in range(n):
+        img[20 + 20 * k : 23 + 20 * k, 40:280] = 20
+        buf = io.BytesIO()
+        Image.fromarray(img).save(buf, format="PNG")
+        out.append(buf.getvalue())
+    return out
+
+
+def test_pen_strokes_rewrite_the_examples_one_drawing_file_and_undo_takes_one_back(opened):
+    """The pen sends each stroke as the whole drawing (POST /api/frames/F/drawing?anchors=keep, file f0040.png):
+    the example keeps one file name, Save writes that one file, and Undo gives back each earlier stroke's drawing,
+    before and after the Save."""
+    session, c = opened
+    folder = session.folder / "drawings"
+    before = sorted(p.name for p in folder.iterdir())
+    drawn = _strokes(3)
+    for png in drawn:
+        st = c.post("/api/frames/40/drawing?anchors=keep", files={"file": ("f0040.png", png)}).json()
+        assert st["drawing"] == "drawings/f0040.png"  # not f0040-2.png, -3, ...
+        assert c.get("/api/examples/40/drawing").content == png
+    assert c.post("/api/save").status_code == 200
+    assert sorted(p.name for p in folder.iterdir()) == sorted([*before, "f0040.png"])  # one new file, no others
+    assert (folder / "f0040.png").read_bytes() == drawn[2]
+    st = c.post("/api/undo").json()  # the third stroke taken back, after the Save
+    assert c.get("/api/examples/40/drawing").content == drawn[1] and st["dirty"]
+    assert (folder / "f0040.png").read_bytes() == drawn[2]  # disk changes only on Save
+    c.post("/api/undo")
+    assert c.get("/api/examples/40/drawing").content == drawn[0]
+    assert c.post("/api/save").status_code == 200
+    assert (folder / "f0040.png").read_bytes() == drawn[0]
+    c.post("/api/redo")
+    c.post("/api/redo")
+    assert c.get("/api/examples/40/drawing").content == drawn[2]
+
+
+def test_save_replaces_the_drawing_file_whole_and_undo_gives_the_disk_drawing_back(opened):
+    """Frame 30's drawing is on disk; a new drawing for it replaces the file on Save by a new file moved into place
+    (a hard link to the old file keeps the old bytes: nothing was written into it), and Undo after the Save shows the
+    old drawing again (kept before it was replaced)."""
+    session, c = opened
+    path = session.folder / "drawings" / "f0030.png"
+    old = path.read_bytes()
+    link = session.folder / "old_link.png"
+    os.link(path, link)
+    new = _strokes(1)[0]
+    assert c.post("/api/frames/30/drawing?anchors=keep", files={"file": ("f0030.png", new)}).status_code == 200
+    assert path.read_bytes() == old  # waits for Save
+    assert c.post("/api/save").status_code == 200
+    assert path.read_bytes() == new and link.read_bytes() == old and path.stat().st_ino != link.stat().st_ino
+    c.post("/api/undo")
+    assert c.get("/api/examples/30/drawing").content == old
+    assert c.get("/api/state").json()["dirty"]
+    assert c.post("/api/save").status_code == 200 and path.read_bytes() == old
+
+
+# ----------------------------------------------------------------------------------------------- undo after recovery
+
+
+def test_undo_after_a_recovery_goes_back_through_the_steps_made_before_it(fixed_camera_shot):
+    """An editor makes four steps (a drawing frame, two pen strokes, an ease), autosaves and dies. The next editor
+    recovers: Undo then gives back each earlier state, with its drawing, in order, and at the end the shot file as
+    it was opened; Redo comes back up to the recovered state."""
+    drawn = _strokes(2)
+    s = Session(fixed_camera_shot)
+    seen = []  # (doc, drawing of frame 50 or None), after each step: the truth Undo must give back
+    with TestClient(create_app(s)) as c:
+        seen.append((json.loads(json.dumps(s.doc)), None))
+        c.post("/api/examples", json={"frame": 50})
+        seen.append((json.loads(json.dumps(s.doc)), None))
+        for png in drawn:
+            c.post("/api/frames/50/drawing?anchors=keep", files={"file": ("f0050.png", png)})
+            seen.append((json.loads(json.dumps(s.doc)), png))
+        c.patch("/api/examples/30", json={"before": 2})
+        seen.append((json.loads(json.dumps(s.doc)), drawn[1]))
+        assert Safety.of(s).autosave() is not None
+    s.close()
+
+    s = Session(fixed_camera_shot)
+    safety = Safety.of(s)
+    with TestClient(create_app(s)) as c:
+        c.post("/api/opened")
+        st = c.post("/api/recovery", json={"action": "recover"}).json()
+        assert st["can_undo"]
+        got = []
+        while True:
+            drawing = c.get("/api/examples/50/drawing")
+            got.append((json.loads(json.dumps(s.doc)), drawing.content if drawing.status_code == 200 else None))
+            if not c.get("/api/state").json()["can_undo"]:
+                break
+            c.post("/api/undo")
+        assert got == seen[::-1]  # every step, in order, down to the shot file as opened
+        assert not c.get("/api/state").json()["dirty"]
+        while c.get("/api/state").json()["can_redo"]:
+            c.post("/api/redo")
+        assert json.loads(json.dumps(s.doc)) == seen[-1][0]
+        assert c.get("/api/examples/50/drawing").content == drawn[1]
+    safety.close()
+    s.close()
+
+
+def test_a_recovery_written_without_undo_steps_still_recovers_its_state(fixed_camera_shot):
+    """Negative control / older recovery folders: a state.json with no undo steps recovers the state, and Undo then
+    goes straight back to the shot file as opened."""
+    doc = _leave_unsaved_changes(fixed_camera_shot)
+    state_file = recovery_dir(fixed_camera_shot) / "state.json"
+    state = json.loads(state_file.read_text())
+    assert len(state["undo"]) == 3  # the three steps _leave_unsaved_changes made
+    state.pop("undo"), state.pop("redo"), state.pop("pairs")
+    state_file.write_text(json.dumps(state))
+    opened_doc = json.loads(json.dumps(load_shot_dict(fixed_camera_shot)))
+    s = Session(fixed_camera_shot)
+    with TestClient(create_app(s)) as c:
+        c.post("/api/opened")
+        c.post("/api/recovery", json={"action": "recover"})
+        assert json.loads(json.dumps(s.doc)) == json.loads(json.dumps(doc))
+        c.post("/api/undo")
+        assert json.loads(json.dumps(s.doc)) == opened_doc and not c.get("/api/state").json()["can_undo"]
+    s.close()
+
+
+def load_shot_dict(path: Path) -> dict:
+    from drawover.shot import shot_to_dict
+
+    return shot_to_dict(load_shot(path))

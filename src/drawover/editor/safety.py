@@ -144,11 +144,10 @@ class Safety:
                 "examples": len(rec.doc.get("examples", [])), "shot_changed_since": changed}  # fmt: skip
 
     def restore(self) -> None:
-        """Make the offered changes the current state (one undo step; Save writes them)."""
+        """Make the offered changes the current state, with their undo and redo steps (Save writes them)."""
         rec = self._offered()
         doc = json.loads(json.dumps(rec.doc))
-        pending = self._unused_names(doc, rec.drawings)
-        self.session.replace_doc(doc, pending=pending)
+        self.session.recover(doc, rec.drawings, list(rec.undo), list(rec.redo))
         self.offer = None
         self._written = None  # the folder holds them until the next autosave or Save
 
@@ -166,33 +165,16 @@ class Safety:
             raise EditorError(409, "there are no unsaved changes to recover")
         return self.offer
 
-    def _unused_names(self, doc: dict[str, Any], drawings: dict[str, Path]) -> dict[str, Path]:
-        """Recovered uploads under names no file beside the shot has now (Save never overwrites a drawing)."""
-        out: dict[str, Path] = {}
-        for e in doc.get("examples", []):
-            rel = e.get("drawing")
-            if rel not in drawings:
-                continue
-            new, n = rel, 1
-            stem, dot, ext = rel.rpartition(".")
-            while (self.session.folder / new).exists() or new in out:
-                n += 1
-                new = f"{stem}-{n}.{ext}" if dot else f"{rel}-{n}"
-            out[new] = drawings[rel]
-            e["drawing"] = new
-        return out
-
     def autosave(self) -> Path | None:
         """Write the unsaved state to the recovery folder now; None when there is nothing unsaved."""
         s = self.session
         with s.lock:
             if self.read_only or self.offer is not None or not self._unsaved():
                 return None
-            doc, version, base = s.doc, s.version, s.watch.known
-            used = {e["drawing"] for e in doc["examples"]}
-            pending = {rel: p for rel, p in s.pending.items() if rel in used}
-        with self._io:  # docs are never changed in place: written outside the session's lock
-            folder = self.store.write(doc, pending, base)
+            doc, version, base, pending = s.doc, s.version, s.watch.known, s.pending
+            undo, redo = s.history.states()
+        with self._io:  # states are never changed in place: written outside the session's lock
+            folder = self.store.write(doc, pending, base, undo, redo)
             self._written = version
         return folder
 

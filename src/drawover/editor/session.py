@@ -14,8 +14,12 @@ The session wires modules that each hold one concept:
 - the preview, which is the export's own per-example solve (:mod:`drawover.editor.preview`,
   :func:`drawover.stylize.example.solve_example`);
 - one cache with explicit keys for everything slow to recompute (:mod:`drawover.editor.cache`);
-- the pose fit and its depth alternatives (:class:`~drawover.editor.fitting.PoseFitting`, a part of the session);
-- drawings uploaded but not saved yet, in a temporary folder outside the shot folder (:attr:`Session.pending`).
+- the parts of the session (mixins, each its own module): the drawings and uploads waiting for Save, a part of
+  each state (:class:`~drawover.editor.drawings.Drawings`, :attr:`Session.pending`); posing by hand
+  (:class:`~drawover.editor.posing.Posing`); the pose fit and its depth alternatives
+  (:class:`~drawover.editor.fitting.PoseFitting`); anchors (:class:`~drawover.editor.anchoring.Anchoring`);
+  frames, previews and the stylized result (:class:`~drawover.editor.preview.Previewing`); saving, re-reading and
+  recovering (:class:`~drawover.editor.saving.Saving`).
 
 What the session last read or wrote of the shot file and the drawings is in :attr:`Session.watch`
 (:class:`~drawover.editor.watch.DiskWatch`): :meth:`Session.save` refuses to replace a shot file another program
@@ -26,8 +30,6 @@ the shot (:mod:`~drawover.editor.safety`), :attr:`Session.read_only` says so and
 from __future__ import annotations
 
 import dataclasses
-import errno
-import io
 import os
 import threading
 from collections.abc import Callable
@@ -35,59 +37,42 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from PIL import Image, UnidentifiedImageError
 
-from drawover.io.files import atomic_write_bytes
 from drawover.io.load import load_character
-from drawover.rig.clip import Clip
-from drawover.rig.fk import global_transforms, local_transforms
 from drawover.shot import (
     FORMAT,
     Shot,
-    load_shot,
     open_shot,
     resolve_camera,
-    save_shot,
     shot_clip,
     shot_from_dict,
     shot_to_dict,
     validate_shot,
 )
-from drawover.shot.model import MAX_IMAGE_SIDE
-from drawover.stylize.example import (
-    ExampleContext,
-)
-from drawover.stylize.example_pose import edited_clip
+from drawover.stylize.example import ExampleContext
 from drawover.stylize.motion_edit import root_joint
 from drawover.view.camera import Camera
 
 from . import edits
 from .anchoring import Anchoring
-from .cache import Cache, key_of
+from .cache import Cache
 from .document import History, copy_doc, strip_pairs
+from .drawings import MAX_UPLOAD_BYTES, Drawings
 from .errors import EditorError
 from .fitting import PoseFitting
-from .pose_ops import HAND_OPS, PoseView, apply_pose_op, empty_pose, rounded
+from .posing import Posing
 from .preview import CorrespondenceCache, FitCache, Previewing
-from .snap import InkMap, load_ink
+from .saving import Saving
 from .uploads import PendingFolder
-from .values import brief
 from .watch import DiskWatch
 
 __all__ = ["EditorError", "Session", "MAX_UPLOAD_BYTES"]
-
-MAX_UPLOAD_BYTES = 50 * 1024 * 1024
-"""Largest drawing upload accepted (50 MB)."""
-
-MAX_NAME_BYTES = 200
-"""Longest drawing name of an upload (UTF-8 bytes; the file system's limit is 255, and a ``-N`` may be added)."""
 
 DEFAULT_EASE = 6
 """Default ``before`` / ``after`` of a new example, frames (cut to the shot's ends)."""
 
 
-
-class Session(PoseFitting, Anchoring, Previewing):
+class Session(Drawings, Posing, Saving, PoseFitting, Anchoring, Previewing):
     """One shot open in the editor.
 
     Parameters
@@ -125,7 +110,6 @@ class Session(PoseFitting, Anchoring, Previewing):
             if "pairs" in e:
                 self._pairs[id(e["pairs"])] = (e["pairs"], ex.pairs)
         self._pending_dir = PendingFolder()
-        self.pending: dict[str, Path] = {}  # drawing path (relative, as in the doc) -> uploaded file
         self.camera: Camera = resolve_camera(shot, self.character, self.clip)
         self.context = ExampleContext.of(shot, self.character, self.camera)  # what every example's solve shares
         self.weld, self.topology = self.context.weld, self.context.topology
@@ -227,7 +211,7 @@ class Session(PoseFitting, Anchoring, Previewing):
         raise EditorError(404, f"there is no drawing at frame {frame}; add one there first (Add drawing)")
 
     def edit(self, change: Callable[[dict[str, Any]], dict[str, Any]], gesture: str | None = None,
-             anchors_of: int | None | str = "all") -> None:  # fmt: skip
+             anchors_of: int | None | str = "all", files: dict[str, Path] | None = None) -> None:  # fmt: skip
         """Make ``change(state)`` the current state once it is checked (a refused one changes nothing).
 
         Parameters
@@ -240,12 +224,14 @@ class Session(PoseFitting, Anchoring, Previewing):
             before the drag (:meth:`~drawover.editor.document.History.gesture_base`).
         anchors_of : "all", int or None
             Whose anchors the change touches (see :meth:`_check`).
+        files : dict, optional
+            The new state's drawings waiting for Save (default: the current state's; see :attr:`pending`).
         """
         with self.lock:
             self._refuse_if_read_only()
             doc = change(self.history.gesture_base(gesture))
             self._check(doc, anchors_of)  # raises BadShotError: nothing changes
-            self.history.commit(doc, gesture)
+            self.history.commit(doc, gesture, files)
 
     def undo(self) -> bool:
         """Go back one edit. Returns False when there is nothing to undo."""
@@ -306,33 +292,6 @@ class Session(PoseFitting, Anchoring, Previewing):
             p = int(sk.parents[p])
         return sk.names[p] if p >= 0 else None
 
-    def _pending_file(self, data: bytes, suffix: str) -> Path:
-        """A new file of ``data`` in the folder of drawings waiting to be saved (507 when it cannot be written)."""
-        return self._pending_dir.write(data, suffix)
-
-    def _in_folder(self, rel: str, refusal: str) -> Path:
-        """``rel`` resolved; :class:`EditorError` 400 ``refusal`` when it is outside the shot folder, symbolic links
-        followed (a linked ``drawings/`` must not let an upload land elsewhere)."""
-        target = self._resolve(rel)
-        real, folder = os.path.realpath(target), os.path.realpath(self.folder)
-        if os.path.commonpath([real, folder]) != folder:
-            raise EditorError(400, refusal)
-        return target
-
-    def _resolve(self, rel: str) -> Path:
-        return Path(os.path.abspath(self.folder / rel))
-
-    def _own_file(self, rel: str, frame: int) -> Path:
-        """The drawing ``rel`` of the example at ``frame`` on disk; :class:`EditorError` 403 when it resolves
-        (symbolic links followed) outside the shot folder: the editor serves and reads only the shot's own files."""
-        p = self._resolve(rel)
-        real, folder = os.path.realpath(p), os.path.realpath(self.folder)
-        if os.path.commonpath([real, folder]) != folder:
-            raise EditorError(403, f"the drawing of frame {frame}, {brief(rel)}, is outside the shot folder {folder}; "
-                                   "the editor reads only the shot's own files: copy the drawing into the folder "
-                                   "and name it from there")  # fmt: skip
-        return p
-
     def _frame_arg(self, frame: int) -> int:
         if not isinstance(frame, int) or not 0 <= frame < self.clip.n_frames:
             raise EditorError(422, f"frame {frame!r} is outside the clip's frames 0..{self.clip.n_frames - 1}")
@@ -390,336 +349,11 @@ class Session(PoseFitting, Anchoring, Previewing):
         anchors = "auto" if on else []
         self.edit(lambda doc: edits.set_anchors(doc, self.example_index(frame, doc), anchors), anchors_of=None)
 
-    # ------------------------------------------------------------------ drawings
-
-    def set_drawing(self, frame: int, data: bytes, name: str | None = None) -> str:
-        """Attach an uploaded drawing to the example at ``frame``; it is written beside the shot on save.
-
-        Parameters
-        ----------
-        frame : int
-        data : bytes
-            A PNG or JPEG file of exactly the camera's image size.
-        name : str, optional
-            File name to use under ``drawings/`` (default ``fNNNN.png`` / ``.jpg``); must stay inside the
-            shot folder.
-
-        Returns
-        -------
-        str
-            The drawing's path relative to the shot file.
-        """
-        self.example_index(frame)  # 404 when there is none
-        if len(data) > MAX_UPLOAD_BYTES:
-            raise EditorError(413, f"the drawing is {len(data) / 2**20:.0f} MB; drawings up to 50 MB are accepted")
-        ext = ".png" if self._check_image(data) == "PNG" else ".jpg"
-        with self.lock:  # the name and the waiting file are chosen under the lock: two uploads never share one
-            rel = self._drawing_name(frame, name, ext)
-            tmp = self._pending_file(data, ext)
-            before = self.pending.get(rel)
-            self.pending[rel] = tmp
-            try:
-                self.edit(lambda doc: edits.set_example(doc, self.example_index(frame, doc), drawing=rel),
-                          anchors_of=None)  # fmt: skip
-            except BaseException:  # refused: nothing of the upload stays
-                if before is None:
-                    self.pending.pop(rel, None)
-                else:
-                    self.pending[rel] = before
-                tmp.unlink(missing_ok=True)
-                raise
-        return rel
-
-    def _check_image(self, data: bytes) -> str:
-        """Refuse ``data`` unless it is a PNG or JPEG of the camera's size that decodes; the size is read from
-        its header and checked before the pixels are decoded (a small file can declare 13000x13000).
-
-        Returns ``"PNG"`` or ``"JPEG"``."""
-        bad = EditorError(415, "that file is not a PNG or JPEG image; save the drawing as PNG and try again")
-        w, h = self.camera.width, self.camera.height
-        try:
-            with Image.open(io.BytesIO(data)) as im:  # reads the header only
-                fmt, size = im.format, im.size
-                if fmt not in ("PNG", "JPEG"):
-                    raise EditorError(415, f"the drawing is a {fmt} image; save it as PNG (or JPEG) and try again")
-                if size != (w, h) or max(size) > MAX_IMAGE_SIDE:
-                    raise EditorError(422, f"the drawing is {size[0]}x{size[1]} pixels but the frames are {w}x{h}; "
-                                           "draw over the downloaded frame and keep its canvas size")  # fmt: skip
-                im.load()
-                return fmt
-        except Image.DecompressionBombError:
-            raise EditorError(422, f"the drawing declares far more pixels than the {w}x{h} frames; draw over the "
-                                   "downloaded frame and keep its canvas size") from None  # fmt: skip
-        except (UnidentifiedImageError, OSError, ValueError, SyntaxError):
-            raise bad from None  # SyntaxError: PIL's word for some broken PNG chunks
-
-    def _drawing_name(self, frame: int, name: str | None, ext: str) -> str:
-        if name is not None:
-            size = len(name.encode("utf-8", "replace"))
-            odd = any(ord(c) < 32 or ord(c) == 127 or 0xD800 <= ord(c) <= 0xDFFF for c in name)
-            if size > MAX_NAME_BYTES or odd:
-                why = "has control characters" if odd else f"is too long ({size} bytes)"
-                raise EditorError(400, f"drawing name {brief(name)} {why}; give a plain file name of at most "
-                                       f"{MAX_NAME_BYTES} bytes")  # fmt: skip
-        if name:
-            if "/" in name or "\\" in name or name in (".", "..") or name.startswith(".") or ":" in name:
-                raise EditorError(
-                    400, f"drawing name {name!r} leaves the shot folder's drawings/; give a plain file name"
-                )
-            stem, sfx = os.path.splitext(name)
-            if sfx.lower() not in (".png", ".jpg", ".jpeg"):
-                raise EditorError(400, f"drawing name {name!r} must end in .png or .jpg")
-            rel = f"drawings/{stem}{ext}"
-        else:
-            rel = f"drawings/f{frame:04d}{ext}"
-        self._in_folder(rel, f"drawing name {name!r} leaves the shot folder; give a plain file name")
-        # never overwrite a file on disk (the saved shot or the undo history may point at it): number a new one
-        stem = rel[: -len(ext)]
-        n = 1
-        while rel in self.pending or self._resolve(rel).exists():
-            n += 1
-            rel = f"{stem}-{n}{ext}"
-        return rel
-
-    def drawing_file(self, frame: int) -> Path:
-        """The drawing of the example at ``frame`` (uploaded or on disk); 404 when there is none yet."""
-        with self.lock:
-            k = self.example_index(frame)
-            rel = self.doc["examples"][k]["drawing"]
-            p = self.pending.get(rel) or self._own_file(rel, frame)
-            if not p.is_file():
-                raise EditorError(404, f"frame {frame} has no drawing yet; upload one (Load drawing)")
-            return p
-
-    def drawing_file_exists(self, frame: int) -> bool:
-        """True when the example at ``frame`` has a drawing (uploaded or on disk)."""
-        try:
-            self.drawing_file(frame)
-        except EditorError:
-            return False
-        return True
-
-    def _ink(self, frame: int) -> InkMap:
-        return self._drawing(frame)[0]
-
-    def _drawing(self, frame: int) -> tuple[InkMap, Any]:
-        p = self.drawing_file(frame)
-        st = p.stat()
-        size = (self.camera.width, self.camera.height)
-        return self.cache.get("ink", (str(p), st.st_mtime_ns, st.st_size), lambda: load_ink(p, size))
-
-    # ------------------------------------------------------------------ posing
-
-    def edited(self, doc: dict[str, Any] | None = None) -> Clip:
-        """The clip with the pose edits of ``doc`` (default: the current state)."""
-        doc = self.doc if doc is None else doc
-        key = self._pose_key(doc)
-
-        def make() -> Clip:
-            d = strip_pairs(doc)
-            # a pose left to automatic fitting (``"auto"``, fitted when stylizing) is shown unchanged
-            d["examples"] = [{**e, "pose": {}} if e.get("pose") == "auto" else e for e in d["examples"]]
-            return edited_clip(shot_from_dict(d, self.path), self.character, self.clip)
-
-        return self.cache.get("clip", key, make)
-
-    def _pose_key(self, doc: dict[str, Any] | None = None) -> str:
-        doc = self.doc if doc is None else doc
-        return key_of([[e["frame"], e["before"], e["after"], e.get("pose")] for e in doc["examples"]])
-
-    def skeleton_view(self, frame: int) -> dict[str, Any]:
-        """Joint positions in the image at ``frame`` (edited pose), and the selected example's sliders."""
-        frame = self._frame_arg(frame)
-        with self.lock:
-            sk = self.character.skeleton
-            clip = self.edited()
-            G = global_transforms(sk, local_transforms(clip.frames([frame])))[0]
-            joints = sk.joint_indices
-            xy, depth = self.camera.project(G[joints, :3, 3])
-            offsets: dict[str, Any] = {}
-            try:
-                e = self.doc["examples"][self.example_index(frame)]
-                pose = e.get("pose", {})
-                offsets = pose.get("joints", {}) if isinstance(pose, dict) else {}
-            except EditorError:
-                pass
-            out = []
-            for i, j in enumerate(joints.tolist()):
-                name = sk.names[j]
-                off = offsets.get(name, {})
-                t0 = self.clip.translation[frame, j]
-                s0 = self.clip.scale[frame, j]
-                tr = np.asarray(off.get("translation", [0, 0, 0]), dtype=np.float64)
-                sc = np.asarray(off.get("scale", [0, 0, 0]), dtype=np.float64)
-                length = 1.0 + float(tr @ t0 / (t0 @ t0)) if t0 @ t0 > 1e-18 else 1.0
-                out.append({
-                    "name": name,
-                    "parent": self._joint_parent(j),
-                    "xy": rounded(xy[i], 2),
-                    "depth": float(depth[i]),
-                    "posed": name in offsets,
-                    "length": round(length, 4),
-                    "scale": round(float(1.0 + np.mean(sc / np.where(s0 != 0, s0, 1.0))), 4),
-                })  # fmt: skip
-            return {"frame": frame, "joints": out, "root": sk.names[self._root]}
-
-    def pose_op(self, frame: int, body: dict[str, Any]) -> dict[str, Any] | None:
-        """One pose edit of the example at ``frame``.
-
-        ``body["op"]`` is one of
-
-        - ``rotate``: ``joint``, ``angles`` ``{"view": a, "right": b, "up": c}`` radians about the camera's
-          axes (the view axis points into the picture), totals since the gesture began;
-        - ``ik``: ``joint`` (the end effector), ``target`` ``[x, y]`` pixels, ``chain`` (number of parents);
-        - ``root``: ``delta`` ``[dx, dy]`` pixels, moves the character in the picture plane;
-        - ``length``: ``joint``, ``value`` (bone length factor, 1 = unchanged);
-        - ``scale``: ``joint``, ``value`` (scale factor, 1 = unchanged);
-        - ``reset``: ``joint`` (or none: the whole pose);
-        - ``fit``: fit the pose to the drawing (see :meth:`fit_pose`): ``joints`` (a list of names, or ``"all"``,
-          the default) or ``joint`` and ``chain`` (that joint and ``chain`` joints above it), ``root`` (also move
-          the whole character; default only when fitting all joints);
-        - ``alternative``: ``index``, apply that depth alternative of the last fit at this frame (see
-          :meth:`apply_alternative`).
-
-        Returns
-        -------
-        dict or None
-            For ``fit``: ``{"fit": what the fit reached}`` (see :meth:`fit_pose`); for ``alternative``:
-            ``{"alternative": the one applied}``; else None.
-        """
-        self.example_index(frame)  # 404 when there is none
-        op = body.get("op")
-        gesture = body.get("gesture")
-        sk = self.character.skeleton
-        if op == "fit":
-            return {"fit": self.fit_pose(frame, joints=body.get("joints"), joint=body.get("joint"),
-                                         chain=body.get("chain"), root=body.get("root"))}  # fmt: skip
-        if op == "alternative":
-            return {"alternative": self.apply_alternative(frame, body.get("index"))}
-        if op not in HAND_OPS:
-            raise EditorError(400, f"unknown pose operation {op!r}; use rotate, ik, root, length, scale, reset, fit "
-                                   "or alternative")  # fmt: skip
-        j = None
-        if op != "root" and (op != "reset" or body.get("joint") is not None):
-            j = self.skin_joint(body.get("joint"))
-
-        def change(doc: dict[str, Any]) -> dict[str, Any]:
-            k = self.example_index(frame, doc)  # in this state (another request may have added an example)
-            pose = doc["examples"][k].get("pose")
-            if pose == "auto":
-                if op == "reset" and j is None:  # from automatic fitting back to posing by hand
-                    return edits.set_example(doc, k, pose=empty_pose())
-                raise EditorError(
-                    409, f"the pose at frame {frame} is 'auto'; press Reset pose or Fit pose to pose it by hand"
-                )
-            view = PoseView(sk, self.clip, self.edited(doc), self.camera, frame, self._root)
-            return edits.set_example(doc, k, pose=apply_pose_op(view, pose, op, j, body,
-                                                                refuse=lambda m: EditorError(422, m)))
-
-        self.edit(change, gesture, anchors_of=None)
-        return None
-
     # ------------------------------------------------------------------ saving, re-reading, closing
 
     def _refuse_if_read_only(self) -> None:
         if self.read_only is not None:
             raise EditorError(423, self.read_only)
-
-    def disk_drawings(self) -> list[Path]:
-        """The drawing files on disk that the current state uses (uploads waiting for Save left out)."""
-        with self.lock:
-            return [self._resolve(e["drawing"]) for e in self.doc["examples"] if e["drawing"] not in self.pending]
-
-    def save(self, force: bool = False) -> dict[str, Any]:
-        """Write uploaded drawings beside the shot, then the shot file (each atomically).
-
-        Parameters
-        ----------
-        force : bool
-            Write even when the shot file changed on disk since the editor read or wrote it (replacing
-            that change); without it such a save is refused with :class:`EditorError` 409.
-
-        Returns
-        -------
-        dict
-            ``{"path": ..., "missing_drawings": [frames]}``.
-        """
-        with self.lock:
-            self._refuse_if_read_only()
-            if not force and self.watch.shot_changed():
-                raise EditorError(409, f"{self.path.name} changed on disk since the editor read it (another program "
-                                       "saved it); reload to take that version, or save anyway to replace it")
-            self._check(self.doc)
-            shot = self.shot
-            writing = self.path
-            try:
-                for e in self.doc["examples"]:
-                    src = self.pending.get(e["drawing"])
-                    if src is not None:
-                        writing = self._in_folder(e["drawing"], f"drawing {e['drawing']!r} would leave the shot folder")
-                        atomic_write_bytes(writing, src.read_bytes())
-                writing = self.path
-                save_shot(shot, self.path)
-            except OSError as e:  # each write is atomic: what is on disk is whole, the shot file as it was
-                full = e.errno in (errno.ENOSPC, errno.EDQUOT)
-                raise EditorError(507, f"could not write {writing} ({e.strerror or e}); {self.path.name} on disk is "
-                                       "unchanged and your changes are still here: "
-                                       f"{'free some disk space' if full else 'fix that'} and save again") from None
-            for e in self.doc["examples"]:
-                self.pending.pop(e["drawing"], None)
-            self.history.mark_saved()
-            self.is_new = False
-            self.watch.mark_shot()
-            self.watch.mark_drawings(self.disk_drawings())
-            missing = [e["frame"] for e in self.doc["examples"] if not self._resolve(e["drawing"]).is_file()]
-            return {"path": str(self.path), "missing_drawings": missing}
-
-    def replace_doc(self, data: dict[str, Any], pending: dict[str, Path] | None = None, saved: bool = False) -> None:
-        """Make ``data`` (a shot as its file holds it) the current state, as one undo step.
-
-        Used to re-read the shot file and to recover unsaved changes. Undo brings back the state before.
-
-        Parameters
-        ----------
-        data : dict
-            A ``drawover.shot/1`` document, paths relative to the shot file.
-        pending : dict, optional
-            Drawings it uses that are not beside the shot yet: relative path -> a file to copy on Save.
-        saved : bool
-            ``data`` is what the shot file holds now (it was just re-read).
-
-        Raises
-        ------
-        BadShotError
-            When ``data`` is not a valid shot for this character.
-        EditorError
-            409 when it uses another character, clip, frame rate or camera (the editor must be restarted).
-        """
-        shot = shot_from_dict(data, self.path)
-        doc = shot_to_dict(shot)
-        for key in ("character", "fps", "camera"):
-            if doc[key] != self.doc[key]:
-                raise EditorError(409, f"{self.path.name} now has another {key} than the one open in the editor; "
-                                       "stop the editor (Ctrl+C) and start it again to open it")  # fmt: skip
-        with self.lock:
-            if not saved:  # a read-only editor re-reads the file the other editor saves
-                self._refuse_if_read_only()
-            self._check(doc)
-            for e, ex in zip(doc["examples"], shot.examples, strict=True):
-                if "pairs" in e:  # parsed once here, shared by every later state
-                    self._pairs[id(e["pairs"])] = (e["pairs"], ex.pairs)
-            for rel, src in (pending or {}).items():
-                self.pending[rel] = self._pending_file(src.read_bytes(), src.suffix)
-            self.history.commit(doc)
-            if saved:
-                self.history.mark_saved()
-                self.is_new = False
-                self.watch.mark_shot()
-            self.watch.mark_drawings(self.disk_drawings())
-
-    def reload(self) -> None:
-        """Re-read the shot file (one undo step: Undo brings back what the editor had)."""
-        self.replace_doc(shot_to_dict(load_shot(self.path)), saved=True)
 
     def close(self) -> None:
         """Remove the temporary folder of unsaved uploads and run the :attr:`on_close` callbacks."""
