@@ -135,7 +135,7 @@ def test_preview_equals_the_export_with_pose_and_correspondences_automatic(autom
 
 def test_a_save_keeps_what_the_preview_solved(automatic_shot, monkeypatch):
     """A drawing loaded and then saved is the same drawing: the pose is not fitted again, nor the lines traced."""
-    import drawover.editor.preview as preview_module
+    import drawover.editor.solve_cache as preview_module  # where the editor finds correspondences
     import drawover.stylize.pose_fit as pose_fit_module
 
     calls = {"fit": 0, "trace": 0}

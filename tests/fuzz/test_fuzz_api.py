@@ -148,9 +148,9 @@ def test_the_route_table_is_every_route_of_the_editor():
     """Every route the editor declares is fuzzed (the table would miss a route added later)."""
     import re
 
-    from drawover.editor import safety_api, server
+    from drawover.editor import routes, safety_api, server
 
-    text = open(server.__file__).read() + open(safety_api.__file__).read()
+    text = "".join(open(m.__file__).read() for m in (server, routes, safety_api))
     declared = {(m.upper(), p) for m, p in re.findall(r'@app\.(get|post|patch|delete)\("([^"]+)"', text)}
     declared = {(m, re.sub(r":path\}", "}", p)) for m, p in declared}
     table = {(m, t) for m, t, _q, _b in kind.ROUTES}

@@ -61,8 +61,9 @@ from .drawings import MAX_UPLOAD_BYTES, Drawings
 from .errors import EditorError
 from .fitting import PoseFitting
 from .posing import Posing
-from .preview import CorrespondenceCache, FitCache, Previewing
+from .preview import Previewing
 from .saving import Saving
+from .solve_cache import CorrespondenceCache, FitCache
 from .uploads import PendingFolder
 from .watch import DiskWatch
 
