@@ -181,6 +181,31 @@ def test_pen_pressure_makes_the_line_thicker(editor):
     assert thick >= 9 and thin <= 5 and thick > 2 * thin, (thin, thick)
 
 
+def test_smoothing_steadies_a_shaky_line(editor):
+    """The same shaky stroke (a zigzag 5 px either side of row 120) drawn with smoothing off and at 0.9: with it
+    off the ink follows the shake, with smoothing the ink's centre line wavers far less about row 120."""
+    editor.go_to(50)
+    editor.draw_mode()
+    shaky = [(40.0 + 8 * i, 120.0 + (5.0 if i % 2 else -5.0)) for i in range(31)]
+
+    def waver(smoothing: str) -> float:
+        editor.page.evaluate("v => { const s = document.querySelector('#pen-smoothing'); s.value = v;"
+                             " s.dispatchEvent(new Event('input', {bubbles: true})); }", smoothing)  # fmt: skip
+        editor.stroke(shaky)
+        mask = editor.drawing(50).mask
+        rows = np.arange(mask.shape[0])[:, None]
+        cols = mask[:, 80:240]
+        centre = (rows * cols).sum(0) / np.maximum(cols.sum(0), 1)  # the ink's centre row of each column
+        return float(np.abs(centre[cols.any(0)] - 120.0).mean())
+
+    raw = waver("0")
+    editor.key("Control+z")
+    editor.status_has("Undone.")
+    smooth = waver("0.9")
+    assert raw > 2.0, raw  # smoothing off: the ink shakes as the hand did (the control)
+    assert smooth < 0.5 * raw, (raw, smooth)
+
+
 def test_the_eraser_removes_ink_across_its_path(editor):
     """A stroke, then E and a wide eraser pass across its middle: the middle is gone, the ends stay."""
     editor.go_to(50)
@@ -218,6 +243,28 @@ def test_undo_takes_back_the_last_stroke_and_redo_brings_it_back(editor):
     assert editor.drawing(50).mask[175:186].sum() > 100
     editor.page.wait_for_function(f"() => ({layer_ink})(180) > 100")
     assert editor.session.doc["examples"] == both
+
+
+def test_three_strokes_and_save_write_one_drawing_file(editor):
+    """Three pen strokes at frame 50, then Save: the drawing frame has one file, drawings/f0050.png (not f0050-2,
+    -3), holding all three strokes as the pipeline reads it; no other file was added beside the shot."""
+    folder = editor.session.folder / "drawings"
+    before = {p.name for p in folder.iterdir()}
+    editor.go_to(50)
+    editor.draw_mode()
+    rows = (50.0, 120.0, 190.0)
+    for y in rows:
+        editor.stroke([(40.0, y), (280.0, y)])
+    ex = next(e for e in editor.session.doc["examples"] if e["frame"] == 50)
+    assert ex["drawing"] == "drawings/f0050.png"
+    editor.page.click("#save")
+    editor.status_has("Saved")
+    assert {p.name for p in folder.iterdir()} - before == {"f0050.png"}
+    from drawover.io.drawing import load_drawing
+
+    mask = load_drawing(folder / "f0050.png", (editor.W, editor.H), allow_empty=True).mask
+    for y in rows:
+        assert mask[int(y) - 3 : int(y) + 4, 60:260].any(axis=0).all(), f"the stroke at row {y} is not all there"
 
 
 def test_drawing_over_a_loaded_drawing_keeps_it(editor):

@@ -166,6 +166,51 @@ def test_unsaved_changes_are_offered_after_the_editor_was_killed(fixed_camera_sh
     assert "unsaved changes kept in" in out  # recovered, not saved yet: kept again at the stop
 
 
+def test_undo_after_recovering_takes_back_the_last_change_made_before_the_kill(fixed_camera_shot, browser):
+    """Two ease changes, autosaved, the editor killed; reopened and recovered, Ctrl+Z in the page takes back the
+    second change (ease 3 -> the first change's 5), and a second Ctrl+Z the first one (the file's ease again)."""
+    from drawover.shot import load_shot
+
+    from .test_server_process import _start
+
+    ease0 = load_shot(fixed_camera_shot).examples[0].before
+    proc, ed = _start(fixed_camera_shot)
+    try:
+        assert ed.patch("/api/examples/30", json={"before": 5}).status_code == 200
+        assert ed.patch("/api/examples/30", json={"before": 3}).status_code == 200
+        state = recovery_dir(fixed_camera_shot) / "state.json"
+        deadline = time.time() + 30
+        while time.time() < deadline:  # the autosave of both changes, a few seconds after the last one
+            if state.exists() and '"before":3' in state.read_text():
+                break
+            time.sleep(0.2)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    proc, ed = _start(fixed_camera_shot)
+    try:
+        page = open_page(browser, ed.base, f"/?token={ed.token}")
+        page.wait_for_selector("dialog#ask[open]")
+        page.click("dialog#ask button[data-value='recover']")
+        status_has(page, "Recovered the unsaved changes")
+        item = page.locator("[data-testid='example-30']")
+        assert "ease 3 in" in item.inner_text()
+        page.locator("#stage").focus()
+        page.keyboard.press("Control+z")
+        page.wait_for_function("() => document.querySelector(\"[data-testid='example-30']\").innerText"
+                               ".includes('ease 5 in')")  # fmt: skip
+        page.keyboard.press("Control+z")
+        page.wait_for_function("t => document.querySelector(\"[data-testid='example-30']\").innerText.includes(t)",
+                               arg=f"ease {ease0} in")  # fmt: skip
+        assert page.errors == []
+        page.close()
+    finally:
+        proc.terminate()
+        proc.communicate(timeout=30)
+
+
 def test_a_drawing_dropped_at_frame_10_goes_to_frame_10(editor, browser, tmp_path, out_dir):
     session, base = editor
     page = open_page(browser, base)
@@ -201,7 +246,8 @@ def test_replacing_a_drawing_that_has_anchors_asks_first(editor, browser, tmp_pa
     page.click("dialog#ask button[data-value='clear']")
     status_has(page, "removed its 12 anchors")
     assert "0 anchors" in page.locator("[data-testid='example-30']").inner_text()
-    assert session.doc["examples"][0]["anchors"] == [] and session.doc["examples"][0]["drawing"] != "drawings/f0030.png"
+    assert session.doc["examples"][0]["anchors"] == [] and session.drawing_file(30).read_bytes() == data
+    assert session.doc["examples"][0]["drawing"] == "drawings/f0030.png"  # the frame's one file, replaced on Save
     assert page.errors == []
     page.close()
 

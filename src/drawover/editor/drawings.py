@@ -161,6 +161,19 @@ class Drawings:
             rel = f"{stem}-{n}{ext}"
         return rel
 
+    def drawing_rev(self, rel: str) -> str:
+        """Which content of drawing ``rel`` the current state shows (the client reloads its pen layer when it
+        changes; the name alone stays the same as the pen rewrites it): its waiting file, or the file on disk's
+        stamp ("" when there is none)."""
+        p = self.pending.get(rel)
+        if p is not None:
+            return p.name
+        try:
+            st = self._resolve(rel).stat()
+        except OSError:
+            return ""
+        return f"disk-{st.st_mtime_ns}-{st.st_size}"
+
     def drawing_file(self, frame: int) -> Path:
         """The drawing of the example at ``frame`` (uploaded or on disk); 404 when there is none yet."""
         with self.lock:

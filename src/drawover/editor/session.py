@@ -257,6 +257,7 @@ class Session(Drawings, Posing, Saving, PoseFitting, Anchoring, Previewing):
                 e["pairs_count"] = n_pairs
                 e["has_drawing"] = rel in self.pending or self._resolve(rel).is_file()
                 e["pending_drawing"] = rel in self.pending
+                e["drawing_rev"] = self.drawing_rev(rel)
                 examples.append(e)
             doc["examples"] = examples
             return {

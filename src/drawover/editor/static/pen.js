@@ -18,7 +18,8 @@ export function strokeWidth(size, ev) {
 }
 
 export class Pen {
-  // canvas: the layer; commit(frame, blob) -> Promise of the drawing's name on the server; onError(err);
+  // canvas: the layer; commit(frame, blob) -> Promise of {drawing, rev}, the drawing's name and revision on the
+  // server (the name stays, the revision changes with each stroke); onError(err);
   // onIdle(): every sent stroke has been answered (the layer may be reloaded then).
   constructor(canvas, { commit, onError = () => {}, onIdle = () => {} }) {
     this.canvas = canvas;
@@ -32,7 +33,7 @@ export class Pen {
     this.stroke = null;
     this.queue = Promise.resolve();
     this.pending = 0;
-    this.shows = { frame: null, drawing: null }; // what the layer holds (besides strokes not answered yet)
+    this.shows = { frame: null, drawing: null, rev: null }; // what the layer holds (besides strokes not answered yet)
     this.loading = null;
     this.loadToken = 0;
   }
@@ -41,7 +42,7 @@ export class Pen {
     if (this.canvas.width === w && this.canvas.height === h) return;
     this.canvas.width = w;
     this.canvas.height = h;
-    this.shows = { frame: null, drawing: null };
+    this.shows = { frame: null, drawing: null, rev: null };
   }
 
   get size() {
@@ -62,10 +63,10 @@ export class Pen {
     return this.queue;
   }
 
-  // Show the drawing ``url`` (null: an empty layer) as the drawing ``drawing`` of ``frame``.
-  async load(frame, drawing, url) {
+  // Show the drawing ``url`` (null: an empty layer) as revision ``rev`` of the drawing ``drawing`` of ``frame``.
+  async load(frame, drawing, url, rev = null) {
     const token = ++this.loadToken;
-    this.shows = { frame, drawing };
+    this.shows = { frame, drawing, rev };
     const { width: w, height: h } = this.canvas;
     if (!url) {
       this.ctx.clearRect(0, 0, w, h);
@@ -82,7 +83,7 @@ export class Pen {
       this.ctx.drawImage(img, 0, 0, w, h); // a drawing on disk may be of another size: it is read scaled too
     } catch {
       if (token !== this.loadToken) return;
-      this.shows = { frame: null, drawing: null };
+      this.shows = { frame: null, drawing: null, rev: null };
       this.onError(new Error(`the browser cannot read the drawing ${drawing}; load it as a PNG to draw on it`));
     } finally {
       if (token === this.loadToken) this.loading = null;
@@ -174,10 +175,10 @@ export class Pen {
     this.pending += 1;
     this.queue = this.queue.then(async () => {
       try {
-        const drawing = await this.commit(frame, await blob);
-        if (this.shows.frame === frame) this.shows = { frame, drawing };
+        const { drawing, rev } = await this.commit(frame, await blob);
+        if (this.shows.frame === frame) this.shows = { frame, drawing, rev };
       } catch (err) {
-        this.shows = { frame: null, drawing: null }; // reload what the server has
+        this.shows = { frame: null, drawing: null, rev: null }; // reload what the server has
         this.onError(err);
       } finally {
         this.pending -= 1;
