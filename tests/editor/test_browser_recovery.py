@@ -166,6 +166,44 @@ def test_unsaved_changes_are_offered_after_the_editor_was_killed(fixed_camera_sh
     assert "unsaved changes kept in" in out  # recovered, not saved yet: kept again at the stop
 
 
+def test_ctrl_c_with_unsaved_changes_keeps_them_says_where_and_the_page_offers_them(fixed_camera_shot, browser):
+    """The animator changes an ease in the page and presses Ctrl+C in the terminal at once (before any autosave):
+    the terminal says where the changes are kept, the shot file is untouched, and the page opened on the next
+    start offers them; recovered, the ease is back."""
+    from .test_server_process import _start
+
+    shot_before = fixed_camera_shot.read_bytes()
+    proc, ed = _start(fixed_camera_shot)
+    try:
+        page = open_page(browser, ed.base, f"/?token={ed.token}")
+        page.locator("[data-testid='example-30']").click()
+        page.wait_for_function("() => document.querySelector('#add-frame').textContent === '30'")
+        page.fill("#before", "2")
+        page.press("#before", "Enter")
+        page.wait_for_selector("#dirty:not([hidden])")
+        page.close()
+        proc.send_signal(signal.SIGINT)  # Ctrl+C
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    folder = recovery_dir(fixed_camera_shot)
+    assert f"unsaved changes kept in {folder}" in out, out
+    assert fixed_camera_shot.read_bytes() == shot_before
+    proc, ed = _start(fixed_camera_shot)
+    try:
+        page = open_page(browser, ed.base, f"/?token={ed.token}")
+        page.wait_for_selector("dialog#ask[open]")
+        page.click("dialog#ask button[data-value='recover']")
+        status_has(page, "Recovered the unsaved changes")
+        assert "ease 2 in" in page.locator("[data-testid='example-30']").inner_text()
+        assert page.errors == []
+        page.close()
+    finally:
+        proc.terminate()
+        proc.communicate(timeout=30)
+
+
 def test_undo_after_recovering_takes_back_the_last_change_made_before_the_kill(fixed_camera_shot, browser):
     """Two ease changes, autosaved, the editor killed; reopened and recovered, Ctrl+Z in the page takes back the
     second change (ease 3 -> the first change's 5), and a second Ctrl+Z the first one (the file's ease again)."""
