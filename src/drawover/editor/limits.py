@@ -15,8 +15,8 @@ from starlette.datastructures import Headers
 from starlette.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from .drawings import MAX_UPLOAD_BYTES
 from .errors import EditorError
-from .session import MAX_UPLOAD_BYTES
 
 __all__ = ["MAX_JSON_BYTES", "BodyLimit", "body_limit"]
 
