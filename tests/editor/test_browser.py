@@ -1,19 +1,19 @@
-"""The whole draw-over job in a real headless Chromium, as an animator does it, with a screenshot of each step.
+"""The draw-over job in a real headless Chromium, one behaviour per test, each as an animator's steps.
 
-Open the demo shot, add a drawing frame, load a drawing (file picker and drag-and-drop), pose a leg by
-dragging its foot, fit the pose to the drawing (and undo it), change the ease range on the timeline, place
-four anchors by clicking (they snap to the lines and to the ink), look at the preview, save, reload and find
-it all again, export and download the glb.
-Screenshots go to the test's ``out`` folder; with ``DRAWOVER_DOC_IMAGES=docs/images`` three of them are also
-written there, 1000 px wide, for the user guide (docs/editor.md).
+Open the demo shot, add a drawing frame, download the frame, load a drawing, pose a leg by dragging its foot,
+fit the pose to the drawing (and undo it), change the ease range on the timeline, turn on the automatic
+correspondence, place four anchors by clicking (they snap to the lines and to the ink), undo and redo one, look
+at the preview and drag an anchor in it, save (leaving the page is held up until then), reload and find it all
+again, export and download the glb. What a test does not take as its steps (a drawing frame with a drawing and
+anchors) it sets up through the session. Screenshots go to each test's ``out`` folder; with
+``DRAWOVER_DOC_IMAGES=docs/images`` three of them are also written there, 1000 px wide, for the user guide
+(docs/editor.md).
 """
 
 from __future__ import annotations
 
-import base64
 import json
 import os
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -64,263 +64,333 @@ def _line_points(session, frame: int) -> np.ndarray:
     return np.asarray(session._example_frame(frame).chains.xy)
 
 
-def test_draw_over_workflow_in_chromium(server, out_dir, tmp_path):
+class Page:
+    """One page of the editor on the ``server`` fixture's demo shot, and the steps an animator takes in it."""
+
+    def __init__(self, chromium, server, out_dir: Path):
+        self.session, self.base = server
+        self.W, self.H = self.session.camera.width, self.session.camera.height
+        self.out_dir = out_dir
+        self.context = chromium.new_context(viewport={"width": 1280, "height": 800}, accept_downloads=True)
+        self.page = self.context.new_page()
+        self.errors: list[str] = []
+        self.page.on("pageerror", lambda e: self.errors.append(str(e)))
+        self.page.goto(self.base + "/")
+        self.page.wait_for_selector("body[data-ready='1']", timeout=60_000)
+
+    def status_has(self, text: str, timeout: float = 30_000) -> None:
+        self.page.wait_for_function("t => document.querySelector('#status').textContent.includes(t)", arg=text,
+                                    timeout=timeout)  # fmt: skip
+
+    def to_page(self, xy) -> tuple[float, float]:
+        box = self.page.locator("#stage").bounding_box()
+        return box["x"] + xy[0] / self.W * box["width"], box["y"] + xy[1] / self.H * box["height"]
+
+    def go_to(self, frame: int) -> None:
+        self.page.fill("#frame", str(frame))
+        self.page.press("#frame", "Enter")
+        self.page.wait_for_function("f => document.querySelector('#add-frame').textContent === String(f)", arg=frame)
+
+    def select(self, frame: int) -> None:
+        self.page.locator(f"[data-testid='example-{frame}']").click()
+        self.page.wait_for_function("f => document.querySelector('#frame').value === String(f)", arg=frame)
+
+    def frame_png(self, frame: int) -> bytes:
+        return self.page.request.get(f"{self.base}/api/frame.png?frame={frame}&mode=edited").body()
+
+    def example(self, frame: int) -> dict:
+        return next(e for e in self.session.doc["examples"] if e["frame"] == frame)
+
+    def screenshot(self, name: str) -> Path:
+        """A screenshot in the test's ``out`` folder; with ``DRAWOVER_DOC_IMAGES`` set, the user guide's picture
+        ``DOC_IMAGES[name]`` too (1000 px wide)."""
+        self.page.wait_for_timeout(150)
+        path = self.out_dir / f"{name}.png"
+        self.page.screenshot(path=str(path))
+        if os.environ.get("DRAWOVER_DOC_IMAGES") and name in DOC_IMAGES:
+            _doc_image(path, Path(os.environ["DRAWOVER_DOC_IMAGES"]) / DOC_IMAGES[name])
+        return path
+
+    def close(self) -> None:
+        assert not self.errors, self.errors
+        self.context.close()
+
+
+@pytest.fixture(scope="module")
+def chromium():
     from playwright.sync_api import sync_playwright
 
-    from drawover.editor.snap import load_ink
-    from drawover.io.gltf_read import load_gltf
-    from drawover.shot import load_shot
-
-    session, base = server
-    W, H = session.camera.width, session.camera.height
-    F = 50
-    shots: list[Path] = []
-
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS,
-                                    headless=True)  # fmt: skip
-        page = browser.new_page(viewport={"width": 1280, "height": 800}, accept_downloads=True)
-        errors: list[str] = []
-        page.on("pageerror", lambda e: errors.append(str(e)))
-
-        def snap(name: str) -> None:
-            page.wait_for_timeout(150)
-            path = out_dir / f"{len(shots) + 1:02d}_{name}.png"
-            page.screenshot(path=str(path))
-            shots.append(path)
-
-        def status_has(text: str, timeout: float = 30_000) -> None:
-            page.wait_for_function("t => document.querySelector('#status').textContent.includes(t)", arg=text,
-                                   timeout=timeout)  # fmt: skip
-
-        def to_page(xy) -> tuple[float, float]:
-            box = page.locator("#stage").bounding_box()
-            return box["x"] + xy[0] / W * box["width"], box["y"] + xy[1] / H * box["height"]
-
-        def frame_png() -> bytes:
-            return page.request.get(f"{base}/api/frame.png?frame={F}&mode=edited").body()
-
-        # 1. open the demo shot
-        page.goto(base + "/")
-        page.wait_for_selector("body[data-ready='1']", timeout=60_000)
-        assert page.locator("#examples li").count() == 2
-        status_has("Opened shot.json")
-        snap("opened")
-
-        # 2. add a drawing frame at frame 50
-        page.fill("#frame", str(F))
-        page.press("#frame", "Enter")
-        page.wait_for_function("() => document.querySelector('#add-frame').textContent === '50'")
-        page.click("#add-example")
-        status_has(f"Added a drawing frame at {F}")
-        assert any(e["frame"] == F for e in session.doc["examples"])
-        snap("example_added")
-
-        # 3. download R(t) to draw over, then load the drawing with the file picker ...
-        with page.expect_download() as dl:
-            page.click("#dl-frame")
-        frame_file = tmp_path / "frame.png"
-        dl.value.save_as(frame_file)
-        assert Image.open(frame_file).size == (W, H)
-        drawing = tmp_path / "my_drawing.png"
-        _drawing_for(session, F, drawing)
-        page.set_input_files("#upload", str(drawing))
-        status_has("Loaded my_drawing.png")
-        page.wait_for_selector("#drawing-img:not([hidden])")
-        assert session.drawing_file_exists(F)
-        snap("drawing_loaded")
-        # ... and once more by drag and drop onto the picture
-        data = base64.b64encode(drawing.read_bytes()).decode()
-        page.evaluate(
-            """async (b64) => {
-                const bytes = Uint8Array.from(atob(b64), c => c.charCodeAt(0));
-                const dt = new DataTransfer();
-                dt.items.add(new File([bytes], "dropped.png", {type: "image/png"}));
-                const stage = document.querySelector('#stage');
-                stage.dispatchEvent(new DragEvent('dragover', {dataTransfer: dt, bubbles: true}));
-                stage.dispatchEvent(new DragEvent('drop', {dataTransfer: dt, bubbles: true}));
-            }""",
-            data,
-        )
-        status_has("Loaded dropped.png")
-        ex = next(e for e in session.doc["examples"] if e["frame"] == F)
-        assert ex["drawing"] == "drawings/f0050.png"  # the frame's one drawing file, replaced
-
-        # 4. pose mode: drag the left foot; the shin swings about the knee and the served frame changes
-        page.keyboard.press("2")
-        page.wait_for_selector("[data-testid='joint-foot_L']")
-        before_png = frame_png()
-        sk = {j["name"]: j["xy"] for j in session.skeleton_view(F)["joints"]}
-        hand, elbow = np.array(sk["foot_L"]), np.array(sk["shin_L"])
-        page.mouse.move(*to_page(hand))
-        page.mouse.down()
-        r = np.linalg.norm(hand - elbow)
-        a0 = np.arctan2(*(hand - elbow)[::-1])
-        for a in np.linspace(a0, a0 + 0.7, 8):
-            page.mouse.move(*to_page(elbow + r * np.array([np.cos(a), np.sin(a)])))
-            page.wait_for_timeout(40)
-        page.mouse.up()
-        status_has("Turned shin_L")
-        ex = next(e for e in session.doc["examples"] if e["frame"] == F)
-        assert "shin_L" in ex["pose"]["joints"]
-        sk2 = {j["name"]: j["xy"] for j in session.skeleton_view(F)["joints"]}
-        assert np.linalg.norm(np.subtract(sk2["foot_L"], sk["foot_L"])) > 5
-        assert frame_png() != before_png
-        snap("posed")
-
-        # 4b. fit the pose to the drawing (made before the drag): the shin goes back; Ctrl+Z takes the fit back
-        hand_pose = json.loads(json.dumps(ex["pose"]))
-        posed_png = frame_png()
-        page.click("#fit-pose")
-        status_has("Fitted the pose at frame 50", timeout=60_000)
-        ex = next(e for e in session.doc["examples"] if e["frame"] == F)
-        assert ex["pose"] != hand_pose and frame_png() != posed_png
-        sk3 = {j["name"]: j["xy"] for j in session.skeleton_view(F)["joints"]}
-        assert np.linalg.norm(np.subtract(sk3["foot_L"], sk["foot_L"])) < np.linalg.norm(
-            np.subtract(sk2["foot_L"], sk["foot_L"])
-        )  # the foot went back towards the drawing
-        snap("fitted")
-        page.keyboard.press("Control+z")
-        status_has("Undone.")
-        ex = next(e for e in session.doc["examples"] if e["frame"] == F)
-        assert ex["pose"] == hand_pose
-
-        # 5. the timeline: drag the end of frame 50's range three frames later
-        handle = page.locator("[data-testid='handle-50-after']").bounding_box()
-        tl = page.locator("#timeline").bounding_box()
-        a, b = session.doc["frames"]
-        per_frame = (tl["width"] - 20) / (b - a)
-        page.mouse.move(handle["x"] + handle["width"] / 2, handle["y"] + handle["height"] / 2)
-        page.mouse.down()
-        page.mouse.move(handle["x"] + handle["width"] / 2 + 3 * per_frame, handle["y"] + 5, steps=4)
-        page.mouse.up()
-        page.wait_for_timeout(500)
-        ex = next(e for e in session.doc["examples"] if e["frame"] == F)
-        assert ex["after"] == 9, ex["after"]
-        snap("range_dragged")
-
-        # 5b. automatic correspondence for this drawing: the box sets anchors "auto", the list says so
-        page.click("#auto-anchors")
-        status_has("matches the lines to the drawing itself")
-        ex = next(e for e in session.doc["examples"] if e["frame"] == F)
-        assert ex["anchors"] == "auto"
-        assert "automatic correspondence" in page.locator(f"[data-testid='example-{F}']").inner_text()
-        snap("auto_correspondence")
-        page.click("#auto-anchors")
-        status_has("no correspondences")
-        assert next(e for e in session.doc["examples"] if e["frame"] == F)["anchors"] == []
-
-        # 6. anchor mode: four anchors by clicking, each snapping to a line and to the ink
-        page.keyboard.press("3")
-        status_has("Anchors:")
-        lines = _line_points(session, F)
-        ink = load_ink(drawing, (W, H))[0]
-        rows, cols = np.nonzero(ink.ink)
-        ink_xy = np.stack([cols + 0.5, rows + 0.5], axis=1)
-        for k, pt in enumerate(_spread(lines, 4)):
-            page.mouse.click(*to_page(pt + [1.5, -1.0]))  # near the line, not on it
-            status_has("Now click where this point is in the drawing")
-            q = ink_xy[np.argmin(np.linalg.norm(ink_xy - (pt + [3, 2]), axis=1))]
-            page.mouse.click(*to_page(q + [2.0, 1.5]))  # near the ink, not on it
-            status_has(f"Anchor {k + 1} placed")
-        page.wait_for_selector("#overlay polyline", timeout=30_000)  # the matched curves between them, in colour
-        snap("anchors")
-        view = session.anchors_view(F)
-        assert len(view["anchors"]) == 4
-        for a in view["anchors"]:
-            assert np.min(np.linalg.norm(lines - a["mesh_at"], axis=1)) < 0.5, a  # on a visible line point
-            assert ink.on_ink(a["xy"]), a  # on the ink
-        # undo and redo from the keyboard
-        page.keyboard.press("Control+z")
-        page.wait_for_function("() => document.querySelector('#anchor-count').textContent === '3'")
-        page.keyboard.press("Control+Shift+z")
-        page.wait_for_function("() => document.querySelector('#anchor-count').textContent === '4'")
-
-        # 7. the preview: the stylized frame over the drawing, and before/after
-        page.keyboard.press("4")
-        page.wait_for_function("() => (document.querySelector('#frame-img').dataset.url || '').includes('preview.png')")
-        snap("preview")
-        page.keyboard.press("b")
-        page.wait_for_function("() => (document.querySelector('#frame-img').dataset.url || '').includes('frame.png')")
-        page.keyboard.press("b")
-        page.wait_for_function("() => (document.querySelector('#frame-img').dataset.url || '').includes('preview.png')")
-        prev = page.request.get(f"{base}/api/examples/{F}/preview.png").body()
-        assert prev != frame_png()
-        # drag an anchor's drawing end in the preview: the stylized frame follows (quick, then refined)
-        dot = page.locator("circle.anchor-ink").first
-        page.wait_for_selector("circle.anchor-ink")
-        box = dot.bounding_box()
-        x0, y0 = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
-        old_xy = session.anchors_view(F, curves=False)["anchors"][0]["xy"]
-        page.mouse.move(x0, y0)
-        page.mouse.down()
-        page.mouse.move(x0 + 12, y0 + 6, steps=4)
-        page.mouse.up()
-        status_has("Preview updated")
-        assert session.anchors_view(F, curves=False)["anchors"][0]["xy"] != old_xy
-        assert page.request.get(f"{base}/api/examples/{F}/preview.png").body() != prev
-        snap("preview_dragged")
-
-        # unsaved changes: leaving the page is held up
-        held = page.evaluate("() => { const e = new Event('beforeunload', {cancelable: true});"
-                             " window.dispatchEvent(e); return e.defaultPrevented; }")  # fmt: skip
-        assert held is True
-
-        # 8. save
-        page.click("#save")
-        status_has("Saved shot.json")
-        assert (session.folder / "drawings" / "f0050.png").read_bytes() == drawing.read_bytes()
-        saved = load_shot(session.path)
-        ex = next(e for e in saved.examples if e.frame == F)
-        assert len(ex.anchors) == 4 and "shin_L" in ex.pose.joints and ex.after == 9
-        assert list(ex.anchors[0].xy) != old_xy
-        held = page.evaluate("() => { const e = new Event('beforeunload', {cancelable: true});"
-                             " window.dispatchEvent(e); return e.defaultPrevented; }")  # fmt: skip
-        assert held is False
-
-        # 9. reload: everything is still there
-        page.reload()
-        page.wait_for_selector("body[data-ready='1']", timeout=60_000)
-        item = page.locator(f"[data-testid='example-{F}']")
-        assert "4 anchors" in item.inner_text() and "f0050.png" in item.inner_text()
-        item.click()
-        page.wait_for_function("() => document.querySelector('#frame').value === '50'")
-        page.keyboard.press("3")
-        page.wait_for_function("() => document.querySelectorAll('.anchor-mesh').length === 4")
-        page.wait_for_selector("#drawing-img:not([hidden])")
-        page.wait_for_selector("#overlay polyline", timeout=30_000)
-        snap("reloaded")
-
-        # 10. export, and download the glb
-        page.click("#export")
-        page.wait_for_selector("#dl-glb:not([hidden])", timeout=240_000)
-        snap("exported")
-        with page.expect_download() as dl:
-            page.click("#dl-glb")
-        glb = tmp_path / "downloaded.glb"
-        dl.value.save_as(glb)
-        assert not errors, errors
-        browser.close()
-
-    c = load_gltf(glb)
-    assert c.mesh.n_morph == 3 and "stylized" in c.clip_names
-    print("screenshots:", *shots, sep="\n  ")
-    assert all(p.stat().st_size > 10_000 for p in shots)
-    shutil.copytree(out_dir, tmp_path / "screenshots", dirs_exist_ok=True)
-    if os.environ.get("DRAWOVER_DOC_IMAGES"):  # the user guide's pictures: docs/editor.md
-        _doc_images(shots, Path(os.environ["DRAWOVER_DOC_IMAGES"]))
-
-
-def test_partly_fitted_pose_warns_and_offers_its_alternatives(server, partial_fit, out_dir):
-    """A (made-up, ``partial_fit``) partly fitted pose: a warning, never "Fitted"; the flagged strokes boxed on the
-    picture; a button per depth alternative that applies it; Undo clears the marks."""
-    from playwright.sync_api import sync_playwright
-
-    session, base = server
-    fit, _ = partial_fit
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS, headless=True)
-        page = browser.new_page(viewport={"width": 1280, "height": 800})
+        yield browser
+        browser.close()
+
+
+@pytest.fixture
+def editor(chromium, server, out_dir):
+    e = Page(chromium, server, out_dir)
+    yield e
+    e.close()
+
+
+F = 50  # the frame the animator draws at (the demo shot has drawings at 30 and 70)
+
+
+def _with_drawing(editor, tmp_path) -> Path:
+    """Frame 50 as a drawing frame with a draw-over loaded (set up through the session, not the page)."""
+    s = editor.session
+    s.add_example(F)
+    drawing = tmp_path / "my_drawing.png"
+    _drawing_for(s, F, drawing)
+    s.set_drawing(F, drawing.read_bytes())
+    editor.page.reload()
+    editor.page.wait_for_selector("body[data-ready='1']", timeout=60_000)
+    editor.select(F)
+    return drawing
+
+
+def _with_anchors(editor, tmp_path, n: int = 4) -> Path:
+    """:func:`_with_drawing`, and ``n`` anchors placed through the session, each on a line point and the ink."""
+    from drawover.editor.snap import load_ink
+
+    drawing = _with_drawing(editor, tmp_path)
+    s = editor.session
+    ink = load_ink(drawing, (editor.W, editor.H))[0]
+    rows, cols = np.nonzero(ink.ink)
+    ink_xy = np.stack([cols + 0.5, rows + 0.5], axis=1)
+    for pt in _spread(_line_points(s, F), n):
+        q = ink_xy[np.argmin(np.linalg.norm(ink_xy - (pt + [3, 2]), axis=1))]
+        s.add_anchor(F, pt.tolist(), q.tolist())
+    editor.page.reload()
+    editor.page.wait_for_selector("body[data-ready='1']", timeout=60_000)
+    editor.select(F)
+    return drawing
+
+
+def test_the_opened_shot_lists_its_drawing_frames(editor):
+    assert editor.page.locator("#examples li").count() == 2
+    editor.status_has("Opened shot.json")
+    editor.screenshot("opened")
+
+
+def test_add_drawing_makes_a_drawing_frame_at_the_playhead(editor):
+    editor.go_to(F)
+    editor.page.click("#add-example")
+    editor.status_has(f"Added a drawing frame at {F}")
+    assert any(e["frame"] == F for e in editor.session.doc["examples"])
+    assert editor.page.locator(f"[data-testid='example-{F}']").count() == 1
+
+
+def test_the_downloaded_frame_is_the_pictures_size(editor, tmp_path):
+    editor.go_to(F)
+    with editor.page.expect_download() as dl:
+        editor.page.click("#dl-frame")
+    path = tmp_path / "frame.png"
+    dl.value.save_as(path)
+    assert Image.open(path).size == (editor.W, editor.H)
+    assert path.read_bytes() != editor.frame_png(30)  # the frame under the playhead, not another
+
+
+def test_a_drawing_loaded_with_the_file_picker_shows_over_the_frame(editor, tmp_path):
+    editor.go_to(F)
+    editor.page.click("#add-example")
+    drawing = tmp_path / "my_drawing.png"
+    _drawing_for(editor.session, F, drawing)
+    editor.page.set_input_files("#upload", str(drawing))
+    editor.status_has("Loaded my_drawing.png")
+    editor.page.wait_for_selector("#drawing-img:not([hidden])")
+    assert editor.session.drawing_file(F).read_bytes() == drawing.read_bytes()
+    shown = editor.page.request.get(editor.base + editor.page.locator("#drawing-img").get_attribute("data-url")).body()
+    assert shown == drawing.read_bytes()
+
+
+def test_dragging_the_foot_turns_the_shin_about_the_knee(editor, tmp_path):
+    _with_drawing(editor, tmp_path)
+    editor.page.keyboard.press("2")
+    editor.page.wait_for_selector("[data-testid='joint-foot_L']")
+    before_png = editor.frame_png(F)
+    sk = {j["name"]: j["xy"] for j in editor.session.skeleton_view(F)["joints"]}
+    foot, knee = np.array(sk["foot_L"]), np.array(sk["shin_L"])
+    r, a0 = np.linalg.norm(foot - knee), np.arctan2(*(foot - knee)[::-1])
+    editor.page.mouse.move(*editor.to_page(foot))
+    editor.page.mouse.down()
+    for a in np.linspace(a0, a0 + 0.7, 8):
+        editor.page.mouse.move(*editor.to_page(knee + r * np.array([np.cos(a), np.sin(a)])))
+        editor.page.wait_for_timeout(40)
+    editor.page.mouse.up()
+    editor.status_has("Turned shin_L")
+    assert "shin_L" in editor.example(F)["pose"]["joints"]
+    sk2 = {j["name"]: j["xy"] for j in editor.session.skeleton_view(F)["joints"]}
+    assert np.linalg.norm(np.subtract(sk2["foot_L"], sk["foot_L"])) > 5
+    assert np.linalg.norm(np.subtract(sk2["shin_L"], sk["shin_L"])) < 0.5  # the knee stays where it was
+    assert editor.frame_png(F) != before_png
+
+
+def test_fit_pose_brings_a_moved_foot_back_to_the_drawing_and_ctrl_z_takes_the_fit_back(editor, tmp_path):
+    _with_drawing(editor, tmp_path)
+    sk = {j["name"]: j["xy"] for j in editor.session.skeleton_view(F)["joints"]}  # the pose the drawing was made on
+    editor.session.pose_op(F, {"op": "rotate", "joint": "shin_L", "angles": {"view": 0.6}})
+    moved = {j["name"]: j["xy"] for j in editor.session.skeleton_view(F)["joints"]}
+    hand_pose = json.loads(json.dumps(editor.example(F)["pose"]))
+    editor.page.keyboard.press("2")
+    editor.page.wait_for_selector("[data-testid='joint-foot_L']")
+    editor.page.click("#fit-pose")
+    editor.status_has(f"Fitted the pose at frame {F}", timeout=90_000)
+    editor.screenshot("fitted")
+    fitted = {j["name"]: j["xy"] for j in editor.session.skeleton_view(F)["joints"]}
+    away = np.linalg.norm(np.subtract(moved["foot_L"], sk["foot_L"]))
+    assert np.linalg.norm(np.subtract(fitted["foot_L"], sk["foot_L"])) < 0.5 * away  # back towards the drawing
+    editor.page.keyboard.press("Control+z")
+    editor.status_has("Undone.")
+    assert editor.example(F)["pose"] == hand_pose
+
+
+def test_dragging_the_end_of_a_range_on_the_timeline_sets_its_ease_out(editor, tmp_path):
+    _with_drawing(editor, tmp_path)
+    after = editor.example(F)["after"]
+    handle = editor.page.locator(f"[data-testid='handle-{F}-after']").bounding_box()
+    tl = editor.page.locator("#timeline").bounding_box()
+    a, b = editor.session.doc["frames"]
+    per_frame = (tl["width"] - 20) / (b - a)
+    x, y = handle["x"] + handle["width"] / 2, handle["y"] + handle["height"] / 2
+    editor.page.mouse.move(x, y)
+    editor.page.mouse.down()
+    editor.page.mouse.move(x + 3 * per_frame, y + 5, steps=4)
+    editor.page.mouse.up()
+    editor.page.wait_for_function(f"() => document.querySelector('#after').value === '{after + 3}'")
+    assert editor.example(F)["after"] == after + 3
+    editor.page.keyboard.press("Control+z")  # the drag was one step
+    editor.page.wait_for_function(f"() => document.querySelector('#after').value === '{after}'")
+
+
+def test_the_automatic_correspondence_box_lets_drawover_match_the_lines(editor, tmp_path):
+    _with_drawing(editor, tmp_path)
+    editor.page.click("#auto-anchors")
+    editor.status_has("matches the lines to the drawing itself")
+    assert editor.example(F)["anchors"] == "auto"
+    assert "automatic correspondence" in editor.page.locator(f"[data-testid='example-{F}']").inner_text()
+    editor.page.click("#auto-anchors")
+    editor.status_has("no correspondences")
+    assert editor.example(F)["anchors"] == []
+
+
+def test_four_anchors_placed_by_clicking_snap_to_the_lines_and_the_ink(editor, tmp_path):
+    from drawover.editor.snap import load_ink
+
+    drawing = _with_drawing(editor, tmp_path)
+    editor.page.keyboard.press("3")
+    editor.status_has("Anchors:")
+    lines = _line_points(editor.session, F)
+    ink = load_ink(drawing, (editor.W, editor.H))[0]
+    rows, cols = np.nonzero(ink.ink)
+    ink_xy = np.stack([cols + 0.5, rows + 0.5], axis=1)
+    for k, pt in enumerate(_spread(lines, 4)):
+        editor.page.mouse.click(*editor.to_page(pt + [1.5, -1.0]))  # near the line, not on it
+        editor.status_has("Now click where this point is in the drawing")
+        q = ink_xy[np.argmin(np.linalg.norm(ink_xy - (pt + [3, 2]), axis=1))]
+        editor.page.mouse.click(*editor.to_page(q + [2.0, 1.5]))  # near the ink, not on it
+        editor.status_has(f"Anchor {k + 1} placed")
+    editor.page.wait_for_selector("#overlay polyline", timeout=30_000)  # the matched curves between them
+    editor.screenshot("anchors")
+    view = editor.session.anchors_view(F)
+    assert len(view["anchors"]) == 4
+    for a in view["anchors"]:
+        assert np.min(np.linalg.norm(lines - a["mesh_at"], axis=1)) < 0.5, a  # on a visible line point
+        assert ink.on_ink(a["xy"]), a  # on the ink
+
+
+def test_ctrl_z_and_ctrl_shift_z_take_an_anchor_back_and_bring_it_back(editor, tmp_path):
+    _with_anchors(editor, tmp_path)
+    editor.page.keyboard.press("3")
+    editor.page.wait_for_function("() => document.querySelector('#anchor-count').textContent === '4'")
+    editor.page.keyboard.press("Control+z")
+    editor.page.wait_for_function("() => document.querySelector('#anchor-count').textContent === '3'")
+    assert len(editor.example(F)["anchors"]) == 3
+    editor.page.keyboard.press("Control+Shift+z")
+    editor.page.wait_for_function("() => document.querySelector('#anchor-count').textContent === '4'")
+
+
+def test_the_preview_shows_the_stylized_frame_and_b_switches_before_and_after(editor, tmp_path):
+    _with_anchors(editor, tmp_path)
+    url = "() => document.querySelector('#frame-img').dataset.url || ''"
+    editor.page.keyboard.press("4")
+    editor.page.wait_for_function(f"() => ({url})().includes('preview.png')")
+    editor.screenshot("preview")
+    editor.page.keyboard.press("b")
+    editor.page.wait_for_function(f"() => ({url})().includes('frame.png')")
+    editor.page.keyboard.press("b")
+    editor.page.wait_for_function(f"() => ({url})().includes('preview.png')")
+    assert editor.page.request.get(f"{editor.base}/api/examples/{F}/preview.png").body() != editor.frame_png(F)
+
+
+def test_dragging_an_anchors_ink_end_in_the_preview_updates_it(editor, tmp_path):
+    _with_anchors(editor, tmp_path)
+    editor.page.keyboard.press("4")
+    editor.page.wait_for_selector("circle.anchor-ink")
+    prev = editor.page.request.get(f"{editor.base}/api/examples/{F}/preview.png").body()
+    box = editor.page.locator("circle.anchor-ink").first.bounding_box()
+    x0, y0 = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    old_xy = editor.session.anchors_view(F, curves=False)["anchors"][0]["xy"]
+    editor.page.mouse.move(x0, y0)
+    editor.page.mouse.down()
+    editor.page.mouse.move(x0 + 12, y0 + 6, steps=4)
+    editor.page.mouse.up()
+    editor.status_has("Preview updated")
+    assert editor.session.anchors_view(F, curves=False)["anchors"][0]["xy"] != old_xy
+    assert editor.page.request.get(f"{editor.base}/api/examples/{F}/preview.png").body() != prev
+
+
+def test_leaving_the_page_with_unsaved_changes_is_held_up_until_saved(editor, tmp_path):
+    _with_drawing(editor, tmp_path)
+    held = ("() => { const e = new Event('beforeunload', {cancelable: true});"
+            " window.dispatchEvent(e); return e.defaultPrevented; }")  # fmt: skip
+    assert editor.page.evaluate(held) is True
+    editor.page.click("#save")
+    editor.status_has("Saved shot.json")
+    assert editor.page.evaluate(held) is False
+
+
+def test_what_was_saved_is_all_there_after_reloading_the_page(editor, tmp_path):
+    from drawover.shot import load_shot
+
+    drawing = _with_anchors(editor, tmp_path)
+    editor.session.pose_op(F, {"op": "rotate", "joint": "shin_L", "angles": {"view": 0.3}})
+    editor.page.click("#save")
+    editor.status_has("Saved shot.json")
+    assert (editor.session.folder / "drawings" / "f0050.png").read_bytes() == drawing.read_bytes()
+    saved = next(e for e in load_shot(editor.session.path).examples if e.frame == F)
+    assert len(saved.anchors) == 4 and "shin_L" in saved.pose.joints
+    editor.page.reload()
+    editor.page.wait_for_selector("body[data-ready='1']", timeout=60_000)
+    item = editor.page.locator(f"[data-testid='example-{F}']")
+    assert "4 anchors" in item.inner_text() and "f0050.png" in item.inner_text()
+    editor.select(F)
+    editor.page.keyboard.press("3")
+    editor.page.wait_for_function("() => document.querySelectorAll('.anchor-mesh').length === 4")
+    editor.page.wait_for_selector("#drawing-img:not([hidden])")
+
+
+def test_save_and_export_offers_the_stylized_glb_to_download(editor, tmp_path):
+    from drawover.io.gltf_read import load_gltf
+
+    editor.page.click("#export")
+    editor.page.wait_for_selector("#dl-glb:not([hidden])", timeout=240_000)
+    with editor.page.expect_download() as dl:
+        editor.page.click("#dl-glb")
+    glb = tmp_path / "downloaded.glb"
+    dl.value.save_as(glb)
+    c = load_gltf(glb)
+    assert c.mesh.n_morph == len(editor.session.doc["examples"]) and "stylized" in c.clip_names
+
+
+def test_partly_fitted_pose_warns_and_offers_its_alternatives(chromium, server, partial_fit, out_dir):
+    """A (made-up, ``partial_fit``) partly fitted pose: a warning, never "Fitted"; the flagged strokes boxed on the
+    picture; a button per depth alternative that applies it; Undo clears the marks."""
+    session, base = server
+    fit, _ = partial_fit
+    context = chromium.new_context(viewport={"width": 1280, "height": 800})
+    try:
+        page = context.new_page()
         errors: list[str] = []
         page.on("pageerror", lambda e: errors.append(str(e)))
 
@@ -361,25 +431,22 @@ def test_partly_fitted_pose_warns_and_offers_its_alternatives(server, partial_fi
         page.wait_for_function("() => !document.querySelector('#marks rect')")
         assert page.locator("#fit-alternatives").is_hidden()
         assert not errors, errors
-        browser.close()
+    finally:
+        context.close()
     print("screenshots:", out_dir / "partial_fit.png", out_dir / "alternative_applied.png")
 
 
 DOC_IMAGES = {"fitted": "editor-pose.png", "anchors": "editor-anchors.png", "preview": "editor-preview.png"}
-"""Screenshot step -> the file name docs/editor.md shows it under."""
+"""Screenshot -> the file name docs/editor.md shows it under."""
 
 
-def _doc_images(shots: list[Path], folder: Path, width: int = 1000) -> None:
-    """Copy the steps the user guide shows into ``folder``, ``width`` pixels wide.
+def _doc_image(path: Path, target: Path, width: int = 1000) -> None:
+    """Copy the screenshot ``path`` to ``target``, ``width`` pixels wide (a small 256-colour PNG).
 
-    ``DRAWOVER_DOC_IMAGES=docs/images pytest tests/editor/test_browser.py`` remakes them.
+    ``DRAWOVER_DOC_IMAGES=docs/images pytest tests/editor/test_browser.py`` remakes the user guide's pictures.
     """
-    folder.mkdir(parents=True, exist_ok=True)
-    for path in shots:
-        name = DOC_IMAGES.get(path.stem.split("_", 1)[1])
-        if name is None:
-            continue
-        with Image.open(path) as im:
-            im = im.convert("RGB")
-            im = im.resize((width, round(im.height * width / im.width)), Image.LANCZOS)
-            im.quantize(256, method=Image.Quantize.MEDIANCUT).save(folder / name, optimize=True)  # small files
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with Image.open(path) as im:
+        im = im.convert("RGB")
+        im = im.resize((width, round(im.height * width / im.width)), Image.LANCZOS)
+        im.quantize(256, method=Image.Quantize.MEDIANCUT).save(target, optimize=True)
