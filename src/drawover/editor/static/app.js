@@ -20,6 +20,13 @@ import { $, applyState, exampleAt, examples, fail, guarded, refreshState, select
 
 function wire() {
   wireDraw();
+  wireControls();
+  wirePointer();
+  wireKeys();
+}
+
+// The buttons, boxes and sliders of the panels and the top bar.
+function wireControls() {
   // a clicked button keeps no focus, so Space plays instead of pressing it again
   document.addEventListener("click", (ev) => {
     const b = ev.target.closest && ev.target.closest("button");
@@ -101,7 +108,10 @@ function wire() {
   }));
   $("#fit-pose").addEventListener("click", fitPose);
   $("#delete-anchor").addEventListener("click", deleteAnchor);
+}
 
+// The pointer on the picture (by mode), a drawing dropped on the window, leaving with unsaved changes.
+function wirePointer() {
   const ov = $("#overlay");
   ov.addEventListener("pointerdown", (ev) => {
     if (ui.mode === "pose") poseDown(ev);
@@ -152,7 +162,10 @@ function wire() {
       ev.returnValue = "";
     }
   });
+}
 
+// The keys (docs/editor.md lists them).
+function wireKeys() {
   window.addEventListener("keydown", (ev) => {
     const typing = ev.target instanceof HTMLInputElement && ev.target.type !== "range" && ev.target.type !== "checkbox" && ev.target.type !== "radio";
     const ctrl = ev.ctrlKey || ev.metaKey;
