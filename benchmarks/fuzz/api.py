@@ -76,6 +76,7 @@ ROUTES: list[tuple[str, str, dict[str, Any], Any]] = [
     ("POST", "/api/reload", {}, {"discard": True}),
     ("POST", "/api/recovery", {}, {"action": "discard"}),
     ("POST", "/api/frames/{frame}/drawing", {"anchors": "keep"}, "upload"),
+    ("GET", "/api/camera3d", {}, None),
 ]
 
 # the valid bodies of the other pose operations (the route above is rotate)
