@@ -203,7 +203,9 @@ def test_smoothing_steadies_a_shaky_line(editor):
     editor.status_has("Undone.")
     smooth = waver("0.9")
     assert raw > 2.0, raw  # smoothing off: the ink shakes as the hand did (the control)
-    assert smooth < 0.5 * raw, (raw, smooth)
+    # 0.7: on a loaded machine Chromium delivers fewer of the moves, and the average has fewer samples to smooth
+    # (0.53 seen under CI load, about 0.3 on a quiet machine); without smoothing it is 1
+    assert smooth < 0.7 * raw, (raw, smooth)
 
 
 def test_the_eraser_removes_ink_across_its_path(editor):
