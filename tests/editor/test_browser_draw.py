@@ -204,7 +204,7 @@ def test_smoothing_steadies_a_shaky_line(editor):
     smooth = waver("0.9")
     assert raw > 2.0, raw  # smoothing off: the ink shakes as the hand did (the control)
     # 0.7: on a loaded machine Chromium delivers fewer of the moves, and the average has fewer samples to smooth
-    # (0.53 seen under CI load, about 0.3 on a quiet machine); without smoothing it is 1
+    # (0.53 seen under CI load); without smoothing the ratio is about 1
     assert smooth < 0.7 * raw, (raw, smooth)
 
 
