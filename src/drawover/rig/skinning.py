@@ -118,7 +118,7 @@ def skin_positions(
 _LBS_BLOCK = 512  # vertices per task: their weights, indices and bind positions stay in cache over the frames
 
 
-@numba.njit(cache=True, parallel=True, fastmath={"contract"})  # fused multiply-adds; NaN/inf kept
+@numba.njit(cache=True, fastmath={"contract"})  # fused multiply-adds; NaN/inf kept
 def _lbs_kernel(M, idx, w, P, D, A, out, frames_per_task):  # pragma: no cover - compiled
     """``out[t, v] = sum_k w[v, k] M[t, idx[v, k]] @ (P[t or 0, v] + sum_e A[t, e] D[e, v], 1)``.
 

@@ -496,7 +496,7 @@ def _locate(x, y, ox, oy, h, ny, nx, base):  # pragma: no cover - compiled
     return np.int64(base + int(fy) * (nx + 3) + int(fx)), _bspline(ux - fx), _bspline(uy - fy)
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _compose_kernel(
     points: np.ndarray,
     group: np.ndarray,
@@ -509,7 +509,7 @@ def _compose_kernel(
     """Move each point through its group's levels in order (the composition is a loop per point).
 
     ``spacing`` (L,), ``origin`` (L, G, 2), ``cells`` (L, G, 2) (0 cells: level unused by the group),
-    ``base`` (L, G) offsets into the flat ``control`` (T, 2) of all levels. Points run in parallel.
+    ``base`` (L, G) offsets into the flat ``control`` (T, 2) of all levels. Points are independent.
     """
     out = points.copy()
     n_levels = spacing.shape[0]

@@ -396,7 +396,7 @@ def _clip_to_box(xy: np.ndarray, x0: float, y0: float, x1: float, y1: float) -> 
     return s0, s1
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _visible(pxy, pz, tol, fa, fb, outline, depth, face_id):
     H, W = face_id.shape
     n = pz.shape[0]

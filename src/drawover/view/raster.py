@@ -109,7 +109,9 @@ def rasterize(
     else:  # records stay in face order; those that cover nothing are skipped (face -1), not copied out
         face = np.where(valid, np.arange(len(valid), dtype=np.int32), np.int32(-1))
 
-    n_threads = numba.get_num_threads()
+    # the kernel is compiled serial (parallel=True cost 5.6 s of first-run compile and was slower on 2 shared
+    # cores: docs/performance.md): one row-group owner; the split stays for a parallel build
+    n_threads = 1
     depth = np.empty((H, W), np.float32)  # the interpolation key while drawing, the depth at the end
     face_id = np.empty((H, W), np.int32)
     _raster(fx3, fy3, key3, bbox, face, depth, face_id, n_threads, ortho)
@@ -160,7 +162,7 @@ def _clip_planes(intr: np.ndarray, W: int, H: int, ortho: bool) -> np.ndarray:
     return np.array(rows, np.float64)
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _bary_planes(cam: np.ndarray, f: np.ndarray, intr: np.ndarray, ortho: bool) -> np.ndarray:
     """Per face, affine functions of the pixel position proportional to the barycentrics.
 
@@ -282,7 +284,7 @@ def _emit(sx0, sy0, k0, sx1, sy1, k1, sx2, sy2, k2, W, H, fx3, fy3, key3, bbox, 
     return True
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _setup(cam, faces, intr, ortho, W, H):
     """Project every triangle that needs no clipping; flag the others."""
     F = faces.shape[0]
@@ -373,7 +375,7 @@ def _setup_clipped(cam, faces, ids, planes, intr, ortho, W, H):
     return fx3[:n_out], fy3[:n_out], key3[:n_out], bbox[:n_out], face[:n_out]
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _raster(fx3, fy3, key3, bbox, face, key, face_id, n_threads, ortho):
     """Scan-convert every record (``face < 0``: none); thread ``tid`` owns the row groups ``g`` with
     ``g % n_threads == tid``. ``key`` holds the interpolation key while drawing and the depth at the end."""
@@ -457,7 +459,7 @@ def _raster(fx3, fy3, key3, bbox, face, key, face_id, n_threads, ortho):
     return
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _resolve_bary(face_id, coeff, bary):
     """Barycentrics of the face seen at each pixel centre (0 on background)."""
     H, W = face_id.shape

@@ -195,7 +195,7 @@ def render_buffers(
     )
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _composite(base, cov, ink, bg, lines_only, out):  # pragma: no cover - compiled
     """Lines over the shaded fill over the background, straight alpha, in one pass. ``-> out (H, W, 4) uint8``.
 

@@ -400,7 +400,7 @@ def _corner_of(fv, t, a):
     return 0
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _edge_flags(v, fv, edges, foe, cos_crease):
     """Unit face normals, per edge: crease, boundary, and the corner index of both ends in both faces."""
     F = fv.shape[0]
@@ -656,7 +656,7 @@ def _face_grid(t, v, fv, cn, eye, fwd, ortho, r, g):
     return
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _pn_points(v, fv, cn, face, bary):
     """Points of the faces' smooth patches at barycentrics. ``(N,), (N, 3) -> (N, 3)``."""
     N = face.shape[0]
@@ -678,7 +678,7 @@ def _corner_signs_differ(t, v, fv, cn, eye, fwd, ortho):
     return 0 < s < 3
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _sil_count(v, fv, fe, cn, eye, fwd, ortho, r):
     """Number of silhouette segments in each face."""
     F = fv.shape[0]
@@ -764,7 +764,7 @@ def _emit_sub(out_i, t, r, g, ia, ja, ib, jb, ic, jc, nab, nbc, nca, sf, sb, sn0
     return True
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _sil_fill(v, fv, fe, cn, smooth, eye, fwd, ortho, r, offs, E, F):
     """Silhouette segments: face, barycentrics of both ends ``(S, 2, 3)``, end node ids."""
     S = offs[-1]

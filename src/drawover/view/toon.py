@@ -103,7 +103,7 @@ def _vertex_colors(colors: np.ndarray, n_vertices: int) -> np.ndarray:
     return np.ascontiguousarray(np.clip(c, 0.0, 1.0))
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _shade(face_id, bary, faces, colors, normals, back, light, tones, out):
     H, W = face_id.shape
     nb = tones.shape[0]
