@@ -52,11 +52,14 @@ class L(event.Listener):
         r[2].append(str(ev.data.get("args")))
 event.register("numba:compile", L())
 import os
-if os.environ.get("COLDSTART_SERIAL"):  # an experiment: every kernel compiled without parallel=True
+if os.environ.get("COLDSTART_SERIAL") or os.environ.get("COLDSTART_NOINLINE"):  # experiments: decorators changed
     import numba
     _njit = numba.njit
     def njit(*a, **k):
-        k.pop("parallel", None)
+        if os.environ.get("COLDSTART_SERIAL"):
+            k.pop("parallel", None)
+        if os.environ.get("COLDSTART_NOINLINE"):
+            k.pop("inline", None)
         return _njit(*a, **k)
     numba.njit = njit
 run_s = {}
@@ -112,6 +115,7 @@ def run_cli(argv: list[str], cache: Path) -> dict:
         )
     out = json.loads(line[len("COLDSTART ") :])
     out.update(wall=wall, load=load)
+    print(f"drawover {argv[0]}: {wall:.1f} s (load {load:.1f})", file=sys.stderr, flush=True)
     return out
 
 
@@ -143,7 +147,15 @@ def editor_first_frame(shot: Path, cache: Path, timeout: float = 300.0) -> dict:
         token = parse_qs(parts.query)["token"][0]
         base = f"{parts.scheme}://{parts.netloc}"
         with httpx.Client(base_url=base, headers={"X-Drawover-Token": token}, timeout=timeout) as c:
-            first = c.get("/api/state").json().get("frames", [0])
+            while True:  # the address is printed just before the server listens
+                try:
+                    state = c.get("/api/state")
+                    break
+                except httpx.ConnectError:
+                    if time.perf_counter() - t0 > timeout:
+                        raise
+                    time.sleep(0.05)
+            first = state.json().get("frames", [0])
             frame = int(first[0]) if isinstance(first, list) and first else 0
             r = c.get("/api/frame.png", params={"frame": frame})
             if r.status_code != 200 or not r.content.startswith(b"\x89PNG"):
