@@ -392,7 +392,7 @@ def _empty() -> ChainSet:
 
 
 # ------------------------------------------------------------------------------------------------ normals
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _corner_of(fv, t, a):
     for k in range(3):
         if fv[t, k] == a:
@@ -539,7 +539,7 @@ def _given_normals(v, fv, edges, foe, cos_crease, cn):
 
 
 # ------------------------------------------------------------------------------------- silhouette segments
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _g_at(px, py, pz, nx, ny, nz, eye, fwd, ortho):
     ln = np.sqrt(nx * nx + ny * ny + nz * nz)
     if ln == 0.0:
@@ -553,14 +553,14 @@ def _g_at(px, py, pz, nx, ny, nz, eye, fwd, ortho):
     return (nx * dx + ny * dy + nz * dz) / (ln * ld)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _grid_index(i, j, r):
     """Index of sub-vertex (i, j) (barycentrics ((r − i − j)/r, i/r, j/r)) in a face's grid."""
     return j * (r + 1) - (j * (j - 1)) // 2 + i
 
 
 # ------------------------------------------------------------------------------------------- smooth patch
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _pn_at(v, fv, cn, t, k0, k1, k2, b0, b1, b2, out):
     """Point and normal of face ``t``'s smooth patch at barycentrics ``(b0, b1, b2)`` of its corners
     ``(k0, k1, k2)``: ``out[0:3]`` the point, ``out[3:6]`` the (unnormalised) normal.
@@ -668,7 +668,7 @@ def _pn_points(v, fv, cn, face, bary):
     return out
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _corner_signs_differ(t, v, fv, cn, eye, fwd, ortho):
     s = 0
     for k in range(3):
@@ -706,7 +706,7 @@ def _sil_count(v, fv, fe, cn, eye, fwd, ortho, r):
     return out
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _side_node(t, side, k, r, fv, fe, smooth, E):
     """Node id of sub-edge ``k`` (counted from the side's first corner) of a face side."""
     c0, c1 = side, (side + 1) % 3
@@ -717,7 +717,7 @@ def _side_node(t, side, k, r, fv, fe, smooth, E):
     return E * r + (3 * t + side) * r + kk
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _sub_edge_node(fam, i, j, t, r, fv, fe, smooth, E, F):
     """Node id of a sub-edge: family 0 (i,j)-(i+1,j), 1 (i,j)-(i,j+1), 2 (i+1,j)-(i,j+1)."""
     if fam == 0 and j == 0:
@@ -730,7 +730,7 @@ def _sub_edge_node(fam, i, j, t, r, fv, fe, smooth, E, F):
     return E * r + 3 * F * r + t * 3 * T + fam * T + j * r - (j * (j - 1)) // 2 + i
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _emit_sub(out_i, t, r, g, ia, ja, ib, jb, ic, jc, nab, nbc, nca, sf, sb, sn0, sn1):
     """One segment across sub-triangle (A, B, C) with sub-edge nodes AB, BC, CA; False if no sign change."""
     ga, gb, gc = g[_grid_index(ia, ja, r)], g[_grid_index(ib, jb, r)], g[_grid_index(ic, jc, r)]
@@ -842,7 +842,7 @@ def _walk(n0, n1, N):
 
 
 # ------------------------------------------------------------------------------------ visibility, resampling
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _shares_vertex(fv, a, b):
     for i in range(3):
         for j in range(3):
@@ -851,7 +851,7 @@ def _shares_vertex(fv, a, b):
     return False
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _sample_visible(x, y, z, t, kind, fv, depth, face_id, tol, t2):
     H, W = face_id.shape
     xf, yf = np.floor(x), np.floor(y)
