@@ -54,6 +54,15 @@ from drawover.view.raster import RasterBuffers
 
 __all__ = ["ChainSet", "auto_refine", "extract_chains"]
 
+# Helpers called with literal corner / side / family numbers get one explicit signature: numba would otherwise
+# compile a specialisation per literal value (3 each). Declared, they compile once, at import (cached on disk).
+_I = numba.int64
+_IDX2 = numba.int64[:, ::1]
+_SIG_NODE = (_I, _I, _I, _I, _IDX2, _IDX2, numba.boolean[::1], _I)
+_SIG_SUB_EDGE = (_I, _I, _I, _I, _I, _IDX2, _IDX2, numba.boolean[::1], _I, _I)
+_SIG_PN_AT = (numba.float64[:, ::1], _IDX2, numba.float64[:, :, ::1], _I, _I, _I, _I, numba.float64, numba.float64,
+              numba.float64, numba.float64[::1])  # fmt: skip
+
 _STEP_PX = 0.5  # visibility sample spacing along a chain, pixels
 _TOL_PX = 1.5  # depth tolerance, in pixel footprints at the sample's depth
 _AUTO_EDGE_PX = 12.0  # refine automatically when the mean projected edge is longer than this
@@ -560,7 +569,7 @@ def _grid_index(i, j, r):
 
 
 # ------------------------------------------------------------------------------------------- smooth patch
-@numba.njit(cache=True)
+@numba.njit([_SIG_PN_AT], cache=True)
 def _pn_at(v, fv, cn, t, k0, k1, k2, b0, b1, b2, out):
     """Point and normal of face ``t``'s smooth patch at barycentrics ``(b0, b1, b2)`` of its corners
     ``(k0, k1, k2)``: ``out[0:3]`` the point, ``out[3:6]`` the (unnormalised) normal.
@@ -706,7 +715,7 @@ def _sil_count(v, fv, fe, cn, eye, fwd, ortho, r):
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit([_SIG_NODE], cache=True)
 def _side_node(t, side, k, r, fv, fe, smooth, E):
     """Node id of sub-edge ``k`` (counted from the side's first corner) of a face side."""
     c0, c1 = side, (side + 1) % 3
@@ -717,7 +726,7 @@ def _side_node(t, side, k, r, fv, fe, smooth, E):
     return E * r + (3 * t + side) * r + kk
 
 
-@numba.njit(cache=True)
+@numba.njit([_SIG_SUB_EDGE], cache=True)
 def _sub_edge_node(fam, i, j, t, r, fv, fe, smooth, E, F):
     """Node id of a sub-edge: family 0 (i,j)-(i+1,j), 1 (i,j)-(i,j+1), 2 (i+1,j)-(i,j+1)."""
     if fam == 0 and j == 0:
