@@ -14,6 +14,11 @@ now-filled cache:
 
 Targets of issue 17: demo <= 40 s, editor first frame <= 20 s, stylize of a CesiumMan shot <= 25 s, from an
 empty cache. The machine is shared: the 1-minute load average is printed beside every number. Not a test.
+
+Experiments (environment variables read by the child process, used for the decisions in docs/performance.md):
+``COLDSTART_SERIAL=1`` compiles every kernel without ``parallel=True``, ``COLDSTART_NOINLINE=1`` without
+``inline="always"``, ``COLDSTART_PROFILE=1`` adds the seconds spent in each kernel called from Python
+(``run_s`` in the child's JSON line; see :func:`run_cli`).
 """
 
 from __future__ import annotations
