@@ -277,8 +277,9 @@ def extract_chains(
     if len(topo.edges) == 0 or len(f) == 0:
         return _empty()
 
-    fv = topo.face_vertex
-    fe = topo.face_edge
+    # the kernels' helpers declare C-contiguous int64 (no copy when the topology is already so)
+    fv = np.ascontiguousarray(topo.face_vertex, dtype=np.int64)
+    fe = np.ascontiguousarray(topo.face_edge, dtype=np.int64)
     edges, foe = topo.edges, topo.faces_of_edge
     eye = camera.eye.astype(np.float64)
     fwd = camera.forward.astype(np.float64)
