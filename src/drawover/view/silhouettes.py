@@ -54,6 +54,15 @@ from drawover.view.raster import RasterBuffers
 
 __all__ = ["ChainSet", "auto_refine", "extract_chains"]
 
+# Helpers called with literal corner / side / family numbers get one explicit signature: numba would otherwise
+# compile a specialisation per literal value (3 each). Declared, they compile once, at import (cached on disk).
+_I = numba.int64
+_IDX2 = numba.int64[:, ::1]
+_SIG_NODE = (_I, _I, _I, _I, _IDX2, _IDX2, numba.boolean[::1], _I)
+_SIG_SUB_EDGE = (_I, _I, _I, _I, _I, _IDX2, _IDX2, numba.boolean[::1], _I, _I)
+_SIG_PN_AT = (numba.float64[:, ::1], _IDX2, numba.float64[:, :, ::1], _I, _I, _I, _I, numba.float64, numba.float64,
+              numba.float64, numba.float64[::1])  # fmt: skip
+
 _STEP_PX = 0.5  # visibility sample spacing along a chain, pixels
 _TOL_PX = 1.5  # depth tolerance, in pixel footprints at the sample's depth
 _AUTO_EDGE_PX = 12.0  # refine automatically when the mean projected edge is longer than this
@@ -268,8 +277,9 @@ def extract_chains(
     if len(topo.edges) == 0 or len(f) == 0:
         return _empty()
 
-    fv = topo.face_vertex
-    fe = topo.face_edge
+    # the kernels' helpers declare C-contiguous int64 (no copy when the topology is already so)
+    fv = np.ascontiguousarray(topo.face_vertex, dtype=np.int64)
+    fe = np.ascontiguousarray(topo.face_edge, dtype=np.int64)
     edges, foe = topo.edges, topo.faces_of_edge
     eye = camera.eye.astype(np.float64)
     fwd = camera.forward.astype(np.float64)
@@ -392,7 +402,7 @@ def _empty() -> ChainSet:
 
 
 # ------------------------------------------------------------------------------------------------ normals
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _corner_of(fv, t, a):
     for k in range(3):
         if fv[t, k] == a:
@@ -400,7 +410,7 @@ def _corner_of(fv, t, a):
     return 0
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _edge_flags(v, fv, edges, foe, cos_crease):
     """Unit face normals, per edge: crease, boundary, and the corner index of both ends in both faces."""
     F = fv.shape[0]
@@ -539,7 +549,7 @@ def _given_normals(v, fv, edges, foe, cos_crease, cn):
 
 
 # ------------------------------------------------------------------------------------- silhouette segments
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _g_at(px, py, pz, nx, ny, nz, eye, fwd, ortho):
     ln = np.sqrt(nx * nx + ny * ny + nz * nz)
     if ln == 0.0:
@@ -553,14 +563,14 @@ def _g_at(px, py, pz, nx, ny, nz, eye, fwd, ortho):
     return (nx * dx + ny * dy + nz * dz) / (ln * ld)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _grid_index(i, j, r):
     """Index of sub-vertex (i, j) (barycentrics ((r − i − j)/r, i/r, j/r)) in a face's grid."""
     return j * (r + 1) - (j * (j - 1)) // 2 + i
 
 
 # ------------------------------------------------------------------------------------------- smooth patch
-@numba.njit(cache=True, inline="always")
+@numba.njit([_SIG_PN_AT], cache=True)
 def _pn_at(v, fv, cn, t, k0, k1, k2, b0, b1, b2, out):
     """Point and normal of face ``t``'s smooth patch at barycentrics ``(b0, b1, b2)`` of its corners
     ``(k0, k1, k2)``: ``out[0:3]`` the point, ``out[3:6]`` the (unnormalised) normal.
@@ -656,7 +666,7 @@ def _face_grid(t, v, fv, cn, eye, fwd, ortho, r, g):
     return
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _pn_points(v, fv, cn, face, bary):
     """Points of the faces' smooth patches at barycentrics. ``(N,), (N, 3) -> (N, 3)``."""
     N = face.shape[0]
@@ -668,7 +678,7 @@ def _pn_points(v, fv, cn, face, bary):
     return out
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _corner_signs_differ(t, v, fv, cn, eye, fwd, ortho):
     s = 0
     for k in range(3):
@@ -678,7 +688,7 @@ def _corner_signs_differ(t, v, fv, cn, eye, fwd, ortho):
     return 0 < s < 3
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _sil_count(v, fv, fe, cn, eye, fwd, ortho, r):
     """Number of silhouette segments in each face."""
     F = fv.shape[0]
@@ -706,7 +716,7 @@ def _sil_count(v, fv, fe, cn, eye, fwd, ortho, r):
     return out
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit([_SIG_NODE], cache=True)
 def _side_node(t, side, k, r, fv, fe, smooth, E):
     """Node id of sub-edge ``k`` (counted from the side's first corner) of a face side."""
     c0, c1 = side, (side + 1) % 3
@@ -717,7 +727,7 @@ def _side_node(t, side, k, r, fv, fe, smooth, E):
     return E * r + (3 * t + side) * r + kk
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit([_SIG_SUB_EDGE], cache=True)
 def _sub_edge_node(fam, i, j, t, r, fv, fe, smooth, E, F):
     """Node id of a sub-edge: family 0 (i,j)-(i+1,j), 1 (i,j)-(i,j+1), 2 (i+1,j)-(i,j+1)."""
     if fam == 0 and j == 0:
@@ -730,7 +740,7 @@ def _sub_edge_node(fam, i, j, t, r, fv, fe, smooth, E, F):
     return E * r + 3 * F * r + t * 3 * T + fam * T + j * r - (j * (j - 1)) // 2 + i
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _emit_sub(out_i, t, r, g, ia, ja, ib, jb, ic, jc, nab, nbc, nca, sf, sb, sn0, sn1):
     """One segment across sub-triangle (A, B, C) with sub-edge nodes AB, BC, CA; False if no sign change."""
     ga, gb, gc = g[_grid_index(ia, ja, r)], g[_grid_index(ib, jb, r)], g[_grid_index(ic, jc, r)]
@@ -764,7 +774,7 @@ def _emit_sub(out_i, t, r, g, ia, ja, ib, jb, ic, jc, nab, nbc, nca, sf, sb, sn0
     return True
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True)
 def _sil_fill(v, fv, fe, cn, smooth, eye, fwd, ortho, r, offs, E, F):
     """Silhouette segments: face, barycentrics of both ends ``(S, 2, 3)``, end node ids."""
     S = offs[-1]
@@ -842,7 +852,7 @@ def _walk(n0, n1, N):
 
 
 # ------------------------------------------------------------------------------------ visibility, resampling
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _shares_vertex(fv, a, b):
     for i in range(3):
         for j in range(3):
@@ -851,7 +861,7 @@ def _shares_vertex(fv, a, b):
     return False
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def _sample_visible(x, y, z, t, kind, fv, depth, face_id, tol, t2):
     H, W = face_id.shape
     xf, yf = np.floor(x), np.floor(y)
