@@ -120,3 +120,14 @@ def browser():
         b = p.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS, headless=True)
         yield b
         b.close()
+
+
+@pytest.fixture(scope="module")
+def chromium():
+    """A headless Chromium (Debian's) shared by a test module's pages."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS, headless=True)
+        yield b
+        b.close()

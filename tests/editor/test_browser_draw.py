@@ -18,20 +18,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from tests.editor.conftest import CHROMIUM, FLAGS
+from tests.editor.conftest import CHROMIUM
 from tests.editor.test_browser import server  # noqa: F401 - the server fixture
 
 pytestmark = pytest.mark.skipif(not CHROMIUM.exists(), reason="Chromium is not installed (apt-get install chromium)")
-
-
-@pytest.fixture(scope="module")
-def chromium():
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS, headless=True)
-        yield browser
-        browser.close()
 
 
 class Editor:
