@@ -77,6 +77,11 @@ def nobody() -> bool:
         return False
     if shutil.which("setpriv") is None:
         pytest.skip("running as root without setpriv: a read-only folder cannot be simulated")
+    probe = subprocess.run(["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", sys.executable, "-c",
+                            "import numba"], capture_output=True, text=True, cwd="/", timeout=120)  # fmt: skip
+    if probe.returncode != 0:  # e.g. the venv lies in a folder only its owner may enter (mktemp -d makes 0700)
+        pytest.skip(f"user nobody cannot import numba from {sys.executable}: its folder is private to root, so a "
+                    "read-only install cannot be simulated here")  # fmt: skip
     return True
 
 
